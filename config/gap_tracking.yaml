@@ -1,0 +1,50 @@
+# gap_tracking — the one config: geometry, calibration and every core's parameters.
+# ROS 2 parameter layout: pass it to any node with `--ros-args --params-file`.
+# The ROS-free cores (renderer, measurement, filters, evaluation) read this same file.
+# Units are in the names: _px pixels, _mm millimetres on the workpiece, _hz, _dn gray levels.
+
+/**:
+  ros__parameters:
+    camera:                      # shared by every node: renderer, measurement, evaluation
+      width_px: 320              # columns y, across the seam
+      height_px: 256             # rows x, along the weld; the weld advances to larger x
+      frame_rate_hz: 1000.0
+      mm_per_px: 0.0088          # C_cal = 0.88 mm / 100 px (11.4 px per 0.1 mm)
+      beam_row_px: 200           # keyhole centre row (camera fixed to the head)
+      beam_col_px: 160           # L_center
+      p1_row_px: 245             # the paper's row 245, ahead of the keyhole
+      frame_id: ir_camera_optical_frame
+
+/camera_replay:
+  ros__parameters:
+    renderer:                    # the synthetic NIR camera (docs/renderer.md)
+      pool_peak: 0.70
+      pool_front_mm: 0.32
+      pool_back_mm: 0.90
+      pool_half_width_mm: 0.45
+      ridge_peak: 0.50
+      gap_width_mm: 0.10
+      ridge_decay_mm: 0.90
+      ridge_heat_range_mm: 0.45
+      keyhole_radius_mm: 0.10
+      keyhole_fluct: 0.12
+      tip_length_mm: 0.14
+      tip_lean: 0.85
+      tip_wander_mm: 0.055
+      process_corr_frames: 3.0
+      spatter_rate: 0.2
+      spatter_peak: 1.6
+      plume_peak: 0.10
+      plume_sigma_mm: 0.45
+      plume_flicker: 0.5
+      read_noise_dn: 2.0
+      shot_dn_per_dn: 0.25
+      prnu: 0.02
+      dsnu_dn: 1.5
+      dark_dn: 6.0
+      camera_seed: 7
+
+/gap_measurement:
+  ros__parameters:
+    reference:                   # the paper's measurement, kept as the reference method
+      keyhole_threshold_dn: 250

@@ -1,0 +1,215 @@
+"""Reading and writing rosbag2 bags (MCAP to write; MCAP or sqlite3 to read).
+
+One module for every bag the package touches. Reading streams messages in
+log-time order and never loads a whole bag; every problem with a bag becomes
+a ``BagError`` that names the bag and what is wrong with it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Iterable, Iterator
+
+import numpy as np
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+from rosbags.typesys import Stores, get_typestore
+
+from gap_tracking import topics
+from gap_tracking.errors import BagError
+
+TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
+_T = TYPESTORE.types
+Time = _T["builtin_interfaces/msg/Time"]
+Header = _T["std_msgs/msg/Header"]
+Image = _T["sensor_msgs/msg/Image"]
+Point = _T["geometry_msgs/msg/Point"]
+PointStamped = _T["geometry_msgs/msg/PointStamped"]
+Pose = _T["geometry_msgs/msg/Pose"]
+Quaternion = _T["geometry_msgs/msg/Quaternion"]
+PoseWithCovariance = _T["geometry_msgs/msg/PoseWithCovariance"]
+PoseWithCovarianceStamped = _T["geometry_msgs/msg/PoseWithCovarianceStamped"]
+
+NS = 1_000_000_000
+
+
+# ------------------------------------------------------------------ messages
+def header(stamp_ns: int, frame_id: str) -> Any:
+    """A std_msgs/Header for a stamp in integer nanoseconds."""
+    return Header(stamp=Time(sec=stamp_ns // NS, nanosec=stamp_ns % NS), frame_id=frame_id)
+
+
+def stamp_ns_of(msg: Any) -> int:
+    """Header stamp of a deserialized message, integer nanoseconds."""
+    return int(msg.header.stamp.sec) * NS + int(msg.header.stamp.nanosec)
+
+
+def image_msg(stamp_ns: int, frame: np.ndarray, frame_id: str) -> Any:
+    """sensor_msgs/Image (mono8 or mono16) from an (H, W) uint8/uint16 array."""
+    if frame.dtype == np.uint8:
+        encoding, step = "mono8", frame.shape[1]
+    elif frame.dtype == np.uint16:
+        encoding, step = "mono16", 2 * frame.shape[1]
+    else:
+        raise BagError(f"cannot store a {frame.dtype} image (mono8 or mono16 only)")
+    data = np.ascontiguousarray(frame).view(np.uint8).reshape(-1)
+    return Image(header=header(stamp_ns, frame_id), height=frame.shape[0], width=frame.shape[1],
+                 encoding=encoding, is_bigendian=0, step=step, data=data)
+
+
+def point_msg(stamp_ns: int, y_m: float, frame_id: str) -> Any:
+    """geometry_msgs/PointStamped with point.y = y_m (x = z = 0)."""
+    return PointStamped(header=header(stamp_ns, frame_id), point=Point(x=0.0, y=y_m, z=0.0))
+
+
+def pose_cov_msg(stamp_ns: int, y_m: float, variance_m2: float, frame_id: str) -> Any:
+    """PoseWithCovarianceStamped with position.y = y_m and covariance[7] = variance_m2."""
+    cov = np.zeros(36, dtype=np.float64)
+    cov[7] = variance_m2
+    pose = Pose(position=Point(x=0.0, y=y_m, z=0.0),
+                orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
+    return PoseWithCovarianceStamped(header=header(stamp_ns, frame_id),
+                                     pose=PoseWithCovariance(pose=pose, covariance=cov))
+
+
+# ------------------------------------------------------------------- writing
+class BagWriter:
+    """Write a rosbag2 MCAP bag; ``with BagWriter(path, {topic: type}) as bag: bag.write(...)``.
+
+    The bag is closed (complete and readable) when the ``with`` block ends,
+    also on an exception or KeyboardInterrupt.
+    """
+
+    def __init__(self, path: str | Path, topic_types: dict[str, str]) -> None:
+        self.path = Path(path)
+        if self.path.exists():
+            raise BagError(f"{self.path}: output bag already exists")
+        if not self.path.parent.is_dir():
+            raise BagError(f"{self.path}: folder {self.path.parent} does not exist")
+        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._topic_types = topic_types
+        self._connections: dict[str, Any] = {}
+
+    def __enter__(self) -> "BagWriter":
+        try:
+            self._writer.open()
+        except WriterError as exc:
+            raise BagError(f"{self.path}: cannot create bag: {exc}") from None
+        for topic, msgtype in self._topic_types.items():
+            self._connections[topic] = self._writer.add_connection(topic, msgtype,
+                                                                   typestore=TYPESTORE)
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self._writer.close()
+
+    def write(self, topic: str, log_time_ns: int, msg: Any) -> None:
+        """Serialize ``msg`` (or take CDR ``bytes`` as they are) and write it."""
+        conn = self._connections[topic]
+        raw = msg if isinstance(msg, (bytes, bytearray, memoryview)) else \
+            TYPESTORE.serialize_cdr(msg, conn.msgtype)
+        self._writer.write(conn, log_time_ns, bytes(raw))
+
+
+# ------------------------------------------------------------------- reading
+@dataclass(frozen=True)
+class BagMessage:
+    """One message: topic, log time (ns), the message type and its CDR bytes."""
+
+    topic: str
+    log_time_ns: int
+    msgtype: str
+    raw: bytes
+
+    def decode(self) -> Any:
+        """Deserialize the CDR bytes."""
+        return TYPESTORE.deserialize_cdr(self.raw, self.msgtype)
+
+
+class BagReader:
+    """Open a rosbag2 bag (folder with metadata.yaml; MCAP or sqlite3 storage).
+
+    ``path`` may also name the .mcap / .db3 file inside the bag folder.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        path = Path(path)
+        if not path.exists():
+            raise BagError(f"{path}: no such bag")
+        if path.is_file() and (path.parent / "metadata.yaml").is_file():
+            path = path.parent
+        if path.is_dir() and not (path / "metadata.yaml").is_file():
+            raise BagError(f"{path}: not a rosbag2 bag (no metadata.yaml)")
+        self.path = path
+        self._reader = AnyReader([path], default_typestore=TYPESTORE)
+        try:
+            self._reader.open()
+        except (AnyReaderError, Exception) as exc:  # noqa: BLE001 - any failure = unusable bag
+            raise BagError(f"{path}: cannot open bag: {_one_line(exc)}") from None
+
+    def __enter__(self) -> "BagReader":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the bag's files."""
+        self._reader.close()
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """Topic name -> message type of every connection in the bag."""
+        return {c.topic: c.msgtype for c in self._reader.connections}
+
+    def count(self, topic: str) -> int:
+        """Number of messages on ``topic`` according to the bag's index."""
+        return sum(c.msgcount for c in self._reader.connections if c.topic == topic)
+
+    def require(self, topic: str, msgtype: str) -> None:
+        """BagError unless ``topic`` exists with ``msgtype`` and holds messages."""
+        found = self.topics
+        if topic not in found:
+            raise BagError(f"{self.path}: no topic {topic} (bag has: "
+                           f"{', '.join(sorted(found)) or 'no topics'})")
+        if found[topic] != msgtype:
+            raise BagError(f"{self.path}: topic {topic} is {found[topic]}, expected {msgtype}")
+        if self.count(topic) == 0:
+            raise BagError(f"{self.path}: topic {topic} holds no messages")
+
+    def messages(self, wanted: Iterable[str]) -> Iterator[BagMessage]:
+        """Stream the messages of the ``wanted`` topics in log-time order."""
+        names = set(wanted)
+        conns = [c for c in self._reader.connections if c.topic in names]
+        try:
+            for conn, log_time, raw in self._reader.messages(connections=conns):
+                yield BagMessage(conn.topic, int(log_time), conn.msgtype, bytes(raw))
+        except BagError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - a truncated or corrupt chunk
+            raise BagError(f"{self.path}: bag is truncated or corrupt: {_one_line(exc)}") from None
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+def read_truth_mm(path: str | Path) -> dict[int, float]:
+    """Ground truth of a bag: {header stamp (ns): true deviation (mm)}."""
+    with BagReader(path) as bag:
+        bag.require(topics.GROUND_TRUTH, topics.POINT_TYPE)
+        out: dict[int, float] = {}
+        for m in bag.messages([topics.GROUND_TRUTH]):
+            msg = m.decode()
+            out[stamp_ns_of(msg)] = float(msg.point.y) * 1e3
+        return out
+
+
+def finite_or_nan(value: float) -> float:
+    """``value`` as a float, NaN when it is not finite."""
+    return value if math.isfinite(value) else float("nan")

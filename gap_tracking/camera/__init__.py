@@ -1,0 +1,1 @@
+"""The camera stage: synthetic near-infrared frames and the seam scenarios."""

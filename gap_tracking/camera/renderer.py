@@ -1,0 +1,218 @@
+"""The synthetic near-infrared camera: keyhole, molten pool and gap ridge.
+
+Physics, not noise on the answer (SPEC section 3, paper Figs. 3, 6, 7):
+
+* The molten pool is a teardrop around the keyhole: short and bright ahead
+  of it, long and dim behind it. The camera is fixed to the head, so the pool
+  sits at the beam pixel in every frame and is computed once.
+* Air in the gap conducts poorly, so heat accumulates along the gap: a ridge
+  about the gap's width runs along the gap ahead of the keyhole, brighter
+  the nearer the beam is to the gap.
+* The keyhole (saturated, about the beam size) fluctuates in size with the
+  recoil pressure, and its front sharpens into a point that leans toward the
+  gap; the point wanders laterally from frame to frame (coloured).
+* Disturbances: spatter droplets and streaks, vapour plume haze with flicker,
+  shot and read noise, fixed-pattern gain and offset noise, 8-bit saturation.
+
+All draws come from generators seeded by the caller; the fixed pattern comes
+from ``camera_seed`` (it belongs to the camera, not to the weld).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from gap_tracking.camera.noise import Ar1, fast_normal
+from gap_tracking.config import CameraGeometry, RendererParams
+
+FULL_SCALE_DN = 255.0
+KEYHOLE_RADIANCE = 3.0       # far above full scale: the keyhole always saturates
+EDGE_PX = 0.8                # width of the keyhole's blurred edge (optics), pixels
+SPATTER_RANGE_MM = 0.9       # mean flight distance of a droplet from the keyhole
+POOL_BLUR_MM = 0.05           # heat diffusion + optics blur of the pool outline
+SPATTER_MAX_STREAK_PX = 14.0  # motion-blur length of the fastest droplets in one exposure
+
+
+@dataclass(frozen=True)
+class Occlusion:
+    """A burst in which the vapour plume or a spatter shower hides the gap."""
+
+    kind: str  # "plume" or "spatter"
+
+
+class IrCameraRenderer:
+    """Render (H, W) uint8 frames for a given beam-to-gap deviation.
+
+    Args:
+        camera: geometry and calibration (the one config).
+        params: physics-shaped renderer parameters.
+        seed: seed of the weld's random process (keyhole, spatter, plume, shot noise).
+    """
+
+    def __init__(self, camera: CameraGeometry, params: RendererParams, seed: int) -> None:
+        self.camera = camera
+        self.params = params
+        h, w = camera.height_px, camera.width_px
+        mm = camera.mm_per_px
+        self._u_mm = ((np.arange(h) - camera.beam_row_px) * mm).astype(np.float32)
+        self._v_mm = ((np.arange(w) - camera.beam_col_px) * mm).astype(np.float32)
+        self._pool = self._static_pool()
+
+        fixed = np.random.default_rng(params.camera_seed)
+        self._gain = (FULL_SCALE_DN * (1.0 + params.prnu * fixed.standard_normal((h, w)))
+                      ).astype(np.float32)
+        self._offset = (params.dark_dn + params.dsnu_dn * fixed.standard_normal((h, w))
+                        ).astype(np.float32)
+
+        process, sensor = np.random.default_rng(seed).spawn(2)
+        self._rng = process
+        self._sensor_rng = sensor
+        tau = params.process_corr_frames
+        self._radius = Ar1(process, tau)
+        self._tip_wander = Ar1(process, tau)
+        self._tip_length = Ar1(process, tau)
+        self._plume_flicker = Ar1(process, tau)
+        self._plume_drift = Ar1(process, 10.0 * tau)
+        self._ridge_flicker = Ar1(process, tau)
+
+        # The keyhole patch: +-patch_px around the beam.
+        reach_mm = 2.5 * params.keyhole_radius_mm + 1.5 * params.tip_length_mm
+        self._patch_px = int(math.ceil(reach_mm / mm)) + 3
+        # Ridge rows: from the keyhole forward to the frame edge.
+        self._ridge_row0 = max(camera.beam_row_px - 2, 0)
+
+    # ------------------------------------------------------------------ static
+    def _static_pool(self) -> np.ndarray:
+        """Teardrop pool radiance, (H, W) float32: bright and short ahead, long and dim behind."""
+        p = self.params
+        u = self._u_mm[:, None]
+        v = self._v_mm[None, :]
+        ahead = u >= 0
+        along = np.where(ahead, np.exp(-u / p.pool_front_mm), np.exp(u / p.pool_back_mm))
+        # Half width: an elliptic outline, widest a little behind the keyhole,
+        # closing to a point ahead (~2.5 front lengths) and along the tail.
+        widest_mm = -0.6 * p.pool_half_width_mm
+        reach = np.where(u >= widest_mm, 2.5 * p.pool_front_mm - widest_mm, 3.0 * p.pool_back_mm)
+        shrink = 1.0 - ((u - widest_mm) / reach) ** 2
+        half_width = p.pool_half_width_mm * np.sqrt(np.clip(shrink, 0.0, None))
+        across = np.exp(-(v / np.maximum(half_width, 1e-3)) ** 2)
+        pool = (p.pool_peak * along * across).astype(np.float32)
+        # Heat diffusion and optics soften the outline (no kink at the keyhole row).
+        sigma_px = POOL_BLUR_MM / self.camera.mm_per_px
+        return cv2.GaussianBlur(pool, (0, 0), sigma_px, borderType=cv2.BORDER_REPLICATE)
+
+    # ----------------------------------------------------------------- dynamic
+    def render(self, deviation_mm: float, occlusion: Occlusion | None = None) -> np.ndarray:
+        """Render one frame, (H, W) uint8, for the true deviation (gap - beam, mm)."""
+        radiance = self._pool.copy()
+        self._add_ridge(radiance, deviation_mm)
+        self._add_plume(radiance, occlusion)
+        self._add_keyhole(radiance, deviation_mm)
+        self._add_spatter(radiance, occlusion)
+        return self._expose(radiance)
+
+    def _add_ridge(self, radiance: np.ndarray, deviation_mm: float) -> None:
+        p = self.params
+        sigma = p.gap_width_mm / 2.3548
+        heat = p.ridge_peak * math.exp(-0.5 * (deviation_mm / p.ridge_heat_range_mm) ** 2)
+        heat *= max(0.0, 1.0 + 0.08 * self._ridge_flicker.step())
+        r0 = self._ridge_row0
+        u = self._u_mm[r0:]
+        start = 0.5 * p.keyhole_radius_mm
+        along = heat * np.exp(-np.maximum(u - start, 0.0) / p.ridge_decay_mm)
+        along *= 1.0 / (1.0 + np.exp(-(u - start) / 0.03))
+        across = np.exp(-0.5 * ((self._v_mm - deviation_mm) / sigma) ** 2)
+        radiance[r0:] += np.outer(along, across)
+
+    def _add_plume(self, radiance: np.ndarray, occlusion: Occlusion | None) -> None:
+        p = self.params
+        amp = p.plume_peak * max(0.0, 1.0 + p.plume_flicker * self._plume_flicker.step())
+        centre_v = 0.25 * self._plume_drift.value
+        self._plume_drift.step()
+        sigma = p.plume_sigma_mm
+        centre_u = 0.2
+        if occlusion is not None and occlusion.kind == "plume":
+            amp, sigma = 1.3, 3.0 * sigma
+            centre_u = (self.camera.p1_row_px - self.camera.beam_row_px) * self.camera.mm_per_px
+        if amp <= 0.0:
+            return
+        gu = np.exp(-0.5 * ((self._u_mm - centre_u) / sigma) ** 2)
+        gv = np.exp(-0.5 * ((self._v_mm - centre_v) / sigma) ** 2)
+        radiance += amp * np.outer(gu, gv)
+
+    def _add_keyhole(self, radiance: np.ndarray, deviation_mm: float) -> None:
+        """Saturated keyhole with a sharp front point leaning toward the gap."""
+        p, cam = self.params, self.camera
+        mm = cam.mm_per_px
+        radius = p.keyhole_radius_mm * max(0.3, 1.0 + p.keyhole_fluct * self._radius.step())
+        length = p.tip_length_mm * max(0.2, 1.0 + 0.3 * self._tip_length.step())
+        apex_u = radius + length
+        apex_v = p.tip_lean * deviation_mm + p.tip_wander_mm * self._tip_wander.step()
+        n = self._patch_px
+        r0, r1 = max(cam.beam_row_px - n, 0), min(cam.beam_row_px + n + 1, cam.height_px)
+        c0, c1 = max(cam.beam_col_px - n, 0), min(cam.beam_col_px + n + 1, cam.width_px)
+        u = self._u_mm[r0:r1, None]
+        v = self._v_mm[None, c0:c1]
+        # Cone from the keyhole centre to the apex, its radius shrinking linearly:
+        # the hull of the keyhole disc and its front point.
+        length_ca = math.hypot(apex_u, apex_v)
+        du, dv = apex_u / length_ca, apex_v / length_ca
+        t = np.clip((u * du + v * dv) / length_ca, 0.0, 1.0)
+        dist = np.hypot(u - t * apex_u, v - t * apex_v)
+        rho = radius * (1.0 - t)
+        edge = EDGE_PX * mm
+        inside = 1.0 / (1.0 + np.exp(np.clip((dist - rho) / edge, -30.0, 30.0)))
+        patch = radiance[r0:r1, c0:c1]
+        np.maximum(patch, KEYHOLE_RADIANCE * inside, out=patch)
+
+    def _add_spatter(self, radiance: np.ndarray, occlusion: Occlusion | None) -> None:
+        p, cam = self.params, self.camera
+        rng = self._rng
+        rate = p.spatter_rate
+        if occlusion is not None and occlusion.kind == "spatter":
+            rate *= 40.0
+        count = int(rng.poisson(rate))
+        if count == 0:
+            return
+        mm = cam.mm_per_px
+        h, w = cam.height_px, cam.width_px
+        dist_px = rng.exponential(SPATTER_RANGE_MM / mm, count) + p.keyhole_radius_mm / mm
+        angle = rng.uniform(0.0, 2.0 * math.pi, count)
+        streak_px = rng.uniform(0.0, SPATTER_MAX_STREAK_PX, count)
+        peak = p.spatter_peak * rng.lognormal(0.0, 0.5, count)
+        if occlusion is not None and occlusion.kind == "spatter":  # a shower toward the front
+            angle = rng.normal(0.0, 0.35, count)
+            dist_px = rng.uniform(0.3, 1.2, count) * (cam.p1_row_px - cam.beam_row_px)
+        for d, a, s, pk in zip(dist_px, angle, streak_px, peak):
+            row0 = cam.beam_row_px + d * math.cos(a)
+            col0 = cam.beam_col_px + d * math.sin(a)
+            row1 = row0 + s * math.cos(a)
+            col1 = col0 + s * math.sin(a)
+            rlo = int(max(min(row0, row1) - 3, 0))
+            rhi = int(min(max(row0, row1) + 4, h))
+            clo = int(max(min(col0, col1) - 3, 0))
+            chi = int(min(max(col0, col1) + 4, w))
+            if rlo >= rhi or clo >= chi:
+                continue
+            rr = np.arange(rlo, rhi, dtype=np.float32)[:, None]
+            cc = np.arange(clo, chi, dtype=np.float32)[None, :]
+            seg2 = max((row1 - row0) ** 2 + (col1 - col0) ** 2, 1e-6)
+            t = np.clip(((rr - row0) * (row1 - row0) + (cc - col0) * (col1 - col0)) / seg2, 0, 1)
+            d2 = (rr - row0 - t * (row1 - row0)) ** 2 + (cc - col0 - t * (col1 - col0)) ** 2
+            # A streak spreads the droplet's light over its length (constant energy).
+            radiance[rlo:rhi, clo:chi] += (pk / (1.0 + 0.15 * s)) * np.exp(-d2 / 1.2)
+
+    def _expose(self, radiance: np.ndarray) -> np.ndarray:
+        """Sensor: fixed-pattern gain/offset, shot + read noise, 8-bit saturation."""
+        p = self.params
+        signal = radiance * self._gain
+        np.clip(signal, 0.0, 4.0 * FULL_SCALE_DN, out=signal)
+        sigma = np.sqrt(p.read_noise_dn ** 2 + p.shot_dn_per_dn * signal)
+        signal += self._offset
+        signal += sigma * fast_normal(self._sensor_rng, signal.shape)
+        np.clip(signal, 0.0, FULL_SCALE_DN, out=signal)
+        return (signal + 0.5).astype(np.uint8)

@@ -1,0 +1,104 @@
+"""The scenario suite (SPEC section 3): seam paths, robot path error, occlusions.
+
+A scenario gives, per frame k, the seam's lateral position (mm, in the
+nominal path's frame) and the robot's own path error. The true deviation
+(gap - beam, mm) is ``seam - (head + robot_error)``; in open loop the head
+command is zero, in closed loop it is the servo's position.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from gap_tracking.camera.noise import coloured_noise
+from gap_tracking.camera.renderer import Occlusion
+from gap_tracking.errors import ScenarioError
+
+SeamFn = Callable[[np.ndarray, int], np.ndarray]  # (frame index k, n_frames) -> seam mm
+
+
+def eq11_ramp(k: np.ndarray, n: int) -> np.ndarray:
+    """Paper Eq. 11 over n frames: T = 0.556 / n * k - 0.278 mm."""
+    return 0.556 / n * k - 0.278
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named, documented weld: seam path, robot path error, occlusion bursts, seed."""
+
+    name: str
+    n_frames: int
+    description: str
+    seam: SeamFn
+    seed: int
+    jitter_mm: float = 0.003           # coloured robot/servo path jitter (std)
+    jitter_corner_hz: float = 15.0
+    vibration_mm: float = 0.0          # sinusoidal robot vibration amplitude
+    vibration_hz: float = 0.0
+    occlusions: tuple[tuple[int, int, str], ...] = field(default=())  # (first frame, n, kind)
+
+    def seam_mm(self, rate_hz: float) -> np.ndarray:
+        """Seam lateral position per frame, (n_frames,) mm."""
+        del rate_hz  # seams are written per frame or per second inside ``seam``
+        return self.seam(np.arange(self.n_frames, dtype=float), self.n_frames)
+
+    def robot_error_mm(self, rate_hz: float, seed: int) -> np.ndarray:
+        """Robot path error per frame, (n_frames,) mm: coloured jitter plus vibration."""
+        rng = np.random.default_rng([seed, 0x70B07])
+        t_s = np.arange(self.n_frames) / rate_hz
+        err = coloured_noise(rng, self.n_frames, self.jitter_mm, self.jitter_corner_hz, rate_hz)
+        if self.vibration_mm > 0.0:
+            phase = rng.uniform(0.0, 2.0 * math.pi)
+            err = err + self.vibration_mm * np.sin(2.0 * math.pi * self.vibration_hz * t_s + phase)
+        return err
+
+    def occlusion_at(self, k: int) -> Occlusion | None:
+        """The occlusion hiding frame k, if any."""
+        for first, count, kind in self.occlusions:
+            if first <= k < first + count:
+                return Occlusion(kind)
+        return None
+
+
+def _sine(amplitude_mm: float, freq_hz: float, rate_hz: float = 1000.0) -> SeamFn:
+    return lambda k, n: amplitude_mm * np.sin(2.0 * math.pi * freq_hz * k / rate_hz)
+
+
+def _step(height_mm: float, at_frame: int) -> SeamFn:
+    return lambda k, n: np.where(k >= at_frame, height_mm, 0.0)
+
+
+SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
+    Scenario("paper_ramp", 1000,
+             "Paper Eq. 11: an oblique line across the gap, -0.278 -> +0.278 mm in 1000 frames. "
+             "Reproduces Tables 2-3 (frames 1-500 train, 501-1000 validate).",
+             eq11_ramp, seed=11),
+    Scenario("sine", 3000,
+             "Curved seam: 0.3 mm amplitude at 1.5 Hz for 3 s (lag versus noise).",
+             _sine(0.3, 1.5), seed=21),
+    Scenario("step", 2000,
+             "0.15 mm step at 0.8 s (a tack or a fixture misalignment): transient response.",
+             _step(0.15, 800), seed=31),
+    Scenario("vibration", 2000,
+             "Eq. 11 ramp over 2000 frames plus 25 Hz, 0.02 mm robot vibration "
+             "(coloured system noise).",
+             eq11_ramp, seed=41, vibration_mm=0.02, vibration_hz=25.0),
+    Scenario("dropout", 2000,
+             "The sine seam with three 20-frame bursts in which the plume or a spatter "
+             "shower hides the gap (missing measurements).",
+             _sine(0.3, 1.5), seed=51,
+             occlusions=((500, 20, "plume"), (1100, 20, "spatter"), (1600, 20, "plume"))),
+)}
+
+
+def get_scenario(name: str) -> Scenario:
+    """The scenario called ``name``; ScenarioError naming the choices otherwise."""
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise ScenarioError(f"unknown scenario {name!r} (choose from "
+                            f"{', '.join(sorted(SCENARIOS))})") from None

@@ -1,0 +1,69 @@
+"""Open-loop rendering of a scenario: frames with their stamps and true deviation."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+from tqdm import tqdm
+
+from gap_tracking import topics
+from gap_tracking.bagio import BagWriter, image_msg, point_msg
+from gap_tracking.camera.renderer import IrCameraRenderer
+from gap_tracking.camera.scenarios import Scenario
+from gap_tracking.config import Config
+
+# Synthetic bags start at a fixed epoch so that a scenario and a seed always
+# give the same bytes (2023-11-14T22:13:20Z).
+EPOCH_NS = 1_700_000_000_000_000_000
+
+
+@dataclass(frozen=True)
+class SynthFrame:
+    """One rendered frame: index k, stamp, (H, W) uint8 image, true deviation (mm)."""
+
+    index: int
+    stamp_ns: int
+    image: np.ndarray
+    truth_mm: float
+
+
+def frame_stamp_ns(k: int, rate_hz: float) -> int:
+    """Header stamp of frame k at the nominal rate."""
+    return EPOCH_NS + int(round(k * 1e9 / rate_hz))
+
+
+def true_deviation_mm(scenario: Scenario, config: Config, seed: int) -> np.ndarray:
+    """True deviation per frame in open loop, (n_frames,) mm: seam - robot error."""
+    rate = config.camera.frame_rate_hz
+    return scenario.seam_mm(rate) - scenario.robot_error_mm(rate, seed)
+
+
+def synthesize(scenario: Scenario, config: Config, seed: int | None = None
+               ) -> Iterator[SynthFrame]:
+    """Render ``scenario`` frame by frame (open loop: the head follows the nominal path)."""
+    seed = scenario.seed if seed is None else seed
+    renderer = IrCameraRenderer(config.camera, config.renderer, seed)
+    truth = true_deviation_mm(scenario, config, seed)
+    rate = config.camera.frame_rate_hz
+    for k in range(scenario.n_frames):
+        image = renderer.render(float(truth[k]), scenario.occlusion_at(k))
+        yield SynthFrame(k, frame_stamp_ns(k, rate), image, float(truth[k]))
+
+
+def write_scenario_bag(scenario: Scenario, config: Config, out: str | Path,
+                       seed: int | None = None, progress: bool = True) -> int:
+    """Render ``scenario`` into a rosbag2 MCAP bag (images + ground truth); returns frames."""
+    frame_id = config.camera.frame_id
+    types = {topics.IMAGE: topics.IMAGE_TYPE, topics.GROUND_TRUTH: topics.POINT_TYPE}
+    frames = synthesize(scenario, config, seed)
+    with BagWriter(out, types) as bag:
+        for f in tqdm(frames, total=scenario.n_frames, desc=f"render {scenario.name}",
+                      unit="frame", disable=not progress, file=sys.stderr):
+            bag.write(topics.IMAGE, f.stamp_ns, image_msg(f.stamp_ns, f.image, frame_id))
+            bag.write(topics.GROUND_TRUTH, f.stamp_ns,
+                      point_msg(f.stamp_ns, f.truth_mm * 1e-3, frame_id))
+    return scenario.n_frames

@@ -1,0 +1,252 @@
+"""One config, the truth for geometry, calibration and every core's parameters.
+
+The file is a ROS 2 parameter YAML (``/node: ros__parameters:`` layout), so the
+nodes load it with ``--params-file`` and the ROS-free cores read the very same
+file here. Camera geometry lives under ``/**`` (shared by every node); the
+other sections live under the node that owns them.
+
+Every field carries its unit in its name, a range and a description in its
+metadata; nodes build their ``ParameterDescriptor`` from that metadata, and
+``__post_init__`` refuses out-of-range values with the name and the value.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import MISSING, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Mapping, TypeVar
+
+import yaml
+
+from gap_tracking.errors import ConfigError
+
+PACKAGE = "gap_tracking"
+DEFAULT_CONFIG_NAME = "gap_tracking.yaml"
+
+
+def param(default: Any, lo: float | None = None, hi: float | None = None,
+          doc: str = "") -> Any:
+    """Declare a config field with a default, an inclusive range and a description."""
+    return field(default=default, metadata={"range": (lo, hi), "doc": doc})
+
+
+def _validate(obj: Any) -> None:
+    """Raise ConfigError naming the first field that is NaN or out of range."""
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        lo, hi = f.metadata.get("range", (None, None))
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            continue
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{type(obj).__name__}.{f.name} must be finite, got {value!r}")
+        if lo is not None and value < lo:
+            raise ConfigError(f"{type(obj).__name__}.{f.name} = {value!r} is below {lo}")
+        if hi is not None and value > hi:
+            raise ConfigError(f"{type(obj).__name__}.{f.name} = {value!r} is above {hi}")
+
+
+class Section:
+    """Mixin: range-checks the dataclass fields after construction."""
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+
+@dataclass(frozen=True)
+class CameraGeometry(Section):
+    """Image geometry and calibration (paper section 3, Eq. 10).
+
+    Rows x run along the welding direction (the weld advances toward larger
+    row index), columns y across it. The beam sits at the fixed pixel
+    (beam_row_px, beam_col_px); beam_col_px is the paper's L_center.
+    """
+
+    width_px: int = param(320, 32, 4096, "image width (columns, across the seam)")
+    height_px: int = param(256, 32, 4096, "image height (rows, along the weld)")
+    frame_rate_hz: float = param(1000.0, 1.0, 100000.0, "camera frame rate")
+    mm_per_px: float = param(0.0088, 1e-4, 1.0, "calibration C_cal (paper: 0.88 mm / 100 px)")
+    beam_row_px: int = param(200, 0, 4095, "row of the beam (keyhole centre)")
+    beam_col_px: int = param(160, 0, 4095, "column of the beam, L_center")
+    p1_row_px: int = param(245, 0, 4095, "row of the P1 gray-value profile (ahead of the keyhole)")
+    frame_id: str = param("ir_camera_optical_frame", doc="header.frame_id of the images")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for name, limit in (("beam_row_px", self.height_px), ("p1_row_px", self.height_px),
+                            ("beam_col_px", self.width_px)):
+            if getattr(self, name) >= limit:
+                raise ConfigError(f"CameraGeometry.{name} = {getattr(self, name)} lies outside "
+                                  f"the {self.height_px}x{self.width_px} frame")
+        if self.p1_row_px <= self.beam_row_px:
+            raise ConfigError(f"CameraGeometry.p1_row_px = {self.p1_row_px} must lie ahead of "
+                              f"the keyhole (beam_row_px = {self.beam_row_px})")
+
+    @property
+    def period_s(self) -> float:
+        """Nominal time between frames."""
+        return 1.0 / self.frame_rate_hz
+
+    def col_to_deviation_mm(self, col_px: float) -> float:
+        """Eq. 10: deviation D = C_cal * (P - L_center), positive toward larger column."""
+        return self.mm_per_px * (col_px - self.beam_col_px)
+
+    def deviation_to_col(self, deviation_mm: float) -> float:
+        """Inverse of Eq. 10: the column (may be fractional) of a deviation."""
+        return self.beam_col_px + deviation_mm / self.mm_per_px
+
+
+@dataclass(frozen=True)
+class RendererParams(Section):
+    """Physics-shaped parameters of the synthetic near-infrared camera.
+
+    Radiance is in units of the 8-bit full scale at the configured exposure
+    (1.0 = 255 DN before noise). Lengths are mm on the workpiece.
+    """
+
+    pool_peak: float = param(0.70, 0.0, 10.0, "radiance of the pool next to the keyhole")
+    pool_front_mm: float = param(0.32, 0.01, 5.0, "e-folding length of the pool ahead")
+    pool_back_mm: float = param(0.90, 0.01, 20.0, "e-folding length of the pool tail behind")
+    pool_half_width_mm: float = param(0.45, 0.01, 5.0, "pool half width at the keyhole")
+    ridge_peak: float = param(0.50, 0.0, 10.0, "radiance of the heated gap ridge at the keyhole")
+    gap_width_mm: float = param(0.10, 0.01, 2.0, "gap width = FWHM of the ridge")
+    ridge_decay_mm: float = param(0.90, 0.01, 20.0, "e-folding length of the ridge ahead")
+    ridge_heat_range_mm: float = param(0.45, 0.01, 10.0,
+                                       "beam-to-gap distance over which the gap heats up")
+    keyhole_radius_mm: float = param(0.10, 0.01, 2.0, "mean keyhole radius (beam 0.2 mm)")
+    keyhole_fluct: float = param(0.12, 0.0, 0.9, "relative std of the keyhole radius")
+    tip_length_mm: float = param(0.14, 0.0, 2.0, "length of the sharp front point")
+    tip_lean: float = param(0.85, 0.0, 1.5, "how far the point leans toward the gap (1 = on it)")
+    tip_wander_mm: float = param(0.055, 0.0, 1.0, "std of the point's lateral wander")
+    process_corr_frames: float = param(3.0, 0.0, 1000.0,
+                                       "correlation time of keyhole fluctuation (frames)")
+    spatter_rate: float = param(0.2, 0.0, 50.0, "mean number of spatter droplets per frame")
+    spatter_peak: float = param(1.6, 0.0, 10.0, "mean radiance of a droplet")
+    plume_peak: float = param(0.10, 0.0, 5.0, "mean radiance of the vapour plume haze")
+    plume_sigma_mm: float = param(0.45, 0.01, 10.0, "size of the plume haze")
+    plume_flicker: float = param(0.5, 0.0, 5.0, "relative std of the plume intensity")
+    read_noise_dn: float = param(2.0, 0.0, 100.0, "sensor read noise (DN)")
+    shot_dn_per_dn: float = param(0.25, 0.0, 100.0, "shot-noise variance per DN of signal")
+    prnu: float = param(0.02, 0.0, 0.5, "fixed-pattern gain non-uniformity (relative std)")
+    dsnu_dn: float = param(1.5, 0.0, 100.0, "fixed-pattern offset non-uniformity (DN)")
+    dark_dn: float = param(6.0, 0.0, 255.0, "dark level (DN)")
+    camera_seed: int = param(7, 0, 2**31 - 1, "seed of this camera's fixed-pattern noise")
+
+
+@dataclass(frozen=True)
+class ReferenceMeasurementParams(Section):
+    """The paper's own measurement (P1 peak, P2 keyhole front point, integer pixels)."""
+
+    keyhole_threshold_dn: int = param(250, 1, 255, "gray level that belongs to the keyhole")
+
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class Config:
+    """Every section of the config file, validated."""
+
+    camera: CameraGeometry = field(default_factory=CameraGeometry)
+    renderer: RendererParams = field(default_factory=RendererParams)
+    reference: ReferenceMeasurementParams = field(default_factory=ReferenceMeasurementParams)
+    source: str = "<defaults>"
+
+
+# Where each section lives in the ROS parameter file: (node, prefix).
+SECTIONS: dict[str, tuple[str, str]] = {
+    "camera": ("/**", "camera"),
+    "renderer": ("/camera_replay", "renderer"),
+    "reference": ("/gap_measurement", "reference"),
+}
+
+
+def _build(cls: type[T], values: Mapping[str, Any], where: str) -> T:
+    known = {f.name: f for f in fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ConfigError(f"{where}: unknown parameter(s) {', '.join(unknown)}")
+    kwargs: dict[str, Any] = {}
+    for name, value in values.items():
+        default = known[name].default
+        expected = type(default) if default is not MISSING else object
+        if expected is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if expected is not object and not isinstance(value, expected):
+            raise ConfigError(f"{where}.{name} must be {expected.__name__}, got {value!r}")
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def default_config_path() -> Path:
+    """The installed (share/gap_tracking/config) or in-repo default config file."""
+    candidates = [Path(sys.prefix) / "share" / PACKAGE / "config" / DEFAULT_CONFIG_NAME,
+                  Path(__file__).resolve().parent.parent / "config" / DEFAULT_CONFIG_NAME]
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        candidates.insert(0, Path(get_package_share_directory(PACKAGE)) / "config"
+                          / DEFAULT_CONFIG_NAME)
+    except Exception:  # noqa: BLE001 - ament index absent or package not registered
+        pass
+    for path in candidates:
+        if path.is_file():
+            return path
+    raise ConfigError(f"default config {DEFAULT_CONFIG_NAME} not found in "
+                      f"{', '.join(str(c) for c in candidates)}")
+
+
+def read_yaml(path: Path) -> dict[str, Any]:
+    """Read a ROS parameter YAML file into {node: {param: value}} (flat dotted names)."""
+    if not path.is_file():
+        raise ConfigError(f"config file {path} does not exist")
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config file {path} is not valid YAML: "
+                          f"{str(exc).splitlines()[0]}") from None
+    if doc is None:
+        doc = {}
+    if not isinstance(doc, dict):
+        raise ConfigError(f"config file {path} must map node names to ros__parameters")
+    out: dict[str, Any] = {}
+    for node, body in doc.items():
+        if not isinstance(body, dict) or "ros__parameters" not in body:
+            raise ConfigError(f"config file {path}: node {node!r} has no ros__parameters")
+        out[str(node)] = _flatten(body["ros__parameters"] or {})
+    return out
+
+
+def _flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(_flatten(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def load_config(path: str | Path | None = None) -> Config:
+    """Load the default config, then overlay ``path`` (any subset of it)."""
+    default = default_config_path()
+    layers = [read_yaml(default)]
+    if path is not None and Path(path).resolve() != default.resolve():
+        layers.append(read_yaml(Path(path)))
+    merged: dict[str, dict[str, Any]] = {}
+    for layer in layers:
+        for node, params in layer.items():
+            merged.setdefault(node, {}).update(params)
+    sections: dict[str, Any] = {}
+    for attr, (node, prefix) in SECTIONS.items():
+        params = merged.get(node, {})
+        values = {k[len(prefix) + 1:]: v for k, v in params.items() if k.startswith(prefix + ".")}
+        cls = {f.name: f for f in fields(Config)}[attr].default_factory  # type: ignore[misc]
+        sections[attr] = _build(cls, values, f"{node}:{prefix}")  # type: ignore[arg-type]
+    return Config(**sections, source=str(path or default))
+
+
+def with_overrides(section: T, **values: Any) -> T:
+    """A copy of a config section with some fields replaced (and re-validated)."""
+    return replace(section, **values)  # type: ignore[type-var]

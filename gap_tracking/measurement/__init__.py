@@ -1,0 +1,1 @@
+"""The measurement stage: where the gap lies in one frame."""

@@ -1,0 +1,66 @@
+"""Image messages to numpy frames, with the checks every consumer needs.
+
+Works on rosbags and rclpy ``sensor_msgs/Image`` alike (same field names).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+
+from gap_tracking.config import CameraGeometry
+from gap_tracking.errors import FrameError
+
+# encoding -> (dtype, channels)
+ENCODINGS: dict[str, tuple[type, int]] = {
+    "mono8": (np.uint8, 1),
+    "8UC1": (np.uint8, 1),
+    "mono16": (np.uint16, 1),
+    "16UC1": (np.uint16, 1),
+    "rgb8": (np.uint8, 3),
+    "bgr8": (np.uint8, 3),
+}
+
+
+def image_to_array(msg: Any, camera: CameraGeometry | None = None) -> np.ndarray:
+    """(H, W) uint8 or uint16 view/copy of an Image message; colour is converted to gray.
+
+    Raises FrameError for an unknown encoding, a wrong size (against ``camera``
+    when given) or a data buffer that does not match height, width and step.
+    """
+    encoding = str(msg.encoding)
+    if encoding not in ENCODINGS:
+        raise FrameError(f"image encoding {encoding!r} is not supported "
+                         f"(use one of {', '.join(ENCODINGS)})")
+    dtype, channels = ENCODINGS[encoding]
+    height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    if camera is not None and (height, width) != (camera.height_px, camera.width_px):
+        raise FrameError(f"image is {height}x{width}, the config expects "
+                         f"{camera.height_px}x{camera.width_px} (rows x columns)")
+    itemsize = np.dtype(dtype).itemsize
+    row_bytes = width * channels * itemsize
+    data = np.frombuffer(memoryview(msg.data).cast("B"), dtype=np.uint8) \
+        if not isinstance(msg.data, np.ndarray) else msg.data.view(np.uint8)
+    if step < row_bytes or data.size < step * height or height == 0 or width == 0:
+        raise FrameError(f"image data holds {data.size} bytes, {height} rows of step {step} "
+                         f"need {step * height} (row of {row_bytes} bytes)")
+    rows = data[: step * height].reshape(height, step)[:, :row_bytes]
+    frame = np.ascontiguousarray(rows).view(dtype)
+    if itemsize == 2 and bool(msg.is_bigendian) != (np.little_endian is False):
+        frame = frame.byteswap()
+    if channels == 3:
+        frame = frame.reshape(height, width, 3)
+        code = cv2.COLOR_RGB2GRAY if encoding == "rgb8" else cv2.COLOR_BGR2GRAY
+        return cv2.cvtColor(frame, code)
+    return frame.reshape(height, width)
+
+
+def to_mono8(frame: np.ndarray) -> np.ndarray:
+    """(H, W) uint8 from uint8 (as is) or uint16 (top 8 bits)."""
+    if frame.dtype == np.uint8:
+        return frame
+    if frame.dtype == np.uint16:
+        return (frame >> 8).astype(np.uint8)
+    raise FrameError(f"frame dtype {frame.dtype} is not supported (uint8 or uint16)")

@@ -1,0 +1,30 @@
+"""Topic names and message types: the contract between the nodes (SPEC section 4)."""
+
+IMAGE = "/camera/ir/image_raw"
+GROUND_TRUTH = "/gap/ground_truth"
+MEASUREMENT = "/gap/measurement"
+ESTIMATE = "/gap/estimate"
+ESTIMATE_PF = "/gap/estimate_pf"
+ESTIMATE_KF = "/gap/estimate_kf"
+HEAD_POSITION = "/welding_head/position"
+CMD_TWIST = "/welding_head/cmd_twist"
+CMD_OFFSET = "/welding_head/cmd_offset"
+DIAGNOSTICS = "/diagnostics"
+CLOCK = "/clock"
+
+IMAGE_TYPE = "sensor_msgs/msg/Image"
+POINT_TYPE = "geometry_msgs/msg/PointStamped"
+POSE_COV_TYPE = "geometry_msgs/msg/PoseWithCovarianceStamped"
+TWIST_TYPE = "geometry_msgs/msg/TwistStamped"
+
+TYPES = {
+    IMAGE: IMAGE_TYPE,
+    GROUND_TRUTH: POINT_TYPE,
+    MEASUREMENT: POINT_TYPE,
+    ESTIMATE: POSE_COV_TYPE,
+    ESTIMATE_PF: POSE_COV_TYPE,
+    ESTIMATE_KF: POSE_COV_TYPE,
+    HEAD_POSITION: POINT_TYPE,
+    CMD_TWIST: TWIST_TYPE,
+    CMD_OFFSET: POINT_TYPE,
+}

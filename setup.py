@@ -1,0 +1,42 @@
+"""ament_python package set-up: `pip install .` or `colcon build` alike."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "gap_tracking"
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml") + glob("config/*.json"))),
+    ],
+    python_requires=">=3.10",
+    install_requires=[
+        "setuptools",
+        "numpy>=1.24",
+        "opencv-python-headless>=4.8",
+        "torch>=2.0",
+        "rosbags>=0.10",
+        "mcap>=1.1",
+        "PyYAML>=6.0",
+        "tqdm>=4.60",
+        "matplotlib>=3.7",
+    ],
+    extras_require={"test": ["pytest>=7.4", "pytest-benchmark>=4.0", "mcap-ros2-support>=0.5",
+                             "flake8>=6.0", "filterpy>=1.4"]},
+    zip_safe=True,
+    maintainer="gap_tracking maintainers",
+    maintainer_email="maintainers@gap-tracking.invalid",
+    description="Online gap tracking for high-power laser butt welding (ROS 2 Jazzy)",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "gap-tracking = gap_tracking.cli:main",
+        ],
+    },
+)

@@ -1,0 +1,58 @@
+"""Shared fixtures: an isolated DDS domain per run and bags rendered once per session."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+# Every test run talks on its own DDS domain, on this host only, so parallel
+# runs never hear each other. Set before anything imports rclpy.
+os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 100)
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+from gap_tracking.camera.scenarios import get_scenario  # noqa: E402
+from gap_tracking.camera.synth import write_scenario_bag  # noqa: E402
+from gap_tracking.config import Config, load_config  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+CLI = [sys.executable, "-m", "gap_tracking.cli"]
+
+
+def run_cli(*args: str, check: bool = False, timeout: float = 600) -> subprocess.CompletedProcess:
+    """Run ``gap-tracking`` in a subprocess and capture its output."""
+    proc = subprocess.run([*CLI, *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, cwd=REPO)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"gap-tracking {' '.join(map(str, args))} failed "
+                             f"({proc.returncode}):\n{proc.stderr}")
+    return proc
+
+
+@pytest.fixture(scope="session")
+def config() -> Config:
+    """The default config."""
+    return load_config()
+
+
+class BagFactory:
+    """Renders scenario bags into a session folder, once per (scenario, seed)."""
+
+    def __init__(self, root: Path, config: Config) -> None:
+        self.root = root
+        self.config = config
+
+    def __call__(self, name: str, seed: int | None = None) -> Path:
+        path = self.root / f"{name}_{'default' if seed is None else seed}"
+        if not path.exists():
+            write_scenario_bag(get_scenario(name), self.config, path, seed=seed, progress=False)
+        return path
+
+
+@pytest.fixture(scope="session")
+def scenario_bag(tmp_path_factory: pytest.TempPathFactory, config: Config) -> BagFactory:
+    """``scenario_bag("paper_ramp", seed)`` -> path of a rendered bag."""
+    return BagFactory(tmp_path_factory.mktemp("bags"), config)

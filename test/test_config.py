@@ -1,0 +1,78 @@
+"""The one config: defaults, validation, overlay."""
+
+from dataclasses import fields
+from pathlib import Path
+
+import pytest
+import yaml
+
+from gap_tracking.config import (SECTIONS, CameraGeometry, Config, RendererParams,
+                                 default_config_path, load_config)
+from gap_tracking.errors import ConfigError
+
+
+def test_yaml_and_dataclass_defaults_agree() -> None:
+    """The YAML shipped in config/ and the declared defaults must not drift apart."""
+    loaded = load_config()
+    for f in fields(Config):
+        if f.name == "source":
+            continue
+        assert getattr(loaded, f.name) == f.default_factory(), f.name  # type: ignore[misc]
+
+
+def test_yaml_uses_ros_parameter_layout() -> None:
+    doc = yaml.safe_load(default_config_path().read_text())
+    for node, _prefix in SECTIONS.values():
+        assert "ros__parameters" in doc[node]
+
+
+def test_geometry_is_the_papers() -> None:
+    cam = load_config().camera
+    assert cam.mm_per_px == pytest.approx(0.0088)
+    assert cam.p1_row_px == 245
+    assert cam.p1_row_px > cam.beam_row_px  # P1 row lies ahead of the keyhole
+    assert cam.col_to_deviation_mm(cam.beam_col_px + 100) == pytest.approx(0.88)
+    assert cam.deviation_to_col(0.088) == pytest.approx(cam.beam_col_px + 10)
+
+
+@pytest.mark.parametrize("kwargs, word", [
+    ({"mm_per_px": float("nan")}, "finite"),
+    ({"mm_per_px": -1.0}, "below"),
+    ({"p1_row_px": 100}, "ahead"),
+    ({"beam_col_px": 400}, "outside"),
+])
+def test_bad_geometry_is_refused_with_its_name(kwargs: dict, word: str) -> None:
+    with pytest.raises(ConfigError, match=word) as err:
+        CameraGeometry(**kwargs)
+    assert next(iter(kwargs)) in str(err.value)
+
+
+def test_renderer_range_check() -> None:
+    with pytest.raises(ConfigError, match="keyhole_fluct"):
+        RendererParams(keyhole_fluct=2.0)
+
+
+def test_overlay_changes_only_what_it_names(tmp_path: Path) -> None:
+    user = tmp_path / "user.yaml"
+    user.write_text("/**:\n  ros__parameters:\n    camera:\n      p1_row_px: 240\n")
+    cfg = load_config(user)
+    assert cfg.camera.p1_row_px == 240
+    assert cfg.camera.mm_per_px == pytest.approx(0.0088)
+
+
+@pytest.mark.parametrize("text, word", [
+    ("/**:\n  ros__parameters:\n    camera:\n      bogus: 1\n", "unknown"),
+    ("/**:\n  ros__parameters:\n    camera:\n      width_px: wide\n", "must be int"),
+    ("/**:\n  nothing: 1\n", "ros__parameters"),
+    ("{{{", "not valid YAML"),
+])
+def test_bad_overlay_is_refused(tmp_path: Path, text: str, word: str) -> None:
+    user = tmp_path / "user.yaml"
+    user.write_text(text)
+    with pytest.raises(ConfigError, match=word):
+        load_config(user)
+
+
+def test_missing_config_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "nope.yaml")
