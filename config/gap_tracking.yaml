@@ -28,6 +28,7 @@
       ridge_heat_range_mm: 0.45
       keyhole_radius_mm: 0.10
       keyhole_fluct: 0.12
+      ridge_wander_mm: 0.012
       tip_length_mm: 0.14
       tip_lean: 0.85
       tip_wander_mm: 0.055
@@ -48,3 +49,17 @@
   ros__parameters:
     reference:                   # the paper's measurement, kept as the reference method
       keyhole_threshold_dn: 250
+    measurement:                 # the production measurement (docs/estimation.md)
+      band_half_rows: 2
+      search_mm: 0.8
+      min_ridge_snr: 8.0
+      keyhole_level: 0.98
+      keyhole_min_px: 30
+      keyhole_patch_mm: 0.45
+      tip_rows: 2
+      p1_std_mm: 0.012
+      p2_std_mm: 0.06
+      gate_mm: 0.20
+      ambiguity_ratio: 0.6
+      allow_p1_only: true
+      allow_p2_only: false

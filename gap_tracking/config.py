@@ -116,6 +116,8 @@ class RendererParams(Section):
                                        "beam-to-gap distance over which the gap heats up")
     keyhole_radius_mm: float = param(0.10, 0.01, 2.0, "mean keyhole radius (beam 0.2 mm)")
     keyhole_fluct: float = param(0.12, 0.0, 0.9, "relative std of the keyhole radius")
+    ridge_wander_mm: float = param(0.012, 0.0, 1.0,
+                                   "std of the ridge centre's wander (melt flow, edge waviness)")
     tip_length_mm: float = param(0.14, 0.0, 2.0, "length of the sharp front point")
     tip_lean: float = param(0.85, 0.0, 1.5, "how far the point leans toward the gap (1 = on it)")
     tip_wander_mm: float = param(0.055, 0.0, 1.0, "std of the point's lateral wander")
@@ -141,6 +143,26 @@ class ReferenceMeasurementParams(Section):
     keyhole_threshold_dn: int = param(250, 1, 255, "gray level that belongs to the keyhole")
 
 
+@dataclass(frozen=True)
+class MeasurementParams(Section):
+    """The production measurement (gap_tracking.measurement.robust)."""
+
+    band_half_rows: int = param(2, 0, 50, "rows either side of the P1 row in the P1 band")
+    search_mm: float = param(0.8, 0.05, 20.0, "P1 search half-width around the beam")
+    min_ridge_snr: float = param(8.0, 0.0, 1000.0, "ridge strength over noise for a valid P1")
+    keyhole_level: float = param(0.98, 0.1, 1.0, "fraction of full scale that is keyhole")
+    keyhole_min_px: int = param(30, 1, 100000, "smallest keyhole region (pixels)")
+    keyhole_patch_mm: float = param(0.45, 0.05, 10.0, "half-size of the keyhole patch")
+    tip_rows: int = param(2, 1, 50, "foremost keyhole rows averaged into the front point")
+    p1_std_mm: float = param(0.012, 1e-4, 10.0, "trust in P1: its error std")
+    p2_std_mm: float = param(0.06, 1e-4, 10.0, "trust in P2: its error std")
+    gate_mm: float = param(0.20, 1e-3, 10.0, "largest P1-P2 disagreement of a valid frame")
+    ambiguity_ratio: float = param(0.6, 0.0, 1.0,
+                                   "a second P1 peak this strong makes P1 ambiguous")
+    allow_p1_only: bool = param(True, doc="use P1 alone when the keyhole point is missing")
+    allow_p2_only: bool = param(False, doc="use P2 alone when the ridge is missing")
+
+
 T = TypeVar("T")
 
 
@@ -151,6 +173,7 @@ class Config:
     camera: CameraGeometry = field(default_factory=CameraGeometry)
     renderer: RendererParams = field(default_factory=RendererParams)
     reference: ReferenceMeasurementParams = field(default_factory=ReferenceMeasurementParams)
+    measurement: MeasurementParams = field(default_factory=MeasurementParams)
     source: str = "<defaults>"
 
 
@@ -159,6 +182,7 @@ SECTIONS: dict[str, tuple[str, str]] = {
     "camera": ("/**", "camera"),
     "renderer": ("/camera_replay", "renderer"),
     "reference": ("/gap_measurement", "reference"),
+    "measurement": ("/gap_measurement", "measurement"),
 }
 
 

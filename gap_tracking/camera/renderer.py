@@ -32,6 +32,7 @@ from gap_tracking.config import CameraGeometry, RendererParams
 FULL_SCALE_DN = 255.0
 KEYHOLE_RADIANCE = 3.0       # far above full scale: the keyhole always saturates
 EDGE_PX = 0.8                # width of the keyhole's blurred edge (optics), pixels
+RIDGE_WANDER_CORR_FRAMES = 2.0  # the ridge's wander decorrelates within a few frames
 SPATTER_RANGE_MM = 0.9       # mean flight distance of a droplet from the keyhole
 POOL_BLUR_MM = 0.05           # heat diffusion + optics blur of the pool outline
 SPATTER_MAX_STREAK_PX = 14.0  # motion-blur length of the fastest droplets in one exposure
@@ -78,6 +79,7 @@ class IrCameraRenderer:
         self._plume_flicker = Ar1(process, tau)
         self._plume_drift = Ar1(process, 10.0 * tau)
         self._ridge_flicker = Ar1(process, tau)
+        self._ridge_wander = Ar1(process, RIDGE_WANDER_CORR_FRAMES)
 
         # The keyhole patch: +-patch_px around the beam.
         reach_mm = 2.5 * params.keyhole_radius_mm + 1.5 * params.tip_length_mm
@@ -125,7 +127,9 @@ class IrCameraRenderer:
         start = 0.5 * p.keyhole_radius_mm
         along = heat * np.exp(-np.maximum(u - start, 0.0) / p.ridge_decay_mm)
         along *= 1.0 / (1.0 + np.exp(-(u - start) / 0.03))
-        across = np.exp(-0.5 * ((self._v_mm - deviation_mm) / sigma) ** 2)
+        # Melt flow and the waviness of the joint edges move the ridge's centre.
+        centre_mm = deviation_mm + p.ridge_wander_mm * self._ridge_wander.step()
+        across = np.exp(-0.5 * ((self._v_mm - centre_mm) / sigma) ** 2)
         radiance[r0:] += np.outer(along, across)
 
     def _add_plume(self, radiance: np.ndarray, occlusion: Occlusion | None) -> None:

@@ -1,0 +1,1 @@
+"""The estimation stage: state-space model, particle filter, Kalman filter, BP compensator."""

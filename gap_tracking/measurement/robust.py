@@ -1,0 +1,164 @@
+"""The production gap measurement: sub-pixel P1 and P2, distractor rejection, validity.
+
+It reads only the pixels it needs: a band of ``2 * band_half_rows + 1`` rows
+around the P1 row within +-``search_mm`` of the beam, and a square patch
+around the keyhole.
+
+* **P1 (heated ridge).** Per column, the median over the band rows (a
+  spatter streak crossing one or two rows is ignored); the profile is
+  correlated with a zero-mean kernel matched to the ridge width (a narrow
+  Gaussian minus a wide one), which cancels the pool's and the plume's slow
+  gradients; the peak is refined to sub-pixel by a parabola through its three
+  samples. Its strength over the response's robust noise (MAD) is the SNR;
+  below ``min_ridge_snr`` there is no ridge.
+* **P2 (keyhole front point).** Pixels at or above ``keyhole_level`` of full
+  scale in the patch; the 8-connected region holding the beam pixel is the
+  keyhole (none, or smaller than ``keyhole_min_px``: no keyhole); the centroid
+  of its pixels on its ``tip_rows`` foremost rows is the front point.
+* **Fusion.** Inverse-variance weights from ``p1_std_mm`` and ``p2_std_mm``;
+  if the two disagree by more than ``gate_mm`` the frame is invalid (a
+  distractor fooled one of them). With one feature missing, the other is
+  used alone if ``allow_p1_only`` / ``allow_p2_only`` (its variance reported).
+  A second ridge-like peak nearly as strong as the first
+  (``ambiguity_ratio``) makes P1 ambiguous: spatter on the P1 row.
+
+Invalid frames give NaN and a reason, never a wrong number.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from gap_tracking.config import CameraGeometry, MeasurementParams
+from gap_tracking.errors import FrameError
+
+FULL_SCALE = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One frame's measurement; deviations in mm, NaN where not found."""
+
+    deviation_mm: float
+    variance_mm2: float
+    p1_mm: float
+    p2_mm: float
+    p1_snr: float
+    reason: str  # "" when valid
+
+    @property
+    def valid(self) -> bool:
+        """True when the frame gave a deviation."""
+        return not self.reason
+
+
+def _ridge_kernel(sigma_px: float, wide_factor: float = 4.0) -> np.ndarray:
+    half = int(math.ceil(3 * wide_factor * sigma_px))
+    x = np.arange(-half, half + 1, dtype=np.float32)
+    narrow = np.exp(-0.5 * (x / sigma_px) ** 2)
+    wide = np.exp(-0.5 * (x / (wide_factor * sigma_px)) ** 2)
+    kernel = narrow / narrow.sum() - wide / wide.sum()
+    return kernel / np.abs(kernel).sum()
+
+
+class GapMeasurer:
+    """Measure the deviation in (H, W) mono8 / mono16 frames of one camera geometry."""
+
+    def __init__(self, camera: CameraGeometry, params: MeasurementParams,
+                 gap_width_mm: float = 0.10) -> None:
+        self.camera = camera
+        self.params = params
+        mm = camera.mm_per_px
+        half = int(round(params.search_mm / mm))
+        self._c0 = max(camera.beam_col_px - half, 0)
+        self._c1 = min(camera.beam_col_px + half + 1, camera.width_px)
+        self._r0 = max(camera.p1_row_px - params.band_half_rows, 0)
+        self._r1 = min(camera.p1_row_px + params.band_half_rows + 1, camera.height_px)
+        sigma_px = gap_width_mm / 2.3548 / mm
+        self._kernel = _ridge_kernel(sigma_px)
+        self._kernel_norm = float(np.sqrt(np.sum(self._kernel ** 2)))
+        self._exclusion_px = int(math.ceil(3 * sigma_px))
+        n = int(round(params.keyhole_patch_mm / mm))
+        self._kr0 = max(camera.beam_row_px - n, 0)
+        self._kr1 = min(camera.beam_row_px + n + 1, camera.height_px)
+        self._kc0 = max(camera.beam_col_px - n, 0)
+        self._kc1 = min(camera.beam_col_px + n + 1, camera.width_px)
+
+    def measure(self, frame: np.ndarray) -> Measurement:
+        """Measure one frame, (H, W) uint8 or uint16."""
+        cam = self.camera
+        if frame.ndim != 2 or frame.shape != (cam.height_px, cam.width_px):
+            raise FrameError(f"frame is {'x'.join(map(str, frame.shape))}, the config expects "
+                             f"{cam.height_px}x{cam.width_px}")
+        full = FULL_SCALE.get(frame.dtype)
+        if full is None:
+            raise FrameError(f"frame dtype {frame.dtype} is not supported (uint8 or uint16)")
+        p1_col, snr = self._p1(frame)
+        p2_col, why_no_p2 = self._p2(frame, full)
+        p = self.params
+        p1 = cam.col_to_deviation_mm(p1_col) if snr >= p.min_ridge_snr else math.nan
+        p2 = cam.col_to_deviation_mm(p2_col) if not why_no_p2 else math.nan
+        v1, v2 = p.p1_std_mm ** 2, p.p2_std_mm ** 2
+        if math.isfinite(p1) and math.isfinite(p2):
+            if abs(p1 - p2) > p.gate_mm:
+                return Measurement(math.nan, math.nan, p1, p2, snr, "P1 and P2 disagree")
+            w1 = v2 / (v1 + v2)
+            return Measurement(w1 * p1 + (1 - w1) * p2, v1 * v2 / (v1 + v2), p1, p2, snr, "")
+        if math.isfinite(p1) and p.allow_p1_only and not why_no_p2.startswith("no keyhole"):
+            return Measurement(p1, v1, p1, p2, snr, "")
+        if math.isfinite(p2) and p.allow_p2_only:
+            return Measurement(p2, v2, p1, p2, snr, "")
+        reason = why_no_p2 or "no ridge on the P1 row"
+        if not math.isfinite(p1) and why_no_p2:
+            reason = f"{why_no_p2}; no ridge on the P1 row"
+        return Measurement(math.nan, math.nan, p1, p2, snr, reason)
+
+    def _p1(self, frame: np.ndarray) -> tuple[float, float]:
+        """Sub-pixel column of the ridge on the P1 band and its SNR (0 when ambiguous)."""
+        band = frame[self._r0:self._r1, self._c0:self._c1]
+        profile = np.median(band, axis=0).astype(np.float32)
+        response = np.convolve(profile, self._kernel[::-1], mode="valid")
+        start = len(self._kernel) // 2
+        i = int(np.argmax(response))
+        peak = float(response[i])
+        # Noise of the profile from neighbouring-column differences (robust), carried
+        # through the kernel: the response's noise std.
+        diff = np.diff(profile)
+        noise = 1.4826 * float(np.median(np.abs(diff - np.median(diff)))) / math.sqrt(2.0)
+        noise = max(noise, 0.5) * self._kernel_norm
+        snr = peak / noise
+        # A second peak almost as strong elsewhere (spatter on the row): ambiguous.
+        lo, hi = max(i - self._exclusion_px, 0), i + self._exclusion_px + 1
+        rest = np.concatenate((response[:lo], response[hi:]))
+        if rest.size and float(rest.max()) > self.params.ambiguity_ratio * peak:
+            snr = 0.0
+        offset = 0.0
+        if 0 < i < response.size - 1:
+            a, c = float(response[i - 1]), float(response[i + 1])
+            denom = a - 2 * peak + c
+            if denom < 0:
+                offset = 0.5 * (a - c) / denom
+        return self._c0 + start + i + offset, snr
+
+    def _p2(self, frame: np.ndarray, full: float) -> tuple[float, str]:
+        """Sub-pixel column of the keyhole's front point, or a reason why there is none."""
+        p, cam = self.params, self.camera
+        patch = frame[self._kr0:self._kr1, self._kc0:self._kc1]
+        mask = (patch >= p.keyhole_level * full).astype(np.uint8)
+        br, bc = cam.beam_row_px - self._kr0, cam.beam_col_px - self._kc0
+        if not mask[br, bc]:
+            return math.nan, "no keyhole at the beam pixel"
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        label = labels[br, bc]
+        if stats[label, cv2.CC_STAT_AREA] < p.keyhole_min_px:
+            return math.nan, "no keyhole (saturated region too small)"
+        bottom = stats[label, cv2.CC_STAT_TOP] + stats[label, cv2.CC_STAT_HEIGHT]
+        if bottom >= mask.shape[0]:
+            return math.nan, "keyhole region runs out of the patch (plume or spatter)"
+        top = max(bottom - p.tip_rows, 0)
+        rows, cols = np.nonzero(labels[top:bottom] == label)
+        return self._kc0 + float(cols.mean()), ""
