@@ -32,7 +32,7 @@
       tip_length_mm: 0.14
       tip_lean: 0.85
       tip_wander_mm: 0.055
-      process_corr_frames: 3.0
+      process_corr_frames: 1.0
       spatter_rate: 0.2
       spatter_peak: 1.6
       plume_peak: 0.10
@@ -53,6 +53,7 @@
       band_half_rows: 2
       search_mm: 0.8
       min_ridge_snr: 8.0
+      min_ridge_contrast: 0.08
       keyhole_level: 0.98
       keyhole_min_px: 30
       keyhole_patch_mm: 0.45
@@ -63,3 +64,29 @@
       ambiguity_ratio: 0.6
       allow_p1_only: true
       allow_p2_only: false
+
+/gap_estimator:
+  ros__parameters:
+    filter:                      # particle filter on Eq. 13-15 (docs/estimation.md)
+      n_particles: 1000
+      resampling: residual       # the paper's; also systematic, stratified, multinomial
+      ess_threshold: 1.0         # 1.0 = resample every frame, as the paper
+      accel_std_mm_s2: 100.0
+      meas_std_mm: 0.02
+      meas_dof: 10.0             # Student-t likelihood; 0 = Gaussian
+      jump_prob: 0.002
+      jump_mm: 0.15
+      init_range_mm: 0.5
+      init_rate_mm_s: 1.0
+      max_dt_s: 0.05
+      vibration_hz: 0.0          # robot vibration mode; 0 = the paper's 3-state model
+      vibration_std_mm: 0.015
+      vibration_damping: 0.02
+      recover_sigma: 10.0
+      recover_frames: 5
+      seed: 1
+      run_kf: true
+    compensator:
+      enabled: true
+      weights: bp_compensator.json
+      fallback_to_pf: true

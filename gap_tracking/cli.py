@@ -18,6 +18,7 @@ from gap_tracking.config import load_config
 from gap_tracking.errors import GapTrackingError
 
 EXIT_BAD_INPUT = 2
+DEFAULT_FEATURES = "pf_estimate,innovation_mean8"
 
 
 def _add_config(p: argparse.ArgumentParser) -> None:
@@ -70,6 +71,84 @@ def cmd_reference(args: argparse.Namespace) -> int:
     return 0
 
 
+def _compensator(config, weights: Path | None, no_bp: bool):
+    """The BP compensator for a run: --weights, else the config's; warns on fallback."""
+    from dataclasses import replace
+
+    from gap_tracking.estimation.estimator import load_compensator
+    if no_bp:
+        return None
+    if weights is not None:
+        config = replace(config, compensator=replace(config.compensator, weights=str(
+            weights.resolve()), fallback_to_pf=False))
+    comp, warning = load_compensator(config)
+    if warning:
+        print(f"gap-tracking: warning: {warning}", file=sys.stderr)
+    return comp
+
+
+def cmd_offline(args: argparse.Namespace) -> int:
+    """Measurement -> PF -> BP over a bag, without ROS, into a run bag."""
+    from gap_tracking.pipeline import run_offline
+    config = load_config(args.config)
+    comp = _compensator(config, args.weights, args.no_bp)
+    summary = run_offline(args.bag, args.out, config, comp, progress=not args.quiet)
+    print(f"offline: {summary['frames']} frames ({summary['invalid_measurements']} without a "
+          f"valid gap) in {summary['seconds']:.2f} s = {summary['frames_per_s']:.0f} frames/s "
+          f"-> {args.out}")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    """Error statistics of a run bag against its ground truth."""
+    from gap_tracking.evaluation import (PAPER_TABLE2, PAPER_TABLE3, evaluate_run, format_table,
+                                         load_run, plot_run, segment_slice, valid_fractions)
+    run = load_run(args.run_bag, args.truth)
+    result = evaluate_run(run, args.from_, args.to)
+    first, last = result["segment"]  # type: ignore[misc]
+    if args.plot:
+        plot_run(run, first, last, args.plot, title=f"{args.run_bag.name}: frames {first}-{last}")
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    paper = PAPER_TABLE3 if (first, last) == (501, 1000) else         PAPER_TABLE2 if (first, last) == (1, 500) else None
+    print(f"{args.run_bag}: frames {first}-{last} ({result['frames']} frames), errors in mm")
+    print(format_table(result["methods"], paper))  # type: ignore[arg-type]
+    valid = valid_fractions(run, first, last)
+    print("valid frames: " + ", ".join(f"{k} {v:.1%}" for k, v in valid.items()))
+    if "closed_loop" in result:
+        cl = result["closed_loop"]
+        print(f"closed loop: beam on gap {cl['beam_on_gap_fraction']:.2%} of frames after "
+              f"100 ms, max |deviation| {cl['max_abs_deviation_mm']:.4f} mm")
+    if args.plot:
+        print(f"plot: {args.plot}")
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    """Train the BP compensator on bags that carry ground truth."""
+    from gap_tracking.estimation.compensator import train_compensator
+    from gap_tracking.pipeline import training_rows
+    config = load_config(args.config)
+    features = args.features.split(",")
+    x, y = training_rows(args.bags, config, features, args.from_, args.to)
+    record = {"training_bags": [str(b) for b in args.bags],
+              "frames": [args.from_ or 1, args.to or "end"],
+              "command": "gap-tracking " + " ".join(sys.argv[1:])}
+    comp = train_compensator(x, y, features, hidden=args.hidden, seed=args.seed,
+                             max_iter=args.max_iter, mse_goal=args.mse_goal,
+                             weight_decay=args.weight_decay, odd=not args.not_odd,
+                             bound_mm=args.bound_mm, record=record)
+    comp.save(args.out)
+    r = comp.record
+    print(f"trained {len(features)}-{comp.hidden}-1 on {r['rows_train']} rows "
+          f"({r['iterations']} iterations): PF rmse {r['pf_rmse_train_mm']:.4f} -> "
+          f"PF+BP {r['pf_bp_rmse_train_mm']:.4f} mm (train); validation "
+          f"{r['pf_rmse_validation_mm']:.4f} -> {r['pf_bp_rmse_validation_mm']:.4f} mm "
+          f"-> {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="gap-tracking", description=__doc__.splitlines()[0])
@@ -90,6 +169,42 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     _add_config(p)
     p.set_defaults(func=cmd_reference)
+
+    p = sub.add_parser("offline", help="measurement + PF + BP over a bag, no ROS")
+    p.add_argument("bag", type=Path)
+    p.add_argument("--out", required=True, type=Path, help="run bag to write (MCAP)")
+    p.add_argument("--weights", type=Path, default=None, help="BP weights (default: config)")
+    p.add_argument("--no-bp", action="store_true", help="PF only")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_config(p)
+    p.set_defaults(func=cmd_offline)
+
+    p = sub.add_parser("evaluate", help="error statistics of a run bag")
+    p.add_argument("run_bag", type=Path)
+    p.add_argument("--truth", type=Path, default=None, help="bag with /gap/ground_truth")
+    p.add_argument("--from", dest="from_", type=int, default=None, help="first frame (1-based)")
+    p.add_argument("--to", type=int, default=None, help="last frame (inclusive)")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    p.add_argument("--plot", type=Path, default=None, help="PNG of deviation and error curves")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("train", help="train the BP compensator")
+    p.add_argument("bags", type=Path, nargs="+")
+    p.add_argument("--out", required=True, type=Path, help="weights file (JSON)")
+    p.add_argument("--features", default=DEFAULT_FEATURES,
+                   help=f"comma-separated online features (default {DEFAULT_FEATURES})")
+    p.add_argument("--from", dest="from_", type=int, default=None, help="first frame of each bag")
+    p.add_argument("--to", type=int, default=None, help="last frame of each bag")
+    p.add_argument("--hidden", type=int, default=None, help="hidden neurons (default 2p+1)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-iter", type=int, default=3000)
+    p.add_argument("--mse-goal", type=float, default=1e-3)
+    p.add_argument("--weight-decay", type=float, default=0.01, help="L2 penalty (Adam)")
+    p.add_argument("--not-odd", action="store_true",
+                   help="do not impose mirror symmetry (odd network)")
+    p.add_argument("--bound-mm", type=float, default=0.05, help="clip of the correction")
+    _add_config(p)
+    p.set_defaults(func=cmd_train)
     return parser
 
 

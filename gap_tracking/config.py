@@ -121,7 +121,7 @@ class RendererParams(Section):
     tip_length_mm: float = param(0.14, 0.0, 2.0, "length of the sharp front point")
     tip_lean: float = param(0.85, 0.0, 1.5, "how far the point leans toward the gap (1 = on it)")
     tip_wander_mm: float = param(0.055, 0.0, 1.0, "std of the point's lateral wander")
-    process_corr_frames: float = param(3.0, 0.0, 1000.0,
+    process_corr_frames: float = param(1.0, 0.0, 1000.0,
                                        "correlation time of keyhole fluctuation (frames)")
     spatter_rate: float = param(0.2, 0.0, 50.0, "mean number of spatter droplets per frame")
     spatter_peak: float = param(1.6, 0.0, 10.0, "mean radiance of a droplet")
@@ -150,6 +150,8 @@ class MeasurementParams(Section):
     band_half_rows: int = param(2, 0, 50, "rows either side of the P1 row in the P1 band")
     search_mm: float = param(0.8, 0.05, 20.0, "P1 search half-width around the beam")
     min_ridge_snr: float = param(8.0, 0.0, 1000.0, "ridge strength over noise for a valid P1")
+    min_ridge_contrast: float = param(0.08, 0.0, 1.0,
+                                      "smallest ridge height over its surroundings (x full scale)")
     keyhole_level: float = param(0.98, 0.1, 1.0, "fraction of full scale that is keyhole")
     keyhole_min_px: int = param(30, 1, 100000, "smallest keyhole region (pixels)")
     keyhole_patch_mm: float = param(0.45, 0.05, 10.0, "half-size of the keyhole patch")
@@ -163,6 +165,42 @@ class MeasurementParams(Section):
     allow_p2_only: bool = param(False, doc="use P2 alone when the ridge is missing")
 
 
+@dataclass(frozen=True)
+class FilterParams(Section):
+    """The particle filter, its model (Eq. 13-15) and the Kalman baseline."""
+
+    n_particles: int = param(1000, 2, 1_000_000, "number of particles N")
+    resampling: str = param("residual", doc="residual (paper), systematic, stratified, multinomial")
+    ess_threshold: float = param(1.0, 1e-3, 1.0,
+                                 "resample when ESS < this x N (1 = every frame, as the paper)")
+    accel_std_mm_s2: float = param(100.0, 1e-6, 1e6, "std of W, the seam's lateral acceleration")
+    meas_std_mm: float = param(0.02, 1e-5, 10.0, "scale of the measurement noise M")
+    meas_dof: float = param(10.0, 0.0, 1000.0, "Student-t dof of M (0 = Gaussian likelihood)")
+    jump_prob: float = param(0.002, 0.0, 0.5, "per-frame probability of a step in the seam")
+    jump_mm: float = param(0.15, 1e-4, 10.0, "std of such a step")
+    init_range_mm: float = param(0.5, 1e-4, 10.0, "x1 drawn uniformly in +-this at k = 0")
+    init_rate_mm_s: float = param(1.0, 0.0, 1000.0, "x2 drawn uniformly in +-this at k = 0")
+    max_dt_s: float = param(0.05, 1e-5, 10.0, "longest time step taken as one step")
+    vibration_hz: float = param(0.0, 0.0, 500.0,
+                                "the robot's known vibration mode (0 = none, the paper's model)")
+    vibration_std_mm: float = param(0.015, 1e-5, 10.0, "stationary std of that mode")
+    vibration_damping: float = param(0.02, 1e-4, 1.0, "damping ratio of that mode")
+    recover_sigma: float = param(10.0, 1.0, 1e6, "a measurement this many spreads off is lost")
+    recover_frames: int = param(5, 1, 100000, "re-draw the particles after this many lost frames")
+    seed: int = param(1, 0, 2**31 - 1, "seed of the filter's generator")
+    run_kf: bool = param(True, doc="also run the Kalman filter baseline (/gap/estimate_kf)")
+
+
+@dataclass(frozen=True)
+class CompensatorParams(Section):
+    """The BP compensator at run time."""
+
+    enabled: bool = param(True, doc="add the BP correction to the PF estimate")
+    weights: str = param("bp_compensator.json",
+                         doc="weights file (relative paths: next to the config file)")
+    fallback_to_pf: bool = param(True, doc="missing/corrupt weights: warn and run PF only")
+
+
 T = TypeVar("T")
 
 
@@ -174,6 +212,8 @@ class Config:
     renderer: RendererParams = field(default_factory=RendererParams)
     reference: ReferenceMeasurementParams = field(default_factory=ReferenceMeasurementParams)
     measurement: MeasurementParams = field(default_factory=MeasurementParams)
+    filter: FilterParams = field(default_factory=FilterParams)
+    compensator: CompensatorParams = field(default_factory=CompensatorParams)
     source: str = "<defaults>"
 
 
@@ -183,6 +223,8 @@ SECTIONS: dict[str, tuple[str, str]] = {
     "renderer": ("/camera_replay", "renderer"),
     "reference": ("/gap_measurement", "reference"),
     "measurement": ("/gap_measurement", "measurement"),
+    "filter": ("/gap_estimator", "filter"),
+    "compensator": ("/gap_estimator", "compensator"),
 }
 
 
@@ -269,6 +311,19 @@ def load_config(path: str | Path | None = None) -> Config:
         cls = {f.name: f for f in fields(Config)}[attr].default_factory  # type: ignore[misc]
         sections[attr] = _build(cls, values, f"{node}:{prefix}")  # type: ignore[arg-type]
     return Config(**sections, source=str(path or default))
+
+
+def resolve_beside(config: Config, name: str) -> Path:
+    """A file named in the config: absolute as is, relative next to the config file
+    that set it (the user's file if it exists there, else the default config folder)."""
+    path = Path(name)
+    if path.is_absolute():
+        return path
+    if config.source != "<defaults>":
+        beside = Path(config.source).resolve().parent / path
+        if beside.exists():
+            return beside
+    return default_config_path().parent / path
 
 
 def with_overrides(section: T, **values: Any) -> T:

@@ -7,9 +7,15 @@ segments are inclusive.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+
+from gap_tracking import topics
+from gap_tracking.bagio import BagReader, read_truth_mm, stamp_ns_of
+from gap_tracking.errors import BagError, GapTrackingError
 
 # Paper Table 3 (frames 501-1000) and Table 2 (frames 1-500), mm and mm^2.
 PAPER_TABLE3 = {
@@ -57,7 +63,7 @@ def segment_slice(n_frames: int, first: int | None, last: int | None) -> tuple[i
     first = 1 if first is None else first
     last = n_frames if last is None else last
     if not 1 <= first <= last <= n_frames:
-        raise ValueError(f"segment [{first}, {last}] is not inside frames 1..{n_frames}")
+        raise GapTrackingError(f"segment [{first}, {last}] is not inside frames 1..{n_frames}")
     return first, last
 
 
@@ -76,3 +82,131 @@ def format_table(rows: dict[str, dict[str, float]], paper: dict[str, dict[str, f
             lines.append(f"{'  paper ' + name:<22}{p['min_mm']:>9.4f}{p['max_mm']:>9.4f}"
                          f"{p['mean_mm']:>9.4f}{'':>9}{p['variance_mm2']:>11.3e}")
     return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ run bags
+# Method name -> topic; the order is the table's.
+METHOD_TOPICS = {
+    "reference": topics.MEASUREMENT_REFERENCE,
+    "measured": topics.MEASUREMENT,
+    "kf": topics.ESTIMATE_KF,
+    "pf": topics.ESTIMATE_PF,
+    "pf_bp": topics.ESTIMATE,
+}
+BEAM_ON_GAP_MM = 0.05        # half the 0.1 mm gap
+CLOSED_LOOP_SETTLE_S = 0.1   # closed-loop figures start after the first 100 ms
+
+
+@dataclass
+class RunSeries:
+    """A run's per-frame series aligned on the truth's stamps (mm; NaN where missing)."""
+
+    stamps_ns: np.ndarray
+    truth_mm: np.ndarray
+    methods: dict[str, np.ndarray]
+    head_mm: np.ndarray | None
+
+
+def _value_mm(msg: object, msgtype: str) -> float:
+    if msgtype == topics.POSE_COV_TYPE:
+        return float(msg.pose.pose.position.y) * 1e3  # type: ignore[attr-defined]
+    return float(msg.point.y) * 1e3  # type: ignore[attr-defined]
+
+
+def load_run(run_bag: str | Path, truth_bag: str | Path | None = None) -> RunSeries:
+    """Read a run bag (offline or recorded) and align every method on the ground truth."""
+    with BagReader(run_bag) as bag:
+        available = bag.topics
+        wanted = [t for t in METHOD_TOPICS.values() if t in available]
+        if topics.HEAD_POSITION in available:
+            wanted.append(topics.HEAD_POSITION)
+        if truth_bag is None:
+            bag.require(topics.GROUND_TRUTH, topics.POINT_TYPE)
+            wanted.append(topics.GROUND_TRUTH)
+        if not any(t in available for t in METHOD_TOPICS.values()):
+            raise BagError(f"{bag.path}: holds none of the estimate topics "
+                           f"({', '.join(METHOD_TOPICS.values())})")
+        series: dict[str, dict[int, float]] = {t: {} for t in wanted}
+        for m in bag.messages(wanted):
+            msg = m.decode()
+            series[m.topic][stamp_ns_of(msg)] = _value_mm(msg, m.msgtype)
+    truth = read_truth_mm(truth_bag) if truth_bag is not None else series[topics.GROUND_TRUTH]
+    if not truth:
+        raise BagError(f"{truth_bag or run_bag}: ground truth holds no messages")
+    stamps = np.array(sorted(truth), dtype=np.int64)
+    methods = {name: np.array([series[t].get(int(s), np.nan) for s in stamps])
+               for name, t in METHOD_TOPICS.items() if t in series}
+    head = None
+    if topics.HEAD_POSITION in series and series[topics.HEAD_POSITION]:
+        hs = np.array(sorted(series[topics.HEAD_POSITION]), dtype=np.int64)
+        hv = np.array([series[topics.HEAD_POSITION][int(s)] for s in hs])
+        head = np.interp(stamps, hs, hv)
+    return RunSeries(stamps, np.array([truth[int(s)] for s in stamps]), methods, head)
+
+
+def evaluate_run(run: RunSeries, first: int | None = None, last: int | None = None
+                 ) -> dict[str, object]:
+    """The ``evaluate --json`` object (SPEC section 5) for frames [first, last] (1-based)."""
+    first, last = segment_slice(len(run.stamps_ns), first, last)
+    sl = slice(first - 1, last)
+    methods = {}
+    for name, values in run.methods.items():
+        stats = error_stats(values[sl], run.truth_mm[sl])
+        methods[name] = {k: stats[k] for k in STAT_KEYS}
+    out: dict[str, object] = {"frames": last - first + 1, "segment": [first, last],
+                              "methods": methods}
+    if run.head_mm is not None:
+        t_s = (run.stamps_ns - run.stamps_ns[0]) * 1e-9
+        settled = (t_s >= CLOSED_LOOP_SETTLE_S)[sl]
+        dev = run.truth_mm[sl][settled]
+        out["closed_loop"] = {
+            "beam_on_gap_fraction": float(np.mean(np.abs(dev) <= BEAM_ON_GAP_MM))
+            if dev.size else float("nan"),
+            "max_abs_deviation_mm": float(np.max(np.abs(dev))) if dev.size else float("nan"),
+        }
+    return out
+
+
+def valid_fractions(run: RunSeries, first: int, last: int) -> dict[str, float]:
+    """Share of frames in the segment where each method gave a finite value."""
+    sl = slice(first - 1, last)
+    return {name: float(np.isfinite(v[sl]).mean()) for name, v in run.methods.items()}
+
+
+def plot_run(run: RunSeries, first: int | None, last: int | None, out: str | Path,
+             title: str = "") -> None:
+    """Deviation curves (paper Fig. 12) and error curves (Fig. 13) as one PNG."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    first, last = segment_slice(len(run.stamps_ns), first, last)
+    sl = slice(first - 1, last)
+    k = np.arange(first, last + 1)
+    style = {"reference": ("paper measurement (P1/P2, integer px)", "0.75", 0.8),
+             "measured": ("measured (IR images)", "tab:gray", 0.8),
+             "kf": ("Kalman filter", "tab:green", 1.0),
+             "pf": ("particle filter", "tab:blue", 1.2),
+             "pf_bp": ("PF + BP compensation", "tab:red", 1.4)}
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 8), sharex=True)
+    for name, values in run.methods.items():
+        label, colour, width = style[name]
+        ax1.plot(k, values[sl], color=colour, lw=width, label=label)
+        ax2.plot(k, values[sl] - run.truth_mm[sl], color=colour, lw=width, label=label)
+    ax1.plot(k, run.truth_mm[sl], color="k", lw=1.6, ls="--", label="real deviation")
+    ax2.axhline(0.0, color="k", lw=0.8)
+    for y in (-BEAM_ON_GAP_MM, BEAM_ON_GAP_MM):
+        ax2.axhline(y, color="k", lw=0.6, ls=":")
+    ax1.set_ylabel("deviation between laser beam and gap / mm")
+    ax2.set_ylabel("deviation error / mm")
+    ax2.set_xlabel("sampling point / frame")
+    ax1.set_title(title or "Predicted deviation of different methods (cf. paper Fig. 12)")
+    ax2.set_title("Deviation errors of different methods (cf. paper Fig. 13); "
+                  "dotted: +-0.05 mm, half the gap")
+    ax1.legend(loc="best", fontsize=8)
+    ax2.legend(loc="best", fontsize=8)
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)

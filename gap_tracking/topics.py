@@ -28,3 +28,7 @@ TYPES = {
     CMD_TWIST: TWIST_TYPE,
     CMD_OFFSET: POINT_TYPE,
 }
+
+# Written by `gap-tracking offline` only: the paper's own measurement, for comparison.
+MEASUREMENT_REFERENCE = "/gap/measurement_reference"
+TYPES[MEASUREMENT_REFERENCE] = POINT_TYPE

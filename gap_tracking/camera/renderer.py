@@ -32,7 +32,7 @@ from gap_tracking.config import CameraGeometry, RendererParams
 FULL_SCALE_DN = 255.0
 KEYHOLE_RADIANCE = 3.0       # far above full scale: the keyhole always saturates
 EDGE_PX = 0.8                # width of the keyhole's blurred edge (optics), pixels
-RIDGE_WANDER_CORR_FRAMES = 2.0  # the ridge's wander decorrelates within a few frames
+RIDGE_WANDER_CORR_FRAMES = 1.0  # edge waviness: the weld advances 0.04 mm a frame
 SPATTER_RANGE_MM = 0.9       # mean flight distance of a droplet from the keyhole
 POOL_BLUR_MM = 0.05           # heat diffusion + optics blur of the pool outline
 SPATTER_MAX_STREAK_PX = 14.0  # motion-blur length of the fastest droplets in one exposure

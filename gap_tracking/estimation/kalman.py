@@ -7,12 +7,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gap_tracking.estimation.model import H, GapStateModel
+from gap_tracking.estimation.model import GapStateModel
 
 
 @dataclass(frozen=True)
 class KfEstimate:
-    """One step's result (mm, mm^2, mm/s)."""
+    """One step's result: beam deviation (mm), its variance (mm^2), the seam rate (mm/s)."""
 
     mean_mm: float
     var_mm2: float
@@ -25,24 +25,28 @@ class KalmanFilter:
 
     Args:
         model: the state-space model.
-        init_var_mm2: prior variance of x1 and x3 at k = 0 (x2 gets init_var / s^2).
+        init_std_mm: prior std of x1 and x3 at k = 0.
+        init_rate_std_mm_s: prior std of x2.
     """
 
     def __init__(self, model: GapStateModel, init_std_mm: float = 0.3,
                  init_rate_std_mm_s: float = 1.0) -> None:
         self.model = model
+        self.h = model.h
         self.init_std_mm = init_std_mm
         self.init_rate_std_mm_s = init_rate_std_mm_s
         self.reset()
 
     def reset(self) -> None:
         """Zero state, broad prior."""
-        self.x = np.zeros(3)
-        self.p = np.diag([self.init_std_mm ** 2, self.init_rate_std_mm_s ** 2,
-                          self.init_std_mm ** 2])
+        m = self.model
+        self.x = np.zeros(m.dim)
+        diag = [self.init_std_mm ** 2, self.init_rate_std_mm_s ** 2, self.init_std_mm ** 2]
+        diag += [m.vibration_std_mm ** 2] * (m.dim - 3)
+        self.p = np.diag(diag)
 
     def predict(self, dt_s: float, head_move_mm: float = 0.0) -> None:
-        """x = A x - [dh, 0, 0]; P = A P A^T + Q."""
+        """x = A x - [dh, 0, 0, ...]; P = A P A^T + Q."""
         dt = self.model.clip_dt(dt_s)
         a = self.model.transition_matrix(dt)
         self.x = a @ self.x
@@ -52,11 +56,13 @@ class KalmanFilter:
     def step(self, y_mm: float, dt_s: float, head_move_mm: float = 0.0) -> KfEstimate:
         """Predict, then update with ``y_mm`` (NaN: predict only)."""
         self.predict(dt_s, head_move_mm)
+        h = self.h
         if math.isfinite(y_mm):
-            s = float(H @ self.p @ H) + self.model.measurement_variance()
-            k = self.p @ H / s
-            self.x = self.x + k * (y_mm - float(H @ self.x))
-            self.p = self.p - np.outer(k, H @ self.p)
+            ph = self.p @ h
+            s = float(h @ ph) + self.model.measurement_variance()
+            k = ph / s
+            self.x = self.x + k * (y_mm - float(h @ self.x))
+            self.p = self.p - np.outer(k, ph)
             self.p = 0.5 * (self.p + self.p.T)
-        return KfEstimate(float(self.x[0]), float(self.p[0, 0]), float(self.x[1]),
+        return KfEstimate(float(h @ self.x), float(h @ self.p @ h), float(self.x[1]),
                           math.isfinite(y_mm))

@@ -1,7 +1,8 @@
 """The state-space model of the paper's Eqs. 13-15, with the head's motion as a known input.
 
-State X = [x1, x2, x3] = [deviation y_dev(k) (mm), its rate v(k) (mm/s),
-y_dev(k-1) (mm)]. Transition (Eq. 14) with the real time t between frames:
+State X = [x1, x2, x3] = [seam deviation y_dev(k) (mm), its rate v(k)
+(mm/s), y_dev(k-1) (mm)]. Transition (Eq. 14) with the real time t between
+frames:
 
     X(k) = A(t) X(k-1) + B(t) W(k) - [dh, 0, 0],   A = [[1, t, 0], [0, 1, 0], [1, 0, 0]],
     B = [t^2/2, t, 0]
@@ -15,9 +16,15 @@ seam's own rate, head motion excluded.
 
 Measurement (Eq. 15): Y(k) = H X(k) + M(k), H = [1, 0, 0].
 
-An optional jump component (probability ``jump_prob`` per frame, spread
-``jump_mm``) models tacks and fixture steps the constant-rate model cannot
-follow; ``jump_prob = 0`` is the paper's model.
+Two optional extensions, both off in the paper's model:
+
+* a **jump** component (probability ``jump_prob`` per frame, spread
+  ``jump_mm``) for tacks and fixture steps the constant-rate model cannot
+  follow;
+* a **vibration mode** of the robot (``vibration_hz`` > 0): two more states
+  [o1, o2], a lightly damped oscillator at the cell's known structural
+  frequency driven by noise, stationary std ``vibration_std_mm``. The beam
+  deviation is then x1 + o1 (H = [1, 0, 0, 1, 0]).
 """
 
 from __future__ import annotations
@@ -28,8 +35,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from gap_tracking.errors import ConfigError
-
-H = np.array([1.0, 0.0, 0.0])
 
 
 @dataclass(frozen=True)
@@ -43,24 +48,49 @@ class GapStateModel:
         jump_prob: probability per frame that the deviation jumps (0 = paper).
         jump_mm: std of such a jump.
         max_dt_s: longest time step taken as one step (longer gaps are clipped).
+        vibration_hz: frequency of the robot's vibration mode (0 = none, the paper).
+        vibration_std_mm: its stationary std.
+        vibration_damping: its damping ratio.
     """
 
-    accel_std_mm_s2: float = 40.0
-    meas_std_mm: float = 0.03
+    accel_std_mm_s2: float = 80.0
+    meas_std_mm: float = 0.015
     meas_dof: float = 4.0
     jump_prob: float = 0.0
     jump_mm: float = 0.15
     max_dt_s: float = 0.05
+    vibration_hz: float = 0.0
+    vibration_std_mm: float = 0.015
+    vibration_damping: float = 0.02
 
     def __post_init__(self) -> None:
-        for name in ("accel_std_mm_s2", "meas_std_mm", "jump_mm", "max_dt_s"):
+        for name in ("accel_std_mm_s2", "meas_std_mm", "jump_mm", "max_dt_s",
+                     "vibration_std_mm", "vibration_damping"):
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0.0:
                 raise ConfigError(f"GapStateModel.{name} must be > 0, got {value!r}")
         if not 0.0 <= self.jump_prob < 1.0 or not math.isfinite(self.jump_prob):
             raise ConfigError(f"GapStateModel.jump_prob must be in [0, 1), got {self.jump_prob!r}")
-        if not math.isfinite(self.meas_dof) or self.meas_dof < 0.0:
-            raise ConfigError(f"GapStateModel.meas_dof must be >= 0, got {self.meas_dof!r}")
+        for name in ("meas_dof", "vibration_hz"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value < 0.0:
+                raise ConfigError(f"GapStateModel.{name} must be >= 0, got {value!r}")
+
+    # ------------------------------------------------------------- structure
+    @property
+    def has_vibration(self) -> bool:
+        """True when the state carries the vibration mode."""
+        return self.vibration_hz > 0.0
+
+    @property
+    def dim(self) -> int:
+        """State dimension: 3 (paper) or 5 (with the vibration mode)."""
+        return 5 if self.has_vibration else 3
+
+    @property
+    def h(self) -> np.ndarray:
+        """Measurement row H, (dim,)."""
+        return np.array([1.0, 0.0, 0.0, 1.0, 0.0][: self.dim])
 
     def clip_dt(self, dt_s: float) -> float:
         """The time step actually used: positive, at most max_dt_s."""
@@ -68,19 +98,35 @@ class GapStateModel:
             raise ConfigError(f"time step must be > 0 s, got {dt_s!r} (stamps out of order?)")
         return min(dt_s, self.max_dt_s)
 
+    def _oscillator(self, dt_s: float) -> tuple[float, float, float]:
+        """(rho cos, rho sin, noise std per step) of the vibration mode over dt."""
+        omega = 2.0 * math.pi * self.vibration_hz
+        rho = math.exp(-self.vibration_damping * omega * dt_s)
+        q = self.vibration_std_mm * math.sqrt(max(1.0 - rho * rho, 1e-12))
+        return rho * math.cos(omega * dt_s), rho * math.sin(omega * dt_s), q
+
+    # ------------------------------------------------------ linear-Gaussian view
     def transition_matrix(self, dt_s: float) -> np.ndarray:
-        """A(t), (3, 3)."""
-        return np.array([[1.0, dt_s, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+        """A(t), (dim, dim)."""
+        a = np.eye(self.dim)
+        a[:3, :3] = [[1.0, dt_s, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]
+        if self.has_vibration:
+            c, s, _ = self._oscillator(dt_s)
+            a[3:, 3:] = [[c, -s], [s, c]]
+        return a
 
     def noise_gain(self, dt_s: float) -> np.ndarray:
-        """B(t), (3,)."""
+        """B(t) of Eq. 14, (3,)."""
         return np.array([0.5 * dt_s * dt_s, dt_s, 0.0])
 
     def process_covariance(self, dt_s: float) -> np.ndarray:
-        """Q = B B^T var(W) (+ the jump's variance on x1, for the Gaussian filters), (3, 3)."""
+        """Q = B B^T var(W) (+ the jump's variance on x1, for the Gaussian filters)."""
+        q = np.zeros((self.dim, self.dim))
         b = self.noise_gain(dt_s)
-        q = np.outer(b, b) * self.accel_std_mm_s2 ** 2
+        q[:3, :3] = np.outer(b, b) * self.accel_std_mm_s2 ** 2
         q[0, 0] += self.jump_prob * self.jump_mm ** 2
+        if self.has_vibration:
+            q[3, 3] = q[4, 4] = self._oscillator(dt_s)[2] ** 2
         return q
 
     def measurement_variance(self) -> float:
@@ -88,17 +134,32 @@ class GapStateModel:
         r2 = self.meas_std_mm ** 2
         return r2 * self.meas_dof / (self.meas_dof - 2.0) if self.meas_dof > 2.0 else r2
 
-    def propagate(self, x1: np.ndarray, x2: np.ndarray, x3: np.ndarray, dt_s: float,
-                  head_move_mm: float, w: np.ndarray) -> None:
-        """Eq. 14 in place on particle arrays (N,), with noise draws ``w`` ~ N(0, 1) (N,)."""
-        accel = self.accel_std_mm_s2 * w
-        x3[:] = x1
-        x1 += dt_s * x2 + (0.5 * dt_s * dt_s) * accel - head_move_mm
-        x2 += dt_s * accel
+    # ------------------------------------------------------------ particles
+    @property
+    def noise_rows(self) -> int:
+        """Standard-normal draws per particle per step."""
+        return 3 if self.has_vibration else 1
 
-    def log_likelihood(self, y_mm: float, x1: np.ndarray) -> np.ndarray:
-        """log p(y | x1) up to a constant, (N,)."""
-        z2 = ((y_mm - x1) / self.meas_std_mm) ** 2
+    def propagate(self, x: np.ndarray, dt_s: float, head_move_mm: float,
+                  w: np.ndarray) -> None:
+        """Eq. 14 in place on particles x (dim, N), draws w (noise_rows, N) ~ N(0, 1)."""
+        accel = self.accel_std_mm_s2 * w[0]
+        x[2] = x[0]
+        x[0] += dt_s * x[1] + (0.5 * dt_s * dt_s) * accel - head_move_mm
+        x[1] += dt_s * accel
+        if self.has_vibration:
+            c, s, q = self._oscillator(dt_s)
+            o1 = c * x[3] - s * x[4] + q * w[1]
+            x[4] = s * x[3] + c * x[4] + q * w[2]
+            x[3] = o1
+
+    def observe(self, x: np.ndarray) -> np.ndarray:
+        """The beam deviation H X of each particle, (N,)."""
+        return x[0] + x[3] if self.has_vibration else x[0]
+
+    def log_likelihood(self, y_mm: float, deviation_mm: np.ndarray) -> np.ndarray:
+        """log p(y | deviation) up to a constant, (N,)."""
+        z2 = ((y_mm - deviation_mm) / self.meas_std_mm) ** 2
         if self.meas_dof > 0.0:
             return -0.5 * (self.meas_dof + 1.0) * np.log1p(z2 / self.meas_dof)
         return -0.5 * z2

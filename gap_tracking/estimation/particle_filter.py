@@ -7,10 +7,11 @@ when the effective sample size falls below ``ess_threshold * N``
 (``ess_threshold = 1``: every frame, as the paper). A NaN measurement is a
 predict-only step. When the measurement stays far outside the particle
 cloud for ``recover_frames`` frames (all weights collapsed onto the tail),
-the cloud is re-drawn around the measurement.
+the cloud is re-drawn around the measurement, keeping the rate estimate.
 
-Cost (N = 1000): about a dozen vectorised numpy calls per step; noise is
-drawn in blocks of ``NOISE_BLOCK`` steps to amortise generator overhead.
+Particles are one (dim, N) array, so a resampling step is one fancy-index
+copy; noise is drawn in blocks of ``NOISE_BLOCK`` steps to amortise the
+generator's per-call overhead.
 """
 
 from __future__ import annotations
@@ -29,12 +30,12 @@ NOISE_BLOCK = 64
 
 @dataclass(frozen=True)
 class PfEstimate:
-    """One step's result (mm, mm^2, mm/s)."""
+    """One step's result: beam deviation (mm), its variance (mm^2), the seam rate (mm/s)."""
 
-    mean_mm: float        # weighted mean of x1 after the update
-    var_mm2: float        # weighted variance of x1
+    mean_mm: float        # weighted mean of the deviation after the update
+    var_mm2: float        # its weighted variance
     rate_mm_s: float      # weighted mean of x2
-    prior_mean_mm: float  # mean of x1 after propagation, before the measurement
+    prior_mean_mm: float  # mean deviation after propagation, before the measurement
     ess: float            # effective sample size after the update
     updated: bool         # False for a predict-only step
 
@@ -57,7 +58,7 @@ class ParticleFilter:
     def __init__(self, model: GapStateModel, n_particles: int, rng: np.random.Generator,
                  resampling: str = "residual", ess_threshold: float = 1.0,
                  init_range_mm: float = 0.5, init_rate_mm_s: float = 1.0,
-                 recover_sigma: float = 6.0, recover_frames: int = 5) -> None:
+                 recover_sigma: float = 10.0, recover_frames: int = 5) -> None:
         if n_particles < 2:
             raise ConfigError(f"n_particles must be >= 2, got {n_particles}")
         if resampling not in SCHEMES:
@@ -79,19 +80,22 @@ class ParticleFilter:
 
     def reset(self) -> None:
         """Uniform particles, weights 1/N (paper step 1)."""
-        n = self.n
-        self.x1 = self.rng.uniform(-self.init_range_mm, self.init_range_mm, n)
-        self.x2 = self.rng.uniform(-self.init_rate_mm_s, self.init_rate_mm_s, n)
-        self.x3 = self.x1.copy()
+        n, m = self.n, self.model
+        self.x = np.zeros((m.dim, n))
+        self.x[0] = self.rng.uniform(-self.init_range_mm, self.init_range_mm, n)
+        self.x[1] = self.rng.uniform(-self.init_rate_mm_s, self.init_rate_mm_s, n)
+        self.x[2] = self.x[0]
+        if m.has_vibration:
+            self.x[3:] = m.vibration_std_mm * self.rng.standard_normal((2, n))
         self.logw = np.full(n, -math.log(n))
         self._lost = 0
-        self._noise = np.empty((0, n))
+        self._noise = np.empty((0, m.noise_rows, n))
         self._jumps = np.empty((0, n))
         self._row = 0
 
     def _draws(self) -> tuple[np.ndarray, np.ndarray | None]:
         if self._row >= self._noise.shape[0]:
-            self._noise = self.rng.standard_normal((NOISE_BLOCK, self.n))
+            self._noise = self.rng.standard_normal((NOISE_BLOCK, self.model.noise_rows, self.n))
             if self.model.jump_prob > 0.0:
                 self._jumps = self.rng.random((NOISE_BLOCK, self.n))
             self._row = 0
@@ -100,59 +104,65 @@ class ParticleFilter:
         jumps = self._jumps[row] if self.model.jump_prob > 0.0 else None
         return self._noise[row], jumps
 
+    def weights(self) -> np.ndarray:
+        """Normalised weights (N,)."""
+        w = np.exp(self.logw - self.logw.max())
+        return w / w.sum()
+
     def predict(self, dt_s: float, head_move_mm: float = 0.0) -> None:
         """Propagate the particles one frame (Eq. 14)."""
         w, jumps = self._draws()
-        self.model.propagate(self.x1, self.x2, self.x3, self.model.clip_dt(dt_s), head_move_mm, w)
+        self.model.propagate(self.x, self.model.clip_dt(dt_s), head_move_mm, w)
         if jumps is not None:
             hit = jumps < self.model.jump_prob
             if hit.any():
-                k = int(hit.sum())
-                self.x1[hit] += self.model.jump_mm * self.rng.standard_normal(k)
-                self.x2[hit] = 0.0
+                self.x[0, hit] += self.model.jump_mm * self.rng.standard_normal(int(hit.sum()))
+                self.x[1, hit] = 0.0
 
     def step(self, y_mm: float, dt_s: float, head_move_mm: float = 0.0) -> PfEstimate:
         """Predict, then update with measurement ``y_mm`` (NaN: predict only)."""
         self.predict(dt_s, head_move_mm)
-        w = np.exp(self.logw - self.logw.max())
-        w /= w.sum()
-        prior_mean = float(w @ self.x1)
+        w = self.weights()
+        dev = self.model.observe(self.x)
+        prior_mean = float(w @ dev)
         if not math.isfinite(y_mm):
-            return self._summary(w, prior_mean, updated=False)
-        spread = math.sqrt(max(float(w @ (self.x1 - prior_mean) ** 2), 0.0))
+            return self._summary(w, dev, prior_mean, updated=False)
+        spread = math.sqrt(max(float(w @ (dev - prior_mean) ** 2), 0.0))
         if abs(y_mm - prior_mean) > self.recover_sigma * (spread + self.model.meas_std_mm):
             self._lost += 1
             if self._lost >= self.recover_frames:
-                self._recover(y_mm)
+                self._recover(y_mm, w)
+                dev = self.model.observe(self.x)
         else:
             self._lost = 0
-        self.logw += self.model.log_likelihood(y_mm, self.x1)
+        self.logw += self.model.log_likelihood(y_mm, dev)
         top = self.logw.max()
         w = np.exp(self.logw - top)
         total = w.sum()
         self.logw -= top + math.log(total)
         w /= total
-        est = self._summary(w, prior_mean, updated=True)
+        est = self._summary(w, dev, prior_mean, updated=True)
         if est.ess < self.ess_threshold * self.n:
-            idx = self.resample(w, self.rng)
-            self.x1 = self.x1[idx]
-            self.x2 = self.x2[idx]
-            self.x3 = self.x3[idx]
+            self.x = self.x[:, self.resample(w, self.rng)]
             self.logw.fill(-math.log(self.n))
         return est
 
-    def _summary(self, w: np.ndarray, prior_mean: float, updated: bool) -> PfEstimate:
-        mean = float(w @ self.x1)
-        var = float(w @ (self.x1 - mean) ** 2)
-        return PfEstimate(mean, max(var, 0.0), float(w @ self.x2), prior_mean,
+    def _summary(self, w: np.ndarray, dev: np.ndarray, prior_mean: float,
+                 updated: bool) -> PfEstimate:
+        mean = float(w @ dev)
+        var = float(w @ (dev - mean) ** 2)
+        return PfEstimate(mean, max(var, 0.0), float(w @ self.x[1]), prior_mean,
                           1.0 / float(w @ w), updated)
 
-    def _recover(self, y_mm: float) -> None:
+    def _recover(self, y_mm: float, w: np.ndarray) -> None:
         """Weights have collapsed onto the tail: re-draw the cloud around the measurement."""
         spread = 3.0 * self.model.meas_std_mm
-        self.x1 = y_mm + self.rng.uniform(-spread, spread, self.n)
-        self.x2 = np.zeros(self.n)
-        self.x3 = self.x1.copy()
+        rate = float(w @ self.x[1])
+        self.x[0] = y_mm + self.rng.uniform(-spread, spread, self.n)
+        self.x[1] = rate + self.rng.uniform(-self.init_rate_mm_s, self.init_rate_mm_s, self.n)
+        self.x[2] = self.x[0]
+        if self.model.has_vibration:
+            self.x[0] -= self.x[3]
         self.logw = np.full(self.n, -math.log(self.n))
         self._lost = 0
         self.recoveries += 1

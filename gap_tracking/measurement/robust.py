@@ -36,6 +36,7 @@ import numpy as np
 from gap_tracking.config import CameraGeometry, MeasurementParams
 from gap_tracking.errors import FrameError
 
+NOISE_FLOOR = 0.5 / 255.0  # the smallest noise assumed: half an 8-bit gray level
 FULL_SCALE = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}
 
 
@@ -81,6 +82,9 @@ class GapMeasurer:
         sigma_px = gap_width_mm / 2.3548 / mm
         self._kernel = _ridge_kernel(sigma_px)
         self._kernel_norm = float(np.sqrt(np.sum(self._kernel ** 2)))
+        # Response of the kernel to a ridge of unit height: contrast -> response.
+        x = np.arange(len(self._kernel)) - len(self._kernel) // 2
+        self._kernel_gain = float(self._kernel @ np.exp(-0.5 * (x / sigma_px) ** 2))
         self._exclusion_px = int(math.ceil(3 * sigma_px))
         n = int(round(params.keyhole_patch_mm / mm))
         self._kr0 = max(camera.beam_row_px - n, 0)
@@ -97,7 +101,7 @@ class GapMeasurer:
         full = FULL_SCALE.get(frame.dtype)
         if full is None:
             raise FrameError(f"frame dtype {frame.dtype} is not supported (uint8 or uint16)")
-        p1_col, snr = self._p1(frame)
+        p1_col, snr = self._p1(frame, full)
         p2_col, why_no_p2 = self._p2(frame, full)
         p = self.params
         p1 = cam.col_to_deviation_mm(p1_col) if snr >= p.min_ridge_snr else math.nan
@@ -117,7 +121,7 @@ class GapMeasurer:
             reason = f"{why_no_p2}; no ridge on the P1 row"
         return Measurement(math.nan, math.nan, p1, p2, snr, reason)
 
-    def _p1(self, frame: np.ndarray) -> tuple[float, float]:
+    def _p1(self, frame: np.ndarray, full: float) -> tuple[float, float]:
         """Sub-pixel column of the ridge on the P1 band and its SNR (0 when ambiguous)."""
         band = frame[self._r0:self._r1, self._c0:self._c1]
         profile = np.median(band, axis=0).astype(np.float32)
@@ -129,8 +133,10 @@ class GapMeasurer:
         # through the kernel: the response's noise std.
         diff = np.diff(profile)
         noise = 1.4826 * float(np.median(np.abs(diff - np.median(diff)))) / math.sqrt(2.0)
-        noise = max(noise, 0.5) * self._kernel_norm
+        noise = max(noise, NOISE_FLOOR * full) * self._kernel_norm
         snr = peak / noise
+        if peak < self.params.min_ridge_contrast * full * self._kernel_gain:
+            snr = 0.0  # too faint to be the heated gap, whatever the noise
         # A second peak almost as strong elsewhere (spatter on the row): ambiguous.
         lo, hi = max(i - self._exclusion_px, 0), i + self._exclusion_px + 1
         rest = np.concatenate((response[:lo], response[hi:]))

@@ -1,0 +1,292 @@
+"""The BP (back-propagation) compensator of the paper's section 4.2.
+
+A small sigmoid network (default 2-5-1: p inputs, 2p + 1 hidden neurons by
+the Hecht-Nielsen rule, one linear output) predicts ``x_compensated``, the
+PF's residual error, which is added to the PF estimate and clipped to
+``bound_mm``.
+
+The paper feeds it E_measured and E_predicted, errors against the true
+deviation that nobody knows during a weld. Here every input is known at
+frame k (see ``FEATURES`` and docs/estimation.md); training uses the ground
+truth only for the target, truth - PF estimate.
+
+Training runs in torch (seeded generator); inference at 1000 frames/s runs
+the same weights in numpy (a few microseconds instead of a torch call's
+tens). A weights file is JSON: architecture, features, normalisation, the
+weights, the training bags and the training/validation errors.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import re
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from gap_tracking.errors import WeightsError
+
+FORMAT = "gap_tracking.bp_compensator/1"
+
+
+@dataclass(frozen=True)
+class FilterView:
+    """What the compensator may see at frame k (all known online), mm / mm/s."""
+
+    pf_mean_mm: float
+    pf_std_mm: float
+    pf_rate_mm_s: float
+    pf_prior_mm: float
+    measured_mm: float  # NaN when the frame had no valid gap
+
+
+class FeatureTracker:
+    """Turns FilterViews into the network's input vector, keeping the history it needs.
+
+    Feature names: those in ``FEATURES``, plus ``innovation_lagK`` (the
+    innovation K valid frames ago) and ``innovation_meanK`` (mean of the last
+    K innovations).
+    """
+
+    def __init__(self, names: Sequence[str]) -> None:
+        self.names = list(names)
+        self._getters = [_feature(n) for n in self.names]
+        depth = [int(m.group(2)) + (m.group(1) == "lag")
+                 for m in map(_HISTORY_RE.fullmatch, self.names) if m]
+        self._innovations: deque[float] = deque([0.0] * max(depth, default=1),
+                                                maxlen=max(depth, default=1))
+
+    def reset(self) -> None:
+        """Forget the history (filter reset)."""
+        self._innovations.extend([0.0] * (self._innovations.maxlen or 1))
+
+    def __call__(self, view: FilterView) -> np.ndarray:
+        """The feature vector of this frame, (p,) float64."""
+        innovation = view.measured_mm - view.pf_prior_mm
+        if math.isfinite(innovation):
+            self._innovations.appendleft(innovation)
+        return np.array([get(view, self._innovations) for get in self._getters])
+
+
+_HISTORY_RE = re.compile(r"innovation_(lag|mean)(\d+)")
+
+
+def _feature(name: str) -> Callable[[FilterView, deque[float]], float]:
+    if name in FEATURES:
+        return FEATURES[name]
+    m = _HISTORY_RE.fullmatch(name)
+    if m and m.group(1) == "lag" and int(m.group(2)) < 1000:
+        k = int(m.group(2))
+        return lambda v, hist: hist[k]
+    if m and m.group(1) == "mean" and 0 < int(m.group(2)) <= 1000:
+        k = int(m.group(2))
+        return lambda v, hist: sum(itertools.islice(hist, k)) / k
+    raise WeightsError(f"unknown compensator feature {name!r} (known: {', '.join(FEATURES)}, "
+                       f"innovation_lagK, innovation_meanK)")
+
+
+def _innovation(v: FilterView, hist: deque[float]) -> float:
+    d = v.measured_mm - v.pf_prior_mm
+    return d if math.isfinite(d) else 0.0
+
+
+def _correction(v: FilterView, hist: deque[float]) -> float:
+    return v.pf_mean_mm - v.pf_prior_mm
+
+
+FEATURES: dict[str, Callable[[FilterView, deque[float]], float]] = {
+    "innovation": _innovation,                        # measurement - PF prediction
+    "pf_correction": _correction,                     # how far this step's update moved the PF
+    "pf_rate": lambda v, h: v.pf_rate_mm_s,           # PF's seam rate estimate
+    "pf_std": lambda v, h: v.pf_std_mm,               # PF spread
+    "pf_estimate": lambda v, h: v.pf_mean_mm,         # the PF estimate itself
+}
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-x))
+
+
+@dataclass
+class BpCompensator:
+    """A trained network and its normalisation; ``correction(x)`` gives mm."""
+
+    features: list[str]
+    w1: np.ndarray          # (hidden, p)
+    b1: np.ndarray          # (hidden,)
+    w2: np.ndarray          # (hidden,)
+    b2: float
+    x_mean: np.ndarray      # (p,)
+    x_std: np.ndarray       # (p,)
+    y_std_mm: float
+    bound_mm: float = 0.05
+    odd: bool = True
+    record: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def hidden(self) -> int:
+        """Number of hidden neurons."""
+        return int(self.w1.shape[0])
+
+    def _net(self, x: np.ndarray) -> np.ndarray:
+        z = (x - self.x_mean) / self.x_std
+        return (_sigmoid(z @ self.w1.T + self.b1) @ self.w2 + self.b2) * self.y_std_mm
+
+    def correction_batch(self, x: np.ndarray) -> np.ndarray:
+        """Corrections (M,) mm for feature rows (M, p), unclipped.
+
+        With ``odd``, the output is (net(x) - net(-x)) / 2: mirroring the weld
+        (gap on the other side of the beam) flips every feature and the
+        correction, so what is learnt on one side holds on the other.
+        """
+        x = np.atleast_2d(x)
+        return 0.5 * (self._net(x) - self._net(-x)) if self.odd else self._net(x)
+
+    def correction(self, x: np.ndarray) -> float:
+        """x_compensated (mm) for one feature vector (p,), clipped to +-bound_mm."""
+        out = float(self.correction_batch(x)[0])
+        return min(max(out, -self.bound_mm), self.bound_mm)
+
+    # ------------------------------------------------------------- file format
+    def save(self, path: str | Path) -> None:
+        """Write the JSON weights file."""
+        doc = {
+            "format": FORMAT,
+            "features": self.features,
+            "architecture": {"inputs": len(self.features), "hidden": self.hidden,
+                             "activation": "sigmoid", "output": "linear"},
+            "normalisation": {"x_mean": self.x_mean.tolist(), "x_std": self.x_std.tolist(),
+                              "y_std_mm": self.y_std_mm},
+            "weights": {"w1": self.w1.tolist(), "b1": self.b1.tolist(),
+                        "w2": self.w2.tolist(), "b2": self.b2},
+            "bound_mm": self.bound_mm,
+            "odd": self.odd,
+            "record": self.record,
+        }
+        Path(path).write_text(json.dumps(doc, indent=1) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "BpCompensator":
+        """Read a JSON weights file; WeightsError naming what is wrong."""
+        path = Path(path)
+        if not path.is_file():
+            raise WeightsError(f"{path}: no such BP weights file")
+        try:
+            doc = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise WeightsError(f"{path}: BP weights file is not valid JSON ({exc})") from None
+        if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+            raise WeightsError(f"{path}: not a {FORMAT} weights file")
+        try:
+            features = list(doc["features"])
+            FeatureTracker(features)
+            w = doc["weights"]
+            norm = doc["normalisation"]
+            comp = cls(features=features,
+                       w1=np.asarray(w["w1"], dtype=float), b1=np.asarray(w["b1"], dtype=float),
+                       w2=np.asarray(w["w2"], dtype=float), b2=float(w["b2"]),
+                       x_mean=np.asarray(norm["x_mean"], dtype=float),
+                       x_std=np.asarray(norm["x_std"], dtype=float),
+                       y_std_mm=float(norm["y_std_mm"]), bound_mm=float(doc["bound_mm"]),
+                       odd=bool(doc.get("odd", False)),
+                       record=dict(doc.get("record", {})))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise WeightsError(f"{path}: BP weights file is incomplete or malformed "
+                               f"({type(exc).__name__}: {exc})") from None
+        p, h = len(features), comp.hidden
+        shapes_ok = (comp.w1.shape == (h, p) and comp.b1.shape == (h,) and comp.w2.shape == (h,)
+                     and comp.x_mean.shape == (p,) and comp.x_std.shape == (p,))
+        arrays = (comp.w1, comp.b1, comp.w2, comp.x_mean, comp.x_std)
+        if not shapes_ok or not all(np.isfinite(a).all() for a in arrays) \
+                or not np.all(comp.x_std > 0) or not comp.y_std_mm > 0:
+            raise WeightsError(f"{path}: BP weights have wrong shapes or non-finite values")
+        return comp
+
+
+def train_compensator(x: np.ndarray, y_mm: np.ndarray, features: Sequence[str], *,
+                      hidden: int | None = None, seed: int = 0, max_iter: int = 3000,
+                      mse_goal: float = 1e-4, lr: float = 0.02, val_fraction: float = 0.2,
+                      weight_decay: float = 0.0, odd: bool = True,
+                      bound_mm: float = 0.05, record: dict[str, Any] | None = None
+                      ) -> BpCompensator:
+    """Train the network by back-propagation on MSE (torch, full batch, Adam).
+
+    Args:
+        x: features (M, p); y_mm: targets (M,) = truth - PF estimate.
+        hidden: hidden neurons (default 2p + 1, Hecht-Nielsen).
+        max_iter, mse_goal: stop at whichever comes first (mse on the normalised target).
+        val_fraction: the last share of the rows is held out for validation.
+        odd: train and run the network mirror-symmetric (see ``correction_batch``).
+        weight_decay: L2 penalty (Adam); keeps the sigmoids near their linear range,
+            so the network extrapolates gently beyond the training range.
+    """
+    import torch
+
+    x = np.asarray(x, dtype=float)
+    y_mm = np.asarray(y_mm, dtype=float)
+    ok = np.isfinite(x).all(axis=1) & np.isfinite(y_mm)
+    x, y_mm = x[ok], y_mm[ok]
+    if len(x) < 20:
+        raise WeightsError(f"only {len(x)} usable training rows; need at least 20")
+    p = x.shape[1]
+    hidden = 2 * p + 1 if hidden is None else hidden
+    n_val = int(round(val_fraction * len(x)))
+    xt, yt = x[: len(x) - n_val], y_mm[: len(x) - n_val]
+    x_mean, x_std = xt.mean(axis=0), xt.std(axis=0)
+    x_std[x_std <= 0] = 1.0
+    y_std = float(yt.std()) or 1.0
+
+    gen = torch.Generator().manual_seed(seed)
+    net = torch.nn.Sequential(torch.nn.Linear(p, hidden), torch.nn.Sigmoid(),
+                              torch.nn.Linear(hidden, 1))
+    with torch.no_grad():
+        for param in net.parameters():
+            param.copy_(torch.empty_like(param).uniform_(-0.5, 0.5, generator=gen))
+    xs = torch.tensor((xt - x_mean) / x_std, dtype=torch.float64)
+    xs_mirror = torch.tensor((-xt - x_mean) / x_std, dtype=torch.float64)
+    ys = torch.tensor(yt / y_std, dtype=torch.float64)
+    net = net.double()
+    opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
+
+    def forward() -> Any:
+        out = net(xs).squeeze(1)
+        return 0.5 * (out - net(xs_mirror).squeeze(1)) if odd else out
+
+    iters, mse = 0, float("inf")
+    for iters in range(1, max_iter + 1):
+        opt.zero_grad()
+        loss = torch.mean((forward() - ys) ** 2)
+        loss.backward()
+        opt.step()
+        mse = float(loss.detach())
+        if mse < mse_goal:
+            break
+    lin1, lin2 = net[0], net[2]
+    comp = BpCompensator(
+        features=list(features),
+        w1=lin1.weight.detach().numpy().copy(), b1=lin1.bias.detach().numpy().copy(),
+        w2=lin2.weight.detach().numpy()[0].copy(), b2=float(lin2.bias.detach()[0]),
+        x_mean=x_mean, x_std=x_std, y_std_mm=y_std, bound_mm=bound_mm, odd=odd)
+
+    def rmse(xx: np.ndarray, yy: np.ndarray) -> float:
+        if len(xx) == 0:
+            return float("nan")
+        corr = np.clip(comp.correction_batch(xx), -bound_mm, bound_mm)
+        return float(np.sqrt(np.mean((yy - corr) ** 2)))
+
+    comp.record = {
+        **(record or {}),
+        "rows_train": int(len(xt)), "rows_validation": int(n_val),
+        "iterations": iters, "final_mse_normalised": mse, "mse_goal": mse_goal,
+        "learning_rate": lr, "weight_decay": weight_decay, "seed": seed,
+        "pf_rmse_train_mm": float(np.sqrt(np.mean(yt ** 2))),
+        "pf_bp_rmse_train_mm": rmse(xt, yt),
+        "pf_rmse_validation_mm": float(np.sqrt(np.mean(y_mm[len(xt):] ** 2))) if n_val else None,
+        "pf_bp_rmse_validation_mm": rmse(x[len(xt):], y_mm[len(xt):]) if n_val else None,
+    }
+    return comp

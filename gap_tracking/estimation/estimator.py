@@ -1,0 +1,117 @@
+"""The estimation core: PF (+ KF baseline) + BP compensation, one frame at a time.
+
+``GapEstimator.update`` is what the ``gap_estimator`` node and the offline
+pipeline both call. Time steps come from the frame stamps; the head's
+position (mm) is the known input of the model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gap_tracking.config import CompensatorParams, Config, FilterParams, resolve_beside
+from gap_tracking.errors import ConfigError, WeightsError
+from gap_tracking.estimation.compensator import BpCompensator, FeatureTracker, FilterView
+from gap_tracking.estimation.kalman import KalmanFilter
+from gap_tracking.estimation.model import GapStateModel
+from gap_tracking.estimation.particle_filter import ParticleFilter
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One frame's estimates (mm, mm^2); KF fields NaN when the KF is off."""
+
+    stamp_ns: int
+    measured_mm: float
+    pf_mm: float
+    pf_var_mm2: float
+    estimate_mm: float
+    estimate_var_mm2: float
+    correction_mm: float
+    kf_mm: float
+    kf_var_mm2: float
+    view: FilterView
+
+
+def model_from(params: FilterParams) -> GapStateModel:
+    """The state-space model of the filter parameters."""
+    return GapStateModel(accel_std_mm_s2=params.accel_std_mm_s2,
+                         meas_std_mm=params.meas_std_mm, meas_dof=params.meas_dof,
+                         jump_prob=params.jump_prob, jump_mm=params.jump_mm,
+                         max_dt_s=params.max_dt_s, vibration_hz=params.vibration_hz,
+                         vibration_std_mm=params.vibration_std_mm,
+                         vibration_damping=params.vibration_damping)
+
+
+def load_compensator(config: Config) -> tuple[BpCompensator | None, str]:
+    """The configured compensator, or None and a warning (fallback), or WeightsError."""
+    params: CompensatorParams = config.compensator
+    if not params.enabled:
+        return None, ""
+    try:
+        return BpCompensator.load(resolve_beside(config, params.weights)), ""
+    except WeightsError as exc:
+        if params.fallback_to_pf:
+            return None, f"{exc}; running the PF without BP compensation"
+        raise
+
+
+class GapEstimator:
+    """PF + BP (+ KF) over a stream of measurements.
+
+    Args:
+        params: filter parameters (model, N, resampling, seed).
+        period_s: nominal frame period, the time step of the first frame.
+        compensator: trained BP network, or None for PF only.
+    """
+
+    def __init__(self, params: FilterParams, period_s: float,
+                 compensator: BpCompensator | None = None) -> None:
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise ConfigError(f"period_s must be > 0, got {period_s!r}")
+        self.params = params
+        self.period_s = period_s
+        self.model = model_from(params)
+        self.compensator = compensator
+        self.features = FeatureTracker(compensator.features if compensator else [])
+        self.reset()
+
+    def reset(self) -> None:
+        """Start over: new particles (same seed), forget the last stamp and head position."""
+        p = self.params
+        self.pf = ParticleFilter(self.model, p.n_particles, np.random.default_rng(p.seed),
+                                 resampling=p.resampling, ess_threshold=p.ess_threshold,
+                                 init_range_mm=p.init_range_mm, init_rate_mm_s=p.init_rate_mm_s,
+                                 recover_sigma=p.recover_sigma, recover_frames=p.recover_frames)
+        self.kf = KalmanFilter(self.model, init_std_mm=p.init_range_mm) if p.run_kf else None
+        self.features.reset()
+        self._last_stamp_ns: int | None = None
+        self._last_head_mm: float | None = None
+
+    def update(self, stamp_ns: int, measured_mm: float, head_mm: float = 0.0) -> Estimate:
+        """Filter one frame's measurement (NaN: no valid gap) at the head position head_mm."""
+        if self._last_stamp_ns is None:
+            dt = self.period_s
+        elif stamp_ns <= self._last_stamp_ns:
+            raise ConfigError(f"frame stamp {stamp_ns} ns is not after the previous "
+                              f"{self._last_stamp_ns} ns")
+        else:
+            dt = (stamp_ns - self._last_stamp_ns) * 1e-9
+        move = 0.0 if self._last_head_mm is None else head_mm - self._last_head_mm
+        self._last_stamp_ns, self._last_head_mm = stamp_ns, head_mm
+
+        pf = self.pf.step(measured_mm, dt, move)
+        view = FilterView(pf.mean_mm, math.sqrt(pf.var_mm2), pf.rate_mm_s, pf.prior_mean_mm,
+                          measured_mm)
+        correction = 0.0
+        if self.compensator is not None:
+            correction = self.compensator.correction(self.features(view))
+        kf_mm = kf_var = math.nan
+        if self.kf is not None:
+            kf = self.kf.step(measured_mm, dt, move)
+            kf_mm, kf_var = kf.mean_mm, kf.var_mm2
+        return Estimate(stamp_ns, measured_mm, pf.mean_mm, pf.var_mm2, pf.mean_mm + correction,
+                        pf.var_mm2, correction, kf_mm, kf_var, view)

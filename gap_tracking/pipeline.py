@@ -1,0 +1,129 @@
+"""The offline pipeline: measurement -> PF -> BP frame by frame, as the nodes run it.
+
+Same core objects as the nodes (``GapMeasurer``, ``GapEstimator``), so the
+offline result and a lock-step replay through the graph cannot drift apart.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Iterator, Sequence
+
+import numpy as np
+from tqdm import tqdm
+
+from gap_tracking import topics
+from gap_tracking.bagio import BagWriter, point_msg, pose_cov_msg
+from gap_tracking.camera.replay import BagFrame, iter_bag_frames, open_image_bag
+from gap_tracking.config import Config
+from gap_tracking.estimation.compensator import BpCompensator, FeatureTracker
+from gap_tracking.estimation.estimator import Estimate, GapEstimator
+from gap_tracking.measurement.frames import to_mono8
+from gap_tracking.measurement.reference import measure_reference
+from gap_tracking.measurement.robust import GapMeasurer, Measurement
+
+MM = 1e-3  # metres per millimetre: SI on the wire, mm in the cores
+
+
+@dataclass(frozen=True)
+class TrackedFrame:
+    """A frame's measurement and estimates."""
+
+    frame: BagFrame
+    measurement: Measurement
+    reference_mm: float
+    estimate: Estimate
+
+
+class FrameTracker:
+    """Measurement + estimation of one stream of frames (open loop: head at 0)."""
+
+    def __init__(self, config: Config, compensator: BpCompensator | None,
+                 reference: bool = False) -> None:
+        self.config = config
+        self.measurer = GapMeasurer(config.camera, config.measurement,
+                                    config.renderer.gap_width_mm)
+        self.estimator = GapEstimator(config.filter, config.camera.period_s, compensator)
+        self.reference = reference
+
+    def track(self, frames: Iterable[BagFrame]) -> Iterator[TrackedFrame]:
+        """Measure and filter each frame in turn."""
+        cam, ref_params = self.config.camera, self.config.reference
+        for f in frames:
+            m = self.measurer.measure(f.image)
+            ref = measure_reference(to_mono8(f.image), cam, ref_params).deviation_mm \
+                if self.reference else math.nan
+            yield TrackedFrame(f, m, ref, self.estimator.update(f.stamp_ns, m.deviation_mm))
+
+
+def _frame_count(bag: str | Path) -> int:
+    with open_image_bag(bag) as reader:
+        return reader.count(topics.IMAGE)
+
+
+def run_offline(bag: str | Path, out: str | Path, config: Config,
+                compensator: BpCompensator | None, progress: bool = True,
+                reference: bool = True) -> dict[str, float]:
+    """Run the pipeline over ``bag`` and record its topics to the MCAP bag ``out``."""
+    total = _frame_count(bag)
+    frame_id = config.camera.frame_id
+    types = {t: topics.TYPES[t] for t in (topics.MEASUREMENT, topics.ESTIMATE_PF,
+                                          topics.ESTIMATE, topics.GROUND_TRUTH)}
+    if config.filter.run_kf:
+        types[topics.ESTIMATE_KF] = topics.POSE_COV_TYPE
+    if reference:
+        types[topics.MEASUREMENT_REFERENCE] = topics.POINT_TYPE
+    tracker = FrameTracker(config, compensator, reference=reference)
+    frames = iter_bag_frames(bag, config.camera)
+    n = invalid = 0
+    started = time.perf_counter()
+    with BagWriter(out, types) as writer:
+        for t in tqdm(tracker.track(frames), total=total, unit="frame", desc="offline",
+                      disable=not progress, file=sys.stderr):
+            s, e = t.frame.stamp_ns, t.estimate
+            writer.write(topics.MEASUREMENT, s, point_msg(s, t.measurement.deviation_mm * MM,
+                                                          frame_id))
+            writer.write(topics.ESTIMATE_PF, s, pose_cov_msg(s, e.pf_mm * MM,
+                                                             e.pf_var_mm2 * MM * MM, frame_id))
+            writer.write(topics.ESTIMATE, s, pose_cov_msg(s, e.estimate_mm * MM,
+                                                          e.estimate_var_mm2 * MM * MM, frame_id))
+            if config.filter.run_kf:
+                writer.write(topics.ESTIMATE_KF, s, pose_cov_msg(s, e.kf_mm * MM,
+                                                                 e.kf_var_mm2 * MM * MM, frame_id))
+            if reference:
+                writer.write(topics.MEASUREMENT_REFERENCE, s,
+                             point_msg(s, t.reference_mm * MM, frame_id))
+            if math.isfinite(t.frame.truth_mm):
+                writer.write(topics.GROUND_TRUTH, s, point_msg(s, t.frame.truth_mm * MM,
+                                                               frame_id))
+            n += 1
+            invalid += not t.measurement.valid
+    elapsed = time.perf_counter() - started
+    return {"frames": n, "invalid_measurements": invalid, "seconds": elapsed,
+            "frames_per_s": n / elapsed if elapsed > 0 else math.inf}
+
+
+def training_rows(bags: Sequence[str | Path], config: Config, features: Sequence[str],
+                  first: int | None = None, last: int | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Features (M, p) and targets truth - PF (M,) mm from bags with ground truth.
+
+    ``first``/``last`` (1-based, inclusive) select frames of every bag; the PF
+    still runs from each bag's first frame, exactly as at run time.
+    """
+    xs, ys = [], []
+    for bag in bags:
+        tracker = FrameTracker(config, None)
+        feats = FeatureTracker(features)
+        for t in tracker.track(iter_bag_frames(bag, config.camera)):
+            x = feats(t.estimate.view)
+            k = t.frame.index + 1
+            if (first is None or k >= first) and (last is None or k <= last) \
+                    and math.isfinite(t.frame.truth_mm):
+                xs.append(x)
+                ys.append(t.frame.truth_mm - t.estimate.pf_mm)
+    return np.array(xs).reshape(len(xs), len(features)), np.array(ys)
