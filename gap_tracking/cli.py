@@ -42,8 +42,7 @@ def cmd_synth(args: argparse.Namespace) -> int:
 def cmd_reference(args: argparse.Namespace) -> int:
     """Run the paper's reference measurement over a bag and print its error statistics."""
     from gap_tracking.camera.replay import iter_bag_frames
-    from gap_tracking.evaluation import PAPER_TABLE2, PAPER_TABLE3, error_stats, format_table
-    from gap_tracking.evaluation import segment_slice
+    from gap_tracking.evaluation import error_stats, format_table, paper_rows, segment_slice
     from gap_tracking.measurement.frames import to_mono8
     from gap_tracking.measurement.reference import measure_reference
     config = load_config(args.config)
@@ -61,8 +60,7 @@ def cmd_reference(args: argparse.Namespace) -> int:
         stats = error_stats(measured[first - 1:last], truth[first - 1:last])
         result[f"{first}-{last}"] = stats
         if not args.json:
-            paper = PAPER_TABLE2 if (first, last) == (1, 500) else \
-                PAPER_TABLE3 if (first, last) == (501, 1000) else None
+            paper = paper_rows(first, last)
             print(f"paper reference measurement (P1/P2 average, integer px), "
                   f"frames {first}-{last}:")
             print(format_table({"measured": stats}, paper))
@@ -101,8 +99,8 @@ def cmd_offline(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Error statistics of a run bag against its ground truth."""
-    from gap_tracking.evaluation import (PAPER_TABLE2, PAPER_TABLE3, evaluate_run, format_table,
-                                         load_run, plot_run, segment_slice, valid_fractions)
+    from gap_tracking.evaluation import (evaluate_run, format_table, load_run, paper_rows,
+                                         plot_run, valid_fractions)
     run = load_run(args.run_bag, args.truth)
     result = evaluate_run(run, args.from_, args.to)
     first, last = result["segment"]  # type: ignore[misc]
@@ -111,7 +109,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result))
         return 0
-    paper = PAPER_TABLE3 if (first, last) == (501, 1000) else         PAPER_TABLE2 if (first, last) == (1, 500) else None
+    paper = paper_rows(first, last)
     print(f"{args.run_bag}: frames {first}-{last} ({result['frames']} frames), errors in mm")
     print(format_table(result["methods"], paper))  # type: ignore[arg-type]
     valid = valid_fractions(run, first, last)

@@ -170,7 +170,8 @@ class FilterParams(Section):
     """The particle filter, its model (Eq. 13-15) and the Kalman baseline."""
 
     n_particles: int = param(1000, 2, 1_000_000, "number of particles N")
-    resampling: str = param("residual", doc="residual (paper), systematic, stratified, multinomial")
+    resampling: str = param("residual",
+                            doc="residual (paper), systematic, stratified, multinomial")
     ess_threshold: float = param(1.0, 1e-3, 1.0,
                                  "resample when ESS < this x N (1 = every frame, as the paper)")
     accel_std_mm_s2: float = param(100.0, 1e-6, 1e6, "std of W, the seam's lateral acceleration")

@@ -58,6 +58,11 @@ def error_stats(predicted_mm: Sequence[float], truth_mm: Sequence[float]) -> dic
     }
 
 
+def paper_rows(first: int, last: int) -> dict[str, dict[str, float]] | None:
+    """The paper's table for a segment it reports (1-500: Table 2, 501-1000: Table 3)."""
+    return {(1, 500): PAPER_TABLE2, (501, 1000): PAPER_TABLE3}.get((first, last))
+
+
 def segment_slice(n_frames: int, first: int | None, last: int | None) -> tuple[int, int]:
     """Validate a 1-based inclusive segment [first, last] against n_frames."""
     first = 1 if first is None else first

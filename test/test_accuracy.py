@@ -1,0 +1,79 @@
+"""Tracking accuracy: the paper's protocol and every scenario (SPEC section 6)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import REPO, BagFactory
+from gap_tracking.camera.replay import iter_bag_frames
+from gap_tracking.camera.scenarios import get_scenario
+from gap_tracking.config import Config, load_config
+from gap_tracking.estimation.compensator import BpCompensator, train_compensator
+from gap_tracking.evaluation import PAPER_TABLE3, error_stats
+from gap_tracking.pipeline import FrameTracker, training_rows
+
+FEATURES = ["pf_estimate", "innovation_mean8"]  # the CLI's default
+VIBRATION_CELL = REPO / "config" / "robot_25hz_mode.yaml"
+
+
+def _errors(bag: Path, config: Config, comp: BpCompensator | None, first: int = 1
+            ) -> dict[str, dict[str, float]]:
+    res = list(FrameTracker(config, comp).track(iter_bag_frames(bag, config.camera)))
+    res = res[first - 1:]
+    truth = [r.frame.truth_mm for r in res]
+    return {"measured": error_stats([r.measurement.deviation_mm for r in res], truth),
+            "pf": error_stats([r.estimate.pf_mm for r in res], truth),
+            "pf_bp": error_stats([r.estimate.estimate_mm for r in res], truth)}
+
+
+def _check_paper_protocol(stats: dict[str, dict[str, float]]) -> None:
+    ours, paper = stats["pf_bp"], PAPER_TABLE3["pf_bp"]
+    assert ours["min_mm"] >= paper["min_mm"]
+    assert ours["max_mm"] <= paper["max_mm"]
+    assert ours["mean_abs_mm"] <= paper["mean_mm"]
+    assert ours["variance_mm2"] <= paper["variance_mm2"]
+    assert stats["measured"]["rmse_mm"] > stats["pf"]["rmse_mm"] > ours["rmse_mm"]
+
+
+@pytest.mark.slow
+def test_paper_protocol_with_the_committed_weights(scenario_bag: BagFactory,
+                                                   config: Config) -> None:
+    """Weights trained on frames 1-500 of paper_ramp (seed 11); validated on 501-1000."""
+    comp = BpCompensator.load(REPO / "config" / "bp_compensator.json")
+    assert comp.record["frames"] == [1, 500]
+    _check_paper_protocol(_errors(scenario_bag("paper_ramp"), config, comp, first=501))
+
+
+@pytest.mark.slow
+def test_paper_protocol_retrained_here(scenario_bag: BagFactory, config: Config) -> None:
+    """Training from scratch on frames 1-500 reproduces the result (not just the file)."""
+    bag = scenario_bag("paper_ramp")
+    x, y = training_rows([bag], config, FEATURES, 1, 500)
+    comp = train_compensator(x, y, FEATURES, mse_goal=1e-3, weight_decay=0.01)
+    _check_paper_protocol(_errors(bag, config, comp, first=501))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [2001, 2002, 2003])
+def test_paper_protocol_on_unseen_seeds(scenario_bag: BagFactory, config: Config,
+                                        seed: int) -> None:
+    comp = BpCompensator.load(REPO / "config" / "bp_compensator.json")
+    _check_paper_protocol(_errors(scenario_bag("paper_ramp", seed), config, comp, first=501))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["sine", "step", "vibration", "dropout"])
+def test_every_scenario_halves_the_measurement_error(scenario_bag: BagFactory, name: str
+                                                     ) -> None:
+    """Compensator trained on another seed of the scenario, never on the evaluated bag."""
+    config = load_config(VIBRATION_CELL if name == "vibration" else None)
+    train_bag = scenario_bag(name, get_scenario(name).seed + 100)
+    x, y = training_rows([train_bag], config, FEATURES)
+    comp = train_compensator(x, y, FEATURES, mse_goal=1e-3, weight_decay=0.01)
+    stats = _errors(scenario_bag(name), config, comp)
+    assert stats["pf_bp"]["rmse_mm"] <= 0.5 * stats["measured"]["rmse_mm"]
+    assert stats["pf_bp"]["rmse_mm"] <= stats["pf"]["rmse_mm"]
+    assert np.isfinite(stats["pf_bp"]["rmse_mm"])

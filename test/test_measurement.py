@@ -1,0 +1,118 @@
+"""Production measurement on rendered frames with known truth, real frames, bad frames."""
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from gap_tracking.bagio import image_msg
+from gap_tracking.camera.renderer import IrCameraRenderer, Occlusion
+from gap_tracking.config import CameraGeometry, Config
+from gap_tracking.errors import FrameError
+from gap_tracking.measurement.frames import image_to_array
+from gap_tracking.measurement.robust import GapMeasurer
+
+REAL = Path(__file__).resolve().parents[2] / "shared" / "realdata" / "meltpool_hs_mit"
+
+
+def _measurer(config: Config, camera: CameraGeometry | None = None) -> GapMeasurer:
+    return GapMeasurer(camera or config.camera, config.measurement, config.renderer.gap_width_mm)
+
+
+@pytest.mark.parametrize("deviation_mm", [-0.25, -0.1, 0.0, 0.12, 0.27])
+def test_measures_rendered_frames_with_known_truth(config: Config, deviation_mm: float) -> None:
+    r = IrCameraRenderer(config.camera, config.renderer, 8)
+    m = _measurer(config)
+    res = [m.measure(r.render(deviation_mm)) for _ in range(100)]
+    dev = np.array([x.deviation_mm for x in res])
+    assert np.isfinite(dev).mean() > 0.95
+    err = dev[np.isfinite(dev)] - deviation_mm
+    assert abs(err.mean()) < 0.008   # within one pixel on average
+    assert err.std() < 0.02           # P1 sub-pixel, a few microns of wander
+
+
+def test_better_than_the_papers_reference(config: Config) -> None:
+    from gap_tracking.measurement.reference import measure_reference
+    r = IrCameraRenderer(config.camera, config.renderer, 9)
+    m = _measurer(config)
+    ours, ref = [], []
+    for d in np.linspace(-0.25, 0.25, 200):
+        f = r.render(float(d))
+        ours.append(m.measure(f).deviation_mm - d)
+        ref.append(measure_reference(f, config.camera, config.reference).deviation_mm - d)
+    assert np.sqrt(np.nanmean(np.square(ours))) < 0.6 * np.sqrt(np.nanmean(np.square(ref)))
+
+
+def test_occluded_frames_say_no_valid_gap(config: Config) -> None:
+    r = IrCameraRenderer(config.camera, config.renderer, 10)
+    m = _measurer(config)
+    res = [m.measure(r.render(0.1, Occlusion("plume"))) for _ in range(20)]
+    assert sum(x.valid for x in res) <= 2
+    assert all(np.isnan(x.deviation_mm) and x.reason for x in res if not x.valid)
+
+
+def test_blank_and_saturated_frames(config: Config) -> None:
+    m = _measurer(config)
+    shape = (config.camera.height_px, config.camera.width_px)
+    for frame in (np.zeros(shape, np.uint8), np.full(shape, 255, np.uint8)):
+        res = m.measure(frame)
+        assert not res.valid and np.isnan(res.deviation_mm)
+
+
+def _real_frames() -> list[tuple[str, np.ndarray]]:
+    return [(p.name, cv2.imread(str(p), cv2.IMREAD_UNCHANGED)) for p in sorted(REAL.glob("*.png"))]
+
+
+@pytest.mark.skipif(not REAL.is_dir(), reason="shared/realdata not present")
+def test_real_meltpool_frames_hold_no_gap(config: Config) -> None:
+    """Real powder-bed frames (mono16): the beam on the pool, no gap ahead -> no valid gap.
+
+    Each frame is oriented as the config expects (the weld advancing to larger
+    rows, so the pool's trailing track lies at smaller rows), as a user
+    mounting this camera would configure it.
+    """
+    frames = _real_frames()
+    assert len(frames) == 8
+    for name, frame in frames:
+        assert frame.dtype == np.uint16 and frame.shape == (512, 512)
+        hot = np.argwhere(frame >= 0.98 * 65535)
+        row, col = (hot.mean(axis=0).astype(int) if hot.size else (256, 256))
+        below = frame[min(row + 20, 511):min(row + 80, 512), max(col - 5, 0):col + 6].mean()
+        above = frame[max(row - 80, 0):max(row - 20, 1), max(col - 5, 0):col + 6].mean()
+        if below > above:  # the track trails toward larger rows: turn the camera round
+            frame, row = np.ascontiguousarray(frame[::-1]), 511 - row
+        row, col = int(np.clip(row, 60, 400)), int(np.clip(col, 100, 400))
+        cam = CameraGeometry(width_px=512, height_px=512, beam_row_px=row, beam_col_px=col,
+                             p1_row_px=row + 45)
+        res = _measurer(config, cam).measure(frame)
+        assert not res.valid, f"{name}: {res}"
+        assert np.isnan(res.deviation_mm) and res.reason
+
+
+def test_mono16_and_colour_messages(config: Config) -> None:
+    r = IrCameraRenderer(config.camera, config.renderer, 11)
+    frame8 = r.render(0.1)
+    m = _measurer(config)
+    base = m.measure(frame8)
+    frame16 = frame8.astype(np.uint16) * 257
+    msg16 = image_msg(0, frame16, "ir")
+    assert msg16.encoding == "mono16"
+    got16 = image_to_array(msg16, config.camera)
+    assert got16.dtype == np.uint16 and np.array_equal(got16, frame16)
+    assert m.measure(got16).deviation_mm == pytest.approx(base.deviation_mm, abs=0.003)
+
+    class Colour:
+        encoding, height, width, is_bigendian = "bgr8", *frame8.shape, 0
+        step = 3 * frame8.shape[1]
+        data = np.repeat(frame8[:, :, None], 3, axis=2).reshape(-1)
+    gray = image_to_array(Colour(), config.camera)
+    assert np.array_equal(gray, frame8)
+
+
+def test_bad_frames_raise_frame_error(config: Config) -> None:
+    m = _measurer(config)
+    with pytest.raises(FrameError, match="10x10"):
+        m.measure(np.zeros((10, 10), np.uint8))
+    with pytest.raises(FrameError, match="float32"):
+        m.measure(np.zeros((config.camera.height_px, config.camera.width_px), np.float32))
