@@ -253,14 +253,14 @@ def train_compensator(x: np.ndarray, y_mm: np.ndarray, features: Sequence[str], 
     net = net.double()
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
 
-    def forward() -> Any:
+    def _forward() -> Any:
         out = net(xs).squeeze(1)
         return 0.5 * (out - net(xs_mirror).squeeze(1)) if odd else out
 
     iters, mse = 0, float("inf")
     for iters in range(1, max_iter + 1):
         opt.zero_grad()
-        loss = torch.mean((forward() - ys) ** 2)
+        loss = torch.mean((_forward() - ys) ** 2)
         loss.backward()
         opt.step()
         mse = float(loss.detach())
@@ -273,7 +273,7 @@ def train_compensator(x: np.ndarray, y_mm: np.ndarray, features: Sequence[str], 
         w2=lin2.weight.detach().numpy()[0].copy(), b2=float(lin2.bias.detach()[0]),
         x_mean=x_mean, x_std=x_std, y_std_mm=y_std, bound_mm=bound_mm, odd=odd)
 
-    def rmse(xx: np.ndarray, yy: np.ndarray) -> float:
+    def _rmse(xx: np.ndarray, yy: np.ndarray) -> float:
         if len(xx) == 0:
             return float("nan")
         corr = np.clip(comp.correction_batch(xx), -bound_mm, bound_mm)
@@ -285,8 +285,8 @@ def train_compensator(x: np.ndarray, y_mm: np.ndarray, features: Sequence[str], 
         "iterations": iters, "final_mse_normalised": mse, "mse_goal": mse_goal,
         "learning_rate": lr, "weight_decay": weight_decay, "seed": seed,
         "pf_rmse_train_mm": float(np.sqrt(np.mean(yt ** 2))),
-        "pf_bp_rmse_train_mm": rmse(xt, yt),
+        "pf_bp_rmse_train_mm": _rmse(xt, yt),
         "pf_rmse_validation_mm": float(np.sqrt(np.mean(y_mm[len(xt):] ** 2))) if n_val else None,
-        "pf_bp_rmse_validation_mm": rmse(x[len(xt):], y_mm[len(xt):]) if n_val else None,
+        "pf_bp_rmse_validation_mm": _rmse(x[len(xt):], y_mm[len(xt):]) if n_val else None,
     }
     return comp
