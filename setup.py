@@ -19,6 +19,7 @@ setup(
     install_requires=[
         "setuptools",
         "numpy>=1.24",
+        "numba>=0.59",
         "opencv-python-headless>=4.8",
         "torch>=2.0",
         "rosbags>=0.10",

@@ -73,7 +73,8 @@
       ess_threshold: 1.0         # 1.0 = resample every frame, as the paper
       accel_std_mm_s2: 100.0
       meas_std_mm: 0.02
-      meas_dof: 10.0             # Student-t likelihood; 0 = Gaussian
+      meas_dof: 9.0              # Student-t likelihood; 0 = Gaussian
+      pos_std_mm: 0.0            # robot path jitter per frame (random walk); 0 = off
       jump_prob: 0.002
       jump_mm: 0.15
       init_range_mm: 0.5

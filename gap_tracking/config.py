@@ -176,7 +176,9 @@ class FilterParams(Section):
                                  "resample when ESS < this x N (1 = every frame, as the paper)")
     accel_std_mm_s2: float = param(100.0, 1e-6, 1e6, "std of W, the seam's lateral acceleration")
     meas_std_mm: float = param(0.02, 1e-5, 10.0, "scale of the measurement noise M")
-    meas_dof: float = param(10.0, 0.0, 1000.0, "Student-t dof of M (0 = Gaussian likelihood)")
+    meas_dof: float = param(9.0, 0.0, 1000.0, "Student-t dof of M (0 = Gaussian likelihood)")
+    pos_std_mm: float = param(0.0, 0.0, 1.0,
+                              "position noise per frame (robot path jitter; random walk)")
     jump_prob: float = param(0.002, 0.0, 0.5, "per-frame probability of a step in the seam")
     jump_mm: float = param(0.15, 1e-4, 10.0, "std of such a step")
     init_range_mm: float = param(0.5, 1e-4, 10.0, "x1 drawn uniformly in +-this at k = 0")

@@ -3,22 +3,12 @@
 from __future__ import annotations
 
 import math
-from statistics import NormalDist
 
 import numpy as np
 
-# 65536 equiprobable standard-normal quantiles: an index drawn from 2 random
-# bytes gives a N(0, 1) sample (tails to +-4.3 sigma) at a fraction of the
-# cost of Generator.standard_normal, which dominated the render time.
-_NORMAL_LUT = np.array([NormalDist().inv_cdf((i + 0.5) / 65536.0) for i in range(65536)],
-                       dtype=np.float32)
+from gap_tracking.fastrandom import fast_normal
 
-
-def fast_normal(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
-    """Standard-normal float32 array of ``shape`` drawn from ``rng`` (deterministic)."""
-    count = int(np.prod(shape))
-    index = np.frombuffer(rng.bytes(2 * count), dtype=np.uint16)
-    return np.take(_NORMAL_LUT, index).reshape(shape)
+__all__ = ["Ar1", "coloured_noise", "fast_normal"]
 
 
 class Ar1:

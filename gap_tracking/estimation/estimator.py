@@ -36,14 +36,15 @@ class Estimate:
     view: FilterView
 
 
-def model_from(params: FilterParams) -> GapStateModel:
-    """The state-space model of the filter parameters."""
+def model_from(params: FilterParams, period_s: float = 1e-3) -> GapStateModel:
+    """The state-space model of the filter parameters (period_s: the nominal frame period)."""
     return GapStateModel(accel_std_mm_s2=params.accel_std_mm_s2,
                          meas_std_mm=params.meas_std_mm, meas_dof=params.meas_dof,
                          jump_prob=params.jump_prob, jump_mm=params.jump_mm,
                          max_dt_s=params.max_dt_s, vibration_hz=params.vibration_hz,
                          vibration_std_mm=params.vibration_std_mm,
-                         vibration_damping=params.vibration_damping)
+                         vibration_damping=params.vibration_damping,
+                         pos_std_mm=params.pos_std_mm, pos_period_s=period_s)
 
 
 def load_compensator(config: Config) -> tuple[BpCompensator | None, str]:
@@ -74,7 +75,7 @@ class GapEstimator:
             raise ConfigError(f"period_s must be > 0, got {period_s!r}")
         self.params = params
         self.period_s = period_s
-        self.model = model_from(params)
+        self.model = model_from(params, period_s)
         self.compensator = compensator
         self.features = FeatureTracker(compensator.features if compensator else [])
         self.reset()

@@ -16,8 +16,10 @@ seam's own rate, head motion excluded.
 
 Measurement (Eq. 15): Y(k) = H X(k) + M(k), H = [1, 0, 0].
 
-Two optional extensions, both off in the paper's model:
+Optional extensions, all off in the paper's model:
 
+* a direct **position noise** (``pos_std_mm`` per frame, a random walk) for
+  the robot's own path jitter;
 * a **jump** component (probability ``jump_prob`` per frame, spread
   ``jump_mm``) for tacks and fixture steps the constant-rate model cannot
   follow;
@@ -51,6 +53,8 @@ class GapStateModel:
         vibration_hz: frequency of the robot's vibration mode (0 = none, the paper).
         vibration_std_mm: its stationary std.
         vibration_damping: its damping ratio.
+        pos_std_mm: std of a direct position noise on x1 per ``pos_period_s`` (random
+            walk): the robot's own path jitter; keeps a collapsed particle cloud alive.
     """
 
     accel_std_mm_s2: float = 80.0
@@ -62,6 +66,8 @@ class GapStateModel:
     vibration_hz: float = 0.0
     vibration_std_mm: float = 0.015
     vibration_damping: float = 0.02
+    pos_std_mm: float = 0.0
+    pos_period_s: float = 0.001
 
     def __post_init__(self) -> None:
         for name in ("accel_std_mm_s2", "meas_std_mm", "jump_mm", "max_dt_s",
@@ -71,7 +77,7 @@ class GapStateModel:
                 raise ConfigError(f"GapStateModel.{name} must be > 0, got {value!r}")
         if not 0.0 <= self.jump_prob < 1.0 or not math.isfinite(self.jump_prob):
             raise ConfigError(f"GapStateModel.jump_prob must be in [0, 1), got {self.jump_prob!r}")
-        for name in ("meas_dof", "vibration_hz"):
+        for name in ("meas_dof", "vibration_hz", "pos_std_mm"):
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0.0:
                 raise ConfigError(f"GapStateModel.{name} must be >= 0, got {value!r}")
@@ -98,7 +104,7 @@ class GapStateModel:
             raise ConfigError(f"time step must be > 0 s, got {dt_s!r} (stamps out of order?)")
         return min(dt_s, self.max_dt_s)
 
-    def _oscillator(self, dt_s: float) -> tuple[float, float, float]:
+    def oscillator(self, dt_s: float) -> tuple[float, float, float]:
         """(rho cos, rho sin, noise std per step) of the vibration mode over dt."""
         omega = 2.0 * math.pi * self.vibration_hz
         rho = math.exp(-self.vibration_damping * omega * dt_s)
@@ -111,7 +117,7 @@ class GapStateModel:
         a = np.eye(self.dim)
         a[:3, :3] = [[1.0, dt_s, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]
         if self.has_vibration:
-            c, s, _ = self._oscillator(dt_s)
+            c, s, _ = self.oscillator(dt_s)
             a[3:, 3:] = [[c, -s], [s, c]]
         return a
 
@@ -125,8 +131,9 @@ class GapStateModel:
         b = self.noise_gain(dt_s)
         q[:3, :3] = np.outer(b, b) * self.accel_std_mm_s2 ** 2
         q[0, 0] += self.jump_prob * self.jump_mm ** 2
+        q[0, 0] += self.pos_std_mm ** 2 * dt_s / self.pos_period_s
         if self.has_vibration:
-            q[3, 3] = q[4, 4] = self._oscillator(dt_s)[2] ** 2
+            q[3, 3] = q[4, 4] = self.oscillator(dt_s)[2] ** 2
         return q
 
     def measurement_variance(self) -> float:
@@ -148,7 +155,7 @@ class GapStateModel:
         x[0] += dt_s * x[1] + (0.5 * dt_s * dt_s) * accel - head_move_mm
         x[1] += dt_s * accel
         if self.has_vibration:
-            c, s, q = self._oscillator(dt_s)
+            c, s, q = self.oscillator(dt_s)
             o1 = c * x[3] - s * x[4] + q * w[1]
             x[4] = s * x[3] + c * x[4] + q * w[2]
             x[3] = o1

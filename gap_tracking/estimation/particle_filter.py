@@ -9,27 +9,29 @@ predict-only step. When the measurement stays far outside the particle
 cloud for ``recover_frames`` frames (all weights collapsed onto the tail),
 the cloud is re-drawn around the measurement, keeping the rate estimate.
 
-Particles are one (dim, N) array, so a resampling step is one fancy-index
-copy; noise is drawn in blocks of ``NOISE_BLOCK`` steps to amortise the
-generator's per-call overhead.
+Particles are one (dim, N) array; the loops over them are compiled
+(``particle_kernels``, numba), and noise is drawn in blocks of
+``NOISE_BLOCK`` steps as random bytes that the compiled loop maps to
+normal samples through a 4096-entry quantile table (``fastrandom``).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from gap_tracking.errors import ConfigError
+from gap_tracking.estimation import particle_kernels as kernels
 from gap_tracking.estimation.model import GapStateModel
-from gap_tracking.estimation.resampling import SCHEMES
+from gap_tracking.estimation.resampling import CODES, SCHEMES
+from gap_tracking.fastrandom import NORMAL_LUT_4096, random_u16
 
 NOISE_BLOCK = 64
 
 
-@dataclass(frozen=True)
-class PfEstimate:
+class PfEstimate(NamedTuple):
     """One step's result: beam deviation (mm), its variance (mm^2), the seam rate (mm/s)."""
 
     mean_mm: float        # weighted mean of the deviation after the update
@@ -70,12 +72,19 @@ class ParticleFilter:
         self.n = n_particles
         self.rng = rng
         self.resample = SCHEMES[resampling]
+        self._scheme = CODES[resampling]
         self.ess_threshold = ess_threshold
         self.init_range_mm = init_range_mm
         self.init_rate_mm_s = init_rate_mm_s
         self.recover_sigma = recover_sigma
         self.recover_frames = recover_frames
         self.recoveries = 0
+        self._jump_level = int(round(model.jump_prob * 65536.0))
+        # The model's scalars, read once (the step runs 1000 times a second).
+        self._vibration = model.has_vibration
+        self._accel, self._jump_mm = model.accel_std_mm_s2, model.jump_mm
+        self._meas_std, self._meas_dof = model.meas_std_mm, model.meas_dof
+        self._pos_std, self._period = model.pos_std_mm, model.pos_period_s
         self.reset()
 
     def reset(self) -> None:
@@ -88,81 +97,48 @@ class ParticleFilter:
         if m.has_vibration:
             self.x[3:] = m.vibration_std_mm * self.rng.standard_normal((2, n))
         self.logw = np.full(n, -math.log(n))
+        self._uniform = True
         self._lost = 0
-        self._noise = np.empty((0, m.noise_rows, n))
-        self._jumps = np.empty((0, n))
+        self._row = NOISE_BLOCK  # draw a block at the first step
+
+    def _refill(self) -> None:
+        """Draw the next NOISE_BLOCK steps' random uint16 rows and resampling uniforms."""
+        rows = 4 + 2 * self.model.has_vibration
+        self._bits = random_u16(self.rng, (NOISE_BLOCK, rows, self.n))
+        self._uniforms = self.rng.random((NOISE_BLOCK, self.n))
         self._row = 0
-
-    def _draws(self) -> tuple[np.ndarray, np.ndarray | None]:
-        if self._row >= self._noise.shape[0]:
-            self._noise = self.rng.standard_normal((NOISE_BLOCK, self.model.noise_rows, self.n))
-            if self.model.jump_prob > 0.0:
-                self._jumps = self.rng.random((NOISE_BLOCK, self.n))
-            self._row = 0
-        row = self._row
-        self._row += 1
-        jumps = self._jumps[row] if self.model.jump_prob > 0.0 else None
-        return self._noise[row], jumps
-
-    def weights(self) -> np.ndarray:
-        """Normalised weights (N,)."""
-        w = np.exp(self.logw - self.logw.max())
-        return w / w.sum()
-
-    def predict(self, dt_s: float, head_move_mm: float = 0.0) -> None:
-        """Propagate the particles one frame (Eq. 14)."""
-        w, jumps = self._draws()
-        self.model.propagate(self.x, self.model.clip_dt(dt_s), head_move_mm, w)
-        if jumps is not None:
-            hit = jumps < self.model.jump_prob
-            if hit.any():
-                self.x[0, hit] += self.model.jump_mm * self.rng.standard_normal(int(hit.sum()))
-                self.x[1, hit] = 0.0
 
     def step(self, y_mm: float, dt_s: float, head_move_mm: float = 0.0) -> PfEstimate:
         """Predict, then update with measurement ``y_mm`` (NaN: predict only)."""
-        self.predict(dt_s, head_move_mm)
-        w = self.weights()
-        dev = self.model.observe(self.x)
-        prior_mean = float(w @ dev)
-        if not math.isfinite(y_mm):
-            return self._summary(w, dev, prior_mean, updated=False)
-        spread = math.sqrt(max(float(w @ (dev - prior_mean) ** 2), 0.0))
-        if abs(y_mm - prior_mean) > self.recover_sigma * (spread + self.model.meas_std_mm):
-            self._lost += 1
+        m = self.model
+        dt = m.clip_dt(dt_s)
+        c, s, q = m.oscillator(dt) if self._vibration else (1.0, 0.0, 0.0)
+        if self._row >= NOISE_BLOCK:
+            self._refill()
+        row = self._row
+        self._row += 1
+        self.x, self._uniform, mean, var, rate, prior, ess, lost = kernels.filter_step(
+            self.x, self.logw, self._uniform, self._bits[row], NORMAL_LUT_4096,
+            self._uniforms[row], dt, head_move_mm, self._accel,
+            self._pos_std * math.sqrt(dt / self._period), self._jump_level,
+            self._jump_mm, c, s, q, y_mm, self._meas_std, self._meas_dof,
+            self.ess_threshold, self._scheme, self.recover_sigma)
+        updated = math.isfinite(y_mm)
+        if updated:
+            self._lost = self._lost + 1 if lost else 0
             if self._lost >= self.recover_frames:
-                self._recover(y_mm, w)
-                dev = self.model.observe(self.x)
-        else:
-            self._lost = 0
-        self.logw += self.model.log_likelihood(y_mm, dev)
-        top = self.logw.max()
-        w = np.exp(self.logw - top)
-        total = w.sum()
-        self.logw -= top + math.log(total)
-        w /= total
-        est = self._summary(w, dev, prior_mean, updated=True)
-        if est.ess < self.ess_threshold * self.n:
-            self.x = self.x[:, self.resample(w, self.rng)]
-            self.logw.fill(-math.log(self.n))
-        return est
+                self._recover(y_mm, rate)
+        return PfEstimate(mean, var, rate, prior, ess, updated)
 
-    def _summary(self, w: np.ndarray, dev: np.ndarray, prior_mean: float,
-                 updated: bool) -> PfEstimate:
-        mean = float(w @ dev)
-        var = float(w @ (dev - mean) ** 2)
-        return PfEstimate(mean, max(var, 0.0), float(w @ self.x[1]), prior_mean,
-                          1.0 / float(w @ w), updated)
-
-    def _recover(self, y_mm: float, w: np.ndarray) -> None:
+    def _recover(self, y_mm: float, rate: float) -> None:
         """Weights have collapsed onto the tail: re-draw the cloud around the measurement."""
         spread = 3.0 * self.model.meas_std_mm
-        rate = float(w @ self.x[1])
         self.x[0] = y_mm + self.rng.uniform(-spread, spread, self.n)
         self.x[1] = rate + self.rng.uniform(-self.init_rate_mm_s, self.init_rate_mm_s, self.n)
         self.x[2] = self.x[0]
         if self.model.has_vibration:
             self.x[0] -= self.x[3]
         self.logw = np.full(self.n, -math.log(self.n))
+        self._uniform = True
         self._lost = 0
         self.recoveries += 1

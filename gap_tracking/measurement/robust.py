@@ -30,11 +30,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from gap_tracking.config import CameraGeometry, MeasurementParams
 from gap_tracking.errors import FrameError
+from gap_tracking.measurement import kernels
 
 NOISE_FLOOR = 0.5 / 255.0  # the smallest noise assumed: half an 8-bit gray level
 FULL_SCALE = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}
@@ -80,7 +80,7 @@ class GapMeasurer:
         self._r0 = max(camera.p1_row_px - params.band_half_rows, 0)
         self._r1 = min(camera.p1_row_px + params.band_half_rows + 1, camera.height_px)
         sigma_px = gap_width_mm / 2.3548 / mm
-        self._kernel = _ridge_kernel(sigma_px)
+        self._kernel = _ridge_kernel(sigma_px).astype(np.float64)
         self._kernel_norm = float(np.sqrt(np.sum(self._kernel ** 2)))
         # Response of the kernel to a ridge of unit height: contrast -> response.
         x = np.arange(len(self._kernel)) - len(self._kernel) // 2
@@ -123,48 +123,27 @@ class GapMeasurer:
 
     def _p1(self, frame: np.ndarray, full: float) -> tuple[float, float]:
         """Sub-pixel column of the ridge on the P1 band and its SNR (0 when ambiguous)."""
-        band = frame[self._r0:self._r1, self._c0:self._c1]
-        profile = np.median(band, axis=0).astype(np.float32)
-        response = np.convolve(profile, self._kernel[::-1], mode="valid")
-        start = len(self._kernel) // 2
-        i = int(np.argmax(response))
-        peak = float(response[i])
-        # Noise of the profile from neighbouring-column differences (robust), carried
-        # through the kernel: the response's noise std.
-        diff = np.diff(profile)
-        noise = 1.4826 * float(np.median(np.abs(diff - np.median(diff)))) / math.sqrt(2.0)
+        profile = kernels.band_median(frame[self._r0:self._r1, self._c0:self._c1])
+        col, peak, second, noise = kernels.ridge_peak(profile, self._kernel, self._exclusion_px)
         noise = max(noise, NOISE_FLOOR * full) * self._kernel_norm
         snr = peak / noise
         if peak < self.params.min_ridge_contrast * full * self._kernel_gain:
             snr = 0.0  # too faint to be the heated gap, whatever the noise
-        # A second peak almost as strong elsewhere (spatter on the row): ambiguous.
-        lo, hi = max(i - self._exclusion_px, 0), i + self._exclusion_px + 1
-        rest = np.concatenate((response[:lo], response[hi:]))
-        if rest.size and float(rest.max()) > self.params.ambiguity_ratio * peak:
-            snr = 0.0
-        offset = 0.0
-        if 0 < i < response.size - 1:
-            a, c = float(response[i - 1]), float(response[i + 1])
-            denom = a - 2 * peak + c
-            if denom < 0:
-                offset = 0.5 * (a - c) / denom
-        return self._c0 + start + i + offset, snr
+        if second > self.params.ambiguity_ratio * peak:
+            snr = 0.0  # a second peak almost as strong elsewhere: spatter on the row
+        return self._c0 + col, snr
 
     def _p2(self, frame: np.ndarray, full: float) -> tuple[float, str]:
         """Sub-pixel column of the keyhole's front point, or a reason why there is none."""
         p, cam = self.params, self.camera
         patch = frame[self._kr0:self._kr1, self._kc0:self._kc1]
-        mask = (patch >= p.keyhole_level * full).astype(np.uint8)
-        br, bc = cam.beam_row_px - self._kr0, cam.beam_col_px - self._kc0
-        if not mask[br, bc]:
+        area, bottom, col = kernels.keyhole_front(
+            patch, p.keyhole_level * full, cam.beam_row_px - self._kr0,
+            cam.beam_col_px - self._kc0, p.tip_rows)
+        if area == 0:
             return math.nan, "no keyhole at the beam pixel"
-        _, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        label = labels[br, bc]
-        if stats[label, cv2.CC_STAT_AREA] < p.keyhole_min_px:
+        if area < p.keyhole_min_px:
             return math.nan, "no keyhole (saturated region too small)"
-        bottom = stats[label, cv2.CC_STAT_TOP] + stats[label, cv2.CC_STAT_HEIGHT]
-        if bottom >= mask.shape[0]:
+        if bottom >= patch.shape[0]:
             return math.nan, "keyhole region runs out of the patch (plume or spatter)"
-        top = max(bottom - p.tip_rows, 0)
-        rows, cols = np.nonzero(labels[top:bottom] == label)
-        return self._kc0 + float(cols.mean()), ""
+        return self._kc0 + col, ""

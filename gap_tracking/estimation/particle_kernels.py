@@ -1,0 +1,245 @@
+"""Compiled (numba) inner loops of the particle filter: one pass per stage over N particles.
+
+Pure functions of arrays and scalars; ``particle_filter`` owns the state,
+the generator and the algorithm's control flow.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from gap_tracking.estimation.resampling import resample_by_code
+
+# Reassociation lets LLVM vectorise the reductions; NaN and Inf stay honoured
+# (no "nnan"/"ninf"), because a NaN measurement means "predict only".
+FAST = {"reassoc", "nsz", "arcp", "contract", "afn"}
+
+
+@njit(cache=True, nogil=True)
+def propagate(x: np.ndarray, bits: np.ndarray, lut: np.ndarray, dt: float, head: float,
+              accel_std: float, pos_std: float, jump_level: int, jump_std: float,
+              osc_c: float, osc_s: float, osc_q: float, y: float, y_std: float) -> None:
+    """Eq. 14 in place on particles x (dim, N).
+
+    ``bits`` (rows, N) uint16 random: row 0 the acceleration noise, row 1 the
+    jump decision (a jump when bits < jump_level), row 2 the jump size, row 3
+    the position noise, rows 4-5 the vibration mode's noise; ``lut`` maps
+    ``bits >> 4`` to N(0, 1) samples.
+
+    A jumping particle is re-drawn around the measurement y (spread y_std),
+    when there is one ("sensor resetting"): a step in the seam is then caught
+    by the few particles that jumped onto it in the very frame it shows, not
+    by a blind N(x, jump_std) draw that rarely lands there. Without a
+    measurement the jump is blind.
+    """
+    n = x.shape[1]
+    half = 0.5 * dt * dt
+    vib = x.shape[0] == 5
+    for i in range(n):
+        a = accel_std * lut[bits[0, i] >> 4]
+        x1 = x[0, i]
+        x[2, i] = x1
+        x[0, i] = x1 + dt * x[1, i] + half * a - head + pos_std * lut[bits[3, i] >> 4]
+        x[1, i] += dt * a
+        if bits[1, i] < jump_level:
+            if np.isfinite(y):
+                x[0, i] = y + y_std * lut[bits[2, i] >> 4]
+            else:
+                x[0, i] += jump_std * lut[bits[2, i] >> 4]
+        if vib:
+            o1 = osc_c * x[3, i] - osc_s * x[4, i] + osc_q * lut[bits[4, i] >> 4]
+            x[4, i] = osc_s * x[3, i] + osc_c * x[4, i] + osc_q * lut[bits[5, i] >> 4]
+            x[3, i] = o1
+
+
+@njit(cache=True, nogil=True)
+def deviation(x: np.ndarray) -> np.ndarray:
+    """H X per particle: x1 (+ o1 with the vibration mode), (N,)."""
+    if x.shape[0] == 5:
+        return x[0] + x[3]
+    return x[0]
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def moments(logw: np.ndarray, dev: np.ndarray, rate: np.ndarray
+            ) -> tuple[float, float, float, float, np.ndarray]:
+    """Weighted mean and variance of dev, mean of rate, ESS, and the normalised weights."""
+    n = logw.size
+    top = logw.max()
+    w = np.empty(n)
+    total = 0.0
+    for i in range(n):
+        w[i] = math.exp(logw[i] - top)
+        total += w[i]
+    mean = 0.0
+    mean_rate = 0.0
+    sq = 0.0
+    for i in range(n):
+        w[i] /= total
+        mean += w[i] * dev[i]
+        mean_rate += w[i] * rate[i]
+        sq += w[i] * w[i]
+    var = 0.0
+    for i in range(n):
+        d = dev[i] - mean
+        var += w[i] * d * d
+    return mean, var, mean_rate, 1.0 / sq, w
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def uniform_moments(dev: np.ndarray, rate: np.ndarray) -> tuple[float, float, float, float]:
+    """``moments`` when every weight is 1/N (right after resampling): no exponentials."""
+    n = dev.size
+    mean = dev.mean()
+    var = 0.0
+    for i in range(n):
+        d = dev[i] - mean
+        var += d * d
+    return mean, var / n, rate.mean(), float(n)
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def weigh(logw: np.ndarray, dev: np.ndarray, rate: np.ndarray, y: float, scale: float,
+          dof: float) -> tuple[float, float, float, float, np.ndarray]:
+    """Add log p(y | dev) (Student-t with dof > 0, else Gaussian), renormalise the
+    log-weights and return ``moments`` of the updated weights, in one pass pair."""
+    n = logw.size
+    inv = 1.0 / scale
+    top = -np.inf
+    for i in range(n):
+        z = (y - dev[i]) * inv
+        if dof > 0.0:
+            logw[i] += -0.5 * (dof + 1.0) * math.log1p(z * z / dof)
+        else:
+            logw[i] += -0.5 * z * z
+        if logw[i] > top:
+            top = logw[i]
+    w = np.empty(n)
+    total = 0.0
+    for i in range(n):
+        w[i] = math.exp(logw[i] - top)
+        total += w[i]
+    shift = top + math.log(total)
+    mean = 0.0
+    mean_rate = 0.0
+    sq = 0.0
+    for i in range(n):
+        logw[i] -= shift
+        w[i] /= total
+        mean += w[i] * dev[i]
+        mean_rate += w[i] * rate[i]
+        sq += w[i] * w[i]
+    var = 0.0
+    for i in range(n):
+        d = dev[i] - mean
+        var += w[i] * d * d
+    return mean, var, mean_rate, 1.0 / sq, w
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def weigh_from_uniform(dev: np.ndarray, rate: np.ndarray, y: float, scale: float,
+                       dof: float) -> tuple[float, float, float, float, np.ndarray]:
+    """``weigh`` when every prior weight is 1/N (the paper's resample-every-frame case).
+
+    The weights are then the one-step likelihoods normalised by their sum;
+    for a Student-t with an odd integer dof the power (1 + z^2/dof)^-(dof+1)/2
+    takes only multiplications (and a square root for even dof), no exp/log.
+    Returns ``moments``; the caller re-derives log-weights only if it keeps them.
+    """
+    n = dev.size
+    inv = 1.0 / scale
+    half_power = dof + 1.0  # twice the exponent
+    integral = dof > 0.0 and half_power == np.floor(half_power) and half_power <= 64.0
+    whole = int(half_power) // 2
+    # Normalise by the most likely particle, so nothing underflows.
+    z2min = np.inf
+    for i in range(n):
+        z = (y - dev[i]) * inv
+        z2min = min(z2min, z * z)
+    rmin = 1.0 + z2min / dof if dof > 0.0 else 1.0
+    w = np.empty(n)
+    total = 0.0
+    for i in range(n):
+        z = (y - dev[i]) * inv
+        if integral:
+            r = (1.0 + z * z / dof) / rmin
+            p = 1.0
+            for _ in range(whole):
+                p *= r
+            if int(half_power) % 2 == 1:
+                p *= math.sqrt(r)
+            w[i] = 1.0 / p
+        elif dof > 0.0:
+            w[i] = math.exp(-0.5 * (dof + 1.0) * math.log((1.0 + z * z / dof) / rmin))
+        else:
+            w[i] = math.exp(-0.5 * (z * z - z2min))
+        total += w[i]
+    mean = 0.0
+    mean_rate = 0.0
+    sq = 0.0
+    for i in range(n):
+        w[i] /= total
+        mean += w[i] * dev[i]
+        mean_rate += w[i] * rate[i]
+        sq += w[i] * w[i]
+    var = 0.0
+    for i in range(n):
+        d = dev[i] - mean
+        var += w[i] * d * d
+    return mean, var, mean_rate, 1.0 / sq, w
+
+
+@njit(cache=True, nogil=True)
+def take_columns(x: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """x[:, idx] as a new (dim, N) array."""
+    out = np.empty_like(x)
+    for j in range(idx.size):
+        k = idx[j]
+        for r in range(x.shape[0]):
+            out[r, j] = x[r, k]
+    return out
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
+def filter_step(x: np.ndarray, logw: np.ndarray, uniform: bool, bits: np.ndarray,
+                lut: np.ndarray, u: np.ndarray, dt: float, head: float, accel_std: float,
+                pos_std: float, jump_level: int, jump_std: float, osc_c: float, osc_s: float,
+                osc_q: float,
+                y: float, scale: float, dof: float, ess_threshold: float, scheme: int,
+                recover_sigma: float):
+    """One whole PF step: propagate, weigh (if y is finite), resample on the ESS rule.
+
+    Returns (x, uniform, mean, var, rate, prior_mean, ess, lost): the particle
+    array (new after resampling), whether the weights are now all 1/N, the
+    estimate's moments, the prior mean, the ESS, and whether y fell more than
+    ``recover_sigma`` spreads outside the predicted cloud. ``logw`` is updated
+    in place; ``u`` holds N uniforms for the resampling scheme ``scheme``.
+    """
+    propagate(x, bits, lut, dt, head, accel_std, pos_std, jump_level, jump_std,
+              osc_c, osc_s, osc_q, y, scale)
+    dev = deviation(x)
+    if uniform:
+        prior_mean, prior_var, rate, ess = uniform_moments(dev, x[1])
+    else:
+        prior_mean, prior_var, rate, ess, _ = moments(logw, dev, x[1])
+    if not np.isfinite(y):
+        return x, uniform, prior_mean, max(prior_var, 0.0), rate, prior_mean, ess, False
+    lost = abs(y - prior_mean) > recover_sigma * (math.sqrt(max(prior_var, 0.0)) + scale)
+    if uniform:
+        mean, var, rate, ess, w = weigh_from_uniform(dev, x[1], y, scale, dof)
+    else:
+        mean, var, rate, ess, w = weigh(logw, dev, x[1], y, scale, dof)
+    n = dev.size
+    if ess < ess_threshold * n:
+        x = take_columns(x, resample_by_code(scheme, w, u))
+        logw[:] = -math.log(n)
+        uniform = True
+    else:
+        if uniform:
+            for i in range(n):
+                logw[i] = math.log(w[i]) if w[i] > 0.0 else -np.inf
+        uniform = False
+    return x, uniform, mean, max(var, 0.0), rate, prior_mean, ess, lost

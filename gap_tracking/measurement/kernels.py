@@ -1,0 +1,109 @@
+"""Compiled (numba) pixel loops of the production measurement (``robust``)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def band_median(band: np.ndarray) -> np.ndarray:
+    """Per-column median of a (rows, W) band (rows <= 15), (W,) float64."""
+    rows, width = band.shape
+    out = np.empty(width)
+    buf = np.empty(rows)
+    for c in range(width):
+        for r in range(rows):  # insertion sort of one column
+            v = float(band[r, c])
+            k = r
+            while k > 0 and buf[k - 1] > v:
+                buf[k] = buf[k - 1]
+                k -= 1
+            buf[k] = v
+        if rows % 2 == 1:
+            out[c] = buf[rows // 2]
+        else:
+            out[c] = 0.5 * (buf[rows // 2 - 1] + buf[rows // 2])
+    return out
+
+
+@njit(cache=True, nogil=True)
+def ridge_peak(profile: np.ndarray, kernel: np.ndarray, exclusion: int
+               ) -> tuple[float, float, float, float]:
+    """Matched-filter the profile; return (sub-pixel index in the profile, peak response,
+    strongest response outside +-exclusion of the peak, robust noise of the profile)."""
+    k = kernel.size
+    half = k // 2
+    m = profile.size - k + 1
+    if m < 3:
+        return np.nan, 0.0, 0.0, 1.0
+    resp = np.empty(m)
+    best = 0
+    for i in range(m):  # correlation ("valid" part only)
+        acc = 0.0
+        for j in range(k):
+            acc += kernel[j] * profile[i + j]
+        resp[i] = acc
+        if acc > resp[best]:
+            best = i
+    peak = resp[best]
+    second = -np.inf
+    for i in range(m):
+        if abs(i - best) > exclusion and resp[i] > second:
+            second = resp[i]
+    diff = np.empty(profile.size - 1)
+    for i in range(diff.size):
+        diff[i] = profile[i + 1] - profile[i]
+    med = np.median(diff)
+    noise = 1.4826 * np.median(np.abs(diff - med)) / np.sqrt(2.0)
+    offset = 0.0
+    if 0 < best < m - 1:
+        a, c = resp[best - 1], resp[best + 1]
+        denom = a - 2.0 * peak + c
+        if denom < 0.0:
+            offset = 0.5 * (a - c) / denom
+    return best + half + offset, peak, second, noise
+
+
+@njit(cache=True, nogil=True)
+def keyhole_front(patch: np.ndarray, level: float, row0: int, col0: int, tip_rows: int
+                  ) -> tuple[int, int, float]:
+    """Flood-fill (8-connected) the region >= level holding (row0, col0) in ``patch``.
+
+    Returns (area in pixels, foremost row + 1, mean column of the region's
+    pixels on its ``tip_rows`` foremost rows); area 0 when the seed is below level.
+    """
+    h, w = patch.shape
+    if patch[row0, col0] < level:
+        return 0, 0, np.nan
+    seen = np.zeros((h, w), dtype=np.bool_)
+    stack_r = np.empty(h * w, dtype=np.int64)
+    stack_c = np.empty(h * w, dtype=np.int64)
+    rows_hit = np.zeros(h, dtype=np.int64)
+    col_sum = np.zeros(h)
+    top = 0
+    stack_r[0], stack_c[0] = row0, col0
+    seen[row0, col0] = True
+    area = 0
+    bottom = row0
+    while top >= 0:
+        r, c = stack_r[top], stack_c[top]
+        top -= 1
+        area += 1
+        rows_hit[r] += 1
+        col_sum[r] += c
+        if r > bottom:
+            bottom = r
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < h and 0 <= cc < w and not seen[rr, cc] and patch[rr, cc] >= level:
+                    seen[rr, cc] = True
+                    top += 1
+                    stack_r[top], stack_c[top] = rr, cc
+    count = 0
+    total = 0.0
+    for r in range(max(bottom - tip_rows + 1, 0), bottom + 1):
+        count += rows_hit[r]
+        total += col_sum[r]
+    return area, bottom + 1, total / count
