@@ -22,10 +22,19 @@ $(BAGS)/paper_ramp: | $(STAMP)
 
 demo: setup $(BAGS)/paper_ramp
 	@mkdir -p $(OUT)
-	$(VENV)/bin/gap-tracking reference $(BAGS)/paper_ramp
+	rm -rf $(OUT)/paper_ramp_offline
+	$(VENV)/bin/gap-tracking offline $(BAGS)/paper_ramp --out $(OUT)/paper_ramp_offline
+	$(VENV)/bin/gap-tracking evaluate $(OUT)/paper_ramp_offline --from 501 --to 1000 \
+		--plot $(OUT)/paper_ramp_fig12_13.png
 
 test: setup
 	$(PY) -m pytest -q
+
+bench: setup
+	$(PY) -m pip install --quiet -r requirements-bench.txt
+	$(PY) -m pip install --quiet --no-deps particles
+	$(VENV)/bin/gap-tracking bench
+	$(PY) -m pytest -q test/test_bench.py --benchmark-enable --benchmark-columns=min,median,mean,ops
 
 lint: setup
 	$(PY) -m pytest -q -m lint

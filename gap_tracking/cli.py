@@ -147,6 +147,14 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    """The performance suite."""
+    from gap_tracking.bench import format_bench, run_bench
+    report = run_bench(load_config(args.config), quick=args.quick, progress=not args.json)
+    print(json.dumps(report) if args.json else format_bench(report))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="gap-tracking", description=__doc__.splitlines()[0])
@@ -203,6 +211,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bound-mm", type=float, default=0.05, help="clip of the correction")
     _add_config(p)
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("bench", help="performance suite (figures, targets, peer ratios)")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions")
+    p.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    _add_config(p)
+    p.set_defaults(func=cmd_bench)
     return parser
 
 

@@ -55,6 +55,9 @@ def test_odd_network_is_mirror_symmetric() -> None:
     x, y = _data()
     comp = train_compensator(x, y, ["pf_estimate", "innovation"], seed=4, max_iter=300)
     assert np.allclose(comp.correction_batch(x), -comp.correction_batch(-x))
+    # The compiled per-frame path gives the same numbers as the batch path.
+    batch = np.clip(comp.correction_batch(x[:50]), -comp.bound_mm, comp.bound_mm)
+    assert np.allclose([comp.correction(row) for row in x[:50]], batch, rtol=1e-9, atol=1e-12)
 
 
 def test_correction_is_clipped_to_its_bound() -> None:

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
+from numba import njit
 
 from gap_tracking.errors import WeightsError
 
@@ -108,6 +109,23 @@ FEATURES: dict[str, Callable[[FilterView, deque[float]], float]] = {
 }
 
 
+@njit(cache=True, nogil=True)
+def _forward_one(x: np.ndarray, x_mean: np.ndarray, x_std: np.ndarray, w1: np.ndarray,
+                 b1: np.ndarray, w2: np.ndarray, b2: float, y_std: float, odd: bool) -> float:
+    """The network on one row, compiled: a per-frame call costs about a microsecond."""
+    out = 0.0
+    for k in range(2 if odd else 1):
+        sign = 1.0 - 2.0 * k
+        acc = b2
+        for j in range(w1.shape[0]):
+            net = b1[j]
+            for i in range(x.size):
+                net += w1[j, i] * (sign * x[i] - x_mean[i]) / x_std[i]
+            acc += w2[j] / (1.0 + math.exp(-net))
+        out += sign * acc
+    return out * y_std * (0.5 if odd else 1.0)
+
+
 def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-x))
 
@@ -149,7 +167,8 @@ class BpCompensator:
 
     def correction(self, x: np.ndarray) -> float:
         """x_compensated (mm) for one feature vector (p,), clipped to +-bound_mm."""
-        out = float(self.correction_batch(x)[0])
+        out = _forward_one(np.asarray(x, dtype=np.float64), self.x_mean, self.x_std, self.w1,
+                           self.b1, self.w2, self.b2, self.y_std_mm, self.odd)
         return min(max(out, -self.bound_mm), self.bound_mm)
 
     # ------------------------------------------------------------- file format

@@ -1,0 +1,244 @@
+"""``gap-tracking bench``: the performance suite (SPEC section 6), figures and ratios.
+
+Everything here times the ROS-free cores on this machine; the graph's
+latency is measured by ``gap-tracking launch`` and reported in its summary.
+Peers (pfilter, particles, filterpy) are timed when installed
+(``make bench`` installs them) and reported as missing otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from gap_tracking.camera.renderer import IrCameraRenderer
+from gap_tracking.camera.scenarios import get_scenario
+from gap_tracking.camera.synth import synthesize
+from gap_tracking.config import Config
+from gap_tracking.estimation.compensator import FeatureTracker, FilterView
+from gap_tracking.estimation.estimator import GapEstimator, load_compensator, model_from
+from gap_tracking.estimation.kalman import KalmanFilter
+from gap_tracking.estimation.particle_filter import ParticleFilter
+from gap_tracking.measurement.reference import measure_reference
+from gap_tracking.measurement.robust import GapMeasurer
+
+TARGETS = {
+    "pf_step_us_1000": 30.0,        # PF step at N = 1000
+    "pf_step_us_10000": 1000.0,     # 10 000 particles inside one 1 ms frame
+    "offline_frames_per_s": 10000.0,
+    "render_frames_per_s": 1000.0,  # faster than the camera
+}
+
+
+def _per_call_us(fn: Callable[[], Any], reps: int) -> float:
+    fn()  # warm-up (JIT compilation, caches)
+    start = time.perf_counter()
+    for _ in range(reps):
+        fn()
+    return (time.perf_counter() - start) / reps * 1e6
+
+
+def _best_of(fn: Callable[[], float], rounds: int) -> float:
+    """The fastest of several rounds: the least disturbed by the other core's load."""
+    return min(fn() for _ in range(rounds))
+
+
+def _stream(n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    k = np.arange(n)
+    return 0.3 * np.sin(2 * np.pi * 1.5 * k / 1000.0) + rng.normal(0.0, 0.012, n)
+
+
+def bench_render(config: Config, frames: int) -> dict[str, float]:
+    """Synthetic camera frames per second (one core)."""
+    r = IrCameraRenderer(config.camera, config.renderer, 1)
+    us = _per_call_us(lambda: r.render(0.1), frames)
+    return {"render_us_per_frame": us, "render_frames_per_s": 1e6 / us}
+
+
+def bench_measurement(config: Config, frames: int) -> dict[str, float]:
+    """Production and reference measurement cost per frame."""
+    r = IrCameraRenderer(config.camera, config.renderer, 2)
+    images = [r.render(float(d)) for d in np.linspace(-0.25, 0.25, 64)]
+    m = GapMeasurer(config.camera, config.measurement, config.renderer.gap_width_mm)
+    it = iter(range(10**9))
+    robust = _per_call_us(lambda: m.measure(images[next(it) % 64]), frames)
+    ref = _per_call_us(lambda: measure_reference(images[next(it) % 64], config.camera,
+                                                 config.reference), frames)
+    return {"measurement_us_per_frame": robust, "reference_measurement_us_per_frame": ref}
+
+
+def bench_pf(config: Config, steps: int, rounds: int) -> dict[str, float]:
+    """Our PF step at N = 1000 and 10 000 (the configured model and resampling)."""
+    out = {}
+    ys = _stream(steps + 1)
+    for n in (1000, 10000):
+        def run(n: int = n) -> float:
+            pf = ParticleFilter(model_from(config.filter), n, np.random.default_rng(0),
+                                resampling=config.filter.resampling)
+            it = iter(ys)
+            return _per_call_us(lambda: pf.step(next(it), 1e-3), steps if n == 1000
+                                else max(steps // 5, 50))
+        out[f"pf_step_us_{n}"] = _best_of(run, rounds)
+    return out
+
+
+def bench_peers_pf(steps: int) -> dict[str, Any]:
+    """PF step of the peer libraries at N = 1000 (None when the library is missing)."""
+    out: dict[str, Any] = {}
+    ys = _stream(steps + 1)
+    try:
+        import pfilter
+        a = np.array([[1.0, 1e-3, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+        rng = np.random.default_rng(0)
+        pf = pfilter.ParticleFilter(
+            prior_fn=lambda n: rng.uniform(-0.5, 0.5, (n, 3)),
+            observe_fn=lambda x: x[:, :1],
+            n_particles=1000,
+            dynamics_fn=lambda x: x @ a.T,
+            noise_fn=lambda x: x + rng.normal(0, 1, (len(x), 1)) * [5e-5, 0.1, 0.0],
+            weight_fn=lambda hyp, y: pfilter.squared_error(hyp, y, sigma=0.02),
+            resample_fn=pfilter.residual_resample)
+        it = iter(ys)
+        out["pfilter_pf_step_us_1000"] = _per_call_us(lambda: pf.update(np.array([next(it)])),
+                                                      max(steps // 10, 50))
+    except ImportError:
+        out["pfilter_pf_step_us_1000"] = None
+    try:
+        import particles
+        from particles import distributions as dists
+        from particles import state_space_models as ssm
+
+        class RandomWalk(ssm.StateSpaceModel):  # 1-D: particles' own simplest model
+            def PX0(self):  # noqa: N802 - the library's names
+                return dists.Uniform(a=-0.5, b=0.5)
+
+            def PX(self, t, xp):  # noqa: N802
+                return dists.Normal(loc=xp, scale=0.002)
+
+            def PY(self, t, xp, x):  # noqa: N802
+                return dists.Normal(loc=x, scale=0.02)
+
+        n_steps = max(steps // 5, 100)
+        fk = ssm.Bootstrap(ssm=RandomWalk(), data=list(ys[:n_steps]))
+        alg = particles.SMC(fk=fk, N=1000, resampling="residual", ESSrmin=1.0,
+                            store_history=False, collect=None, verbose=False)
+        start = time.perf_counter()
+        alg.run()
+        out["particles_pf_step_us_1000"] = (time.perf_counter() - start) / n_steps * 1e6
+    except ImportError:
+        out["particles_pf_step_us_1000"] = None
+    return out
+
+
+def bench_kf(config: Config, steps: int) -> dict[str, Any]:
+    """Our KF against filterpy's on the same model and stream: time and accuracy."""
+    model = model_from(config.filter)
+    rng = np.random.default_rng(5)
+    k = np.arange(steps)
+    truth = 0.3 * np.sin(2 * np.pi * 1.5 * k / 1000.0)
+    ys = truth + rng.normal(0.0, 0.012, steps)
+    kf = KalmanFilter(model)
+    ours = np.array([kf.step(y, 1e-3).mean_mm for y in ys])
+    kf.reset()
+    it = iter(np.tile(ys, 3))
+    out: dict[str, Any] = {"kf_step_us": _per_call_us(lambda: kf.step(next(it), 1e-3), steps),
+                           "kf_rmse_mm": float(np.sqrt(np.mean((ours - truth) ** 2)))}
+    try:
+        from filterpy.kalman import KalmanFilter as FpKalman
+        fp = FpKalman(dim_x=3, dim_z=1)
+        fp.F = model.transition_matrix(1e-3)
+        fp.H = model.h[None, :]
+        fp.Q = model.process_covariance(1e-3)
+        fp.R = np.array([[model.measurement_variance()]])
+        fp.P = np.diag([0.09, 1.0, 0.09])
+        fp.x = np.zeros(3)
+        est = []
+        for y in ys:
+            fp.predict()
+            fp.update(np.array([y]))
+            est.append(float(fp.x[0]))
+        out["filterpy_kf_rmse_mm"] = float(np.sqrt(np.mean((np.array(est) - truth) ** 2)))
+        out["kf_max_abs_diff_vs_filterpy_mm"] = float(np.max(np.abs(np.array(est) - ours)))
+
+        def fp_step() -> None:
+            fp.predict()
+            fp.update(np.array([next(it)]))
+        out["filterpy_kf_step_us"] = _per_call_us(fp_step, steps)
+    except ImportError:
+        out["filterpy_kf_step_us"] = out["filterpy_kf_rmse_mm"] = None
+    return out
+
+
+def bench_offline(config: Config, frames: int) -> dict[str, float]:
+    """Measurement + PF + BP per frame, frames in memory (no bag I/O), one core."""
+    scenario = get_scenario("sine")
+    images = [f.image for f, _ in zip(synthesize(scenario, config), range(frames))]
+    comp, _ = load_compensator(config)
+    m = GapMeasurer(config.camera, config.measurement, config.renderer.gap_width_mm)
+    params = config.filter
+    from dataclasses import replace
+    est = GapEstimator(replace(params, run_kf=False), config.camera.period_s, comp)
+    m.measure(images[0])
+    est.update(1, 0.0)
+    start = time.perf_counter()
+    for k, image in enumerate(images):
+        est.update(2 + k * 1_000_000, m.measure(image).deviation_mm)
+    elapsed = time.perf_counter() - start
+    bp_us = math.nan
+    if comp is not None:
+        ft = FeatureTracker(comp.features)
+        x = ft(FilterView(0.1, 0.01, 1.0, 0.1, 0.11))
+        bp_us = _per_call_us(lambda: comp.correction(x), 2000)
+    return {"offline_frames_per_s": len(images) / elapsed,
+            "offline_us_per_frame": elapsed / len(images) * 1e6, "bp_us_per_frame": bp_us}
+
+
+def run_bench(config: Config, quick: bool = False, progress: bool = True) -> dict[str, Any]:
+    """Run every benchmark; returns the figures, the targets and their ratios."""
+    steps = 1000 if quick else 5000
+    rounds = 2 if quick else 3
+    results: dict[str, Any] = {}
+    stages = [("render", lambda: bench_render(config, 300 if quick else 1000)),
+              ("measurement", lambda: bench_measurement(config, 500 if quick else 3000)),
+              ("particle filter", lambda: bench_pf(config, steps, rounds)),
+              ("peer particle filters", lambda: bench_peers_pf(steps)),
+              ("Kalman filter vs filterpy", lambda: bench_kf(config, steps)),
+              ("offline cores", lambda: bench_offline(config, 1000 if quick else 3000))]
+    for i, (name, fn) in enumerate(stages, 1):
+        if progress:
+            print(f"[{i}/{len(stages)}] {name} ...", file=sys.stderr, flush=True)
+        results.update(fn())
+    ratios = {}
+    ours = results["pf_step_us_1000"]
+    for peer in ("pfilter_pf_step_us_1000", "particles_pf_step_us_1000"):
+        if results.get(peer):
+            ratios[f"{peer.split('_')[0]}_over_ours"] = results[peer] / ours
+    if results.get("filterpy_kf_step_us"):
+        ratios["filterpy_kf_over_ours"] = results["filterpy_kf_step_us"] / results["kf_step_us"]
+    targets = {}
+    for key, target in TARGETS.items():
+        value = results[key]
+        better = value >= target if key.endswith("per_s") else value <= target
+        targets[key] = {"value": value, "target": target, "met": bool(better)}
+    return {"results": results, "ratios": ratios, "targets": targets}
+
+
+def format_bench(report: dict[str, Any]) -> str:
+    """The human-readable report."""
+    lines = ["figure                                     value"]
+    for key, value in report["results"].items():
+        text = "not installed" if value is None else f"{value:,.2f}"
+        lines.append(f"  {key:<40} {text}")
+    lines.append("ratios (peer time / our time)")
+    for key, value in report["ratios"].items():
+        lines.append(f"  {key:<40} {value:,.1f}x")
+    lines.append("targets")
+    for key, t in report["targets"].items():
+        mark = "met" if t["met"] else "NOT met"
+        lines.append(f"  {key:<40} {t['value']:,.1f} (target {t['target']:,.0f}): {mark}")
+    return "\n".join(lines)
