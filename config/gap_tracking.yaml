@@ -50,6 +50,7 @@
     reference:                   # the paper's measurement, kept as the reference method
       keyhole_threshold_dn: 250
     measurement:                 # the production measurement (docs/estimation.md)
+      ridge_width_mm: 0.10       # the gap width: the heated ridge's expected width
       band_half_rows: 2
       search_mm: 0.8
       min_ridge_snr: 8.0
@@ -91,3 +92,29 @@
       enabled: true
       weights: bp_compensator.json
       fallback_to_pf: true
+
+/offset_command:
+  ros__parameters:
+    command:                     # PI law, limits and watchdog (README: offset_command)
+      kp_per_s: 60.0
+      ki_per_s2: 600.0
+      offset_gain: 0.9
+      deadband_mm: 0.005
+      max_velocity_mm_s: 20.0
+      max_accel_mm_s2: 2000.0
+      max_offset_mm: 2.0
+      watchdog_s: 0.05
+      publish_twist: true
+      publish_offset: true
+      command_frame_id: tool0
+
+/servo_sim:
+  ros__parameters:
+    servo:                       # simulated lateral axis (README: servo_sim)
+      dead_time_s: 0.004
+      time_constant_s: 0.005
+      max_velocity_mm_s: 50.0
+      travel_mm: 5.0
+      substep_s: 0.0005
+      publish_rate_hz: 1000.0
+      input: offset               # obey cmd_offset (setpoint) or cmd_twist (velocity)

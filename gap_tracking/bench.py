@@ -64,7 +64,7 @@ def bench_measurement(config: Config, frames: int) -> dict[str, float]:
     """Production and reference measurement cost per frame."""
     r = IrCameraRenderer(config.camera, config.renderer, 2)
     images = [r.render(float(d)) for d in np.linspace(-0.25, 0.25, 64)]
-    m = GapMeasurer(config.camera, config.measurement, config.renderer.gap_width_mm)
+    m = GapMeasurer(config.camera, config.measurement)
     it = iter(range(10**9))
     robust = _per_call_us(lambda: m.measure(images[next(it) % 64]), frames)
     ref = _per_call_us(lambda: measure_reference(images[next(it) % 64], config.camera,
@@ -179,7 +179,7 @@ def bench_offline(config: Config, frames: int) -> dict[str, float]:
     scenario = get_scenario("sine")
     images = [f.image for f, _ in zip(synthesize(scenario, config), range(frames))]
     comp, _ = load_compensator(config)
-    m = GapMeasurer(config.camera, config.measurement, config.renderer.gap_width_mm)
+    m = GapMeasurer(config.camera, config.measurement)
     params = config.filter
     from dataclasses import replace
     est = GapEstimator(replace(params, run_kf=False), config.camera.period_s, comp)

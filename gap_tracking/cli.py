@@ -155,6 +155,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_launch(args: argparse.Namespace) -> int:
+    """Start the node graph."""
+    from gap_tracking.launch import launch_main
+    return launch_main(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(prog="gap-tracking", description=__doc__.splitlines()[0])
@@ -211,6 +217,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bound-mm", type=float, default=0.05, help="clip of the correction")
     _add_config(p)
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("launch", help="start the ROS 2 node graph and run to the end")
+    p.add_argument("--bag", type=Path, default=None, help="bag to replay (open loop)")
+    p.add_argument("--scenario", default=None, help="scenario to render (closed loop)")
+    p.add_argument("--mode", choices=["replay", "closed-loop"], default=None)
+    p.add_argument("--rate", type=float, default=1.0, help="replay rate (0 = as fast as possible)")
+    p.add_argument("--lockstep", action="store_true", help="frame k+1 after estimate k")
+    p.add_argument("--loop", type=int, default=1, help="replay the bag this many times")
+    p.add_argument("--record", type=Path, default=None, help="record a run bag (MCAP)")
+    p.add_argument("--single-process", action="store_true", help="all nodes in one process")
+    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random)")
+    p.add_argument("--timeout", type=float, default=600.0, help="give up after this many s")
+    p.add_argument("--verbose", action="store_true", help="print every node log line")
+    _add_config(p)
+    p.set_defaults(func=cmd_launch)
 
     p = sub.add_parser("bench", help="performance suite (figures, targets, peer ratios)")
     p.add_argument("--quick", action="store_true", help="fewer repetitions")

@@ -147,6 +147,7 @@ class ReferenceMeasurementParams(Section):
 class MeasurementParams(Section):
     """The production measurement (gap_tracking.measurement.robust)."""
 
+    ridge_width_mm: float = param(0.10, 0.01, 5.0, "expected ridge width (FWHM) = the gap width")
     band_half_rows: int = param(2, 0, 50, "rows either side of the P1 row in the P1 band")
     search_mm: float = param(0.8, 0.05, 20.0, "P1 search half-width around the beam")
     min_ridge_snr: float = param(8.0, 0.0, 1000.0, "ridge strength over noise for a valid P1")
@@ -204,6 +205,36 @@ class CompensatorParams(Section):
     fallback_to_pf: bool = param(True, doc="missing/corrupt weights: warn and run PF only")
 
 
+@dataclass(frozen=True)
+class CommandParams(Section):
+    """The offset command law (gap_tracking.command.controller)."""
+
+    kp_per_s: float = param(60.0, 0.0, 10000.0, "proportional gain: mm/s per mm of deviation")
+    ki_per_s2: float = param(600.0, 0.0, 1e6, "integral gain: mm/s per mm.s")
+    offset_gain: float = param(0.9, 0.0, 1.5, "setpoint = head + this x deviation")
+    deadband_mm: float = param(0.005, 0.0, 1.0, "no correction below this deviation")
+    max_velocity_mm_s: float = param(20.0, 0.0, 1000.0, "largest commanded lateral velocity")
+    max_accel_mm_s2: float = param(2000.0, 0.0, 1e6, "largest change of velocity per second")
+    max_offset_mm: float = param(2.0, 0.0, 100.0, "largest commanded offset from the path")
+    watchdog_s: float = param(0.05, 0.001, 10.0, "stop moving after this long without estimates")
+    publish_twist: bool = param(True, doc="publish /welding_head/cmd_twist (TwistStamped)")
+    publish_offset: bool = param(True, doc="publish /welding_head/cmd_offset (PointStamped)")
+    command_frame_id: str = param("tool0", doc="frame_id of the command messages")
+
+
+@dataclass(frozen=True)
+class ServoParams(Section):
+    """The simulated lateral servo axis (gap_tracking.servo.model)."""
+
+    dead_time_s: float = param(0.004, 0.0, 1.0, "robot interface cycle: command to motion")
+    time_constant_s: float = param(0.005, 1e-4, 10.0, "first-order lag of the axis")
+    max_velocity_mm_s: float = param(50.0, 0.0, 10000.0, "axis velocity limit")
+    travel_mm: float = param(5.0, 0.0, 1000.0, "axis travel limit (either side)")
+    substep_s: float = param(0.0005, 1e-5, 0.01, "integration step")
+    publish_rate_hz: float = param(1000.0, 1.0, 10000.0, "rate of /welding_head/position")
+    input: str = param("offset", doc="which command to obey: offset or twist")
+
+
 T = TypeVar("T")
 
 
@@ -217,6 +248,8 @@ class Config:
     measurement: MeasurementParams = field(default_factory=MeasurementParams)
     filter: FilterParams = field(default_factory=FilterParams)
     compensator: CompensatorParams = field(default_factory=CompensatorParams)
+    command: CommandParams = field(default_factory=CommandParams)
+    servo: ServoParams = field(default_factory=ServoParams)
     source: str = "<defaults>"
 
 
@@ -228,6 +261,8 @@ SECTIONS: dict[str, tuple[str, str]] = {
     "measurement": ("/gap_measurement", "measurement"),
     "filter": ("/gap_estimator", "filter"),
     "compensator": ("/gap_estimator", "compensator"),
+    "command": ("/offset_command", "command"),
+    "servo": ("/servo_sim", "servo"),
 }
 
 

@@ -45,8 +45,7 @@ class FrameTracker:
     def __init__(self, config: Config, compensator: BpCompensator | None,
                  reference: bool = False) -> None:
         self.config = config
-        self.measurer = GapMeasurer(config.camera, config.measurement,
-                                    config.renderer.gap_width_mm)
+        self.measurer = GapMeasurer(config.camera, config.measurement)
         self.estimator = GapEstimator(config.filter, config.camera.period_s, compensator)
         self.reference = reference
 

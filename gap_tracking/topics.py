@@ -32,3 +32,11 @@ TYPES = {
 # Written by `gap-tracking offline` only: the paper's own measurement, for comparison.
 MEASUREMENT_REFERENCE = "/gap/measurement_reference"
 TYPES[MEASUREMENT_REFERENCE] = POINT_TYPE
+
+# Published by camera_replay right after each frame (std_msgs/Header, the
+# frame's stamp): the recorder's receive times of it and of the commands give
+# the frame-to-command latency without recording the images.
+FRAME_SENT = "/camera/ir/frame_sent"
+HEADER_TYPE = "std_msgs/msg/Header"
+TYPES[FRAME_SENT] = HEADER_TYPE
+TYPES[DIAGNOSTICS] = "diagnostic_msgs/msg/DiagnosticArray"

@@ -23,7 +23,7 @@ def test_bench_pf_step(benchmark, config: Config, n: int) -> None:
 
 def test_bench_measurement(benchmark, config: Config) -> None:
     frame = IrCameraRenderer(config.camera, config.renderer, 1).render(0.1)
-    m = GapMeasurer(config.camera, config.measurement, config.renderer.gap_width_mm)
+    m = GapMeasurer(config.camera, config.measurement)
     res = benchmark(m.measure, frame)
     assert res.valid and abs(res.deviation_mm - 0.1) < 0.05
 

@@ -21,10 +21,15 @@ def test_flake8() -> None:
 @pytest.mark.lint
 @pytest.mark.parametrize("path", SOURCES, ids=lambda p: str(p.relative_to(REPO)))
 def test_public_docstrings(path: Path) -> None:
-    """Every module, public class and public function has a one-line summary."""
+    """Every module, public class, public function and method has a one-line summary.
+
+    Helpers nested inside a function are implementation details and are skipped.
+    """
     tree = ast.parse(path.read_text())
     missing = [] if ast.get_docstring(tree) else ["<module>"]
-    for node in ast.walk(tree):
+    public = list(tree.body) + [n for c in tree.body if isinstance(c, ast.ClassDef)
+                                for n in c.body]
+    for node in public:
         if isinstance(node, (ast.FunctionDef, ast.ClassDef, ast.AsyncFunctionDef)):
             if node.name.startswith("_"):
                 continue

@@ -17,7 +17,7 @@ REAL = Path(__file__).resolve().parents[2] / "shared" / "realdata" / "meltpool_h
 
 
 def _measurer(config: Config, camera: CameraGeometry | None = None) -> GapMeasurer:
-    return GapMeasurer(camera or config.camera, config.measurement, config.renderer.gap_width_mm)
+    return GapMeasurer(camera or config.camera, config.measurement)
 
 
 @pytest.mark.parametrize("deviation_mm", [-0.25, -0.1, 0.0, 0.12, 0.27])

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -49,11 +50,17 @@ def model_from(params: FilterParams, period_s: float = 1e-3) -> GapStateModel:
 
 def load_compensator(config: Config) -> tuple[BpCompensator | None, str]:
     """The configured compensator, or None and a warning (fallback), or WeightsError."""
-    params: CompensatorParams = config.compensator
+    return load_compensator_file(config.compensator, resolve_beside(config,
+                                                                    config.compensator.weights))
+
+
+def load_compensator_file(params: CompensatorParams, path: Path
+                          ) -> tuple[BpCompensator | None, str]:
+    """The compensator in ``path`` per ``params`` (enabled, fallback_to_pf)."""
     if not params.enabled:
         return None, ""
     try:
-        return BpCompensator.load(resolve_beside(config, params.weights)), ""
+        return BpCompensator.load(path), ""
     except WeightsError as exc:
         if params.fallback_to_pf:
             return None, f"{exc}; running the PF without BP compensation"

@@ -69,8 +69,7 @@ def _ridge_kernel(sigma_px: float, wide_factor: float = 4.0) -> np.ndarray:
 class GapMeasurer:
     """Measure the deviation in (H, W) mono8 / mono16 frames of one camera geometry."""
 
-    def __init__(self, camera: CameraGeometry, params: MeasurementParams,
-                 gap_width_mm: float = 0.10) -> None:
+    def __init__(self, camera: CameraGeometry, params: MeasurementParams) -> None:
         self.camera = camera
         self.params = params
         mm = camera.mm_per_px
@@ -79,7 +78,7 @@ class GapMeasurer:
         self._c1 = min(camera.beam_col_px + half + 1, camera.width_px)
         self._r0 = max(camera.p1_row_px - params.band_half_rows, 0)
         self._r1 = min(camera.p1_row_px + params.band_half_rows + 1, camera.height_px)
-        sigma_px = gap_width_mm / 2.3548 / mm
+        sigma_px = params.ridge_width_mm / 2.3548 / mm
         self._kernel = _ridge_kernel(sigma_px).astype(np.float64)
         self._kernel_norm = float(np.sqrt(np.sum(self._kernel ** 2)))
         # Response of the kernel to a ridge of unit height: contrast -> response.

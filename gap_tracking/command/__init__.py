@@ -1,0 +1,1 @@
+"""The command stage: estimate -> robot offset / velocity commands."""

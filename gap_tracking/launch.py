@@ -1,0 +1,278 @@
+"""``gap-tracking launch``: start the node graph, run to the end, shut down cleanly.
+
+The project's own launcher (there is no ``ros2 launch`` here). It writes one
+parameter file (the config plus this run's settings), starts each node as
+its own process (default) or all five in one process, with its own
+``ROS_DOMAIN_ID`` on localhost-only discovery, optionally a recorder, then:
+
+* prints the replay's progress lines;
+* when the replay ends, lets the pipeline drain and stops the nodes
+  downstream-last (SIGINT), the recorder last, so the bag is complete;
+* on SIGINT/SIGTERM to the launcher, the same orderly shutdown;
+* if any node dies, stops the rest and exits non-zero naming it and showing
+  its last log lines;
+* never leaves a process behind (SIGKILL after a grace period);
+* prints a summary: frames, drops, frame-to-command latency p50/p99, and the
+  evaluation table when recording.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from gap_tracking import topics
+from gap_tracking.config import default_config_path, load_config, read_yaml
+from gap_tracking.errors import GapTrackingError
+
+NODES = ["servo_sim", "offset_command", "gap_estimator", "gap_measurement", "camera_replay"]
+STOP_GRACE_S = 5.0
+DRAIN_S = 0.5
+
+
+@dataclass
+class Child:
+    """A started process and the tail of its output."""
+
+    name: str
+    proc: subprocess.Popen
+    tail: collections.deque = field(default_factory=lambda: collections.deque(maxlen=40))
+
+
+def _nest(flat: dict[str, Any]) -> dict[str, Any]:
+    tree: dict[str, Any] = {}
+    for key, value in flat.items():
+        node = tree
+        parts = key.split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = value
+    return tree
+
+
+def write_params(config_path: Path | None, extra: dict[str, dict[str, Any]], out: Path) -> Path:
+    """Merge the default config, the user's overlay and this run's settings into one file."""
+    layers = [read_yaml(default_config_path())]
+    if config_path is not None:
+        layers.append(read_yaml(config_path))
+    layers.append(extra)
+    merged: dict[str, dict[str, Any]] = {}
+    for layer in layers:
+        for node, params in layer.items():
+            merged.setdefault(node, {}).update(params)
+    doc = {node: {"ros__parameters": _nest(params)} for node, params in merged.items()}
+    out.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return out
+
+
+class Launcher:
+    """Starts, watches and stops the graph of one run."""
+
+    def __init__(self, args: Any) -> None:
+        self.args = args
+        self.children: list[Child] = []
+        self.stop_requested = False
+        self.failed: str | None = None
+        domain = args.domain_id if args.domain_id is not None else random.randint(1, 100)
+        self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
+                        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+        self.domain = domain
+
+    # ----------------------------------------------------------- process ops
+    def start(self, name: str, module: str, params: Path) -> Child:
+        """Start ``python -m module --ros-args --params-file params``."""
+        cmd = [sys.executable, "-m", module, "--ros-args", "--params-file", str(params)]
+        proc = subprocess.Popen(cmd, env=self.env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True, bufsize=1,
+                                start_new_session=True)
+        child = Child(name, proc)
+        threading.Thread(target=self._pump, args=(child,), daemon=True).start()
+        self.children.append(child)
+        return child
+
+    def _pump(self, child: Child) -> None:
+        assert child.proc.stdout is not None
+        for line in child.proc.stdout:
+            line = line.rstrip()
+            child.tail.append(line)
+            if self.args.verbose or ("progress " in line or "replay " in line
+                                     or "error" in line.lower() or "warn" in line.lower()):
+                print(f"[{child.name}] {line}", flush=True)
+
+    def stop(self, child: Child) -> None:
+        """SIGINT, then SIGKILL after a grace period."""
+        if child.proc.poll() is None:
+            try:
+                os.killpg(child.proc.pid, signal.SIGINT)
+            except ProcessLookupError:
+                return
+            try:
+                child.proc.wait(STOP_GRACE_S)
+            except subprocess.TimeoutExpired:
+                os.killpg(child.proc.pid, signal.SIGKILL)
+                child.proc.wait()
+
+    def stop_all(self) -> None:
+        """Upstream first (the camera), the recorder last."""
+        order = sorted(self.children, key=lambda c: (c.name == "recorder",
+                                                     -NODES.index(c.name)
+                                                     if c.name in NODES else 0))
+        for child in order:
+            self.stop(child)
+
+    # ------------------------------------------------------------------ run
+    def run(self) -> int:
+        """Run the graph; the exit code of the run."""
+        a = self.args
+        with tempfile.TemporaryDirectory(prefix="gap_tracking_launch_") as tmp:
+            params = write_params(a.config, self._run_params(), Path(tmp) / "params.yaml")
+            previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT,
+                                                                       signal.SIGTERM)}
+            try:
+                if a.record:
+                    self.start("recorder", "gap_tracking.nodes.recorder", params)
+                if a.single_process:
+                    camera = self.start("camera_replay", "gap_tracking.nodes.all_in_one", params)
+                else:
+                    for name in NODES:
+                        child = self.start(name, f"gap_tracking.nodes.{name}", params)
+                    camera = child
+                print(f"launch: {len(self.children)} processes on ROS_DOMAIN_ID={self.domain}",
+                      flush=True)
+                code = self._watch(camera)
+            finally:
+                self.stop_all()
+                for s, h in previous.items():
+                    signal.signal(s, h)
+        if self.failed:
+            print(f"launch: node {self.failed} died; its last lines:", file=sys.stderr)
+            for child in self.children:
+                if child.name == self.failed:
+                    for line in list(child.tail)[-15:]:
+                        print(f"  {line}", file=sys.stderr)
+            return 1
+        if a.record and code == 0:
+            print(summarize(Path(a.record)), flush=True)
+        return code
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        self.stop_requested = True
+
+    def _watch(self, camera: Child) -> int:
+        deadline = time.monotonic() + self.args.timeout
+        while True:
+            time.sleep(0.05)
+            if self.stop_requested:
+                print("launch: interrupted, shutting the graph down", flush=True)
+                return 130
+            for child in self.children:
+                rc = child.proc.poll()
+                if rc is None or child is camera:
+                    continue
+                self.failed = child.name
+                return 1
+            rc = camera.proc.poll()
+            if rc is not None:
+                if rc != 0:
+                    self.failed = camera.name
+                    return 1
+                time.sleep(DRAIN_S)  # let the last frames pass through
+                return 0
+            if time.monotonic() > deadline:
+                print(f"launch: timeout after {self.args.timeout:.0f} s", file=sys.stderr)
+                self.failed = camera.name
+                return 1
+
+    def _run_params(self) -> dict[str, dict[str, Any]]:
+        a = self.args
+        cam: dict[str, Any] = {"rate": float(a.rate), "lockstep": bool(a.lockstep),
+                               "loop_count": int(a.loop)}
+        if a.bag is not None:
+            cam["bag"] = str(Path(a.bag).resolve())
+            cam["mode"] = "replay"
+        if a.scenario is not None:
+            cam["scenario"] = a.scenario
+            cam["mode"] = "closed_loop"
+        if a.mode is not None:
+            cam["mode"] = a.mode.replace("-", "_")
+        # Everything downstream must be matched before the first frame.
+        rec = 1 if a.record else 0
+        cam["wait_topics"] = [f"{topics.IMAGE}:1", f"{topics.MEASUREMENT}:{1 + rec}",
+                              f"{topics.ESTIMATE}:{2 + rec}", f"{topics.CMD_OFFSET}:{1 + rec}",
+                              f"{topics.HEAD_POSITION}:{3 + rec}"]
+        out = {"/camera_replay": cam}
+        if a.record:
+            out["/recorder"] = {"output": str(Path(a.record).resolve())}
+        return out
+
+
+def launch_main(args: Any) -> int:
+    """Check the arguments, then run the graph."""
+    if (args.bag is None) == (args.scenario is None):
+        raise GapTrackingError("give exactly one of --bag BAG or --scenario NAME")
+    if args.bag is not None:
+        from gap_tracking.bagio import BagReader
+        with BagReader(args.bag) as bag:
+            bag.require(topics.IMAGE, topics.IMAGE_TYPE)
+    if args.scenario is not None:
+        from gap_tracking.camera.scenarios import get_scenario
+        get_scenario(args.scenario)
+    if args.record is not None and Path(args.record).exists():
+        raise GapTrackingError(f"{args.record}: output bag already exists")
+    if not args.rate >= 0:
+        raise GapTrackingError(f"--rate must be >= 0, got {args.rate}")
+    load_config(args.config)  # refuse a bad config before starting anything
+    return Launcher(args).run()
+
+
+# ------------------------------------------------------------------ summary
+def run_latency_ms(run_bag: Path) -> tuple[np.ndarray, int, int]:
+    """Frame-to-command latencies (ms) from a recorded run, frames sent, frames commanded."""
+    from gap_tracking.bagio import BagReader, stamp_ns_of
+    sent: dict[int, int] = {}
+    cmd: dict[int, int] = {}
+    with BagReader(run_bag) as bag:
+        cmd_topic = topics.CMD_TWIST if bag.count(topics.CMD_TWIST) else topics.CMD_OFFSET
+        for m in bag.messages([topics.FRAME_SENT, cmd_topic]):
+            msg = m.decode()
+            s = stamp_ns_of(msg) if m.topic != topics.FRAME_SENT else \
+                int(msg.stamp.sec) * 1_000_000_000 + int(msg.stamp.nanosec)
+            target = sent if m.topic == topics.FRAME_SENT else cmd
+            target.setdefault(s, m.log_time_ns)
+    lat = np.array([(cmd[s] - sent[s]) / 1e6 for s in sent if s in cmd])
+    return lat, len(sent), len(cmd)
+
+
+def summarize(run_bag: Path) -> str:
+    """Frames, drops, latency and the evaluation table of a recorded run."""
+    from gap_tracking.evaluation import evaluate_run, format_table, load_run, paper_rows
+    run = load_run(run_bag)
+    n = len(run.stamps_ns)
+    est = run.methods.get("pf_bp")
+    with_estimate = int(np.isfinite(est).sum()) if est is not None else 0
+    lat, n_sent, n_cmd = run_latency_ms(run_bag)
+    lines = [f"summary: {n} frames with ground truth, {with_estimate} with an estimate, "
+             f"{n - with_estimate} dropped; {n_cmd}/{n_sent} frames commanded"]
+    if lat.size:
+        lines.append(f"frame-to-command latency: p50 {np.percentile(lat, 50):.3f} ms, "
+                     f"p99 {np.percentile(lat, 99):.3f} ms, max {lat.max():.3f} ms")
+    result = evaluate_run(run)
+    lines.append(format_table(result["methods"], paper_rows(1, n)))  # type: ignore[arg-type]
+    if "closed_loop" in result:
+        cl = result["closed_loop"]
+        lines.append(f"closed loop: beam on gap {cl['beam_on_gap_fraction']:.2%} after 100 ms, "
+                     f"max |deviation| {cl['max_abs_deviation_mm']:.4f} mm")
+    return "\n".join(lines)

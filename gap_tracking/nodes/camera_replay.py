@@ -1,0 +1,373 @@
+"""camera_replay: a rosbag2 bag (or a scenario rendered in closed loop) -> /camera/ir/image_raw.
+
+Modes:
+
+* ``replay`` (open loop): the bag's image and ground-truth messages are
+  published as they are stored (serialized CDR, never decoded), paced by
+  their stamps at ``rate`` (0 = as fast as possible), ``loop_count`` times
+  (stamps shifted so they keep increasing), from ``start_offset_s``.
+* ``closed_loop``: each frame is rendered from the scenario's seam minus the
+  latest /welding_head/position, so the tracking really steers the head;
+  /gap/ground_truth carries the true deviation of each frame.
+
+``lockstep`` sends frame k+1 only after /gap/estimate of frame k has come
+back (and, in closed loop, the head position of frame k), with a timeout:
+regression runs are then deterministic. Before the first frame the node
+waits until every topic in ``wait_topics`` ("topic:count") has that many
+subscribers, so no frame is lost to discovery. ``~/pause`` (SetBool) and
+``~/step`` (Trigger) pause, resume and single-step. Optional /clock.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from typing import Iterator
+
+import rclpy
+from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Image
+from std_msgs.msg import Header
+from std_srvs.srv import SetBool, Trigger
+
+from gap_tracking import topics
+from gap_tracking.bagio import BagReader
+from gap_tracking.camera.renderer import IrCameraRenderer
+from gap_tracking.camera.scenarios import get_scenario
+from gap_tracking.camera.synth import frame_stamp_ns
+from gap_tracking.config import CameraGeometry, RendererParams
+from gap_tracking.errors import ConfigError, GapTrackingError
+from gap_tracking.nodes.common import (CAMERA_QOS, MM, NS, STATE_QOS, STREAM_QOS, Diagnostics,
+                                       declare_section, run_nodes, set_stamp, stamp_ns)
+
+_STAMP = struct.Struct("<iI")  # CDR little-endian: header.stamp right after the 4-byte prefix
+
+
+def _cdr_stamp(raw: bytes) -> int:
+    sec, nsec = _STAMP.unpack_from(raw, 4)
+    return sec * NS + nsec
+
+
+def _with_stamp(raw: bytes, ns: int) -> bytes:
+    out = bytearray(raw)
+    _STAMP.pack_into(out, 4, ns // NS, ns % NS)
+    return bytes(out)
+
+
+class CameraReplayNode(Node):
+    """Feeds frames into the graph."""
+
+    def __init__(self) -> None:
+        super().__init__("camera_replay")
+        self.camera = declare_section(self, "camera", CameraGeometry)
+        self.renderer_params = declare_section(self, "renderer", RendererParams)
+        d = self.declare_parameter
+        self.bag = d("bag", "").value
+        self.mode = d("mode", "replay").value
+        self.scenario_name = d("scenario", "").value
+        self.seed = d("seed", -1).value
+        self.rate = float(d("rate", 1.0).value)
+        self.lockstep = d("lockstep", False).value
+        self.lockstep_timeout_s = float(d("lockstep_timeout_s", 1.0).value)
+        self.loop_count = d("loop_count", 1).value
+        self.start_offset_s = float(d("start_offset_s", 0.0).value)
+        self.publish_clock = d("publish_clock", False).value
+        self.wait_topics = list(d("wait_topics", [f"{topics.IMAGE}:1"]).value)
+        self.wait_timeout_s = float(d("wait_timeout_s", 30.0).value)
+        self.exit_when_done = d("exit_when_done", True).value
+        if self.mode not in ("replay", "closed_loop"):
+            raise ConfigError(f"mode must be replay or closed_loop, got {self.mode!r}")
+        if self.mode == "replay" and not self.bag:
+            raise ConfigError("replay mode needs the parameter bag (a rosbag2 folder)")
+        if self.mode == "closed_loop":
+            get_scenario(self.scenario_name)
+        if self.rate < 0 or self.loop_count < 1 or not math.isfinite(self.rate):
+            raise ConfigError(f"rate must be >= 0 and loop_count >= 1 (got {self.rate}, "
+                              f"{self.loop_count})")
+        if self.mode == "replay":
+            BagReader(self.bag).close()  # fail now, naming the problem, not mid-run
+
+        self.diag = Diagnostics(self)
+        self.pub_image = self.create_publisher(Image, topics.IMAGE, CAMERA_QOS)
+        self.pub_truth = self.create_publisher(PointStamped, topics.GROUND_TRUTH, STREAM_QOS)
+        self.pub_sent = self.create_publisher(Header, topics.FRAME_SENT, STREAM_QOS)
+        self.pub_clock = self.create_publisher(Clock, topics.CLOCK, 10) \
+            if self.publish_clock else None
+        self._estimate_ns = -1
+        self._head_ns = -1
+        self.head_mm = 0.0
+        self._paused = False
+        self._steps = 0
+        self._frames: Iterator[int] | None = None
+        self._waiting_for: int | None = None  # lock-step: the stamp whose estimate is due
+        self._sent_at = 0.0
+        self._total = 0
+        self._count_sent = 0
+        self.exit_code = 0
+        self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self.on_estimate,
+                                 STREAM_QOS)
+        self.create_subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
+        self.create_service(SetBool, "~/pause", self.on_pause)
+        self.create_service(Trigger, "~/step", self.on_step)
+        # Everything runs in executor callbacks (no thread): a start-up timer waits for
+        # the graph, then a frame-period timer paces the replay, or each estimate's
+        # arrival releases the next frame (lock-step).
+        self._deadline = time.monotonic() + self.wait_timeout_s
+        self._startup = self.create_timer(0.05, self.on_startup)
+        self._ticker = None
+        self._progress = None
+
+    # ----------------------------------------------------------- callbacks
+    def on_startup(self) -> None:
+        """Wait until every wait_topic has its subscribers, then start."""
+        needs = []
+        for item in self.wait_topics:
+            name, _, count = item.rpartition(":")
+            needs.append((name, int(count)) if name else (item, 1))
+        ready = all(self.count_subscribers(t) >= n for t, n in needs)
+        if not ready and time.monotonic() < self._deadline:
+            return
+        self._startup.cancel()
+        if not ready:
+            missing = [f"{t} ({self.count_subscribers(t)}/{n})" for t, n in needs
+                       if self.count_subscribers(t) < n]
+            self.get_logger().error(f"subscribers never matched: {', '.join(missing)}")
+            self._finish(1)
+            return
+        self._startup = self.create_timer(0.3, self._begin)  # let discovery settle both ways
+
+    def _begin(self) -> None:
+        self._startup.cancel()
+        try:
+            self._total = self._count()
+            self._frames = self._closed_loop_frames() if self.mode == "closed_loop" \
+                else self._publish_bag_frames()
+        except GapTrackingError as exc:
+            self.get_logger().error(f"replay stopped: {exc}")
+            self._finish(2)
+            return
+        self.get_logger().info(f"replay started: {self._total} frames, mode {self.mode}, "
+                               f"rate {self.rate:g}, lockstep {self.lockstep}")
+        self._t0 = time.monotonic()
+        self._progress = self.create_timer(1.0, self.on_progress)
+        if self.lockstep:
+            self._ticker = self.create_timer(max(self.lockstep_timeout_s / 4, 0.01),
+                                             self.on_lockstep_timeout)
+            self._next()
+        else:
+            period = 0.0 if self.rate <= 0 else 1.0 / (self.camera.frame_rate_hz * self.rate)
+            self._ticker = self.create_timer(max(period, 1e-4), self.on_tick)
+
+    def on_tick(self) -> None:
+        """Paced replay: publish every frame whose time has come."""
+        if self._paused:
+            if self._steps:
+                self._steps -= 1
+                self._next()
+            self._anchor = None
+            return
+        if self.rate <= 0:
+            for _ in range(10):
+                if not self._next():
+                    return
+            return
+        now = time.monotonic()
+        if getattr(self, "_anchor", None) is None:
+            self._anchor = (now, self._count_sent)
+        due = self._anchor[1] + int((now - self._anchor[0]) * self.camera.frame_rate_hz
+                                    * self.rate) + 1
+        late = due - self._count_sent
+        if late > 5:
+            self.diag.count("late_frames", late - 1)
+        for _ in range(max(min(late, 50), 0)):
+            if not self._next():
+                return
+
+    def on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
+        """Lock-step: the estimate of a frame came back."""
+        self._estimate_ns = max(self._estimate_ns, stamp_ns(msg))
+        self._maybe_release()
+
+    def on_head(self, msg: PointStamped) -> None:
+        """Closed loop: the head's lateral position (m)."""
+        if math.isfinite(msg.point.y):
+            self.head_mm = msg.point.y / MM
+        self._head_ns = max(self._head_ns, stamp_ns(msg))
+        self._maybe_release()
+
+    def _maybe_release(self) -> None:
+        w = self._waiting_for
+        if w is None or not self.lockstep or self._paused:
+            return
+        if self._estimate_ns >= w and (self.mode != "closed_loop" or self._head_ns >= w):
+            self._next()
+
+    def on_lockstep_timeout(self) -> None:
+        """Lock-step: an estimate that never came back does not stall the replay."""
+        if self._waiting_for is not None and not self._paused and \
+                time.monotonic() - self._sent_at > self.lockstep_timeout_s:
+            self.diag.count("lockstep_timeouts")
+            self._next()
+
+    def on_progress(self) -> None:
+        """A progress line a second."""
+        elapsed = time.monotonic() - self._t0
+        self.get_logger().info(
+            f"progress {self._count_sent}/{self._total} frames, "
+            f"{self._count_sent / max(elapsed, 1e-9):.0f} frames/s, "
+            f"lockstep timeouts {self.diag.counts.get('lockstep_timeouts', 0)}")
+
+    def on_pause(self, request: SetBool.Request, response: SetBool.Response
+                 ) -> SetBool.Response:
+        """Pause (true) or resume (false)."""
+        self._paused = bool(request.data)
+        if not self._paused:
+            self._maybe_release()
+        response.success, response.message = True, "paused" if request.data else "playing"
+        return response
+
+    def on_step(self, request: Trigger.Request, response: Trigger.Response
+                ) -> Trigger.Response:
+        """While paused, send one frame."""
+        if self._paused and self._frames is not None:
+            self._next()
+        response.success, response.message = True, "one frame"
+        return response
+
+    def _next(self) -> bool:
+        """Publish the next frame; False (and finish) at the end."""
+        if self._frames is None:
+            return False
+        try:
+            stamp = next(self._frames)
+        except StopIteration:
+            self._frames = None
+            elapsed = time.monotonic() - self._t0
+            self.get_logger().info(f"replay finished: {self._count_sent} frames in "
+                                   f"{elapsed:.2f} s "
+                                   f"({self._count_sent / max(elapsed, 1e-9):.0f} frames/s)")
+            self._finish(0)
+            return False
+        except GapTrackingError as exc:
+            self._frames = None
+            self.get_logger().error(f"replay stopped: {exc}")
+            self._finish(2)
+            return False
+        self._count_sent += 1
+        self._waiting_for = stamp
+        self._sent_at = time.monotonic()
+        return True
+
+    def _finish(self, code: int) -> None:
+        self.exit_code = code
+        for t in (self._ticker, self._progress):
+            if t is not None:
+                t.cancel()
+        if self.exit_when_done:
+            self._stop_timer = self.create_timer(0.2, self._shutdown)
+
+    def _shutdown(self) -> None:
+        self._stop_timer.cancel()
+        rclpy.try_shutdown(context=self.context)
+
+    # ------------------------------------------------------------- sources
+    def _bag_frames(self) -> Iterator[tuple[int, bytes, bytes | None]]:
+        """(stamp, image CDR, truth CDR or None) from the bag, loop_count times."""
+        with BagReader(self.bag) as bag:
+            bag.require(topics.IMAGE, topics.IMAGE_TYPE)
+            has_truth = bag.topics.get(topics.GROUND_TRUTH) == topics.POINT_TYPE
+            wanted = [topics.IMAGE] + ([topics.GROUND_TRUTH] if has_truth else [])
+            first = last = None
+            for lap in range(self.loop_count):
+                shift = 0 if lap == 0 or first is None else lap * (last - first + self._period_ns)
+                truth: dict[int, bytes] = {}
+                pending: list[tuple[int, bytes]] = []
+                for m in bag.messages(wanted):
+                    s = _cdr_stamp(m.raw)
+                    if m.topic == topics.GROUND_TRUTH:
+                        truth[s] = m.raw
+                    else:
+                        pending.append((s, m.raw))
+                    while pending and (not has_truth or pending[0][0] in truth
+                                       or pending[0][0] < s - 5_000_000):
+                        ps, raw = pending.pop(0)
+                        if lap == 0:
+                            first = ps if first is None else first
+                            last = ps
+                        if (ps - (first or ps)) < self.start_offset_s * NS:
+                            truth.pop(ps, None)
+                            continue
+                        t = truth.pop(ps, None)
+                        yield (ps + shift, _with_stamp(raw, ps + shift) if shift else raw,
+                               (_with_stamp(t, ps + shift) if shift else t) if t else None)
+                for ps, raw in pending:
+                    yield ps + shift, _with_stamp(raw, ps + shift) if shift else raw, None
+
+    @property
+    def _period_ns(self) -> int:
+        return int(round(NS / self.camera.frame_rate_hz))
+
+    def _count(self) -> int:
+        if self.mode == "closed_loop":
+            return get_scenario(self.scenario_name).n_frames
+        with BagReader(self.bag) as bag:
+            return bag.count(topics.IMAGE) * self.loop_count
+
+    def _sent(self, stamp: int) -> None:
+        h = Header()
+        set_stamp(h, stamp, self.camera.frame_id)
+        self.pub_sent.publish(h)
+        if self.pub_clock is not None:
+            c = Clock()
+            c.clock.sec, c.clock.nanosec = stamp // NS, stamp % NS
+            self.pub_clock.publish(c)
+        self.diag.count("frames")
+
+    def _publish_bag_frames(self) -> Iterator[int]:
+        for stamp, raw, truth in self._bag_frames():
+            self.pub_image.publish(raw)
+            self._sent(stamp)
+            if truth is not None:
+                self.pub_truth.publish(truth)
+            yield stamp
+
+    def _closed_loop_frames(self) -> Iterator[int]:
+        scenario = get_scenario(self.scenario_name)
+        seed = scenario.seed if self.seed < 0 else self.seed
+        renderer = IrCameraRenderer(self.camera, self.renderer_params, seed)
+        rate = self.camera.frame_rate_hz
+        seam = scenario.seam_mm(rate)
+        robot = scenario.robot_error_mm(rate, seed)
+        img = Image(height=self.camera.height_px, width=self.camera.width_px,
+                    encoding="mono8", is_bigendian=0, step=self.camera.width_px)
+        for k in range(scenario.n_frames):
+            stamp = frame_stamp_ns(k, rate)
+            truth = float(seam[k] - self.head_mm - robot[k])
+            frame = renderer.render(truth, scenario.occlusion_at(k))
+            set_stamp(img.header, stamp, self.camera.frame_id)
+            img.data = frame.tobytes()
+            self.pub_image.publish(img)
+            self._sent(stamp)
+            t = PointStamped()
+            set_stamp(t.header, stamp, self.camera.frame_id)
+            t.point.y = truth * MM
+            self.pub_truth.publish(t)
+            yield stamp
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the node; exits when the replay is done."""
+    holder: list[CameraReplayNode] = []
+
+    def make() -> CameraReplayNode:
+        holder.append(CameraReplayNode())
+        return holder[0]
+    code = run_nodes([make], args)
+    return code or (getattr(holder[0], "exit_code", 0) if holder else 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

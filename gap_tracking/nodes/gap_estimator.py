@@ -1,0 +1,114 @@
+"""gap_estimator: /gap/measurement + /welding_head/position -> /gap/estimate, /gap/estimate_pf.
+
+Thin adapter over ``GapEstimator`` (PF + BP, KF optional on /gap/estimate_kf).
+The time step of Eq. 14 comes from the measurement stamps; the latest head
+position is the model's known input. ``~/reset`` (std_srvs/Trigger) starts
+the filter over.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+from gap_tracking import topics
+from gap_tracking.config import (CameraGeometry, CompensatorParams, FilterParams,
+                                 default_config_path)
+from gap_tracking.errors import GapTrackingError
+from gap_tracking.estimation.estimator import GapEstimator, load_compensator_file
+from gap_tracking.nodes.common import (MM, STATE_QOS, STREAM_QOS, Diagnostics, declare_section,
+                                       run_nodes, stamp_ns)
+
+
+def _pose(header: object, y_mm: float, var_mm2: float) -> PoseWithCovarianceStamped:
+    msg = PoseWithCovarianceStamped()
+    msg.header = header
+    msg.pose.pose.position.y = y_mm * MM
+    msg.pose.pose.orientation.w = 1.0
+    cov = [0.0] * 36
+    cov[7] = var_mm2 * MM * MM if math.isfinite(var_mm2) else math.nan
+    msg.pose.covariance = cov
+    return msg
+
+
+class GapEstimatorNode(Node):
+    """Filters the measurements."""
+
+    def __init__(self) -> None:
+        super().__init__("gap_estimator")
+        camera = declare_section(self, "camera", CameraGeometry)
+        params = declare_section(self, "filter", FilterParams)
+        comp_params = declare_section(self, "compensator", CompensatorParams)
+        path = Path(comp_params.weights)
+        if not path.is_absolute():
+            path = default_config_path().parent / path
+        self.diag = Diagnostics(self)
+        compensator, warning = load_compensator_file(comp_params, path)
+        if warning:
+            self.get_logger().warning(warning)
+            self.diag.values["compensator"] = "fallback: PF only"
+            self.diag.level = 1
+            self.diag.message = "BP weights missing, PF only"
+        else:
+            self.diag.values["compensator"] = str(path) if compensator else "disabled"
+        GapEstimator(replace(params, n_particles=16), camera.period_s, compensator).update(
+            1, 0.0)  # compile the kernels before the first frame
+        self.estimator = GapEstimator(params, camera.period_s, compensator)
+        self.head_mm = 0.0
+        self.pub = self.create_publisher(PoseWithCovarianceStamped, topics.ESTIMATE, STREAM_QOS)
+        self.pub_pf = self.create_publisher(PoseWithCovarianceStamped, topics.ESTIMATE_PF,
+                                            STREAM_QOS)
+        self.pub_kf = self.create_publisher(PoseWithCovarianceStamped, topics.ESTIMATE_KF,
+                                            STREAM_QOS) if params.run_kf else None
+        self.create_subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
+        self.create_subscription(PointStamped, topics.MEASUREMENT, self.on_measurement,
+                                 STREAM_QOS)
+        self.create_service(Trigger, "~/reset", self.on_reset)
+
+    def on_head(self, msg: PointStamped) -> None:
+        """The head's lateral position (m): the model's known input."""
+        if math.isfinite(msg.point.y):
+            self.head_mm = msg.point.y / MM
+
+    def on_measurement(self, msg: PointStamped) -> None:
+        """Filter one measurement and publish the estimates with its header."""
+        t0 = time.perf_counter()
+        try:
+            e = self.estimator.update(stamp_ns(msg), msg.point.y / MM, self.head_mm)
+        except GapTrackingError as exc:
+            self.diag.count("rejected")
+            self.diag.values["last_error"] = str(exc)
+            self.get_logger().error(f"measurement rejected: {exc}", throttle_duration_sec=1.0)
+            return
+        self.pub.publish(_pose(msg.header, e.estimate_mm, e.estimate_var_mm2))
+        self.pub_pf.publish(_pose(msg.header, e.pf_mm, e.pf_var_mm2))
+        if self.pub_kf is not None:
+            self.pub_kf.publish(_pose(msg.header, e.kf_mm, e.kf_var_mm2))
+        self.diag.count("estimates")
+        if not math.isfinite(e.measured_mm):
+            self.diag.count("predict_only")
+        self.diag.values["pf_recoveries"] = self.estimator.pf.recoveries
+        self.diag.latency(time.perf_counter() - t0)
+
+    def on_reset(self, request: Trigger.Request, response: Trigger.Response
+                 ) -> Trigger.Response:
+        """Start the filter over."""
+        self.estimator.reset()
+        self.diag.count("resets")
+        response.success, response.message = True, "filter reset"
+        return response
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the node."""
+    return run_nodes([GapEstimatorNode], args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

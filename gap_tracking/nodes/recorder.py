@@ -1,0 +1,74 @@
+"""recorder: chosen topics -> a rosbag2 MCAP bag (readable by rosbags and the mcap reader).
+
+Subscribes to each topic raw (the CDR bytes, never decoded) and writes them
+with the receive time as log time. On SIGINT or SIGTERM the bag is closed
+complete and readable. Parameters: ``output`` (bag folder, must not exist),
+``topics`` (names; their types come from gap_tracking.topics).
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+
+from rclpy.node import Node
+
+from gap_tracking import topics
+from gap_tracking.bagio import BagWriter
+from gap_tracking.errors import ConfigError
+from gap_tracking.nodes.common import CAMERA_QOS, STREAM_QOS, run_nodes
+
+DEFAULT_TOPICS = [topics.GROUND_TRUTH, topics.MEASUREMENT, topics.ESTIMATE, topics.ESTIMATE_PF,
+                  topics.ESTIMATE_KF, topics.CMD_TWIST, topics.CMD_OFFSET, topics.HEAD_POSITION,
+                  topics.FRAME_SENT]
+
+
+def message_class(type_name: str) -> type:
+    """The rclpy class of 'pkg/msg/Type'."""
+    pkg, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+class RecorderNode(Node):
+    """Records topics to MCAP."""
+
+    def __init__(self) -> None:
+        super().__init__("recorder")
+        output = self.declare_parameter("output", "").value
+        wanted = list(self.declare_parameter("topics", DEFAULT_TOPICS).value)
+        if not output:
+            raise ConfigError("recorder needs the parameter output (a new bag folder)")
+        unknown = [t for t in wanted if t not in topics.TYPES]
+        if unknown:
+            raise ConfigError(f"recorder: unknown topic(s) {', '.join(unknown)}")
+        self.writer = BagWriter(output, {t: topics.TYPES[t] for t in wanted})
+        self.writer.__enter__()
+        self.counts = {t: 0 for t in wanted}
+        for t in wanted:
+            qos = CAMERA_QOS if t == topics.IMAGE else STREAM_QOS
+            self.create_subscription(message_class(topics.TYPES[t]), t,
+                                     lambda raw, t=t: self.on_message(t, raw), qos, raw=True)
+        self.get_logger().info(f"recording {len(wanted)} topics to {output}")
+
+    def on_message(self, topic: str, raw: bytes) -> None:
+        """Write one serialized message."""
+        self.writer.write(topic, time.time_ns(), raw)
+        self.counts[topic] += 1
+
+    def destroy_node(self) -> None:
+        """Close the bag (complete and readable) before the node goes."""
+        writer, self.writer = getattr(self, "writer", None), None
+        if writer is not None:
+            writer.__exit__(None, None, None)
+            self.get_logger().info("bag closed: " + ", ".join(
+                f"{t} {n}" for t, n in self.counts.items()))
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the node until SIGINT/SIGTERM."""
+    return run_nodes([RecorderNode], args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,75 @@
+"""servo_sim: /welding_head/cmd_offset or cmd_twist -> /welding_head/position.
+
+Thin adapter over ``ServoAxis``. The axis runs in frame time: each command
+advances it to the command's stamp (so a slowed-down or lock-step replay
+sees the same dynamics as real time) and the position is published with
+that stamp; a timer republishes the latest position at ``servo.publish_rate_hz``.
+"""
+
+from __future__ import annotations
+
+from geometry_msgs.msg import PointStamped, TwistStamped
+from rclpy.node import Node
+
+from gap_tracking import topics
+from gap_tracking.config import ServoParams
+from gap_tracking.errors import ConfigError
+from gap_tracking.nodes.common import (MM, NS, STATE_QOS, STREAM_QOS, Diagnostics,
+                                       declare_section, run_nodes, set_stamp, stamp_ns)
+from gap_tracking.servo.model import ServoAxis
+
+
+class ServoSimNode(Node):
+    """Simulates the head's lateral axis."""
+
+    def __init__(self) -> None:
+        super().__init__("servo_sim")
+        p = declare_section(self, "servo", ServoParams)
+        if p.input not in ("offset", "twist"):
+            raise ConfigError(f"servo.input must be offset or twist, got {p.input!r}")
+        self.params = p
+        self.axis = ServoAxis(p)
+        self.diag = Diagnostics(self)
+        self.last_ns = 0
+        self.pub = self.create_publisher(PointStamped, topics.HEAD_POSITION, STATE_QOS)
+        if p.input == "offset":
+            self.create_subscription(PointStamped, topics.CMD_OFFSET, self.on_offset, STREAM_QOS)
+        else:
+            self.create_subscription(TwistStamped, topics.CMD_TWIST, self.on_twist, STREAM_QOS)
+        self.create_timer(1.0 / p.publish_rate_hz, self.publish)
+
+    def on_offset(self, msg: PointStamped) -> None:
+        """An absolute offset setpoint (m)."""
+        t = stamp_ns(msg)
+        self.axis.command_offset(t / NS, msg.point.y / MM)
+        self._advance(t)
+
+    def on_twist(self, msg: TwistStamped) -> None:
+        """A lateral velocity command (m/s)."""
+        t = stamp_ns(msg)
+        self.axis.command_velocity(t / NS, msg.twist.linear.y / MM)
+        self._advance(t)
+
+    def _advance(self, t_ns: int) -> None:
+        if t_ns > self.last_ns:
+            self.axis.step(t_ns / NS)
+            self.last_ns = t_ns
+        self.diag.count("commands")
+        self.publish()
+
+    def publish(self) -> None:
+        """Publish the latest position, stamped with the axis time."""
+        msg = PointStamped()
+        set_stamp(msg.header, self.last_ns, "tool0")
+        msg.point.y = self.axis.position_mm * MM
+        self.pub.publish(msg)
+        self.diag.values["position_mm"] = f"{self.axis.position_mm:.4f}"
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the node."""
+    return run_nodes([ServoSimNode], args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""The servo stage: a simulated lateral axis of the welding head."""
