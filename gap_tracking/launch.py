@@ -41,6 +41,7 @@ from gap_tracking.errors import GapTrackingError
 NODES = ["servo_sim", "offset_command", "gap_estimator", "gap_measurement", "camera_replay"]
 STOP_GRACE_S = 5.0
 DRAIN_S = 0.5
+RECORDER_DRAIN_S = 1.0
 
 
 @dataclass
@@ -131,6 +132,8 @@ class Launcher:
                                                      -NODES.index(c.name)
                                                      if c.name in NODES else 0))
         for child in order:
+            if child.name == "recorder":
+                time.sleep(RECORDER_DRAIN_S)  # messages still in flight reach the bag
             self.stop(child)
 
     # ------------------------------------------------------------------ run
@@ -209,13 +212,23 @@ class Launcher:
         if a.mode is not None:
             cam["mode"] = a.mode.replace("-", "_")
         # Everything downstream must be matched before the first frame.
-        rec = 1 if a.record else 0
-        cam["wait_topics"] = [f"{topics.IMAGE}:1", f"{topics.MEASUREMENT}:{1 + rec}",
-                              f"{topics.ESTIMATE}:{2 + rec}", f"{topics.CMD_OFFSET}:{1 + rec}",
-                              f"{topics.HEAD_POSITION}:{3 + rec}"]
-        out = {"/camera_replay": cam}
+        closed = cam.get("mode") == "closed_loop"
+        servo_input = load_config(a.config).servo.input
+        # Every subscriber of the graph (and the recorder's) must be matched before
+        # the first frame, so that no frame or command is lost to discovery.
+        subscribers = {topics.IMAGE: 1, topics.MEASUREMENT: 1, topics.ESTIMATE: 2,
+                       topics.HEAD_POSITION: 3,
+                       topics.CMD_OFFSET: int(servo_input == "offset"),
+                       topics.CMD_TWIST: int(servo_input == "twist")}
+        out: dict[str, dict[str, Any]] = {"/camera_replay": cam,
+                                          "/gap_estimator": {"use_head_position": closed}}
         if a.record:
-            out["/recorder"] = {"output": str(Path(a.record).resolve())}
+            from gap_tracking.nodes.recorder import DEFAULT_TOPICS
+            wanted = [t for t in DEFAULT_TOPICS if closed or t != topics.HEAD_POSITION]
+            out["/recorder"] = {"output": str(Path(a.record).resolve()), "topics": wanted}
+            for t in wanted:
+                subscribers[t] = subscribers.get(t, 0) + 1
+        cam["wait_topics"] = [f"{t}:{n}" for t, n in subscribers.items() if n > 0]
         return out
 
 

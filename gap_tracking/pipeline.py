@@ -56,7 +56,9 @@ class FrameTracker:
             m = self.measurer.measure(f.image)
             ref = measure_reference(to_mono8(f.image), cam, ref_params).deviation_mm \
                 if self.reference else math.nan
-            yield TrackedFrame(f, m, ref, self.estimator.update(f.stamp_ns, m.deviation_mm))
+            # Through metres and back, exactly the value the estimator node receives.
+            wire_m = m.deviation_mm * MM
+            yield TrackedFrame(f, m, ref, self.estimator.update(f.stamp_ns, wire_m / MM))
 
 
 def _frame_count(bag: str | Path) -> int:

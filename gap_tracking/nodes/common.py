@@ -135,13 +135,18 @@ class Diagnostics:
 
 
 def make_executor() -> Any:
-    """The executor of a node process: rclpy's EventsExecutor (faster), else single-threaded."""
-    try:
+    """The executor of a node process: single-threaded by default.
+
+    ``GAP_TRACKING_EXECUTOR=events`` picks rclpy's experimental EventsExecutor,
+    which is faster but, in the Jazzy wheels tried here, hung under the
+    replay's high-rate timer; it is opt-in until that is understood.
+    """
+    import os
+    if os.environ.get("GAP_TRACKING_EXECUTOR", "") == "events":
         from rclpy.experimental import EventsExecutor
         return EventsExecutor()
-    except ImportError:  # pragma: no cover - older rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor()
 
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None) -> int:

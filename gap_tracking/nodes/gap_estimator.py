@@ -14,6 +14,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
@@ -60,6 +61,12 @@ class GapEstimatorNode(Node):
         GapEstimator(replace(params, n_particles=16), camera.period_s, compensator).update(
             1, 0.0)  # compile the kernels before the first frame
         self.estimator = GapEstimator(params, camera.period_s, compensator)
+        # Open-loop replay: the head's motion does not change the recorded frames,
+        # so it must not enter the model (the launcher sets this false there).
+        self.use_head = self.declare_parameter(
+            "use_head_position", True,
+            ParameterDescriptor(description="use /welding_head/position as the known input")
+        ).value
         self.head_mm = 0.0
         self.pub = self.create_publisher(PoseWithCovarianceStamped, topics.ESTIMATE, STREAM_QOS)
         self.pub_pf = self.create_publisher(PoseWithCovarianceStamped, topics.ESTIMATE_PF,
@@ -73,7 +80,7 @@ class GapEstimatorNode(Node):
 
     def on_head(self, msg: PointStamped) -> None:
         """The head's lateral position (m): the model's known input."""
-        if math.isfinite(msg.point.y):
+        if self.use_head and math.isfinite(msg.point.y):
             self.head_mm = msg.point.y / MM
 
     def on_measurement(self, msg: PointStamped) -> None:

@@ -1,0 +1,195 @@
+"""The node graph through the project's own launcher: real processes, real DDS, real bags."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import CLI, REPO, BagFactory, run_cli
+from gap_tracking import topics
+from gap_tracking.bagio import BagReader
+from gap_tracking.evaluation import load_run
+
+pytestmark = pytest.mark.graph
+_DOMAIN = [10 + os.getpid() % 80]
+
+
+def _domain() -> int:
+    """A fresh ROS_DOMAIN_ID for each graph in this test run."""
+    _DOMAIN[0] = 10 + (_DOMAIN[0] - 9) % 90
+    return _DOMAIN[0]
+
+
+def _procs_on(domain: int) -> list[int]:
+    """Pids of our node processes talking on ``domain``."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmd = (entry / "cmdline").read_bytes()
+            env = (entry / "environ").read_bytes()
+        except OSError:
+            continue
+        if b"gap_tracking.nodes" in cmd and f"ROS_DOMAIN_ID={domain}\0".encode() in env:
+            pids.append(int(entry.name))
+    return pids
+
+
+def _launch(*args: str, timeout: float = 300) -> tuple[subprocess.CompletedProcess, int]:
+    domain = _domain()
+    proc = run_cli("launch", *args, "--domain-id", str(domain), timeout=timeout)
+    assert not _procs_on(domain), "processes left behind"
+    return proc, domain
+
+
+def test_lockstep_replay_matches_offline_frame_by_frame(scenario_bag: BagFactory,
+                                                        tmp_path: Path) -> None:
+    bag = scenario_bag("paper_ramp")
+    proc, _ = _launch("--bag", str(bag), "--lockstep", "--record", str(tmp_path / "graph"))
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "0 dropped" in proc.stdout
+    run_cli("offline", bag, "--out", tmp_path / "offline", "--quiet", check=True)
+    graph, offline = load_run(tmp_path / "graph"), load_run(tmp_path / "offline")
+    assert np.array_equal(graph.stamps_ns, offline.stamps_ns)
+    for name in ("measured", "pf", "pf_bp", "kf"):
+        assert np.array_equal(graph.methods[name], offline.methods[name], equal_nan=True), name
+    doc = json.loads(run_cli("evaluate", tmp_path / "graph", "--json", check=True).stdout)
+    assert doc["frames"] == 1000
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("single", [False, True], ids=["process-per-node", "one-process"])
+def test_paced_replay_drops_no_frame(scenario_bag: BagFactory, tmp_path: Path,
+                                     single: bool) -> None:
+    """Paced replay (not lock-step) at 250 frames/s, 2000 frames, stamps continued.
+
+    Measured here: at rate 1.0 (1000 frames/s) the Python graph on this
+    2-core machine falls behind and drops about half the frames (README,
+    "Real time"); 250 frames/s is what it sustains. The 1000 frames/s target
+    stays open.
+    """
+    args = ["--bag", str(scenario_bag("paper_ramp")), "--loop", "2", "--rate", "0.25",
+            "--record", str(tmp_path / "rt")] + (["--single-process"] if single else [])
+    proc, _ = _launch(*args)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "2000 frames with ground truth, 2000 with an estimate, 0 dropped" in proc.stdout
+    assert "frame-to-command latency: p50" in proc.stdout
+    with BagReader(tmp_path / "rt") as bag:
+        assert bag.count(topics.ESTIMATE) == 2000
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["sine", "step"])
+def test_closed_loop_keeps_the_beam_on_the_gap(tmp_path: Path, scenario: str) -> None:
+    proc, _ = _launch("--scenario", scenario, "--lockstep", "--record", str(tmp_path / "cl"))
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    doc = json.loads(run_cli("evaluate", tmp_path / "cl", "--json", check=True).stdout)
+    assert doc["closed_loop"]["beam_on_gap_fraction"] >= 0.99
+    run = load_run(tmp_path / "cl")
+    assert run.head_mm is not None and np.ptp(run.head_mm) > 0.1  # the head really moved
+
+
+ROBOT_CELL = """
+import sys, time, rclpy
+from geometry_msgs.msg import TwistStamped
+rclpy.init()
+node = rclpy.create_node("robot_cell")
+got = []
+node.create_subscription(TwistStamped, "/welding_head/cmd_twist", got.append, 100)
+end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+print(len(got), flush=True)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_a_plain_rclpy_subscriber_receives_the_commands(scenario_bag: BagFactory) -> None:
+    domain = _domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    cell = subprocess.Popen([sys.executable, "-c", ROBOT_CELL, "40"], env=env,
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        launch = subprocess.run([*CLI, "launch", "--bag", str(scenario_bag("paper_ramp")),
+                                 "--domain-id", str(domain)], capture_output=True, text=True,
+                                timeout=120, cwd=REPO)
+        assert launch.returncode == 0, launch.stdout[-2000:] + launch.stderr[-2000:]
+        out, _ = cell.communicate(timeout=60)
+    finally:
+        if cell.poll() is None:
+            cell.kill()
+            cell.wait()
+    assert int(out.strip().splitlines()[-1]) > 500
+
+
+def test_a_crashing_node_fails_the_launch_naming_it(scenario_bag: BagFactory) -> None:
+    domain = _domain()
+    proc = subprocess.Popen([*CLI, "launch", "--bag", str(scenario_bag("paper_ramp")),
+                             "--loop", "30", "--domain-id", str(domain)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    try:
+        victim = None
+        for _ in range(300):
+            time.sleep(0.1)
+            victim = next((p for p in _procs_on(domain) if b"gap_measurement" in
+                           Path(f"/proc/{p}/cmdline").read_bytes()), None)
+            if victim:
+                break
+        assert victim, "measurement node never started"
+        time.sleep(3.0)
+        os.kill(victim, signal.SIGKILL)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode != 0
+    assert "node gap_measurement died" in err
+    time.sleep(0.5)
+    assert not _procs_on(domain)
+
+
+def test_sigint_ends_every_child_and_leaves_a_readable_bag(scenario_bag: BagFactory,
+                                                           tmp_path: Path) -> None:
+    domain = _domain()
+    out_bag = tmp_path / "cut"
+    proc = subprocess.Popen([*CLI, "launch", "--bag", str(scenario_bag("paper_ramp")),
+                             "--loop", "30", "--record", str(out_bag), "--domain-id",
+                             str(domain)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=REPO)
+    try:
+        for _ in range(300):
+            time.sleep(0.1)
+            if (out_bag / "metadata.yaml").exists() or list(out_bag.glob("*.mcap")):
+                break
+        time.sleep(4.0)
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130
+    time.sleep(0.5)
+    assert not _procs_on(domain)
+    with BagReader(out_bag) as bag:
+        indexed = bag.count(topics.ESTIMATE)
+        n = sum(1 for _ in bag.messages([topics.ESTIMATE]))
+    assert indexed > 100 and n == indexed
+
+
+def test_launch_bad_input_is_one_line(tmp_path: Path) -> None:
+    proc = run_cli("launch", "--bag", str(tmp_path / "nope"))
+    assert proc.returncode == 2 and "no such bag" in proc.stderr
+    proc = run_cli("launch", "--scenario", "nope")
+    assert proc.returncode == 2 and "unknown scenario" in proc.stderr
