@@ -22,9 +22,10 @@ $(BAGS)/paper_ramp: | $(STAMP)
 
 demo: setup $(BAGS)/paper_ramp
 	@mkdir -p $(OUT)
-	rm -rf $(OUT)/paper_ramp_offline
-	$(VENV)/bin/gap-tracking offline $(BAGS)/paper_ramp --out $(OUT)/paper_ramp_offline
-	$(VENV)/bin/gap-tracking evaluate $(OUT)/paper_ramp_offline --from 501 --to 1000 \
+	rm -rf $(OUT)/paper_ramp_graph
+	$(VENV)/bin/gap-tracking launch --bag $(BAGS)/paper_ramp --lockstep \
+		--record $(OUT)/paper_ramp_graph
+	$(VENV)/bin/gap-tracking evaluate $(OUT)/paper_ramp_graph --from 501 --to 1000 \
 		--plot $(OUT)/paper_ramp_fig12_13.png
 
 test: setup

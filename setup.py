@@ -38,6 +38,13 @@ setup(
     entry_points={
         "console_scripts": [
             "gap-tracking = gap_tracking.cli:main",
+            "camera_replay = gap_tracking.nodes.camera_replay:main",
+            "gap_measurement = gap_tracking.nodes.gap_measurement:main",
+            "gap_estimator = gap_tracking.nodes.gap_estimator:main",
+            "offset_command = gap_tracking.nodes.offset_command:main",
+            "servo_sim = gap_tracking.nodes.servo_sim:main",
+            "recorder = gap_tracking.nodes.recorder:main",
+            "all_in_one = gap_tracking.nodes.all_in_one:main",
         ],
     },
 )

@@ -25,7 +25,9 @@ def test_colcon_build_installs_console_scripts(tmp_path: Path) -> None:
                           cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     lib = tmp_path / "install" / "gap_tracking" / "lib" / "gap_tracking"
-    assert (lib / "gap-tracking").is_file()
+    for script in ("gap-tracking", "camera_replay", "gap_measurement", "gap_estimator",
+                   "offset_command", "servo_sim", "recorder"):
+        assert (lib / script).is_file(), script
     share = tmp_path / "install" / "gap_tracking" / "share" / "gap_tracking"
     assert (share / "package.xml").is_file()
     assert (share / "config" / "gap_tracking.yaml").is_file()
