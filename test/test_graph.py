@@ -193,3 +193,67 @@ def test_launch_bad_input_is_one_line(tmp_path: Path) -> None:
     assert proc.returncode == 2 and "no such bag" in proc.stderr
     proc = run_cli("launch", "--scenario", "nope")
     assert proc.returncode == 2 and "unknown scenario" in proc.stderr
+
+
+WATCHDOG_PROBE = """
+import math, sys, time, rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
+rclpy.init()
+node = rclpy.create_node("probe")
+twists, diags = [], []
+node.create_subscription(TwistStamped, "/welding_head/cmd_twist",
+                         lambda m: twists.append((time.monotonic(), m.twist.linear.y)), 100)
+node.create_subscription(DiagnosticArray, "/diagnostics",
+                         lambda m: diags.extend(s.message for s in m.status
+                                                if s.name == "offset_command"), 10)
+pub = node.create_publisher(PoseWithCovarianceStamped, "/gap/estimate", 100)
+end = time.monotonic() + 15.0
+while node.count_subscribers("/gap/estimate") < 1 and time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+time.sleep(1.0)
+k = 0
+t_stop = time.monotonic() + 1.0
+while time.monotonic() < t_stop:  # 1 s of estimates: gap 0.2 mm to the side
+    msg = PoseWithCovarianceStamped()
+    ns = 1_700_000_000_000_000_000 + k * 1_000_000
+    msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10**9, ns % 10**9
+    msg.pose.pose.position.y = 0.2e-3
+    pub.publish(msg)
+    k += 1
+    rclpy.spin_once(node, timeout_sec=0.001)
+stopped = time.monotonic()
+while time.monotonic() < stopped + 2.5:
+    rclpy.spin_once(node, timeout_sec=0.05)
+moving = [v for t, v in twists if t < stopped]
+after = [v for t, v in twists if t > stopped + 0.2]
+print(max(abs(v) for v in moving) if moving else 0.0, len(after),
+      max((abs(v) for v in after), default=-1.0), any("watchdog" in d for d in diags))
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_watchdog_stops_motion_when_estimates_stop(tmp_path: Path) -> None:
+    """Estimates flow, then stop (as when the measurement node dies): zero velocity, said so."""
+    domain = _domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    node = subprocess.Popen([sys.executable, "-m", "gap_tracking.nodes.offset_command"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        probe = subprocess.run([sys.executable, "-c", WATCHDOG_PROBE], env=env,
+                               capture_output=True, text=True, timeout=60)
+    finally:
+        os.killpg(node.pid, signal.SIGINT)
+        try:
+            node.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(node.pid, signal.SIGKILL)
+            node.wait()
+    moving, n_after, max_after, said = probe.stdout.split()
+    assert float(moving) > 1e-4          # it was commanding motion toward the gap
+    assert int(n_after) > 10             # it keeps publishing after the estimates stop
+    assert float(max_after) == 0.0       # ... zero velocity
+    assert said == "True"                # and /diagnostics says why
+    assert not _procs_on(domain)
