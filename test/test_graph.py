@@ -56,9 +56,11 @@ def test_lockstep_replay_matches_offline_frame_by_frame(scenario_bag: BagFactory
     bag = scenario_bag("paper_ramp")
     proc, _ = _launch("--bag", str(bag), "--lockstep", "--record", str(tmp_path / "graph"))
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert "0 dropped" in proc.stdout
     run_cli("offline", bag, "--out", tmp_path / "offline", "--quiet", check=True)
     graph, offline = load_run(tmp_path / "graph"), load_run(tmp_path / "offline")
+    missing = np.flatnonzero(~np.isfinite(graph.methods["pf_bp"])) + 1
+    assert missing.size == 0, f"frames without a recorded estimate: {missing[:20]} ..."
+    assert "0 dropped" in proc.stdout
     assert np.array_equal(graph.stamps_ns, offline.stamps_ns)
     for name in ("measured", "pf", "pf_bp", "kf"):
         assert np.array_equal(graph.methods[name], offline.methods[name], equal_nan=True), name
@@ -168,11 +170,12 @@ def test_sigint_ends_every_child_and_leaves_a_readable_bag(scenario_bag: BagFact
                              str(domain)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, cwd=REPO)
     try:
-        for _ in range(300):
-            time.sleep(0.1)
-            if (out_bag / "metadata.yaml").exists() or list(out_bag.glob("*.mcap")):
+        assert proc.stdout is not None
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:  # until frames are flowing
+            if "progress " in proc.stdout.readline():
                 break
-        time.sleep(4.0)
+        time.sleep(1.0)
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=60)
     finally:

@@ -137,7 +137,7 @@ class CameraReplayNode(Node):
             self.get_logger().error(f"subscribers never matched: {', '.join(missing)}")
             self._finish(1)
             return
-        self._startup = self.create_timer(0.3, self._begin)  # let discovery settle both ways
+        self._startup = self.create_timer(1.0, self._begin)  # let discovery settle both ways
 
     def _begin(self) -> None:
         self._startup.cancel()

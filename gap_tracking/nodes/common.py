@@ -28,9 +28,12 @@ MM = 1e-3  # metres per millimetre
 CAMERA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-# - Measurements, estimates and commands: RELIABLE, a few hundred ms deep, so
-#   the recorder and a lagging consumer see every frame's value.
-STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+# - Measurements, estimates and commands: RELIABLE and 5000 deep (5 s of
+#   frames; a few hundred bytes each), so the recorder and a lagging consumer
+#   see every frame's value even when the 2 cores are busy for a while
+#   (200 deep lost estimates mid-run). VOLATILE, so a robot cell's own
+#   (default-QoS) endpoints stay compatible.
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 # - The head position: only the latest matters.
