@@ -225,7 +225,14 @@ class Launcher:
         if a.record:
             from gap_tracking.nodes.recorder import DEFAULT_TOPICS
             wanted = [t for t in DEFAULT_TOPICS if closed or t != topics.HEAD_POSITION]
-            out["/recorder"] = {"output": str(Path(a.record).resolve()), "topics": wanted}
+            cfg = load_config(a.config)
+            skip = {topics.ESTIMATE_KF} if not cfg.filter.run_kf else set()
+            skip |= {topics.CMD_TWIST} if not cfg.command.publish_twist else set()
+            skip |= {topics.CMD_OFFSET} if not cfg.command.publish_offset else set()
+            out["/recorder"] = {"output": str(Path(a.record).resolve()), "topics": wanted,
+                                "expect_publishers": [f"{t}:1" for t in wanted
+                                                      if t not in skip]}
+            cam["wait_recorder"] = True
             for t in wanted:
                 subscribers[t] = subscribers.get(t, 0) + 1
         cam["wait_topics"] = [f"{t}:{n}" for t, n in subscribers.items() if n > 0]

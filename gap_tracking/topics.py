@@ -40,3 +40,6 @@ FRAME_SENT = "/camera/ir/frame_sent"
 HEADER_TYPE = "std_msgs/msg/Header"
 TYPES[FRAME_SENT] = HEADER_TYPE
 TYPES[DIAGNOSTICS] = "diagnostic_msgs/msg/DiagnosticArray"
+
+# The recorder says it has matched every expected writer (std_msgs/Header).
+RECORDER_READY = "/recorder/ready"

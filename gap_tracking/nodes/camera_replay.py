@@ -78,6 +78,8 @@ class CameraReplayNode(Node):
         self.wait_topics = list(d("wait_topics", [f"{topics.IMAGE}:1"]).value)
         self.wait_timeout_s = float(d("wait_timeout_s", 30.0).value)
         self.exit_when_done = d("exit_when_done", True).value
+        self.wait_recorder = d("wait_recorder", False).value
+        self._recorder_ready = False
         if self.mode not in ("replay", "closed_loop"):
             raise ConfigError(f"mode must be replay or closed_loop, got {self.mode!r}")
         if self.mode == "replay" and not self.bag:
@@ -110,6 +112,7 @@ class CameraReplayNode(Node):
         self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self.on_estimate,
                                  STREAM_QOS)
         self.create_subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
+        self.create_subscription(Header, topics.RECORDER_READY, self.on_recorder_ready, 10)
         self.create_service(SetBool, "~/pause", self.on_pause)
         self.create_service(Trigger, "~/step", self.on_step)
         # Everything runs in executor callbacks (no thread): a start-up timer waits for
@@ -127,17 +130,24 @@ class CameraReplayNode(Node):
         for item in self.wait_topics:
             name, _, count = item.rpartition(":")
             needs.append((name, int(count)) if name else (item, 1))
-        ready = all(self.count_subscribers(t) >= n for t, n in needs)
+        ready = all(self.count_subscribers(t) >= n for t, n in needs) and (
+            self._recorder_ready or not self.wait_recorder)
         if not ready and time.monotonic() < self._deadline:
             return
         self._startup.cancel()
         if not ready:
             missing = [f"{t} ({self.count_subscribers(t)}/{n})" for t, n in needs
                        if self.count_subscribers(t) < n]
+            if self.wait_recorder and not self._recorder_ready:
+                missing.append("the recorder's readiness")
             self.get_logger().error(f"subscribers never matched: {', '.join(missing)}")
             self._finish(1)
             return
         self._startup = self.create_timer(1.0, self._begin)  # let discovery settle both ways
+
+    def on_recorder_ready(self, msg: Header) -> None:
+        """The recorder has matched every writer it expects."""
+        self._recorder_ready = True
 
     def _begin(self) -> None:
         self._startup.cancel()

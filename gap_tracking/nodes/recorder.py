@@ -11,7 +11,9 @@ from __future__ import annotations
 import importlib
 import time
 
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
+from std_msgs.msg import Header
 
 from gap_tracking import topics
 from gap_tracking.bagio import BagWriter
@@ -44,11 +46,30 @@ class RecorderNode(Node):
         self.writer = BagWriter(output, {t: topics.TYPES[t] for t in wanted})
         self.writer.__enter__()
         self.counts = {t: 0 for t in wanted}
+        # Readiness from DDS matching (not the ROS graph): the replay starts only
+        # once every expected writer is matched with our readers.
+        expect = {}
+        for item in self.declare_parameter("expect_publishers", [""]).value:
+            name, _, n = item.rpartition(":")
+            if name:
+                expect[name] = int(n)
+        self.expected = expect
+        self.matched = {t: 0 for t in wanted}
         for t in wanted:
             qos = CAMERA_QOS if t == topics.IMAGE else STREAM_QOS
+            events = SubscriptionEventCallbacks(
+                matched=lambda info, t=t: self.matched.__setitem__(t, info.current_count))
             self.create_subscription(message_class(topics.TYPES[t]), t,
-                                     lambda raw, t=t: self.on_message(t, raw), qos, raw=True)
+                                     lambda raw, t=t: self.on_message(t, raw), qos, raw=True,
+                                     event_callbacks=events)
+        self.pub_ready = self.create_publisher(Header, topics.RECORDER_READY, 10)
+        self.create_timer(0.1, self.on_ready_check)
         self.get_logger().info(f"recording {len(wanted)} topics to {output}")
+
+    def on_ready_check(self) -> None:
+        """Announce readiness while every expected writer is matched."""
+        if all(self.matched.get(t, 0) >= n for t, n in self.expected.items()):
+            self.pub_ready.publish(Header(frame_id="ready"))
 
     def on_message(self, topic: str, raw: bytes) -> None:
         """Write one serialized message."""
