@@ -7,7 +7,6 @@ a ``BagError`` that names the bag and what is wrong with it.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -208,8 +207,3 @@ def read_truth_mm(path: str | Path) -> dict[int, float]:
             msg = m.decode()
             out[stamp_ns_of(msg)] = float(msg.point.y) * 1e3
         return out
-
-
-def finite_or_nan(value: float) -> float:
-    """``value`` as a float, NaN when it is not finite."""
-    return value if math.isfinite(value) else float("nan")

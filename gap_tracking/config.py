@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import MISSING, dataclass, field, fields, replace
+from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping, TypeVar
 
@@ -362,8 +362,3 @@ def resolve_beside(config: Config, name: str) -> Path:
         if beside.exists():
             return beside
     return default_config_path().parent / path
-
-
-def with_overrides(section: T, **values: Any) -> T:
-    """A copy of a config section with some fields replaced (and re-validated)."""
-    return replace(section, **values)  # type: ignore[type-var]

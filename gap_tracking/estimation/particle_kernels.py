@@ -64,6 +64,26 @@ def deviation(x: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
+def normalised_moments(w: np.ndarray, total: float, dev: np.ndarray, rate: np.ndarray
+                       ) -> tuple[float, float, float, float, np.ndarray]:
+    """Divide the unnormalised weights w (in place) by their sum ``total``; return the
+    weighted mean and variance of dev, the mean of rate, the ESS and w."""
+    mean = 0.0
+    mean_rate = 0.0
+    sq = 0.0
+    for i in range(w.size):
+        w[i] /= total
+        mean += w[i] * dev[i]
+        mean_rate += w[i] * rate[i]
+        sq += w[i] * w[i]
+    var = 0.0
+    for i in range(w.size):
+        d = dev[i] - mean
+        var += w[i] * d * d
+    return mean, var, mean_rate, 1.0 / sq, w
+
+
+@njit(cache=True, nogil=True, fastmath=FAST)
 def moments(logw: np.ndarray, dev: np.ndarray, rate: np.ndarray
             ) -> tuple[float, float, float, float, np.ndarray]:
     """Weighted mean and variance of dev, mean of rate, ESS, and the normalised weights."""
@@ -74,19 +94,7 @@ def moments(logw: np.ndarray, dev: np.ndarray, rate: np.ndarray
     for i in range(n):
         w[i] = math.exp(logw[i] - top)
         total += w[i]
-    mean = 0.0
-    mean_rate = 0.0
-    sq = 0.0
-    for i in range(n):
-        w[i] /= total
-        mean += w[i] * dev[i]
-        mean_rate += w[i] * rate[i]
-        sq += w[i] * w[i]
-    var = 0.0
-    for i in range(n):
-        d = dev[i] - mean
-        var += w[i] * d * d
-    return mean, var, mean_rate, 1.0 / sq, w
+    return normalised_moments(w, total, dev, rate)
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
@@ -123,20 +131,9 @@ def weigh(logw: np.ndarray, dev: np.ndarray, rate: np.ndarray, y: float, scale: 
         w[i] = math.exp(logw[i] - top)
         total += w[i]
     shift = top + math.log(total)
-    mean = 0.0
-    mean_rate = 0.0
-    sq = 0.0
     for i in range(n):
         logw[i] -= shift
-        w[i] /= total
-        mean += w[i] * dev[i]
-        mean_rate += w[i] * rate[i]
-        sq += w[i] * w[i]
-    var = 0.0
-    for i in range(n):
-        d = dev[i] - mean
-        var += w[i] * d * d
-    return mean, var, mean_rate, 1.0 / sq, w
+    return normalised_moments(w, total, dev, rate)
 
 
 @njit(cache=True, nogil=True, fastmath=FAST)
@@ -177,19 +174,7 @@ def weigh_from_uniform(dev: np.ndarray, rate: np.ndarray, y: float, scale: float
         else:
             w[i] = math.exp(-0.5 * (z * z - z2min))
         total += w[i]
-    mean = 0.0
-    mean_rate = 0.0
-    sq = 0.0
-    for i in range(n):
-        w[i] /= total
-        mean += w[i] * dev[i]
-        mean_rate += w[i] * rate[i]
-        sq += w[i] * w[i]
-    var = 0.0
-    for i in range(n):
-        d = dev[i] - mean
-        var += w[i] * d * d
-    return mean, var, mean_rate, 1.0 / sq, w
+    return normalised_moments(w, total, dev, rate)
 
 
 @njit(cache=True, nogil=True)
