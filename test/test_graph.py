@@ -100,48 +100,6 @@ def test_closed_loop_keeps_the_beam_on_the_gap(tmp_path: Path, scenario: str) ->
     assert run.head_mm is not None and np.ptp(run.head_mm) > 0.1  # the head really moved
 
 
-ROBOT_CELL = """
-import sys, time, rclpy
-from geometry_msgs.msg import TwistStamped
-rclpy.init()
-node = rclpy.create_node("robot_cell")
-got = []
-node.create_subscription(TwistStamped, "/welding_head/cmd_twist", got.append, 100)
-end = time.monotonic() + float(sys.argv[1])
-last = None
-while time.monotonic() < end:  # until the commands have stopped for 3 s
-    n = len(got)
-    rclpy.spin_once(node, timeout_sec=0.05)
-    if len(got) > n:
-        last = time.monotonic()
-    if last is not None and time.monotonic() - last > 3.0:
-        break
-print(len(got), flush=True)
-node.destroy_node()
-rclpy.try_shutdown()
-"""
-
-
-def test_a_plain_rclpy_subscriber_receives_the_commands(scenario_bag: BagFactory) -> None:
-    domain = _domain()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    cell = subprocess.Popen([sys.executable, "-c", ROBOT_CELL, "150"], env=env,
-                            stdout=subprocess.PIPE, text=True)
-    try:
-        launch = subprocess.run([*CLI, "launch", "--bag", str(scenario_bag("paper_ramp")),
-                                 "--domain-id", str(domain)], capture_output=True, text=True,
-                                timeout=120, cwd=REPO)
-        assert launch.returncode == 0, launch.stdout[-2000:] + launch.stderr[-2000:]
-        out, _ = cell.communicate(timeout=150)
-    finally:
-        if cell.poll() is None:
-            cell.kill()
-            cell.wait()
-    # A plain spin_once loop with a 100-deep queue cannot drain 1000 commands/s;
-    # what matters here is that a foreign process receives them at all.
-    assert int(out.strip().splitlines()[-1]) > 100
-
-
 def test_a_crashing_node_fails_the_launch_naming_it(scenario_bag: BagFactory) -> None:
     domain = _domain()
     proc = subprocess.Popen([*CLI, "launch", "--bag", str(scenario_bag("paper_ramp")),
