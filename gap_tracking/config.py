@@ -231,7 +231,8 @@ class ServoParams(Section):
     max_velocity_mm_s: float = param(50.0, 0.0, 10000.0, "axis velocity limit")
     travel_mm: float = param(5.0, 0.0, 1000.0, "axis travel limit (either side)")
     substep_s: float = param(0.0005, 1e-5, 0.01, "integration step")
-    publish_rate_hz: float = param(1000.0, 1.0, 10000.0, "rate of /welding_head/position")
+    publish_rate_hz: float = param(1000.0, 1.0, 10000.0,
+                                   "feedback cycle: positions per second of frame time")
     input: str = param("offset", doc="which command to obey: offset or twist")
 
 

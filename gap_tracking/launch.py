@@ -22,6 +22,7 @@ import collections
 import os
 import random
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
@@ -41,7 +42,8 @@ from gap_tracking.errors import GapTrackingError
 NODES = ["servo_sim", "offset_command", "gap_estimator", "gap_measurement", "camera_replay"]
 STOP_GRACE_S = 5.0
 DRAIN_S = 0.5
-RECORDER_DRAIN_S = 1.0
+RECORDER_DRAIN_S = 0.5
+RECORDER_GRACE_S = 20.0
 
 
 @dataclass
@@ -113,7 +115,7 @@ class Launcher:
                                      or "error" in line.lower() or "warn" in line.lower()):
                 print(f"[{child.name}] {line}", flush=True)
 
-    def stop(self, child: Child) -> None:
+    def stop(self, child: Child, grace_s: float = STOP_GRACE_S) -> None:
         """SIGINT, then SIGKILL after a grace period."""
         if child.proc.poll() is None:
             try:
@@ -121,7 +123,7 @@ class Launcher:
             except ProcessLookupError:
                 return
             try:
-                child.proc.wait(STOP_GRACE_S)
+                child.proc.wait(grace_s)
             except subprocess.TimeoutExpired:
                 os.killpg(child.proc.pid, signal.SIGKILL)
                 child.proc.wait()
@@ -134,7 +136,9 @@ class Launcher:
         for child in order:
             if child.name == "recorder":
                 time.sleep(RECORDER_DRAIN_S)  # messages still in flight reach the bag
-            self.stop(child)
+                self.stop(child, RECORDER_GRACE_S)  # it records what is queued, then closes
+            else:
+                self.stop(child)
 
     # ------------------------------------------------------------------ run
     def run(self) -> int:
@@ -216,8 +220,11 @@ class Launcher:
         servo_input = load_config(a.config).servo.input
         # Every subscriber of the graph (and the recorder's) must be matched before
         # the first frame, so that no frame or command is lost to discovery.
-        subscribers = {topics.IMAGE: 1, topics.MEASUREMENT: 1, topics.ESTIMATE: 2,
-                       topics.HEAD_POSITION: 3,
+        # (the replay listens to estimates only in lock-step, to the head and the
+        # estimator to the head only in closed loop).
+        subscribers = {topics.IMAGE: 1, topics.MEASUREMENT: 1,
+                       topics.ESTIMATE: 1 + int(bool(a.lockstep)),
+                       topics.HEAD_POSITION: 1 + 2 * int(closed),
                        topics.CMD_OFFSET: int(servo_input == "offset"),
                        topics.CMD_TWIST: int(servo_input == "twist")}
         out: dict[str, dict[str, Any]] = {"/camera_replay": cam,
@@ -260,20 +267,44 @@ def launch_main(args: Any) -> int:
 
 # ------------------------------------------------------------------ summary
 def run_latency_ms(run_bag: Path) -> tuple[np.ndarray, int, int]:
-    """Frame-to-command latencies (ms) from a recorded run, frames sent, frames commanded."""
-    from gap_tracking.bagio import BagReader, stamp_ns_of
+    """Frame-to-command latencies (ms) of a recorded run, frames sent, frames commanded.
+
+    From the two latency probes (topics.FRAME_SENT, topics.CMD_SENT): for each
+    frame stamp, the first command's send time minus the frame's send time.
+    Without frame_sent (a live camera whose stamps are the system clock at
+    exposure), the command's send time minus the frame's stamp.
+    """
+    from gap_tracking.bagio import BagReader
     sent: dict[int, int] = {}
     cmd: dict[int, int] = {}
     with BagReader(run_bag) as bag:
-        cmd_topic = topics.CMD_TWIST if bag.count(topics.CMD_TWIST) else topics.CMD_OFFSET
-        for m in bag.messages([topics.FRAME_SENT, cmd_topic]):
+        wanted = [t for t in (topics.FRAME_SENT, topics.CMD_SENT) if bag.count(t)]
+        for m in bag.messages(wanted):
             msg = m.decode()
-            s = stamp_ns_of(msg) if m.topic != topics.FRAME_SENT else \
-                int(msg.stamp.sec) * 1_000_000_000 + int(msg.stamp.nanosec)
-            target = sent if m.topic == topics.FRAME_SENT else cmd
-            target.setdefault(s, m.log_time_ns)
-    lat = np.array([(cmd[s] - sent[s]) / 1e6 for s in sent if s in cmd])
+            s = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+            ref = int(msg.time_ref.sec) * 1_000_000_000 + int(msg.time_ref.nanosec)
+            (sent if m.topic == topics.FRAME_SENT else cmd).setdefault(s, ref)
+    if not sent:
+        lat = np.array([(ref - s) / 1e6 for s, ref in cmd.items()])
+    else:
+        lat = np.array([(cmd[s] - sent[s]) / 1e6 for s in sent if s in cmd])
     return lat, len(sent), len(cmd)
+
+
+def _stamps(run_bag: Path, wanted: list[str]) -> dict[str, set[int]]:
+    """The distinct header stamps each topic holds (a dropped frame has none)."""
+    from gap_tracking.bagio import BagReader
+    out: dict[str, set[int]] = {t: set() for t in wanted}
+    with BagReader(run_bag) as bag:
+        for m in bag.messages([t for t in wanted if bag.count(t)]):
+            out[m.topic].add(_raw_stamp(m.raw))
+    return out
+
+
+def _raw_stamp(raw: bytes) -> int:
+    """Header stamp of a serialized stamped message (CDR: right after the 4-byte prefix)."""
+    sec, nsec = struct.unpack_from("<iI", raw, 4)
+    return sec * 1_000_000_000 + nsec
 
 
 def summarize(run_bag: Path) -> str:
@@ -281,11 +312,14 @@ def summarize(run_bag: Path) -> str:
     from gap_tracking.evaluation import evaluate_run, format_table, load_run, paper_rows
     run = load_run(run_bag)
     n = len(run.stamps_ns)
-    est = run.methods.get("pf_bp")
-    with_estimate = int(np.isfinite(est).sum()) if est is not None else 0
     lat, n_sent, n_cmd = run_latency_ms(run_bag)
-    lines = [f"summary: {n} frames with ground truth, {with_estimate} with an estimate, "
-             f"{n - with_estimate} dropped; {n_cmd}/{n_sent} frames commanded"]
+    got = _stamps(run_bag, [topics.MEASUREMENT, topics.ESTIMATE])
+    frames = max(n_sent, n)
+    complete = len(got[topics.MEASUREMENT] & got[topics.ESTIMATE])
+    lines = [f"summary: {frames} frames sent, {n} with ground truth, "
+             f"{len(got[topics.MEASUREMENT])} with a measurement, "
+             f"{len(got[topics.ESTIMATE])} with an estimate, {frames - complete} dropped; "
+             f"{n_cmd}/{frames} frames commanded"]
     if lat.size:
         lines.append(f"frame-to-command latency: p50 {np.percentile(lat, 50):.3f} ms, "
                      f"p99 {np.percentile(lat, 99):.3f} ms, max {lat.max():.3f} ms")

@@ -33,12 +33,16 @@ TYPES = {
 MEASUREMENT_REFERENCE = "/gap/measurement_reference"
 TYPES[MEASUREMENT_REFERENCE] = POINT_TYPE
 
-# Published by camera_replay right after each frame (std_msgs/Header, the
-# frame's stamp): the recorder's receive times of it and of the commands give
-# the frame-to-command latency without recording the images.
+# Latency probes (sensor_msgs/TimeReference: header.stamp = the frame's stamp,
+# time_ref = the system clock when the message left): camera_replay publishes
+# one right after each frame, offset_command one right after each command.
+# cmd_sent - frame_sent is the frame-to-command latency, whatever the delay of
+# whoever records them (the recorder's own receive times are not used).
 FRAME_SENT = "/camera/ir/frame_sent"
-HEADER_TYPE = "std_msgs/msg/Header"
-TYPES[FRAME_SENT] = HEADER_TYPE
+CMD_SENT = "/welding_head/cmd_sent"
+TIME_REFERENCE_TYPE = "sensor_msgs/msg/TimeReference"
+TYPES[FRAME_SENT] = TIME_REFERENCE_TYPE
+TYPES[CMD_SENT] = TIME_REFERENCE_TYPE
 TYPES[DIAGNOSTICS] = "diagnostic_msgs/msg/DiagnosticArray"
 
 # The recorder says it has matched every expected writer (std_msgs/Header).

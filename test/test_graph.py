@@ -74,19 +74,30 @@ def test_paced_replay_drops_no_frame(scenario_bag: BagFactory, tmp_path: Path,
                                      single: bool) -> None:
     """Paced replay (not lock-step) at 250 frames/s, 2000 frames, stamps continued.
 
-    Measured here: at rate 1.0 (1000 frames/s) the Python graph on this
-    2-core machine falls behind and drops about half the frames (README,
-    "Real time"); 250 frames/s is what it sustains. The 1000 frames/s target
-    stays open.
+    Real time (1000 frames/s) is a benchmark on the machine at hand
+    (``gap-tracking bench --graph``, README "Real time"), not a test: here
+    the graph must lose nothing when it has the time, in both modes.
     """
     args = ["--bag", str(scenario_bag("paper_ramp")), "--loop", "2", "--rate", "0.25",
             "--record", str(tmp_path / "rt")] + (["--single-process"] if single else [])
     proc, _ = _launch(*args)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert "2000 frames with ground truth, 2000 with an estimate, 0 dropped" in proc.stdout
-    assert "frame-to-command latency: p50" in proc.stdout
+    stamps = {}
     with BagReader(tmp_path / "rt") as bag:
-        assert bag.count(topics.ESTIMATE) == 2000
+        for t in (topics.FRAME_SENT, topics.GROUND_TRUTH, topics.MEASUREMENT, topics.ESTIMATE,
+                  topics.CMD_SENT):
+            stamps[t] = {_stamp(m.decode()) for m in bag.messages([t])}
+    assert len(stamps[topics.FRAME_SENT]) == 2000
+    for t, got in stamps.items():
+        assert got == stamps[topics.FRAME_SENT], f"{t}: {len(got)} of 2000 frames"
+    assert "2000 frames sent, 2000 with ground truth, 2000 with a measurement, 2000 with an " \
+        "estimate, 0 dropped; 2000/2000 frames commanded" in proc.stdout
+    assert "frame-to-command latency: p50" in proc.stdout
+
+
+def _stamp(msg: object) -> int:
+    stamp = msg.header.stamp  # type: ignore[attr-defined]
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
 @pytest.mark.slow

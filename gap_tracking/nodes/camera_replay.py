@@ -29,7 +29,7 @@ import rclpy
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import Image, TimeReference
 from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
 
@@ -95,7 +95,7 @@ class CameraReplayNode(Node):
         self.diag = Diagnostics(self)
         self.pub_image = self.create_publisher(Image, topics.IMAGE, CAMERA_QOS)
         self.pub_truth = self.create_publisher(PointStamped, topics.GROUND_TRUTH, STREAM_QOS)
-        self.pub_sent = self.create_publisher(Header, topics.FRAME_SENT, STREAM_QOS)
+        self.pub_sent = self.create_publisher(TimeReference, topics.FRAME_SENT, STREAM_QOS)
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, 10) \
             if self.publish_clock else None
         self._estimate_ns = -1
@@ -109,9 +109,13 @@ class CameraReplayNode(Node):
         self._total = 0
         self._count_sent = 0
         self.exit_code = 0
-        self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self.on_estimate,
-                                 STREAM_QOS)
-        self.create_subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
+        # Only what this mode needs: each subscription costs a delivery per frame.
+        if self.lockstep:
+            self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE,
+                                     self.on_estimate, STREAM_QOS)
+        if self.mode == "closed_loop":
+            self.create_subscription(PointStamped, topics.HEAD_POSITION, self.on_head,
+                                     STATE_QOS)
         self.create_subscription(Header, topics.RECORDER_READY, self.on_recorder_ready, 10)
         self.create_service(SetBool, "~/pause", self.on_pause)
         self.create_service(Trigger, "~/step", self.on_step)
@@ -327,9 +331,11 @@ class CameraReplayNode(Node):
             return bag.count(topics.IMAGE) * self.loop_count
 
     def _sent(self, stamp: int) -> None:
-        h = Header()
-        set_stamp(h, stamp, self.camera.frame_id)
-        self.pub_sent.publish(h)
+        now = time.time_ns()
+        sent = TimeReference(source="camera_replay")
+        set_stamp(sent.header, stamp, self.camera.frame_id)
+        sent.time_ref.sec, sent.time_ref.nanosec = now // NS, now % NS
+        self.pub_sent.publish(sent)
         if self.pub_clock is not None:
             c = Clock()
             c.clock.sec, c.clock.nanosec = stamp // NS, stamp % NS

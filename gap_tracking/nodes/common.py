@@ -138,27 +138,55 @@ class Diagnostics:
 
 
 def make_executor() -> Any:
-    """The executor of a node process: single-threaded by default.
+    """The executor of a node process: rclpy's EventsExecutor by default.
 
-    ``GAP_TRACKING_EXECUTOR=events`` picks rclpy's experimental EventsExecutor,
-    which is faster but, in the Jazzy wheels tried here, hung under the
-    replay's high-rate timer; it is opt-in until that is understood.
+    Measured here on the whole graph at 1000 frames/s (README, "Real time"):
+    the SingleThreadedExecutor's per-callback cost made the graph fall
+    behind and drop frames; the EventsExecutor keeps up.
+    ``GAP_TRACKING_EXECUTOR=single`` picks the SingleThreadedExecutor.
     """
     import os
-    if os.environ.get("GAP_TRACKING_EXECUTOR", "") == "events":
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
-    from rclpy.executors import SingleThreadedExecutor
-    return SingleThreadedExecutor()
+    if os.environ.get("GAP_TRACKING_EXECUTOR", "events") == "single":
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+    from rclpy.experimental import EventsExecutor
+    return EventsExecutor()
 
 
-def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None) -> int:
+def spin(executor: Any, stop: Callable[[], bool] = lambda: False) -> None:
+    """Spin until the context shuts down (or ``stop()`` says so).
+
+    A loop of ``spin_once`` rather than ``spin()``: the EventsExecutor of the
+    Jazzy wheels never dispatches anything from ``spin()`` (a bare timer
+    never fires), while ``spin_once`` works; the loop is the same for both
+    executors.
+    """
+    while rclpy.ok() and not stop():
+        executor.spin_once(timeout_sec=0.1)
+
+
+DRAIN_MAX_S = 10.0
+
+
+def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
+              drained: Callable[[], bool] | None = None) -> int:
     """Create nodes, spin them on one executor until shutdown; the Jazzy main() pattern.
 
     A ConfigError while constructing (a refused parameter) logs one line and
-    exits with code 2.
+    exits with code 2. With ``drained`` (the recorder), SIGINT and SIGTERM do
+    not end the spin at once: it goes on until ``drained()`` is true (nothing
+    left in the queues) or ``DRAIN_MAX_S`` has passed, so what was already
+    sent still reaches the node.
     """
-    rclpy.init(args=args)
+    import signal
+    stop = [False]
+    if drained is None:
+        rclpy.init(args=args)
+    else:
+        from rclpy.signals import SignalHandlerOptions
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, lambda *_: stop.__setitem__(0, True))
     nodes: list[Node] = []
     code = 0
     try:
@@ -167,7 +195,11 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         executor = make_executor()
         for n in nodes:
             executor.add_node(n)
-        executor.spin()
+        spin(executor, lambda: stop[0])
+        if drained is not None:
+            deadline = time.monotonic() + DRAIN_MAX_S
+            while rclpy.ok() and not drained() and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigError, ValueError) as exc:

@@ -73,7 +73,9 @@ class GapEstimatorNode(Node):
                                             STREAM_QOS)
         self.pub_kf = self.create_publisher(PoseWithCovarianceStamped, topics.ESTIMATE_KF,
                                             STREAM_QOS) if params.run_kf else None
-        self.create_subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
+        if self.use_head:
+            self.create_subscription(PointStamped, topics.HEAD_POSITION, self.on_head,
+                                     STATE_QOS)
         self.create_subscription(PointStamped, topics.MEASUREMENT, self.on_measurement,
                                  STREAM_QOS)
         self.create_service(Trigger, "~/reset", self.on_reset)

@@ -1,10 +1,12 @@
 """offset_command: /gap/estimate -> /welding_head/cmd_twist and/or /welding_head/cmd_offset.
 
 Thin adapter over ``OffsetController``. Commands carry the estimate's
-(frame's) stamp. ``~/enable`` (std_srvs/SetBool) switches tracking on/off.
-A watchdog (wall clock) stops motion when estimates stop or stay invalid
-longer than ``command.watchdog_s``: zero velocity, offset held; diagnostics
-say so; tracking resumes with the next valid estimate.
+(frame's) stamp; after each, /welding_head/cmd_sent (TimeReference) says
+when it left, for the frame-to-command latency. ``~/enable``
+(std_srvs/SetBool) switches tracking on/off. A watchdog (wall clock) stops
+motion when estimates stop or stay invalid longer than
+``command.watchdog_s``: zero velocity, offset held; diagnostics say so;
+tracking resumes with the next valid estimate.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import time
 
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped, TwistStamped
 from rclpy.node import Node
+from sensor_msgs.msg import TimeReference
 from std_srvs.srv import SetBool
 
 from gap_tracking import topics
@@ -42,6 +45,7 @@ class OffsetCommandNode(Node):
             if p.publish_twist else None
         self.pub_offset = self.create_publisher(PointStamped, topics.CMD_OFFSET, STREAM_QOS) \
             if p.publish_offset else None
+        self.pub_sent = self.create_publisher(TimeReference, topics.CMD_SENT, STREAM_QOS)
         self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self.on_estimate,
                                  STREAM_QOS)
         self.create_subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
@@ -65,6 +69,10 @@ class OffsetCommandNode(Node):
                 self.get_logger().info("estimates are back: tracking resumed")
         self.last_header = msg.header
         self._publish(cmd, msg.header)
+        now = time.time_ns()
+        sent = TimeReference(header=msg.header, source="offset_command")
+        sent.time_ref.sec, sent.time_ref.nanosec = now // NS, now % NS
+        self.pub_sent.publish(sent)
 
     def on_watchdog(self) -> None:
         """Stop motion when valid estimates have stopped for longer than watchdog_s."""

@@ -2,7 +2,8 @@
 
 Subscribes to each topic raw (the CDR bytes, never decoded) and writes them
 with the receive time as log time. On SIGINT or SIGTERM the bag is closed
-complete and readable. Parameters: ``output`` (bag folder, must not exist),
+complete and readable, after recording what was still queued (until
+nothing has come for ``QUIET_S``). Parameters: ``output`` (bag folder, must not exist),
 ``topics`` (names; their types come from gap_tracking.topics).
 """
 
@@ -20,9 +21,10 @@ from gap_tracking.bagio import BagWriter
 from gap_tracking.errors import ConfigError
 from gap_tracking.nodes.common import CAMERA_QOS, STREAM_QOS, run_nodes
 
+QUIET_S = 0.3  # after SIGINT, record until nothing has come for this long
 DEFAULT_TOPICS = [topics.GROUND_TRUTH, topics.MEASUREMENT, topics.ESTIMATE, topics.ESTIMATE_PF,
                   topics.ESTIMATE_KF, topics.CMD_TWIST, topics.CMD_OFFSET, topics.HEAD_POSITION,
-                  topics.FRAME_SENT]
+                  topics.FRAME_SENT, topics.CMD_SENT]
 
 
 def message_class(type_name: str) -> type:
@@ -46,6 +48,7 @@ class RecorderNode(Node):
         self.writer = BagWriter(output, {t: topics.TYPES[t] for t in wanted})
         self.writer.__enter__()
         self.counts = {t: 0 for t in wanted}
+        self.last_write = time.monotonic()
         # Readiness from DDS matching (not the ROS graph): the replay starts only
         # once every expected writer is matched with our readers.
         expect = {}
@@ -75,6 +78,11 @@ class RecorderNode(Node):
         """Write one serialized message."""
         self.writer.write(topic, time.time_ns(), raw)
         self.counts[topic] += 1
+        self.last_write = time.monotonic()
+
+    def drained(self) -> bool:
+        """Nothing written for QUIET_S: the queues are empty (used after SIGINT)."""
+        return time.monotonic() - self.last_write > QUIET_S
 
     def destroy_node(self) -> None:
         """Close the bag (complete and readable) before the node goes."""
@@ -87,8 +95,13 @@ class RecorderNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the node until SIGINT/SIGTERM."""
-    return run_nodes([RecorderNode], args)
+    """Run the node until SIGINT/SIGTERM, then record what is still queued and close."""
+    holder: list[RecorderNode] = []
+
+    def make() -> RecorderNode:
+        holder.append(RecorderNode())
+        return holder[0]
+    return run_nodes([make], args, drained=lambda: not holder or holder[0].drained())
 
 
 if __name__ == "__main__":

@@ -3,10 +3,16 @@
 Thin adapter over ``ServoAxis``. The axis runs in frame time: each command
 advances it to the command's stamp (so a slowed-down or lock-step replay
 sees the same dynamics as real time) and the position is published with
-that stamp; a timer republishes the latest position at ``servo.publish_rate_hz``.
+that stamp, at most ``servo.publish_rate_hz`` times per second of frame time
+(the robot interface's feedback cycle; one message per frame at the default
+1000 Hz). While no command comes, a slow wall-clock timer republishes the
+latest position (``KEEPALIVE_S``), so a robot cell or a starting graph
+always sees where the head is.
 """
 
 from __future__ import annotations
+
+import time
 
 from geometry_msgs.msg import PointStamped, TwistStamped
 from rclpy.node import Node
@@ -17,6 +23,8 @@ from gap_tracking.errors import ConfigError
 from gap_tracking.nodes.common import (MM, NS, STATE_QOS, STREAM_QOS, Diagnostics,
                                        declare_section, run_nodes, set_stamp, stamp_ns)
 from gap_tracking.servo.model import ServoAxis
+
+KEEPALIVE_S = 0.1
 
 
 class ServoSimNode(Node):
@@ -31,12 +39,15 @@ class ServoSimNode(Node):
         self.axis = ServoAxis(p)
         self.diag = Diagnostics(self)
         self.last_ns = 0
+        self.next_publish_ns = 0
+        self.cycle_ns = int(round(NS / p.publish_rate_hz))
+        self.last_publish_wall = 0.0
         self.pub = self.create_publisher(PointStamped, topics.HEAD_POSITION, STATE_QOS)
         if p.input == "offset":
             self.create_subscription(PointStamped, topics.CMD_OFFSET, self.on_offset, STREAM_QOS)
         else:
             self.create_subscription(TwistStamped, topics.CMD_TWIST, self.on_twist, STREAM_QOS)
-        self.create_timer(1.0 / p.publish_rate_hz, self.publish)
+        self.create_timer(KEEPALIVE_S, self.on_keepalive)
 
     def on_offset(self, msg: PointStamped) -> None:
         """An absolute offset setpoint (m)."""
@@ -55,7 +66,14 @@ class ServoSimNode(Node):
             self.axis.step(t_ns / NS)
             self.last_ns = t_ns
         self.diag.count("commands")
-        self.publish()
+        if self.last_ns >= self.next_publish_ns:
+            self.next_publish_ns = self.last_ns + self.cycle_ns - self.cycle_ns // 10
+            self.publish()
+
+    def on_keepalive(self) -> None:
+        """Republish the latest position while no command has come for a while."""
+        if time.monotonic() - self.last_publish_wall >= KEEPALIVE_S:
+            self.publish()
 
     def publish(self) -> None:
         """Publish the latest position, stamped with the axis time."""
@@ -63,6 +81,7 @@ class ServoSimNode(Node):
         set_stamp(msg.header, self.last_ns, "tool0")
         msg.point.y = self.axis.position_mm * MM
         self.pub.publish(msg)
+        self.last_publish_wall = time.monotonic()
         self.diag.values["position_mm"] = f"{self.axis.position_mm:.4f}"
 
 
