@@ -22,7 +22,6 @@ import collections
 import os
 import random
 import signal
-import struct
 import subprocess
 import sys
 import tempfile
@@ -35,7 +34,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from gap_tracking import topics
+from gap_tracking import topics, wire
 from gap_tracking.config import default_config_path, load_config, read_yaml
 from gap_tracking.errors import GapTrackingError
 
@@ -297,14 +296,8 @@ def _stamps(run_bag: Path, wanted: list[str]) -> dict[str, set[int]]:
     out: dict[str, set[int]] = {t: set() for t in wanted}
     with BagReader(run_bag) as bag:
         for m in bag.messages([t for t in wanted if bag.count(t)]):
-            out[m.topic].add(_raw_stamp(m.raw))
+            out[m.topic].add(wire.stamp_of(m.raw))
     return out
-
-
-def _raw_stamp(raw: bytes) -> int:
-    """Header stamp of a serialized stamped message (CDR: right after the 4-byte prefix)."""
-    sec, nsec = struct.unpack_from("<iI", raw, 4)
-    return sec * 1_000_000_000 + nsec
 
 
 def summarize(run_bag: Path) -> str:

@@ -44,14 +44,19 @@ class KalmanFilter:
         diag = [self.init_std_mm ** 2, self.init_rate_std_mm_s ** 2, self.init_std_mm ** 2]
         diag += [m.vibration_std_mm ** 2] * (m.dim - 3)
         self.p = np.diag(diag)
+        self._dt = math.nan
 
     def predict(self, dt_s: float, head_move_mm: float = 0.0) -> None:
         """x = A x - [dh, 0, 0, ...]; P = A P A^T + Q."""
         dt = self.model.clip_dt(dt_s)
-        a = self.model.transition_matrix(dt)
+        if dt != self._dt:  # frames come at a fixed rate: build A and Q once per dt
+            self._dt = dt
+            self._a = self.model.transition_matrix(dt)
+            self._q = self.model.process_covariance(dt)
+        a = self._a
         self.x = a @ self.x
         self.x[0] -= head_move_mm
-        self.p = a @ self.p @ a.T + self.model.process_covariance(dt)
+        self.p = a @ self.p @ a.T + self._q
 
     def step(self, y_mm: float, dt_s: float, head_move_mm: float = 0.0) -> KfEstimate:
         """Predict, then update with ``y_mm`` (NaN: predict only)."""

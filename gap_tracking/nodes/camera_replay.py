@@ -21,7 +21,6 @@ subscribers, so no frame is lost to discovery. ``~/pause`` (SetBool) and
 from __future__ import annotations
 
 import math
-import struct
 import time
 from typing import Iterator
 
@@ -33,7 +32,7 @@ from sensor_msgs.msg import Image, TimeReference
 from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
 
-from gap_tracking import topics
+from gap_tracking import topics, wire
 from gap_tracking.bagio import BagReader
 from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.camera.scenarios import get_scenario
@@ -41,20 +40,7 @@ from gap_tracking.camera.synth import frame_stamp_ns
 from gap_tracking.config import CameraGeometry, RendererParams
 from gap_tracking.errors import ConfigError, GapTrackingError
 from gap_tracking.nodes.common import (CAMERA_QOS, MM, NS, STATE_QOS, STREAM_QOS, Diagnostics,
-                                       declare_section, run_nodes, set_stamp, stamp_ns)
-
-_STAMP = struct.Struct("<iI")  # CDR little-endian: header.stamp right after the 4-byte prefix
-
-
-def _cdr_stamp(raw: bytes) -> int:
-    sec, nsec = _STAMP.unpack_from(raw, 4)
-    return sec * NS + nsec
-
-
-def _with_stamp(raw: bytes, ns: int) -> bytes:
-    out = bytearray(raw)
-    _STAMP.pack_into(out, 4, ns // NS, ns % NS)
-    return bytes(out)
+                                       declare_section, run_nodes, set_stamp)
 
 
 class CameraReplayNode(Node):
@@ -112,10 +98,10 @@ class CameraReplayNode(Node):
         # Only what this mode needs: each subscription costs a delivery per frame.
         if self.lockstep:
             self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE,
-                                     self.on_estimate, STREAM_QOS)
+                                     self.on_estimate, STREAM_QOS, raw=True)
         if self.mode == "closed_loop":
             self.create_subscription(PointStamped, topics.HEAD_POSITION, self.on_head,
-                                     STATE_QOS)
+                                     STATE_QOS, raw=True)
         self.create_subscription(Header, topics.RECORDER_READY, self.on_recorder_ready, 10)
         self.create_service(SetBool, "~/pause", self.on_pause)
         self.create_service(Trigger, "~/step", self.on_step)
@@ -200,16 +186,20 @@ class CameraReplayNode(Node):
             if not self._next():
                 return
 
-    def on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
+    def on_estimate(self, raw: bytes) -> None:
         """Lock-step: the estimate of a frame came back."""
-        self._estimate_ns = max(self._estimate_ns, stamp_ns(msg))
+        self._estimate_ns = max(self._estimate_ns, wire.stamp_of(raw))
         self._maybe_release()
 
-    def on_head(self, msg: PointStamped) -> None:
+    def on_head(self, raw: bytes) -> None:
         """Closed loop: the head's lateral position (m)."""
-        if math.isfinite(msg.point.y):
-            self.head_mm = msg.point.y / MM
-        self._head_ns = max(self._head_ns, stamp_ns(msg))
+        msg = self.diag.read(wire.read_point_stamped, raw)
+        if msg is None:
+            return
+        stamp, _, y = msg
+        if math.isfinite(y):
+            self.head_mm = y / MM
+        self._head_ns = max(self._head_ns, stamp)
         self._maybe_release()
 
     def _maybe_release(self) -> None:
@@ -300,7 +290,7 @@ class CameraReplayNode(Node):
                 truth: dict[int, bytes] = {}
                 pending: list[tuple[int, bytes]] = []
                 for m in bag.messages(wanted):
-                    s = _cdr_stamp(m.raw)
+                    s = wire.stamp_of(m.raw)
                     if m.topic == topics.GROUND_TRUTH:
                         truth[s] = m.raw
                     else:
@@ -315,10 +305,10 @@ class CameraReplayNode(Node):
                             truth.pop(ps, None)
                             continue
                         t = truth.pop(ps, None)
-                        yield (ps + shift, _with_stamp(raw, ps + shift) if shift else raw,
-                               (_with_stamp(t, ps + shift) if shift else t) if t else None)
+                        yield (ps + shift, wire.with_stamp(raw, ps + shift) if shift else raw,
+                               (wire.with_stamp(t, ps + shift) if shift else t) if t else None)
                 for ps, raw in pending:
-                    yield ps + shift, _with_stamp(raw, ps + shift) if shift else raw, None
+                    yield ps + shift, wire.with_stamp(raw, ps + shift) if shift else raw, None
 
     @property
     def _period_ns(self) -> int:
@@ -331,11 +321,8 @@ class CameraReplayNode(Node):
             return bag.count(topics.IMAGE) * self.loop_count
 
     def _sent(self, stamp: int) -> None:
-        now = time.time_ns()
-        sent = TimeReference(source="camera_replay")
-        set_stamp(sent.header, stamp, self.camera.frame_id)
-        sent.time_ref.sec, sent.time_ref.nanosec = now // NS, now % NS
-        self.pub_sent.publish(sent)
+        self.pub_sent.publish(wire.time_reference(stamp, self.camera.frame_id, time.time_ns(),
+                                                  "camera_replay"))
         if self.pub_clock is not None:
             c = Clock()
             c.clock.sec, c.clock.nanosec = stamp // NS, stamp % NS

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import math
 import time
 from dataclasses import MISSING, fields
@@ -14,8 +15,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
-from gap_tracking import topics
-from gap_tracking.errors import ConfigError
+from gap_tracking import topics, wire
+from gap_tracking.errors import ConfigError, GapTrackingError
 
 T = TypeVar("T")
 NS = 1_000_000_000
@@ -40,11 +41,6 @@ STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
-
-
-def stamp_ns(msg: Any) -> int:
-    """Header stamp of an rclpy message in integer nanoseconds."""
-    return int(msg.header.stamp.sec) * NS + int(msg.header.stamp.nanosec)
 
 
 def set_stamp(header: Any, ns: int, frame_id: str) -> None:
@@ -106,6 +102,21 @@ class Diagnostics:
     def count(self, key: str, n: int = 1) -> None:
         """Add n to a counter."""
         self.counts[key] = self.counts.get(key, 0) + n
+
+    def read(self, reader: Callable[[bytes], T], raw: bytes) -> T | None:
+        """``reader(raw)``, or None after counting a malformed message (the node goes on)."""
+        try:
+            return reader(raw)
+        except GapTrackingError as exc:
+            self.count("bad_messages")
+            self.values["last_bad_message"] = str(exc)
+            return None
+
+    def head_mm(self, raw: bytes, previous: float | None) -> float | None:
+        """The head position (mm) in a /welding_head/position message; ``previous``
+        if the message is malformed or carries no finite value."""
+        msg = self.read(wire.read_point_stamped, raw)
+        return msg[2] / MM if msg is not None and math.isfinite(msg[2]) else previous
 
     def latency(self, seconds: float) -> None:
         """Record one processing latency sample."""
@@ -195,6 +206,10 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         executor = make_executor()
         for n in nodes:
             executor.add_node(n)
+        # What start-up built lives as long as the node: take it out of the
+        # collector's sight, so a full collection never walks it mid-stream.
+        gc.collect()
+        gc.freeze()
         spin(executor, lambda: stop[0])
         if drained is not None:
             deadline = time.monotonic() + DRAIN_MAX_S

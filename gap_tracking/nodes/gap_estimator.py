@@ -18,24 +18,19 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
-from gap_tracking import topics
+from gap_tracking import topics, wire
 from gap_tracking.config import (CameraGeometry, CompensatorParams, FilterParams,
                                  default_config_path)
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.estimation.estimator import GapEstimator, load_compensator_file
 from gap_tracking.nodes.common import (MM, STATE_QOS, STREAM_QOS, Diagnostics, declare_section,
-                                       run_nodes, stamp_ns)
+                                       run_nodes)
 
 
-def _pose(header: object, y_mm: float, var_mm2: float) -> PoseWithCovarianceStamped:
-    msg = PoseWithCovarianceStamped()
-    msg.header = header
-    msg.pose.pose.position.y = y_mm * MM
-    msg.pose.pose.orientation.w = 1.0
-    cov = [0.0] * 36
-    cov[7] = var_mm2 * MM * MM if math.isfinite(var_mm2) else math.nan
-    msg.pose.covariance = cov
-    return msg
+def _pose(stamp: int, frame_id: str, y_mm: float, var_mm2: float) -> bytes:
+    """An estimate on the wire: position.y (m), covariance[7] (m^2; NaN if unknown)."""
+    return wire.pose_with_covariance_stamped(
+        stamp, frame_id, y_mm * MM, var_mm2 * MM * MM if math.isfinite(var_mm2) else math.nan)
 
 
 class GapEstimatorNode(Node):
@@ -75,30 +70,30 @@ class GapEstimatorNode(Node):
                                             STREAM_QOS) if params.run_kf else None
         if self.use_head:
             self.create_subscription(PointStamped, topics.HEAD_POSITION, self.on_head,
-                                     STATE_QOS)
+                                     STATE_QOS, raw=True)
         self.create_subscription(PointStamped, topics.MEASUREMENT, self.on_measurement,
-                                 STREAM_QOS)
+                                 STREAM_QOS, raw=True)
         self.create_service(Trigger, "~/reset", self.on_reset)
 
-    def on_head(self, msg: PointStamped) -> None:
+    def on_head(self, raw: bytes) -> None:
         """The head's lateral position (m): the model's known input."""
-        if self.use_head and math.isfinite(msg.point.y):
-            self.head_mm = msg.point.y / MM
+        self.head_mm = self.diag.head_mm(raw, self.head_mm)
 
-    def on_measurement(self, msg: PointStamped) -> None:
+    def on_measurement(self, raw: bytes) -> None:
         """Filter one measurement and publish the estimates with its header."""
         t0 = time.perf_counter()
         try:
-            e = self.estimator.update(stamp_ns(msg), msg.point.y / MM, self.head_mm)
+            stamp, frame_id, y = wire.read_point_stamped(raw)
+            e = self.estimator.update(stamp, y / MM, self.head_mm)
         except GapTrackingError as exc:
             self.diag.count("rejected")
             self.diag.values["last_error"] = str(exc)
             self.get_logger().error(f"measurement rejected: {exc}", throttle_duration_sec=1.0)
             return
-        self.pub.publish(_pose(msg.header, e.estimate_mm, e.estimate_var_mm2))
-        self.pub_pf.publish(_pose(msg.header, e.pf_mm, e.pf_var_mm2))
+        self.pub.publish(_pose(stamp, frame_id, e.estimate_mm, e.estimate_var_mm2))
+        self.pub_pf.publish(_pose(stamp, frame_id, e.pf_mm, e.pf_var_mm2))
         if self.pub_kf is not None:
-            self.pub_kf.publish(_pose(msg.header, e.kf_mm, e.kf_var_mm2))
+            self.pub_kf.publish(_pose(stamp, frame_id, e.kf_mm, e.kf_var_mm2))
         self.diag.count("estimates")
         if not math.isfinite(e.measured_mm):
             self.diag.count("predict_only")

@@ -2,7 +2,9 @@
 
 Thin adapter over ``gap_tracking.measurement.robust.GapMeasurer``. A bad
 image (encoding, size) is logged, counted in /diagnostics and published as
-NaN, so the pipeline (and a lock-step replay) keeps going.
+NaN, so the pipeline (and a lock-step replay) keeps going. Images come in as
+CDR bytes and the pixels are read in place (gap_tracking.wire), no message
+object is built.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
-from gap_tracking import topics
+from gap_tracking import topics, wire
 from gap_tracking.config import CameraGeometry, MeasurementParams
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.measurement.frames import image_to_array
@@ -36,26 +38,31 @@ class GapMeasurementNode(Node):
                                        np.uint8))  # compile the kernels before the first frame
         self.diag = Diagnostics(self)
         self.pub = self.create_publisher(PointStamped, topics.MEASUREMENT, STREAM_QOS)
-        self.create_subscription(Image, topics.IMAGE, self.on_image, CAMERA_QOS)
+        self.create_subscription(Image, topics.IMAGE, self.on_image, CAMERA_QOS, raw=True)
 
-    def on_image(self, msg: Image) -> None:
+    def on_image(self, raw: bytes) -> None:
         """Measure one frame and publish its deviation with the frame's header."""
         t0 = time.perf_counter()
-        out = PointStamped()
-        out.header = msg.header
+        y = math.nan
+        stamp, frame_id = None, ""
         try:
-            m = self.measurer.measure(image_to_array(msg, self.camera))
-            out.point.y = m.deviation_mm * MM if m.valid else math.nan
+            image = wire.read_image(raw)
+            stamp, frame_id = image.stamp_ns, image.frame_id
+            m = self.measurer.measure(image_to_array(image, self.camera))
             self.diag.count("frames")
-            if not m.valid:
+            if m.valid:
+                y = m.deviation_mm * MM
+            else:
                 self.diag.count("no_valid_gap")
                 self.diag.values["last_invalid_reason"] = m.reason
         except GapTrackingError as exc:
-            out.point.y = math.nan
             self.diag.count("bad_frames")
             self.diag.values["last_error"] = str(exc)
             self.get_logger().error(f"bad frame: {exc}", throttle_duration_sec=1.0)
-        self.pub.publish(out)
+            if stamp is None and len(raw) >= 12:
+                stamp = wire.stamp_of(raw)
+        if stamp is not None:  # NaN for a bad frame, so lock-step and the filter go on
+            self.pub.publish(wire.point_stamped(stamp, frame_id, y))
         self.diag.latency(time.perf_counter() - t0)
 
 

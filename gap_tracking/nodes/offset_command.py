@@ -19,11 +19,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import TimeReference
 from std_srvs.srv import SetBool
 
-from gap_tracking import topics
+from gap_tracking import topics, wire
 from gap_tracking.command.controller import Command, OffsetController
 from gap_tracking.config import CommandParams
 from gap_tracking.nodes.common import (MM, NS, STATE_QOS, STREAM_QOS, Diagnostics,
-                                       declare_section, run_nodes, stamp_ns)
+                                       declare_section, run_nodes)
 
 WATCHDOG_CHECK_HZ = 200.0
 
@@ -37,7 +37,7 @@ class OffsetCommandNode(Node):
         self.controller = OffsetController(self.params)
         self.diag = Diagnostics(self)
         self.head_mm: float | None = None
-        self.last_header = None
+        self.last_stamp = 0
         self.last_good_wall = None
         self.watchdog_active = False
         p = self.params
@@ -47,32 +47,33 @@ class OffsetCommandNode(Node):
             if p.publish_offset else None
         self.pub_sent = self.create_publisher(TimeReference, topics.CMD_SENT, STREAM_QOS)
         self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self.on_estimate,
-                                 STREAM_QOS)
-        self.create_subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
+                                 STREAM_QOS, raw=True)
+        self.create_subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS,
+                                 raw=True)
         self.create_service(SetBool, "~/enable", self.on_enable)
         self.create_timer(1.0 / WATCHDOG_CHECK_HZ, self.on_watchdog)
 
-    def on_head(self, msg: PointStamped) -> None:
+    def on_head(self, raw: bytes) -> None:
         """Position feedback (m)."""
-        if math.isfinite(msg.point.y):
-            self.head_mm = msg.point.y / MM
+        self.head_mm = self.diag.head_mm(raw, self.head_mm)
 
-    def on_estimate(self, msg: PoseWithCovarianceStamped) -> None:
+    def on_estimate(self, raw: bytes) -> None:
         """Command from one estimate."""
-        y = msg.pose.pose.position.y
-        now = stamp_ns(msg) / NS
-        cmd = self.controller.update(y / MM if math.isfinite(y) else math.nan, now, self.head_mm)
+        msg = self.diag.read(wire.read_pose_y, raw)
+        if msg is None:
+            return
+        stamp, _, y = msg
+        cmd = self.controller.update(y / MM if math.isfinite(y) else math.nan, stamp / NS,
+                                     self.head_mm)
         if math.isfinite(y):
             self.last_good_wall = time.monotonic()
             if self.watchdog_active:
                 self.watchdog_active = False
                 self.get_logger().info("estimates are back: tracking resumed")
-        self.last_header = msg.header
-        self._publish(cmd, msg.header)
-        now = time.time_ns()
-        sent = TimeReference(header=msg.header, source="offset_command")
-        sent.time_ref.sec, sent.time_ref.nanosec = now // NS, now % NS
-        self.pub_sent.publish(sent)
+        self.last_stamp = stamp
+        self._publish(cmd, stamp)
+        self.pub_sent.publish(wire.time_reference(stamp, self.params.command_frame_id,
+                                                  time.time_ns(), "offset_command"))
 
     def on_watchdog(self) -> None:
         """Stop motion when valid estimates have stopped for longer than watchdog_s."""
@@ -89,26 +90,19 @@ class OffsetCommandNode(Node):
             self.controller.velocity_mm_s = 0.0
             self.controller.integral_mm_s = 0.0
             cmd = Command(0.0, self.controller.offset_mm, "watchdog")
-            self._publish(cmd, self.last_header)
+            self._publish(cmd, self.last_stamp)
         self.diag.values["state"] = "watchdog" if self.watchdog_active else \
             self.controller.state
         self.diag.level = 1 if self.watchdog_active else 0
         self.diag.message = ("watchdog: no valid estimates, motion stopped"
                              if self.watchdog_active else "ok")
 
-    def _publish(self, cmd: Command, header: object) -> None:
+    def _publish(self, cmd: Command, stamp: int) -> None:
+        frame_id = self.params.command_frame_id
         if self.pub_twist is not None:
-            t = TwistStamped()
-            t.header = header
-            t.header.frame_id = self.params.command_frame_id
-            t.twist.linear.y = cmd.velocity_mm_s * MM
-            self.pub_twist.publish(t)
+            self.pub_twist.publish(wire.twist_stamped(stamp, frame_id, cmd.velocity_mm_s * MM))
         if self.pub_offset is not None:
-            o = PointStamped()
-            o.header = header
-            o.header.frame_id = self.params.command_frame_id
-            o.point.y = cmd.offset_mm * MM
-            self.pub_offset.publish(o)
+            self.pub_offset.publish(wire.point_stamped(stamp, frame_id, cmd.offset_mm * MM))
         self.diag.count("commands")
 
     def on_enable(self, request: SetBool.Request, response: SetBool.Response

@@ -17,11 +17,11 @@ import time
 from geometry_msgs.msg import PointStamped, TwistStamped
 from rclpy.node import Node
 
-from gap_tracking import topics
+from gap_tracking import topics, wire
 from gap_tracking.config import ServoParams
 from gap_tracking.errors import ConfigError
 from gap_tracking.nodes.common import (MM, NS, STATE_QOS, STREAM_QOS, Diagnostics,
-                                       declare_section, run_nodes, set_stamp, stamp_ns)
+                                       declare_section, run_nodes)
 from gap_tracking.servo.model import ServoAxis
 
 KEEPALIVE_S = 0.1
@@ -44,21 +44,29 @@ class ServoSimNode(Node):
         self.last_publish_wall = 0.0
         self.pub = self.create_publisher(PointStamped, topics.HEAD_POSITION, STATE_QOS)
         if p.input == "offset":
-            self.create_subscription(PointStamped, topics.CMD_OFFSET, self.on_offset, STREAM_QOS)
+            self.create_subscription(PointStamped, topics.CMD_OFFSET, self.on_offset, STREAM_QOS,
+                                     raw=True)
         else:
-            self.create_subscription(TwistStamped, topics.CMD_TWIST, self.on_twist, STREAM_QOS)
+            self.create_subscription(TwistStamped, topics.CMD_TWIST, self.on_twist, STREAM_QOS,
+                                     raw=True)
         self.create_timer(KEEPALIVE_S, self.on_keepalive)
 
-    def on_offset(self, msg: PointStamped) -> None:
+    def on_offset(self, raw: bytes) -> None:
         """An absolute offset setpoint (m)."""
-        t = stamp_ns(msg)
-        self.axis.command_offset(t / NS, msg.point.y / MM)
+        msg = self.diag.read(wire.read_point_stamped, raw)
+        if msg is None:
+            return
+        t, _, y = msg
+        self.axis.command_offset(t / NS, y / MM)
         self._advance(t)
 
-    def on_twist(self, msg: TwistStamped) -> None:
+    def on_twist(self, raw: bytes) -> None:
         """A lateral velocity command (m/s)."""
-        t = stamp_ns(msg)
-        self.axis.command_velocity(t / NS, msg.twist.linear.y / MM)
+        msg = self.diag.read(wire.read_twist_y, raw)
+        if msg is None:
+            return
+        t, _, vy = msg
+        self.axis.command_velocity(t / NS, vy / MM)
         self._advance(t)
 
     def _advance(self, t_ns: int) -> None:
@@ -77,10 +85,7 @@ class ServoSimNode(Node):
 
     def publish(self) -> None:
         """Publish the latest position, stamped with the axis time."""
-        msg = PointStamped()
-        set_stamp(msg.header, self.last_ns, "tool0")
-        msg.point.y = self.axis.position_mm * MM
-        self.pub.publish(msg)
+        self.pub.publish(wire.point_stamped(self.last_ns, "tool0", self.axis.position_mm * MM))
         self.last_publish_wall = time.monotonic()
         self.diag.values["position_mm"] = f"{self.axis.position_mm:.4f}"
 
