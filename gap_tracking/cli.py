@@ -229,6 +229,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--single-process", action="store_true", help="all nodes in one process")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random)")
     p.add_argument("--timeout", type=float, default=600.0, help="give up after this many s")
+    p.add_argument("--wait-for", action="append", default=[], metavar="TOPIC:N",
+                   help="also wait for N subscribers of TOPIC (e.g. a robot cell's) before "
+                        "the first frame; repeatable")
     p.add_argument("--verbose", action="store_true", help="print every node log line")
     _add_config(p)
     p.set_defaults(func=cmd_launch)

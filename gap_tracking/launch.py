@@ -38,8 +38,15 @@ from gap_tracking import topics, wire
 from gap_tracking.config import default_config_path, load_config, read_yaml
 from gap_tracking.errors import GapTrackingError
 
+# The node that writes each topic of the graph.
+WRITERS = {topics.IMAGE: "camera_replay", topics.GROUND_TRUTH: "camera_replay",
+           topics.FRAME_SENT: "camera_replay", topics.MEASUREMENT: "gap_measurement",
+           topics.ESTIMATE: "gap_estimator", topics.ESTIMATE_PF: "gap_estimator",
+           topics.ESTIMATE_KF: "gap_estimator", topics.CMD_TWIST: "offset_command",
+           topics.CMD_OFFSET: "offset_command", topics.CMD_SENT: "offset_command",
+           topics.HEAD_POSITION: "servo_sim"}
 NODES = ["servo_sim", "offset_command", "gap_estimator", "gap_measurement", "camera_replay"]
-STOP_GRACE_S = 5.0
+STOP_GRACE_S = 15.0  # > the nodes' own drain limit (common.DRAIN_MAX_S)
 DRAIN_S = 0.5
 RECORDER_DRAIN_S = 0.5
 RECORDER_GRACE_S = 20.0
@@ -214,39 +221,67 @@ class Launcher:
             cam["mode"] = "closed_loop"
         if a.mode is not None:
             cam["mode"] = a.mode.replace("-", "_")
-        # Everything downstream must be matched before the first frame.
         closed = cam.get("mode") == "closed_loop"
-        servo_input = load_config(a.config).servo.input
-        # Every subscriber of the graph (and the recorder's) must be matched before
-        # the first frame, so that no frame or command is lost to discovery.
-        # (the replay listens to estimates only in lock-step, to the head and the
-        # estimator to the head only in closed loop).
-        subscribers = {topics.IMAGE: 1, topics.MEASUREMENT: 1,
-                       topics.ESTIMATE: 1 + int(bool(a.lockstep)),
-                       topics.HEAD_POSITION: 1 + 2 * int(closed),
-                       topics.CMD_OFFSET: int(servo_input == "offset"),
-                       topics.CMD_TWIST: int(servo_input == "twist")}
+        cfg = load_config(a.config)
         out: dict[str, dict[str, Any]] = {"/camera_replay": cam,
                                           "/gap_estimator": {"use_head_position": closed}}
+        # Who reads what in this run (the replay listens to estimates only in
+        # lock-step; it and the estimator listen to the head only in closed loop).
+        readers: dict[str, list[str]] = {
+            topics.IMAGE: ["gap_measurement"], topics.MEASUREMENT: ["gap_estimator"],
+            topics.ESTIMATE: ["offset_command"] + (["camera_replay"] if a.lockstep else []),
+            topics.HEAD_POSITION: ["offset_command"]
+            + (["gap_estimator", "camera_replay"] if closed else []),
+            topics.CMD_OFFSET if cfg.servo.input == "offset" else topics.CMD_TWIST:
+                ["servo_sim"]}
+        silent = {topics.ESTIMATE_KF} if not cfg.filter.run_kf else set()
+        silent |= {topics.CMD_TWIST} if not cfg.command.publish_twist else set()
+        silent |= {topics.CMD_OFFSET} if not cfg.command.publish_offset else set()
         if a.record:
             from gap_tracking.nodes.recorder import DEFAULT_TOPICS
             wanted = [t for t in DEFAULT_TOPICS if closed or t != topics.HEAD_POSITION]
-            cfg = load_config(a.config)
-            skip = {topics.ESTIMATE_KF} if not cfg.filter.run_kf else set()
-            skip |= {topics.CMD_TWIST} if not cfg.command.publish_twist else set()
-            skip |= {topics.CMD_OFFSET} if not cfg.command.publish_offset else set()
-            out["/recorder"] = {"output": str(Path(a.record).resolve()), "topics": wanted,
-                                "expect_publishers": [f"{t}:1" for t in wanted
-                                                      if t not in skip]}
-            cam["wait_recorder"] = True
+            out["/recorder"] = {"output": str(Path(a.record).resolve()), "topics": wanted}
             for t in wanted:
-                subscribers[t] = subscribers.get(t, 0) + 1
-        cam["wait_topics"] = [f"{t}:{n}" for t, n in subscribers.items() if n > 0]
+                if t not in silent:
+                    readers.setdefault(t, []).append("recorder")
+        external = collections.Counter()
+        for item in a.wait_for:  # e.g. a robot cell's subscribers
+            topic, n = parse_wait_for(item)
+            external[topic] += n
+        # Before the first frame every writer must have matched all its readers and
+        # every reader its writer, in DDS (common.Readiness): no frame, estimate or
+        # command is lost to discovery.
+        for topic in set(readers) | set(external):
+            writer = WRITERS.get(topic)
+            if writer is None or topic in silent:
+                continue
+            n = len(readers.get(topic, [])) + external[topic]
+            out.setdefault(f"/{writer}", {}).setdefault("expect_readers", []).append(
+                f"{topic}:{n}")
+            for reader in readers.get(topic, []):
+                out.setdefault(f"/{reader}", {}).setdefault("expect_writers", []).append(
+                    f"{topic}:1")
+        cam["wait_ready"] = sorted(name.strip("/") for name, p in out.items()
+                                   if name != "/camera_replay" and
+                                   ("expect_readers" in p or "expect_writers" in p))
+        cam["wait_topics"] = [f"{t}:{len(readers[t])}" for t in (topics.IMAGE,)]
         return out
+
+
+def parse_wait_for(item: str) -> tuple[str, int]:
+    """'TOPIC:N' (or 'TOPIC', N = 1) of --wait-for; GapTrackingError if malformed."""
+    topic, sep, count = item.rpartition(":")
+    if not sep:
+        topic, count = item, "1"
+    if not topic.startswith("/") or not count.isdigit() or int(count) < 1:
+        raise GapTrackingError(f"--wait-for {item!r}: expected /topic:N with N >= 1")
+    return topic, int(count)
 
 
 def launch_main(args: Any) -> int:
     """Check the arguments, then run the graph."""
+    for item in args.wait_for:
+        parse_wait_for(item)
     if (args.bag is None) == (args.scenario is None):
         raise GapTrackingError("give exactly one of --bag BAG or --scenario NAME")
     if args.bag is not None:

@@ -45,5 +45,6 @@ TYPES[FRAME_SENT] = TIME_REFERENCE_TYPE
 TYPES[CMD_SENT] = TIME_REFERENCE_TYPE
 TYPES[DIAGNOSTICS] = "diagnostic_msgs/msg/DiagnosticArray"
 
-# The recorder says it has matched every expected writer (std_msgs/Header).
-RECORDER_READY = "/recorder/ready"
+# Each node says (std_msgs/Header, frame_id = its name) that its DDS endpoints
+# are matched; the replay waits for them before the first frame.
+GRAPH_READY = "/gap_tracking/ready"

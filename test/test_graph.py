@@ -111,6 +111,64 @@ def test_closed_loop_keeps_the_beam_on_the_gap(tmp_path: Path, scenario: str) ->
     assert run.head_mm is not None and np.ptp(run.head_mm) > 0.1  # the head really moved
 
 
+ROBOT_CELL = """
+import sys, time, rclpy
+from rclpy.qos import QoSProfile
+from geometry_msgs.msg import TwistStamped
+rclpy.init()
+node = rclpy.create_node("robot_cell")
+stamps = set()
+node.create_subscription(
+    TwistStamped, "/welding_head/cmd_twist",
+    lambda m: stamps.add(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec),
+    QoSProfile(depth=2000))
+print("listening", flush=True)
+end = time.monotonic() + float(sys.argv[1])
+last = None
+while time.monotonic() < end:  # until the commands have stopped for 3 s
+    n = len(stamps)
+    rclpy.spin_once(node, timeout_sec=0.05)
+    if len(stamps) > n:
+        last = time.monotonic()
+    if last is not None and time.monotonic() - last > 3.0:
+        break
+print(len(stamps), flush=True)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_a_plain_rclpy_subscriber_receives_the_commands(scenario_bag: BagFactory) -> None:
+    """A robot cell's own process (default QoS, plain spin_once) gets the commands.
+
+    The launch waits for it (``--wait-for``), as a cell integration would, so
+    discovery cannot eat the start of a 1 s run on a loaded machine.
+    """
+    domain = _domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    cell = subprocess.Popen([sys.executable, "-c", ROBOT_CELL, "150"], env=env,
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        assert cell.stdout is not None and cell.stdout.readline().strip() == "listening"
+        launch = subprocess.run([*CLI, "launch", "--bag", str(scenario_bag("paper_ramp")),
+                                 "--domain-id", str(domain),
+                                 "--wait-for", "/welding_head/cmd_twist:1"],
+                                capture_output=True, text=True, timeout=120, cwd=REPO)
+        assert launch.returncode == 0, launch.stdout[-2000:] + launch.stderr[-2000:]
+        out, _ = cell.communicate(timeout=150)
+    finally:
+        if cell.poll() is None:
+            cell.kill()
+            cell.wait()
+    assert int(out.strip().splitlines()[-1]) >= 990  # of the run's 1000 frames
+
+
+def test_wait_for_refuses_a_malformed_topic() -> None:
+    proc = run_cli("launch", "--bag", "nowhere", "--wait-for", "cmd_twist:x")
+    assert proc.returncode == 2
+    assert "--wait-for 'cmd_twist:x'" in proc.stderr and "Traceback" not in proc.stderr
+
+
 def test_a_crashing_node_fails_the_launch_naming_it(scenario_bag: BagFactory) -> None:
     domain = _domain()
     proc = subprocess.Popen([*CLI, "launch", "--bag", str(scenario_bag("paper_ramp")),

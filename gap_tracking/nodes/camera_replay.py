@@ -14,7 +14,10 @@ Modes:
 back (and, in closed loop, the head position of frame k), with a timeout:
 regression runs are then deterministic. Before the first frame the node
 waits until every topic in ``wait_topics`` ("topic:count") has that many
-subscribers, so no frame is lost to discovery. ``~/pause`` (SetBool) and
+subscribers in the ROS graph, its own writers are matched in DDS with the
+readers the launcher expects, and every node named in ``wait_ready`` has
+said the same of its endpoints (common.Readiness), so no frame is lost to
+discovery. ``~/pause`` (SetBool) and
 ``~/step`` (Trigger) pause, resume and single-step. Optional /clock.
 """
 
@@ -24,7 +27,6 @@ import math
 import time
 from typing import Iterator
 
-import rclpy
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -40,7 +42,11 @@ from gap_tracking.camera.synth import frame_stamp_ns
 from gap_tracking.config import CameraGeometry, RendererParams
 from gap_tracking.errors import ConfigError, GapTrackingError
 from gap_tracking.nodes.common import (CAMERA_QOS, MM, NS, STATE_QOS, STREAM_QOS, Diagnostics,
-                                       declare_section, run_nodes, set_stamp)
+                                       Readiness, declare_section, request_stop, run_nodes,
+                                       set_stamp)
+
+
+SETTLE_S = 0.2  # after everything is matched, before the first frame
 
 
 class CameraReplayNode(Node):
@@ -64,8 +70,8 @@ class CameraReplayNode(Node):
         self.wait_topics = list(d("wait_topics", [f"{topics.IMAGE}:1"]).value)
         self.wait_timeout_s = float(d("wait_timeout_s", 30.0).value)
         self.exit_when_done = d("exit_when_done", True).value
-        self.wait_recorder = d("wait_recorder", False).value
-        self._recorder_ready = False
+        self.wait_ready = [n for n in d("wait_ready", [""]).value if n]
+        self._ready_nodes: set[str] = set()
         if self.mode not in ("replay", "closed_loop"):
             raise ConfigError(f"mode must be replay or closed_loop, got {self.mode!r}")
         if self.mode == "replay" and not self.bag:
@@ -79,9 +85,10 @@ class CameraReplayNode(Node):
             BagReader(self.bag).close()  # fail now, naming the problem, not mid-run
 
         self.diag = Diagnostics(self)
-        self.pub_image = self.create_publisher(Image, topics.IMAGE, CAMERA_QOS)
-        self.pub_truth = self.create_publisher(PointStamped, topics.GROUND_TRUTH, STREAM_QOS)
-        self.pub_sent = self.create_publisher(TimeReference, topics.FRAME_SENT, STREAM_QOS)
+        self.ready = Readiness(self)
+        self.pub_image = self.ready.publisher(Image, topics.IMAGE, CAMERA_QOS)
+        self.pub_truth = self.ready.publisher(PointStamped, topics.GROUND_TRUTH, STREAM_QOS)
+        self.pub_sent = self.ready.publisher(TimeReference, topics.FRAME_SENT, STREAM_QOS)
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, 10) \
             if self.publish_clock else None
         self._estimate_ns = -1
@@ -97,12 +104,11 @@ class CameraReplayNode(Node):
         self.exit_code = 0
         # Only what this mode needs: each subscription costs a delivery per frame.
         if self.lockstep:
-            self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE,
-                                     self.on_estimate, STREAM_QOS, raw=True)
+            self.ready.subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self.on_estimate,
+                                    STREAM_QOS)
         if self.mode == "closed_loop":
-            self.create_subscription(PointStamped, topics.HEAD_POSITION, self.on_head,
-                                     STATE_QOS, raw=True)
-        self.create_subscription(Header, topics.RECORDER_READY, self.on_recorder_ready, 10)
+            self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
+        self.create_subscription(Header, topics.GRAPH_READY, self.on_ready, 10)
         self.create_service(SetBool, "~/pause", self.on_pause)
         self.create_service(Trigger, "~/step", self.on_step)
         # Everything runs in executor callbacks (no thread): a start-up timer waits for
@@ -115,29 +121,28 @@ class CameraReplayNode(Node):
 
     # ----------------------------------------------------------- callbacks
     def on_startup(self) -> None:
-        """Wait until every wait_topic has its subscribers, then start."""
+        """Wait until the graph is matched (wait_topics, wait_ready, own writers), then start."""
         needs = []
         for item in self.wait_topics:
             name, _, count = item.rpartition(":")
             needs.append((name, int(count)) if name else (item, 1))
-        ready = all(self.count_subscribers(t) >= n for t, n in needs) and (
-            self._recorder_ready or not self.wait_recorder)
-        if not ready and time.monotonic() < self._deadline:
+        missing = [f"{t} subscribers ({self.count_subscribers(t)}/{n})" for t, n in needs
+                   if self.count_subscribers(t) < n]
+        missing += self.ready.missing()
+        missing += [f"{name} not ready" for name in self.wait_ready
+                    if name not in self._ready_nodes]
+        if missing and time.monotonic() < self._deadline:
             return
         self._startup.cancel()
-        if not ready:
-            missing = [f"{t} ({self.count_subscribers(t)}/{n})" for t, n in needs
-                       if self.count_subscribers(t) < n]
-            if self.wait_recorder and not self._recorder_ready:
-                missing.append("the recorder's readiness")
-            self.get_logger().error(f"subscribers never matched: {', '.join(missing)}")
+        if missing:
+            self.get_logger().error(f"graph never matched: {', '.join(missing)}")
             self._finish(1)
             return
-        self._startup = self.create_timer(1.0, self._begin)  # let discovery settle both ways
+        self._startup = self.create_timer(SETTLE_S, self._begin)
 
-    def on_recorder_ready(self, msg: Header) -> None:
-        """The recorder has matched every writer it expects."""
-        self._recorder_ready = True
+    def on_ready(self, msg: Header) -> None:
+        """A node says its DDS endpoints are matched (common.Readiness)."""
+        self._ready_nodes.add(msg.frame_id)
 
     def _begin(self) -> None:
         self._startup.cancel()
@@ -193,7 +198,7 @@ class CameraReplayNode(Node):
 
     def on_head(self, raw: bytes) -> None:
         """Closed loop: the head's lateral position (m)."""
-        msg = self.diag.read(wire.read_point_stamped, raw)
+        msg = self.diag.read(wire.read_point_stamped, raw, work=False)
         if msg is None:
             return
         stamp, _, y = msg
@@ -275,7 +280,14 @@ class CameraReplayNode(Node):
 
     def _shutdown(self) -> None:
         self._stop_timer.cancel()
-        rclpy.try_shutdown(context=self.context)
+        request_stop()  # this process's nodes work off their queues, then exit
+
+    def on_stop(self) -> None:
+        """Stopped (SIGINT, or the end): send nothing more."""
+        for t in (self._startup, self._ticker, self._progress):
+            if t is not None:
+                t.cancel()
+        self._frames = None
 
     # ------------------------------------------------------------- sources
     def _bag_frames(self) -> Iterator[tuple[int, bytes, bytes | None]]:

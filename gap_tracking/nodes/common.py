@@ -11,9 +11,11 @@ from typing import Any, Callable, Sequence, TypeVar
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from std_msgs.msg import Header
 
 from gap_tracking import topics, wire
 from gap_tracking.errors import ConfigError, GapTrackingError
@@ -97,14 +99,29 @@ class Diagnostics:
         self._last_counts: dict[str, int] = {}
         self._last_s = time.monotonic()
         self._latency: list[float] = []
+        self.last_input_s = time.monotonic()
         node.create_timer(period_s, self.publish)
 
     def count(self, key: str, n: int = 1) -> None:
         """Add n to a counter."""
         self.counts[key] = self.counts.get(key, 0) + n
 
-    def read(self, reader: Callable[[bytes], T], raw: bytes) -> T | None:
-        """``reader(raw)``, or None after counting a malformed message (the node goes on)."""
+    def received(self) -> None:
+        """Note that an input message came (for ``quiet``)."""
+        self.last_input_s = time.monotonic()
+
+    def quiet(self, seconds: float) -> bool:
+        """No input message for ``seconds``."""
+        return time.monotonic() - self.last_input_s > seconds
+
+    def read(self, reader: Callable[[bytes], T], raw: bytes, work: bool = True) -> T | None:
+        """``reader(raw)``, or None after counting a malformed message (the node goes on).
+
+        ``work``: the message is work to finish before stopping (a frame, an
+        estimate, a command), not state that keeps coming (the head position).
+        """
+        if work:
+            self.received()
         try:
             return reader(raw)
         except GapTrackingError as exc:
@@ -115,7 +132,7 @@ class Diagnostics:
     def head_mm(self, raw: bytes, previous: float | None) -> float | None:
         """The head position (mm) in a /welding_head/position message; ``previous``
         if the message is malformed or carries no finite value."""
-        msg = self.read(wire.read_point_stamped, raw)
+        msg = self.read(wire.read_point_stamped, raw, work=False)
         return msg[2] / MM if msg is not None and math.isfinite(msg[2]) else previous
 
     def latency(self, seconds: float) -> None:
@@ -148,6 +165,69 @@ class Diagnostics:
         self._last_s = now
 
 
+class Readiness:
+    """Says on topics.GRAPH_READY when this node's endpoints are matched in DDS.
+
+    The ROS graph (``count_subscribers``) knows an endpoint exists before the
+    writer and the reader have matched each other in DDS; a frame published
+    in between is lost to that reader. So each node counts DDS matches itself:
+    readers per publisher (``expect_readers``, "topic:n") and writers per
+    subscription (``expect_writers``), both set by the launcher, and while
+    all are met it publishes its name on GRAPH_READY, ten times a second. The
+    replay starts once every node it waits for (``wait_ready``) has said so.
+    """
+
+    def __init__(self, node: Node) -> None:
+        self.node = node
+        self.readers = _counts(node.declare_parameter("expect_readers", [""]).value)
+        self.writers = _counts(node.declare_parameter("expect_writers", [""]).value)
+        self.matched_readers: dict[str, int] = {}
+        self.matched_writers: dict[str, int] = {}
+        self.pub = node.create_publisher(Header, topics.GRAPH_READY, 10)
+        self._timer = node.create_timer(0.1, self._announce)
+
+    def publisher(self, msg_type: type, topic: str, qos: QoSProfile) -> Any:
+        """A publisher whose matched readers are counted."""
+        return self.node.create_publisher(msg_type, topic, qos,
+                                          event_callbacks=self.publisher_events(topic))
+
+    def subscription(self, msg_type: type, topic: str, callback: Callable[[bytes], None],
+                     qos: QoSProfile) -> Any:
+        """A raw (CDR bytes) subscription whose matched writers are counted."""
+        return self.node.create_subscription(msg_type, topic, callback, qos, raw=True,
+                                             event_callbacks=self.subscription_events(topic))
+
+    def publisher_events(self, topic: str) -> PublisherEventCallbacks:
+        """Event callbacks that count the readers matched with a publisher of ``topic``."""
+        return PublisherEventCallbacks(
+            matched=lambda info: self.matched_readers.__setitem__(topic, info.current_count))
+
+    def subscription_events(self, topic: str) -> SubscriptionEventCallbacks:
+        """Event callbacks that count the writers matched with a subscription to ``topic``."""
+        return SubscriptionEventCallbacks(
+            matched=lambda info: self.matched_writers.__setitem__(topic, info.current_count))
+
+    def missing(self) -> list[str]:
+        """What is not matched yet, e.g. ['/gap/measurement readers 1/2']."""
+        out = [f"{t} readers {self.matched_readers.get(t, 0)}/{n}"
+               for t, n in self.readers.items() if self.matched_readers.get(t, 0) < n]
+        return out + [f"{t} writers {self.matched_writers.get(t, 0)}/{n}"
+                      for t, n in self.writers.items() if self.matched_writers.get(t, 0) < n]
+
+    def _announce(self) -> None:
+        if not self.missing():
+            self.pub.publish(Header(frame_id=self.node.get_name()))
+
+
+def _counts(items: Sequence[str]) -> dict[str, int]:
+    out = {}
+    for item in items:
+        name, _, n = item.rpartition(":")
+        if name:
+            out[name] = int(n)
+    return out
+
+
 def make_executor() -> Any:
     """The executor of a node process: rclpy's EventsExecutor by default.
 
@@ -176,28 +256,40 @@ def spin(executor: Any, stop: Callable[[], bool] = lambda: False) -> None:
         executor.spin_once(timeout_sec=0.1)
 
 
-DRAIN_MAX_S = 10.0
+DRAIN_MAX_S = 10.0  # on stop, a node works off its queues for at most this long
+QUIET_S = 0.3  # ... and is done once no message has come for this long
+_STOP = [False]
 
 
-def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None,
-              drained: Callable[[], bool] | None = None) -> int:
-    """Create nodes, spin them on one executor until shutdown; the Jazzy main() pattern.
+def request_stop() -> None:
+    """End the spin of this process's nodes (after they have worked off their queues)."""
+    _STOP[0] = True
+
+
+def drained(node: Node) -> bool:
+    """A node has nothing left to do: its own ``drained()``, else no input for QUIET_S."""
+    own = getattr(node, "drained", None)
+    if own is not None:
+        return bool(own())
+    diag = getattr(node, "diag", None)
+    return diag is None or diag.quiet(QUIET_S)
+
+
+def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None) -> int:
+    """Create nodes, spin them on one executor until stopped; the Jazzy main() pattern.
 
     A ConfigError while constructing (a refused parameter) logs one line and
-    exits with code 2. With ``drained`` (the recorder), SIGINT and SIGTERM do
-    not end the spin at once: it goes on until ``drained()`` is true (nothing
-    left in the queues) or ``DRAIN_MAX_S`` has passed, so what was already
-    sent still reaches the node.
+    exits with code 2. SIGINT, SIGTERM or ``request_stop()`` end the spin
+    gracefully: each node's ``on_stop()`` (if any) runs, then the executor
+    goes on until every node is ``drained`` (at most ``DRAIN_MAX_S``), so
+    what upstream had already sent is still measured, filtered, commanded
+    and recorded. The launcher stops upstream first, so nothing new comes.
     """
     import signal
-    stop = [False]
-    if drained is None:
-        rclpy.init(args=args)
-    else:
-        from rclpy.signals import SignalHandlerOptions
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-        for s in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(s, lambda *_: stop.__setitem__(0, True))
+    from rclpy.signals import SignalHandlerOptions
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, lambda *_: request_stop())
     nodes: list[Node] = []
     code = 0
     try:
@@ -210,11 +302,14 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         # collector's sight, so a full collection never walks it mid-stream.
         gc.collect()
         gc.freeze()
-        spin(executor, lambda: stop[0])
-        if drained is not None:
-            deadline = time.monotonic() + DRAIN_MAX_S
-            while rclpy.ok() and not drained() and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.05)
+        spin(executor, lambda: _STOP[0])
+        for n in nodes:
+            if hasattr(n, "on_stop"):
+                n.on_stop()
+        deadline = time.monotonic() + DRAIN_MAX_S
+        while rclpy.ok() and not all(drained(n) for n in nodes) and \
+                time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigError, ValueError) as exc:

@@ -23,8 +23,8 @@ from gap_tracking.config import (CameraGeometry, CompensatorParams, FilterParams
                                  default_config_path)
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.estimation.estimator import GapEstimator, load_compensator_file
-from gap_tracking.nodes.common import (MM, STATE_QOS, STREAM_QOS, Diagnostics, declare_section,
-                                       run_nodes)
+from gap_tracking.nodes.common import (MM, STATE_QOS, STREAM_QOS, Diagnostics, Readiness,
+                                       declare_section, run_nodes)
 
 
 def _pose(stamp: int, frame_id: str, y_mm: float, var_mm2: float) -> bytes:
@@ -45,6 +45,7 @@ class GapEstimatorNode(Node):
         if not path.is_absolute():
             path = default_config_path().parent / path
         self.diag = Diagnostics(self)
+        self.ready = Readiness(self)
         compensator, warning = load_compensator_file(comp_params, path)
         if warning:
             self.get_logger().warning(warning)
@@ -63,16 +64,15 @@ class GapEstimatorNode(Node):
             ParameterDescriptor(description="use /welding_head/position as the known input")
         ).value
         self.head_mm = 0.0
-        self.pub = self.create_publisher(PoseWithCovarianceStamped, topics.ESTIMATE, STREAM_QOS)
-        self.pub_pf = self.create_publisher(PoseWithCovarianceStamped, topics.ESTIMATE_PF,
-                                            STREAM_QOS)
-        self.pub_kf = self.create_publisher(PoseWithCovarianceStamped, topics.ESTIMATE_KF,
-                                            STREAM_QOS) if params.run_kf else None
+        self.pub = self.ready.publisher(PoseWithCovarianceStamped, topics.ESTIMATE, STREAM_QOS)
+        self.pub_pf = self.ready.publisher(PoseWithCovarianceStamped, topics.ESTIMATE_PF,
+                                           STREAM_QOS)
+        self.pub_kf = self.ready.publisher(PoseWithCovarianceStamped, topics.ESTIMATE_KF,
+                                           STREAM_QOS) if params.run_kf else None
         if self.use_head:
-            self.create_subscription(PointStamped, topics.HEAD_POSITION, self.on_head,
-                                     STATE_QOS, raw=True)
-        self.create_subscription(PointStamped, topics.MEASUREMENT, self.on_measurement,
-                                 STREAM_QOS, raw=True)
+            self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
+        self.ready.subscription(PointStamped, topics.MEASUREMENT, self.on_measurement,
+                                STREAM_QOS)
         self.create_service(Trigger, "~/reset", self.on_reset)
 
     def on_head(self, raw: bytes) -> None:
@@ -82,6 +82,7 @@ class GapEstimatorNode(Node):
     def on_measurement(self, raw: bytes) -> None:
         """Filter one measurement and publish the estimates with its header."""
         t0 = time.perf_counter()
+        self.diag.received()
         try:
             stamp, frame_id, y = wire.read_point_stamped(raw)
             e = self.estimator.update(stamp, y / MM, self.head_mm)

@@ -22,8 +22,8 @@ from gap_tracking.config import CameraGeometry, MeasurementParams
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.measurement.frames import image_to_array
 from gap_tracking.measurement.robust import GapMeasurer
-from gap_tracking.nodes.common import (CAMERA_QOS, MM, STREAM_QOS, Diagnostics, declare_section,
-                                       run_nodes)
+from gap_tracking.nodes.common import (CAMERA_QOS, MM, STREAM_QOS, Diagnostics, Readiness,
+                                       declare_section, run_nodes)
 
 
 class GapMeasurementNode(Node):
@@ -37,12 +37,14 @@ class GapMeasurementNode(Node):
         self.measurer.measure(np.zeros((self.camera.height_px, self.camera.width_px),
                                        np.uint8))  # compile the kernels before the first frame
         self.diag = Diagnostics(self)
-        self.pub = self.create_publisher(PointStamped, topics.MEASUREMENT, STREAM_QOS)
-        self.create_subscription(Image, topics.IMAGE, self.on_image, CAMERA_QOS, raw=True)
+        self.ready = Readiness(self)
+        self.pub = self.ready.publisher(PointStamped, topics.MEASUREMENT, STREAM_QOS)
+        self.ready.subscription(Image, topics.IMAGE, self.on_image, CAMERA_QOS)
 
     def on_image(self, raw: bytes) -> None:
         """Measure one frame and publish its deviation with the frame's header."""
         t0 = time.perf_counter()
+        self.diag.received()
         y = math.nan
         stamp, frame_id = None, ""
         try:

@@ -22,7 +22,7 @@ from std_srvs.srv import SetBool
 from gap_tracking import topics, wire
 from gap_tracking.command.controller import Command, OffsetController
 from gap_tracking.config import CommandParams
-from gap_tracking.nodes.common import (MM, NS, STATE_QOS, STREAM_QOS, Diagnostics,
+from gap_tracking.nodes.common import (MM, NS, STATE_QOS, STREAM_QOS, Diagnostics, Readiness,
                                        declare_section, run_nodes)
 
 WATCHDOG_CHECK_HZ = 200.0
@@ -36,20 +36,20 @@ class OffsetCommandNode(Node):
         self.params = declare_section(self, "command", CommandParams)
         self.controller = OffsetController(self.params)
         self.diag = Diagnostics(self)
+        self.ready = Readiness(self)
         self.head_mm: float | None = None
         self.last_stamp = 0
         self.last_good_wall = None
         self.watchdog_active = False
         p = self.params
-        self.pub_twist = self.create_publisher(TwistStamped, topics.CMD_TWIST, STREAM_QOS) \
+        self.pub_twist = self.ready.publisher(TwistStamped, topics.CMD_TWIST, STREAM_QOS) \
             if p.publish_twist else None
-        self.pub_offset = self.create_publisher(PointStamped, topics.CMD_OFFSET, STREAM_QOS) \
+        self.pub_offset = self.ready.publisher(PointStamped, topics.CMD_OFFSET, STREAM_QOS) \
             if p.publish_offset else None
-        self.pub_sent = self.create_publisher(TimeReference, topics.CMD_SENT, STREAM_QOS)
-        self.create_subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self.on_estimate,
-                                 STREAM_QOS, raw=True)
-        self.create_subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS,
-                                 raw=True)
+        self.pub_sent = self.ready.publisher(TimeReference, topics.CMD_SENT, STREAM_QOS)
+        self.ready.subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self.on_estimate,
+                                STREAM_QOS)
+        self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
         self.create_service(SetBool, "~/enable", self.on_enable)
         self.create_timer(1.0 / WATCHDOG_CHECK_HZ, self.on_watchdog)
 

@@ -12,16 +12,13 @@ from __future__ import annotations
 import importlib
 import time
 
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
-from std_msgs.msg import Header
 
 from gap_tracking import topics
 from gap_tracking.bagio import BagWriter
 from gap_tracking.errors import ConfigError
-from gap_tracking.nodes.common import CAMERA_QOS, STREAM_QOS, run_nodes
+from gap_tracking.nodes.common import CAMERA_QOS, QUIET_S, STREAM_QOS, Readiness, run_nodes
 
-QUIET_S = 0.3  # after SIGINT, record until nothing has come for this long
 DEFAULT_TOPICS = [topics.GROUND_TRUTH, topics.MEASUREMENT, topics.ESTIMATE, topics.ESTIMATE_PF,
                   topics.ESTIMATE_KF, topics.CMD_TWIST, topics.CMD_OFFSET, topics.HEAD_POSITION,
                   topics.FRAME_SENT, topics.CMD_SENT]
@@ -49,30 +46,14 @@ class RecorderNode(Node):
         self.writer.__enter__()
         self.counts = {t: 0 for t in wanted}
         self.last_write = time.monotonic()
-        # Readiness from DDS matching (not the ROS graph): the replay starts only
-        # once every expected writer is matched with our readers.
-        expect = {}
-        for item in self.declare_parameter("expect_publishers", [""]).value:
-            name, _, n = item.rpartition(":")
-            if name:
-                expect[name] = int(n)
-        self.expected = expect
-        self.matched = {t: 0 for t in wanted}
+        # Readiness from DDS matching (common.Readiness, ``expect_writers``): the
+        # replay starts only once every expected writer is matched with our readers.
+        self.ready = Readiness(self)
         for t in wanted:
             qos = CAMERA_QOS if t == topics.IMAGE else STREAM_QOS
-            events = SubscriptionEventCallbacks(
-                matched=lambda info, t=t: self.matched.__setitem__(t, info.current_count))
-            self.create_subscription(message_class(topics.TYPES[t]), t,
-                                     lambda raw, t=t: self.on_message(t, raw), qos, raw=True,
-                                     event_callbacks=events)
-        self.pub_ready = self.create_publisher(Header, topics.RECORDER_READY, 10)
-        self.create_timer(0.1, self.on_ready_check)
+            self.ready.subscription(message_class(topics.TYPES[t]), t,
+                                    lambda raw, t=t: self.on_message(t, raw), qos)
         self.get_logger().info(f"recording {len(wanted)} topics to {output}")
-
-    def on_ready_check(self) -> None:
-        """Announce readiness while every expected writer is matched."""
-        if all(self.matched.get(t, 0) >= n for t, n in self.expected.items()):
-            self.pub_ready.publish(Header(frame_id="ready"))
 
     def on_message(self, topic: str, raw: bytes) -> None:
         """Write one serialized message."""
@@ -96,12 +77,7 @@ class RecorderNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the node until SIGINT/SIGTERM, then record what is still queued and close."""
-    holder: list[RecorderNode] = []
-
-    def make() -> RecorderNode:
-        holder.append(RecorderNode())
-        return holder[0]
-    return run_nodes([make], args, drained=lambda: not holder or holder[0].drained())
+    return run_nodes([RecorderNode], args)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,7 @@ from rclpy.node import Node
 from gap_tracking import topics, wire
 from gap_tracking.config import ServoParams
 from gap_tracking.errors import ConfigError
-from gap_tracking.nodes.common import (MM, NS, STATE_QOS, STREAM_QOS, Diagnostics,
+from gap_tracking.nodes.common import (MM, NS, STATE_QOS, STREAM_QOS, Diagnostics, Readiness,
                                        declare_section, run_nodes)
 from gap_tracking.servo.model import ServoAxis
 
@@ -38,17 +38,17 @@ class ServoSimNode(Node):
         self.params = p
         self.axis = ServoAxis(p)
         self.diag = Diagnostics(self)
+        self.ready = Readiness(self)
         self.last_ns = 0
         self.next_publish_ns = 0
         self.cycle_ns = int(round(NS / p.publish_rate_hz))
         self.last_publish_wall = 0.0
-        self.pub = self.create_publisher(PointStamped, topics.HEAD_POSITION, STATE_QOS)
+        self.pub = self.ready.publisher(PointStamped, topics.HEAD_POSITION, STATE_QOS)
         if p.input == "offset":
-            self.create_subscription(PointStamped, topics.CMD_OFFSET, self.on_offset, STREAM_QOS,
-                                     raw=True)
+            self.ready.subscription(PointStamped, topics.CMD_OFFSET, self.on_offset,
+                                    STREAM_QOS)
         else:
-            self.create_subscription(TwistStamped, topics.CMD_TWIST, self.on_twist, STREAM_QOS,
-                                     raw=True)
+            self.ready.subscription(TwistStamped, topics.CMD_TWIST, self.on_twist, STREAM_QOS)
         self.create_timer(KEEPALIVE_S, self.on_keepalive)
 
     def on_offset(self, raw: bytes) -> None:
