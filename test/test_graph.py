@@ -95,6 +95,27 @@ def test_paced_replay_drops_no_frame(scenario_bag: BagFactory, tmp_path: Path,
     assert "frame-to-command latency: p50" in proc.stdout
 
 
+@pytest.mark.slow
+def test_real_time_1000_fps_for_10_s_drops_no_frame(scenario_bag: BagFactory,
+                                                    tmp_path: Path) -> None:
+    """The issue's acceptance run: rate 1.0, 10 000 frames, one process per node.
+
+    Every frame sent must have its measurement and its estimate in the bag.
+    Latency is reported (README, "Real time"), not asserted: it is the
+    machine's, while losing a frame is the graph's fault.
+    """
+    proc, _ = _launch("--bag", str(scenario_bag("paper_ramp")), "--loop", "10", "--rate", "1",
+                      "--record", str(tmp_path / "rt"))
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    with BagReader(tmp_path / "rt") as bag:
+        sent = {_stamp(m.decode()) for m in bag.messages([topics.FRAME_SENT])}
+        assert len(sent) == 10_000
+        for t in (topics.MEASUREMENT, topics.ESTIMATE):
+            got = {_stamp(m.decode()) for m in bag.messages([t])}
+            assert sent <= got, f"{t}: {len(sent - got)} of 10000 frames dropped"
+    assert "0 dropped" in proc.stdout and "frame-to-command latency: p50" in proc.stdout
+
+
 def _stamp(msg: object) -> int:
     stamp = msg.header.stamp  # type: ignore[attr-defined]
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
