@@ -264,7 +264,7 @@ class Launcher:
         cam["wait_ready"] = sorted(name.strip("/") for name, p in out.items()
                                    if name != "/camera_replay" and
                                    ("expect_readers" in p or "expect_writers" in p))
-        cam["wait_topics"] = [f"{t}:{len(readers[t])}" for t in (topics.IMAGE,)]
+        cam["wait_topics"] = [f"{topics.IMAGE}:{len(readers[topics.IMAGE])}"]
         return out
 
 

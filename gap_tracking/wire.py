@@ -18,7 +18,6 @@ a string is a uint32 length counting its NUL, the bytes, the NUL.
 
 from __future__ import annotations
 
-import math
 import struct
 from dataclasses import dataclass
 
@@ -31,7 +30,9 @@ _U32 = struct.Struct("<I")
 _D = struct.Struct("<d")
 _D3 = struct.Struct("<3d")
 _D6 = struct.Struct("<6d")
-_POSE = struct.Struct("<7d36d")
+_POSE = struct.Struct("<7d36d")  # position, orientation, covariance (row-major 6x6)
+_COV_HEAD = (0.0,) * 7  # covariance[0..6]; [7] is the y-y entry
+_COV_TAIL = (0.0,) * 28
 _IMAGE_DIMS = struct.Struct("<II")
 
 
@@ -85,10 +86,8 @@ def point_stamped(ns: int, frame_id: str, y: float, x: float = 0.0, z: float = 0
 def pose_with_covariance_stamped(ns: int, frame_id: str, y: float, var_y: float) -> bytes:
     """geometry_msgs/PoseWithCovarianceStamped: position.y, identity orientation,
     covariance[7] (the y-y entry) = ``var_y``, the rest zero."""
-    cov = [0.0] * 36
-    cov[7] = var_y
     return _aligned(_header(ns, frame_id), 8) + _POSE.pack(0.0, y, 0.0, 0.0, 0.0, 0.0, 1.0,
-                                                           *cov)
+                                                           *_COV_HEAD, var_y, *_COV_TAIL)
 
 
 def twist_stamped(ns: int, frame_id: str, linear_y: float) -> bytes:
@@ -163,8 +162,3 @@ def read_image(raw: bytes | memoryview) -> RawImage:
     if len(data) != size:
         raise FrameError(f"image message holds {len(data)} of its {size} data bytes")
     return RawImage(ns, frame_id, height, width, encoding, is_bigendian, step, data)
-
-
-def finite_or_nan(value: float) -> float:
-    """``value`` if finite, else NaN (what goes on the wire for 'no value')."""
-    return value if math.isfinite(value) else math.nan

@@ -43,7 +43,7 @@ from gap_tracking.config import CameraGeometry, RendererParams
 from gap_tracking.errors import ConfigError, GapTrackingError
 from gap_tracking.nodes.common import (CAMERA_QOS, MM, NS, STATE_QOS, STREAM_QOS, Diagnostics,
                                        Readiness, declare_section, request_stop, run_nodes,
-                                       set_stamp)
+                                       set_stamp, topic_counts)
 
 
 SETTLE_S = 0.2  # after everything is matched, before the first frame
@@ -67,7 +67,7 @@ class CameraReplayNode(Node):
         self.loop_count = d("loop_count", 1).value
         self.start_offset_s = float(d("start_offset_s", 0.0).value)
         self.publish_clock = d("publish_clock", False).value
-        self.wait_topics = list(d("wait_topics", [f"{topics.IMAGE}:1"]).value)
+        self.wait_topics = topic_counts(d("wait_topics", [f"{topics.IMAGE}:1"]).value)
         self.wait_timeout_s = float(d("wait_timeout_s", 30.0).value)
         self.exit_when_done = d("exit_when_done", True).value
         self.wait_ready = [n for n in d("wait_ready", [""]).value if n]
@@ -122,12 +122,8 @@ class CameraReplayNode(Node):
     # ----------------------------------------------------------- callbacks
     def on_startup(self) -> None:
         """Wait until the graph is matched (wait_topics, wait_ready, own writers), then start."""
-        needs = []
-        for item in self.wait_topics:
-            name, _, count = item.rpartition(":")
-            needs.append((name, int(count)) if name else (item, 1))
-        missing = [f"{t} subscribers ({self.count_subscribers(t)}/{n})" for t, n in needs
-                   if self.count_subscribers(t) < n]
+        missing = [f"{t} subscribers ({self.count_subscribers(t)}/{n})"
+                   for t, n in self.wait_topics.items() if self.count_subscribers(t) < n]
         missing += self.ready.missing()
         missing += [f"{name} not ready" for name in self.wait_ready
                     if name not in self._ready_nodes]

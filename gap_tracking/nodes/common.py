@@ -180,8 +180,8 @@ class Readiness:
 
     def __init__(self, node: Node) -> None:
         self.node = node
-        self.readers = _counts(node.declare_parameter("expect_readers", [""]).value)
-        self.writers = _counts(node.declare_parameter("expect_writers", [""]).value)
+        self.readers = topic_counts(node.declare_parameter("expect_readers", [""]).value)
+        self.writers = topic_counts(node.declare_parameter("expect_writers", [""]).value)
         self.matched_readers: dict[str, int] = {}
         self.matched_writers: dict[str, int] = {}
         self.pub = node.create_publisher(Header, topics.GRAPH_READY, 10)
@@ -189,24 +189,17 @@ class Readiness:
 
     def publisher(self, msg_type: type, topic: str, qos: QoSProfile) -> Any:
         """A publisher whose matched readers are counted."""
-        return self.node.create_publisher(msg_type, topic, qos,
-                                          event_callbacks=self.publisher_events(topic))
+        events = PublisherEventCallbacks(
+            matched=lambda info: self.matched_readers.__setitem__(topic, info.current_count))
+        return self.node.create_publisher(msg_type, topic, qos, event_callbacks=events)
 
     def subscription(self, msg_type: type, topic: str, callback: Callable[[bytes], None],
                      qos: QoSProfile) -> Any:
         """A raw (CDR bytes) subscription whose matched writers are counted."""
-        return self.node.create_subscription(msg_type, topic, callback, qos, raw=True,
-                                             event_callbacks=self.subscription_events(topic))
-
-    def publisher_events(self, topic: str) -> PublisherEventCallbacks:
-        """Event callbacks that count the readers matched with a publisher of ``topic``."""
-        return PublisherEventCallbacks(
-            matched=lambda info: self.matched_readers.__setitem__(topic, info.current_count))
-
-    def subscription_events(self, topic: str) -> SubscriptionEventCallbacks:
-        """Event callbacks that count the writers matched with a subscription to ``topic``."""
-        return SubscriptionEventCallbacks(
+        events = SubscriptionEventCallbacks(
             matched=lambda info: self.matched_writers.__setitem__(topic, info.current_count))
+        return self.node.create_subscription(msg_type, topic, callback, qos, raw=True,
+                                             event_callbacks=events)
 
     def missing(self) -> list[str]:
         """What is not matched yet, e.g. ['/gap/measurement readers 1/2']."""
@@ -220,12 +213,13 @@ class Readiness:
             self.pub.publish(Header(frame_id=self.node.get_name()))
 
 
-def _counts(items: Sequence[str]) -> dict[str, int]:
+def topic_counts(items: Sequence[str]) -> dict[str, int]:
+    """{topic: n} from parameters like "/topic:n" ("/topic" alone: n = 1; "" skipped)."""
     out = {}
     for item in items:
-        name, _, n = item.rpartition(":")
-        if name:
-            out[name] = int(n)
+        name, sep, n = item.rpartition(":")
+        if item:
+            out[name if sep else item] = int(n) if sep else 1
     return out
 
 
@@ -268,10 +262,7 @@ def request_stop() -> None:
 
 
 def drained(node: Node) -> bool:
-    """A node has nothing left to do: its own ``drained()``, else no input for QUIET_S."""
-    own = getattr(node, "drained", None)
-    if own is not None:
-        return bool(own())
+    """A node has nothing left to do: no input message for QUIET_S (``Diagnostics.quiet``)."""
     diag = getattr(node, "diag", None)
     return diag is None or diag.quiet(QUIET_S)
 

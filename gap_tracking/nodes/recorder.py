@@ -3,8 +3,9 @@
 Subscribes to each topic raw (the CDR bytes, never decoded) and writes them
 with the receive time as log time. On SIGINT or SIGTERM the bag is closed
 complete and readable, after recording what was still queued (until
-nothing has come for ``QUIET_S``). Parameters: ``output`` (bag folder, must not exist),
-``topics`` (names; their types come from gap_tracking.topics).
+nothing has come for ``common.QUIET_S``). Parameters: ``output`` (bag
+folder, must not exist), ``topics`` (names; their types come from
+gap_tracking.topics).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from rclpy.node import Node
 from gap_tracking import topics
 from gap_tracking.bagio import BagWriter
 from gap_tracking.errors import ConfigError
-from gap_tracking.nodes.common import CAMERA_QOS, QUIET_S, STREAM_QOS, Readiness, run_nodes
+from gap_tracking.nodes.common import CAMERA_QOS, STREAM_QOS, Diagnostics, Readiness, run_nodes
 
 DEFAULT_TOPICS = [topics.GROUND_TRUTH, topics.MEASUREMENT, topics.ESTIMATE, topics.ESTIMATE_PF,
                   topics.ESTIMATE_KF, topics.CMD_TWIST, topics.CMD_OFFSET, topics.HEAD_POSITION,
@@ -45,7 +46,7 @@ class RecorderNode(Node):
         self.writer = BagWriter(output, {t: topics.TYPES[t] for t in wanted})
         self.writer.__enter__()
         self.counts = {t: 0 for t in wanted}
-        self.last_write = time.monotonic()
+        self.diag = Diagnostics(self)  # also what tells, after SIGINT, that the queues are empty
         # Readiness from DDS matching (common.Readiness, ``expect_writers``): the
         # replay starts only once every expected writer is matched with our readers.
         self.ready = Readiness(self)
@@ -57,13 +58,10 @@ class RecorderNode(Node):
 
     def on_message(self, topic: str, raw: bytes) -> None:
         """Write one serialized message."""
+        self.diag.received()
         self.writer.write(topic, time.time_ns(), raw)
         self.counts[topic] += 1
-        self.last_write = time.monotonic()
-
-    def drained(self) -> bool:
-        """Nothing written for QUIET_S: the queues are empty (used after SIGINT)."""
-        return time.monotonic() - self.last_write > QUIET_S
+        self.diag.count("messages")
 
     def destroy_node(self) -> None:
         """Close the bag (complete and readable) before the node goes."""

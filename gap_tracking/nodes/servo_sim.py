@@ -44,29 +44,23 @@ class ServoSimNode(Node):
         self.cycle_ns = int(round(NS / p.publish_rate_hz))
         self.last_publish_wall = 0.0
         self.pub = self.ready.publisher(PointStamped, topics.HEAD_POSITION, STATE_QOS)
-        if p.input == "offset":
-            self.ready.subscription(PointStamped, topics.CMD_OFFSET, self.on_offset,
-                                    STREAM_QOS)
-        else:
-            self.ready.subscription(TwistStamped, topics.CMD_TWIST, self.on_twist, STREAM_QOS)
+        # One command topic, read one way: (message type, topic, decoder, axis input).
+        if p.input == "offset":  # an absolute setpoint (m)
+            kind = (PointStamped, topics.CMD_OFFSET, wire.read_point_stamped,
+                    self.axis.command_offset)
+        else:  # a lateral velocity (m/s)
+            kind = (TwistStamped, topics.CMD_TWIST, wire.read_twist_y, self.axis.command_velocity)
+        msg_type, topic, self._decode, self._command = kind
+        self.ready.subscription(msg_type, topic, self.on_command, STREAM_QOS)
         self.create_timer(KEEPALIVE_S, self.on_keepalive)
 
-    def on_offset(self, raw: bytes) -> None:
-        """An absolute offset setpoint (m)."""
-        msg = self.diag.read(wire.read_point_stamped, raw)
+    def on_command(self, raw: bytes) -> None:
+        """One command (m or m/s): queue it on the axis, advance the axis to its stamp."""
+        msg = self.diag.read(self._decode, raw)
         if msg is None:
             return
-        t, _, y = msg
-        self.axis.command_offset(t / NS, y / MM)
-        self._advance(t)
-
-    def on_twist(self, raw: bytes) -> None:
-        """A lateral velocity command (m/s)."""
-        msg = self.diag.read(wire.read_twist_y, raw)
-        if msg is None:
-            return
-        t, _, vy = msg
-        self.axis.command_velocity(t / NS, vy / MM)
+        t, _, value = msg
+        self._command(t / NS, value / MM)
         self._advance(t)
 
     def _advance(self, t_ns: int) -> None:
