@@ -1,9 +1,9 @@
 """The few ROS 2 messages of the graph, to and from their CDR bytes, without rclpy.
 
-Why by hand: at 1000 frames/s a Python node spends most of its time turning
-messages into Python objects and back (measured here: receiving a
-PoseWithCovarianceStamped as an object costs 126 us of CPU, as bytes 63 us;
-publishing one, ~70 us more than publishing its bytes). The nodes therefore
+Why by hand: at 1000 frames/s a Python node spends much of its time turning
+messages into Python objects and back (``make bench``: a
+PoseWithCovarianceStamped through rclpy's message object 22 us each way,
+through this module 1-1.4 us; test_bench.py). The nodes therefore
 subscribe with ``raw=True`` and publish bytes, and this module reads and
 writes exactly the fields they use. Only fixed layouts are handled: the
 little-endian plain CDR (XCDR1) that rclpy, rosbag2 and rosbags write, with

@@ -43,3 +43,40 @@ def test_bench_cli_reports_figures_and_targets() -> None:
         assert doc["results"][key] > 0
     assert set(doc["targets"]) == {"pf_step_us_1000", "pf_step_us_10000",
                                    "offline_frames_per_s", "render_frames_per_s"}
+
+
+# The nodes' wire path against rclpy's message objects, per message: what the
+# raw subscriptions and byte publishing save on each of the ~12 messages a
+# frame costs the graph (README, "Real time").
+def _rclpy_pose_bytes(stamp_ns: int, y_m: float, var_m2: float) -> bytes:
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rclpy.serialization import serialize_message
+    msg = PoseWithCovarianceStamped()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+    msg.header.frame_id = "camera"
+    msg.pose.pose.position.y = y_m
+    msg.pose.pose.orientation.w = 1.0
+    cov = [0.0] * 36
+    cov[7] = var_m2
+    msg.pose.covariance = cov
+    return serialize_message(msg)
+
+
+@pytest.mark.parametrize("path", ["rclpy", "wire"])
+def test_bench_encode_estimate(benchmark, path: str) -> None:
+    from gap_tracking import wire
+    encode = _rclpy_pose_bytes if path == "rclpy" else \
+        (lambda s, y, v: wire.pose_with_covariance_stamped(s, "camera", y, v))
+    raw = benchmark(encode, 1_700_000_000_001_000_000, 1e-4, 1e-10)
+    assert wire.read_pose_y(raw) == (1_700_000_000_001_000_000, "camera", 1e-4)
+
+
+@pytest.mark.parametrize("path", ["rclpy", "wire"])
+def test_bench_decode_estimate(benchmark, path: str) -> None:
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from rclpy.serialization import deserialize_message
+    from gap_tracking import wire
+    raw = _rclpy_pose_bytes(1_700_000_000_001_000_000, 1e-4, 1e-10)
+    decode = (lambda b: deserialize_message(b, PoseWithCovarianceStamped).pose.pose.position.y) \
+        if path == "rclpy" else (lambda b: wire.read_pose_y(b)[2])
+    assert benchmark(decode, raw) == 1e-4

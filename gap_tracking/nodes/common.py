@@ -27,7 +27,7 @@ MM = 1e-3  # metres per millimetre
 # QoS, chosen on purpose:
 # - The camera stream is RELIABLE with a 1000-deep queue (1 s of frames): replays
 #   and regression runs must not lose frames to a momentary stall (best-effort
-#   would drop; the worst stall measured at 1000 frames/s was ~90 ms), and on
+#   would drop; the launch summary's worst latency at 1000 frames/s was 85 ms), and on
 #   one host reliability costs no retransmissions.
 CAMERA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,
