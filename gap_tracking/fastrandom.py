@@ -16,7 +16,7 @@ import numpy as np
 # Generator.standard_normal.
 _NORMAL_LUT = np.array([NormalDist().inv_cdf((i + 0.5) / 65536.0) for i in range(65536)],
                        dtype=np.float64)
-_NORMAL_LUT32 = _NORMAL_LUT.astype(np.float32)
+NORMAL_LUT32 = _NORMAL_LUT.astype(np.float32)
 
 
 def _indices(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
@@ -30,7 +30,7 @@ def _indices(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
 def fast_normal(rng: np.random.Generator, shape: tuple[int, ...],
                 dtype: type = np.float32) -> np.ndarray:
     """Standard-normal array of ``shape`` (float32 or float64) drawn from ``rng``."""
-    lut = _NORMAL_LUT32 if dtype == np.float32 else _NORMAL_LUT
+    lut = NORMAL_LUT32 if dtype == np.float32 else _NORMAL_LUT
     return np.take(lut, _indices(rng, shape))
 
 

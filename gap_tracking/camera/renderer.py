@@ -26,8 +26,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from gap_tracking.camera.noise import Ar1, fast_normal
+from gap_tracking.camera.kernels import compose, expose
+from gap_tracking.camera.noise import Ar1
 from gap_tracking.config import CameraGeometry, RendererParams
+from gap_tracking.fastrandom import NORMAL_LUT32, random_u16
 
 FULL_SCALE_DN = 255.0
 KEYHOLE_RADIANCE = 3.0       # far above full scale: the keyhole always saturates
@@ -110,14 +112,15 @@ class IrCameraRenderer:
     # ----------------------------------------------------------------- dynamic
     def render(self, deviation_mm: float, occlusion: Occlusion | None = None) -> np.ndarray:
         """Render one frame, (H, W) uint8, for the true deviation (gap - beam, mm)."""
-        radiance = self._pool.copy()
-        self._add_ridge(radiance, deviation_mm)
-        self._add_plume(radiance, occlusion)
+        along, across = self._ridge(deviation_mm)
+        amp, gu, gv = self._plume(occlusion)
+        radiance = compose(self._pool, self._ridge_row0, along, across, np.float32(amp), gu, gv)
         self._add_keyhole(radiance, deviation_mm)
         self._add_spatter(radiance, occlusion)
         return self._expose(radiance)
 
-    def _add_ridge(self, radiance: np.ndarray, deviation_mm: float) -> None:
+    def _ridge(self, deviation_mm: float) -> tuple[np.ndarray, np.ndarray]:
+        """The ridge's profiles along (rows from the keyhole on) and across, float32."""
         p = self.params
         sigma = p.gap_width_mm / 2.3548
         heat = p.ridge_peak * math.exp(-0.5 * (deviation_mm / p.ridge_heat_range_mm) ** 2)
@@ -130,9 +133,10 @@ class IrCameraRenderer:
         # Melt flow and the waviness of the joint edges move the ridge's centre.
         centre_mm = deviation_mm + p.ridge_wander_mm * self._ridge_wander.step()
         across = np.exp(-0.5 * ((self._v_mm - centre_mm) / sigma) ** 2)
-        radiance[r0:] += np.outer(along, across)
+        return along, across
 
-    def _add_plume(self, radiance: np.ndarray, occlusion: Occlusion | None) -> None:
+    def _plume(self, occlusion: Occlusion | None) -> tuple[float, np.ndarray, np.ndarray]:
+        """The plume's amplitude and its profiles along and across (amplitude 0: none)."""
         p = self.params
         amp = p.plume_peak * max(0.0, 1.0 + p.plume_flicker * self._plume_flicker.step())
         centre_v = 0.25 * self._plume_drift.value
@@ -143,10 +147,10 @@ class IrCameraRenderer:
             amp, sigma = 1.3, 3.0 * sigma
             centre_u = (self.camera.p1_row_px - self.camera.beam_row_px) * self.camera.mm_per_px
         if amp <= 0.0:
-            return
+            return 0.0, self._u_mm, self._v_mm
         gu = np.exp(-0.5 * ((self._u_mm - centre_u) / sigma) ** 2)
         gv = np.exp(-0.5 * ((self._v_mm - centre_v) / sigma) ** 2)
-        radiance += amp * np.outer(gu, gv)
+        return amp, gu, gv
 
     def _add_keyhole(self, radiance: np.ndarray, deviation_mm: float) -> None:
         """Saturated keyhole with a sharp front point leaning toward the gap."""
@@ -213,10 +217,7 @@ class IrCameraRenderer:
     def _expose(self, radiance: np.ndarray) -> np.ndarray:
         """Sensor: fixed-pattern gain/offset, shot + read noise, 8-bit saturation."""
         p = self.params
-        signal = radiance * self._gain
-        np.clip(signal, 0.0, 4.0 * FULL_SCALE_DN, out=signal)
-        sigma = np.sqrt(p.read_noise_dn ** 2 + p.shot_dn_per_dn * signal)
-        signal += self._offset
-        signal += sigma * fast_normal(self._sensor_rng, signal.shape)
-        np.clip(signal, 0.0, FULL_SCALE_DN, out=signal)
-        return (signal + 0.5).astype(np.uint8)
+        return expose(radiance, self._gain, self._offset, NORMAL_LUT32,
+                      random_u16(self._sensor_rng, radiance.shape),
+                      np.float32(p.read_noise_dn ** 2), np.float32(p.shot_dn_per_dn),
+                      np.float32(4.0 * FULL_SCALE_DN), np.float32(FULL_SCALE_DN))
