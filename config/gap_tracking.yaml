@@ -99,6 +99,10 @@
       kp_per_s: 60.0
       ki_per_s2: 600.0
       offset_gain: 0.9
+      lead_dead_time_s: 0.004    # the robot interface's dead time: the goal leads by it
+      max_lead_s: 0.05           # longest prediction (frame age + dead time)
+      rate_window_frames: 20     # seam rate fitted over this many frames
+      source: path               # path (/gap/path_position) or deviation (/gap/estimate + head)
       deadband_mm: 0.005
       max_velocity_mm_s: 20.0
       max_accel_mm_s2: 2000.0
@@ -118,3 +122,4 @@
       substep_s: 0.0005
       publish_rate_hz: 1000.0
       input: offset               # obey cmd_offset (setpoint) or cmd_twist (velocity)
+      clock: stamps               # stamps (frame time) or system (wall clock; the launcher sets it)

@@ -27,9 +27,11 @@ DEFAULT_CONFIG_NAME = "gap_tracking.yaml"
 
 
 def param(default: Any, lo: float | None = None, hi: float | None = None,
-          doc: str = "") -> Any:
-    """Declare a config field with a default, an inclusive range and a description."""
-    return field(default=default, metadata={"range": (lo, hi), "doc": doc})
+          doc: str = "", choices: tuple[str, ...] = ()) -> Any:
+    """Declare a config field with a default, an inclusive range (or, for a string, its
+    choices) and a description."""
+    return field(default=default, metadata={"range": (lo, hi), "doc": doc,
+                                            "choices": choices})
 
 
 def _validate(obj: Any) -> None:
@@ -37,6 +39,10 @@ def _validate(obj: Any) -> None:
     for f in fields(obj):
         value = getattr(obj, f.name)
         lo, hi = f.metadata.get("range", (None, None))
+        choices = f.metadata.get("choices", ())
+        if choices and value not in choices:
+            raise ConfigError(f"{type(obj).__name__}.{f.name} must be one of "
+                              f"{', '.join(choices)}, got {value!r}")
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             continue
         if isinstance(value, float) and not math.isfinite(value):
@@ -211,7 +217,16 @@ class CommandParams(Section):
 
     kp_per_s: float = param(60.0, 0.0, 10000.0, "proportional gain: mm/s per mm of deviation")
     ki_per_s2: float = param(600.0, 0.0, 1e6, "integral gain: mm/s per mm.s")
-    offset_gain: float = param(0.9, 0.0, 1.5, "setpoint = head + this x deviation")
+    offset_gain: float = param(0.9, 0.0, 1.5,
+                               "goal = head(frame stamp) + this x deviation + predicted motion")
+    lead_dead_time_s: float = param(0.004, 0.0, 1.0,
+                                    "robot interface dead time the goal is predicted over")
+    max_lead_s: float = param(0.05, 0.0, 1.0,
+                              "longest horizon (frame age + dead time) the goal is predicted")
+    rate_window_frames: int = param(20, 3, 1000, "frames the seam rate is fitted over")
+    source: str = param("path", doc="path: steer by /gap/path_position (the estimator uses "
+                        "head feedback); deviation: by /gap/estimate + /welding_head/position",
+                        choices=("path", "deviation"))
     deadband_mm: float = param(0.005, 0.0, 1.0, "no correction below this deviation")
     max_velocity_mm_s: float = param(20.0, 0.0, 1000.0, "largest commanded lateral velocity")
     max_accel_mm_s2: float = param(2000.0, 0.0, 1e6, "largest change of velocity per second")
@@ -233,7 +248,12 @@ class ServoParams(Section):
     substep_s: float = param(0.0005, 1e-5, 0.01, "integration step")
     publish_rate_hz: float = param(1000.0, 1.0, 10000.0,
                                    "feedback cycle: positions per second of frame time")
-    input: str = param("offset", doc="which command to obey: offset or twist")
+    input: str = param("offset", doc="which command to obey: offset or twist",
+                       choices=("offset", "twist"))
+    clock: str = param("stamps", doc="stamps: the axis runs in frame time, advanced by the "
+                       "command stamps (lock-step, bags); system: on the system clock, a "
+                       "publish_rate_hz timer advances it and commands act on arrival",
+                       choices=("stamps", "system"))
 
 
 T = TypeVar("T")

@@ -42,7 +42,8 @@ from gap_tracking.errors import GapTrackingError
 WRITERS = {topics.IMAGE: "camera_replay", topics.GROUND_TRUTH: "camera_replay",
            topics.FRAME_SENT: "camera_replay", topics.MEASUREMENT: "gap_measurement",
            topics.ESTIMATE: "gap_estimator", topics.ESTIMATE_PF: "gap_estimator",
-           topics.ESTIMATE_KF: "gap_estimator", topics.CMD_TWIST: "offset_command",
+           topics.ESTIMATE_KF: "gap_estimator", topics.PATH_POSITION: "gap_estimator",
+           topics.CMD_TWIST: "offset_command",
            topics.CMD_OFFSET: "offset_command", topics.CMD_SENT: "offset_command",
            topics.HEAD_POSITION: "servo_sim"}
 NODES = ["servo_sim", "offset_command", "gap_estimator", "gap_measurement", "camera_replay"]
@@ -223,23 +224,44 @@ class Launcher:
             cam["mode"] = a.mode.replace("-", "_")
         closed = cam.get("mode") == "closed_loop"
         cfg = load_config(a.config)
-        out: dict[str, dict[str, Any]] = {"/camera_replay": cam,
-                                          "/gap_estimator": {"use_head_position": closed}}
+        # Closed loop: the estimator filters at the head position of each frame's stamp
+        # and the command steers by the gap's path-frame position; without lock-step
+        # the simulated axis runs on the system clock, the clock of the frames.
+        source = "path" if closed else "deviation"
+        # The PF / KF estimates only where they are evaluated: lock-step regression runs,
+        # or on request (each costs a message a frame on the critical path).
+        filters = bool(a.lockstep or a.filter_topics)
+        command: dict[str, Any] = {"command.source": source}
+        if closed:  # the simulated axis obeys one command; the other is not sent
+            command["command.publish_twist"] = cfg.servo.input == "twist"
+            command["command.publish_offset"] = cfg.servo.input == "offset"
+        out: dict[str, dict[str, Any]] = {
+            "/camera_replay": cam,
+            "/gap_estimator": {"use_head_position": closed, "publish_filters": filters},
+            "/offset_command": command,
+            "/servo_sim": {"servo.clock": "system" if closed and not a.lockstep else "stamps"}}
         # Who reads what in this run (the replay listens to estimates only in
         # lock-step; it and the estimator listen to the head only in closed loop).
         readers: dict[str, list[str]] = {
             topics.IMAGE: ["gap_measurement"], topics.MEASUREMENT: ["gap_estimator"],
-            topics.ESTIMATE: ["offset_command"] + (["camera_replay"] if a.lockstep else []),
-            topics.HEAD_POSITION: ["offset_command"]
+            topics.ESTIMATE: (["offset_command"] if source == "deviation" else [])
+            + (["camera_replay"] if a.lockstep else []),
+            topics.PATH_POSITION: ["offset_command"] if source == "path" else [],
+            topics.HEAD_POSITION: (["offset_command"] if source == "deviation" else [])
             + (["gap_estimator", "camera_replay"] if closed else []),
             topics.CMD_OFFSET if cfg.servo.input == "offset" else topics.CMD_TWIST:
                 ["servo_sim"]}
-        silent = {topics.ESTIMATE_KF} if not cfg.filter.run_kf else set()
-        silent |= {topics.CMD_TWIST} if not cfg.command.publish_twist else set()
-        silent |= {topics.CMD_OFFSET} if not cfg.command.publish_offset else set()
+        silent = {topics.ESTIMATE_KF} if not (cfg.filter.run_kf and filters) else set()
+        silent |= {topics.ESTIMATE_PF} if not filters else set()
+        silent |= {topics.PATH_POSITION} if not closed else set()
+        silent |= {topics.CMD_TWIST} if not command.get("command.publish_twist",
+                                                        cfg.command.publish_twist) else set()
+        silent |= {topics.CMD_OFFSET} if not command.get("command.publish_offset",
+                                                         cfg.command.publish_offset) else set()
         if a.record:
             from gap_tracking.nodes.recorder import DEFAULT_TOPICS
-            wanted = [t for t in DEFAULT_TOPICS if closed or t != topics.HEAD_POSITION]
+            wanted = [t for t in DEFAULT_TOPICS if t not in silent and
+                      (closed or t not in (topics.HEAD_POSITION, topics.PATH_POSITION))]
             out["/recorder"] = {"output": str(Path(a.record).resolve()), "topics": wanted}
             for t in wanted:
                 if t not in silent:

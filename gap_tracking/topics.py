@@ -6,6 +6,9 @@ MEASUREMENT = "/gap/measurement"
 ESTIMATE = "/gap/estimate"
 ESTIMATE_PF = "/gap/estimate_pf"
 ESTIMATE_KF = "/gap/estimate_kf"
+# The gap's lateral position in the path frame (PointStamped, y m) at each frame's
+# stamp: the head position the estimator filtered the frame at + its deviation.
+PATH_POSITION = "/gap/path_position"
 HEAD_POSITION = "/welding_head/position"
 CMD_TWIST = "/welding_head/cmd_twist"
 CMD_OFFSET = "/welding_head/cmd_offset"
@@ -24,6 +27,7 @@ TYPES = {
     ESTIMATE: POSE_COV_TYPE,
     ESTIMATE_PF: POSE_COV_TYPE,
     ESTIMATE_KF: POSE_COV_TYPE,
+    PATH_POSITION: POINT_TYPE,
     HEAD_POSITION: POINT_TYPE,
     CMD_TWIST: TWIST_TYPE,
     CMD_OFFSET: POINT_TYPE,
@@ -48,3 +52,6 @@ TYPES[DIAGNOSTICS] = "diagnostic_msgs/msg/DiagnosticArray"
 # Each node says (std_msgs/Header, frame_id = its name) that its DDS endpoints
 # are matched; the replay waits for them before the first frame.
 GRAPH_READY = "/gap_tracking/ready"
+# The replay says (std_msgs/Header, stamp = its last frame's) that its stream has
+# ended cleanly: the command node then stops on purpose, not on a watchdog fault.
+END_OF_STREAM = "/gap_tracking/end_of_stream"

@@ -20,8 +20,12 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from gap_tracking.errors import FrameError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 NS = 1_000_000_000
 ENCAPSULATION = b"\x00\x01\x00\x00"
@@ -101,6 +105,19 @@ def time_reference(ns: int, frame_id: str, time_ref_ns: int, source: str) -> byt
     src = source.encode()
     return head + _STAMP.pack(time_ref_ns // NS, time_ref_ns % NS) + _U32.pack(len(src) + 1) \
         + src + b"\x00"
+
+
+def image(ns: int, frame_id: str, encoding: str, pixels: "np.ndarray") -> bytes:
+    """sensor_msgs/Image of a (height, width) little-endian array (mono8: uint8, mono16:
+    uint16), one row per ``step``."""
+    height, width = pixels.shape
+    head = _aligned(_header(ns, frame_id), 4) + _IMAGE_DIMS.pack(height, width)
+    enc = encoding.encode()
+    head += _U32.pack(len(enc) + 1) + enc + b"\x00"
+    head += b"\x00"  # is_bigendian
+    head = _aligned(head, 4)
+    data = pixels.tobytes()
+    return head + _U32.pack(width * pixels.itemsize) + _U32.pack(len(data)) + data
 
 
 # -------------------------------------------------------------- decoders

@@ -109,3 +109,16 @@ def test_truncated_or_foreign_bytes_raise_frame_error() -> None:
         wire.read_point_stamped(b"\x01\x00\x00\x00" + bytes(40))  # big-endian encapsulation
     with pytest.raises(FrameError):
         wire.read_pose_y(wire.point_stamped(STAMP, "x", 1.0))  # too short for a pose
+
+
+@pytest.mark.parametrize("frame_id", FRAME_IDS)
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+def test_image_encoder_matches_rclpy(frame_id: str, dtype: type) -> None:
+    pixels = (np.arange(12 * 7) * 601 % 65536).astype(dtype).reshape(12, 7)
+    encoding = "mono8" if dtype == np.uint8 else "mono16"
+    msg = Image(height=12, width=7, encoding=encoding, is_bigendian=0,
+                step=7 * pixels.itemsize, data=pixels.tobytes())
+    _stamp(msg.header, STAMP, frame_id)
+    ours = wire.image(STAMP, frame_id, encoding, pixels)
+    assert _same(ours, msg)
+    assert np.array_equal(image_to_array(wire.read_image(ours)), pixels)

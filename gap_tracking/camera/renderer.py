@@ -21,7 +21,7 @@ from ``camera_seed`` (it belongs to the camera, not to the weld).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -88,6 +88,8 @@ class IrCameraRenderer:
         self._patch_px = int(math.ceil(reach_mm / mm)) + 3
         # Ridge rows: from the keyhole forward to the frame edge.
         self._ridge_row0 = max(camera.beam_row_px - 2, 0)
+        # Rows the deviation can change: the ridge's and the keyhole patch's.
+        self._dynamic_row0 = min(self._ridge_row0, max(camera.beam_row_px - self._patch_px, 0))
 
     # ------------------------------------------------------------------ static
     def _static_pool(self) -> np.ndarray:
@@ -112,26 +114,81 @@ class IrCameraRenderer:
     # ----------------------------------------------------------------- dynamic
     def render(self, deviation_mm: float, occlusion: Occlusion | None = None) -> np.ndarray:
         """Render one frame, (H, W) uint8, for the true deviation (gap - beam, mm)."""
-        along, across = self._ridge(deviation_mm)
-        amp, gu, gv = self._plume(occlusion)
-        radiance = compose(self._pool, self._ridge_row0, along, across, np.float32(amp), gu, gv)
-        self._add_keyhole(radiance, deviation_mm)
-        self._add_spatter(radiance, occlusion)
-        return self._expose(radiance)
+        return self.finish(self.draw(occlusion), deviation_mm)
 
-    def _ridge(self, deviation_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    def draw(self, occlusion: Occlusion | None = None) -> FrameDraws:
+        """Every random draw of the next frame, and what follows from them alone.
+
+        Nothing here depends on the deviation: a closed loop draws (and
+        ``background``-exposes) frames ahead and finishes each one when the
+        head position at its exposure is known. The draws come in the order
+        ``render`` always made them, so a seed gives the same frames either way.
+        """
+        p = self.params
+        ridge_flicker = self._ridge_flicker.step()
+        ridge_wander = self._ridge_wander.step()
+        plume = self._plume(occlusion)
+        radius = p.keyhole_radius_mm * max(0.3, 1.0 + p.keyhole_fluct * self._radius.step())
+        length = p.tip_length_mm * max(0.2, 1.0 + 0.3 * self._tip_length.step())
+        tip_wander = self._tip_wander.step()
+        droplets = self._spatter(occlusion)
+        noise = random_u16(self._sensor_rng, (self.camera.height_px, self.camera.width_px))
+        return FrameDraws(ridge_flicker, ridge_wander, plume, radius, length, tip_wander,
+                          droplets, noise)
+
+    def finish(self, d: FrameDraws, deviation_mm: float) -> np.ndarray:
+        """The frame of draws ``d`` for the true deviation (mm), (H, W) uint8."""
+        return self._expose(self._radiance(d, deviation_mm, 0), 0, d)
+
+    def background(self, d: FrameDraws) -> np.ndarray:
+        """The frame of draws ``d`` as it is above the rows the deviation can change,
+        (H, W) uint8; ``finish_rows`` completes it."""
+        amp, gu, gv = d.plume
+        radiance = compose(self._pool, self.camera.height_px, gu, gv, np.float32(amp), gu, gv)
+        self._add_spatter(radiance, 0, d.droplets)
+        return self._expose(radiance, 0, d)
+
+    def prepare(self, occlusion: Occlusion | None = None) -> tuple[FrameDraws, np.ndarray]:
+        """The next frame's draws (keeping only what ``finish_rows`` needs) and its
+        background: the work a closed loop does ahead of time."""
+        d = self.draw(occlusion)
+        base = self.background(d)
+        r = self._dynamic_row0
+        return replace(d, noise=np.ascontiguousarray(d.noise[r:]), noise_row0=r), base
+
+    def finish_rows(self, d: FrameDraws, background: np.ndarray, deviation_mm: float
+                    ) -> np.ndarray:
+        """``finish(d, deviation_mm)`` from its ``background``: only the rows the ridge
+        and the keyhole reach are rendered again. Bit-identical to ``finish``."""
+        r = self._dynamic_row0
+        out = background.copy()
+        out[r:] = self._expose(self._radiance(d, deviation_mm, r), r, d)
+        return out
+
+    def _radiance(self, d: FrameDraws, deviation_mm: float, row0: int) -> np.ndarray:
+        """Radiance of rows ``row0`` on, (H - row0, W) float32."""
+        along, across = self._ridge(deviation_mm, d.ridge_flicker, d.ridge_wander)
+        amp, gu, gv = d.plume
+        radiance = compose(self._pool[row0:], self._ridge_row0 - row0, along, across,
+                           np.float32(amp), gu[row0:], gv)
+        self._add_keyhole(radiance, row0, deviation_mm, d)
+        self._add_spatter(radiance, row0, d.droplets)
+        return radiance
+
+    def _ridge(self, deviation_mm: float, flicker: float, wander: float
+               ) -> tuple[np.ndarray, np.ndarray]:
         """The ridge's profiles along (rows from the keyhole on) and across, float32."""
         p = self.params
         sigma = p.gap_width_mm / 2.3548
         heat = p.ridge_peak * math.exp(-0.5 * (deviation_mm / p.ridge_heat_range_mm) ** 2)
-        heat *= max(0.0, 1.0 + 0.08 * self._ridge_flicker.step())
+        heat *= max(0.0, 1.0 + 0.08 * flicker)
         r0 = self._ridge_row0
         u = self._u_mm[r0:]
         start = 0.5 * p.keyhole_radius_mm
         along = heat * np.exp(-np.maximum(u - start, 0.0) / p.ridge_decay_mm)
         along *= 1.0 / (1.0 + np.exp(-(u - start) / 0.03))
         # Melt flow and the waviness of the joint edges move the ridge's centre.
-        centre_mm = deviation_mm + p.ridge_wander_mm * self._ridge_wander.step()
+        centre_mm = deviation_mm + p.ridge_wander_mm * wander
         across = np.exp(-0.5 * ((self._v_mm - centre_mm) / sigma) ** 2)
         return along, across
 
@@ -152,14 +209,14 @@ class IrCameraRenderer:
         gv = np.exp(-0.5 * ((self._v_mm - centre_v) / sigma) ** 2)
         return amp, gu, gv
 
-    def _add_keyhole(self, radiance: np.ndarray, deviation_mm: float) -> None:
+    def _add_keyhole(self, radiance: np.ndarray, row0: int, deviation_mm: float,
+                     d: FrameDraws) -> None:
         """Saturated keyhole with a sharp front point leaning toward the gap."""
         p, cam = self.params, self.camera
         mm = cam.mm_per_px
-        radius = p.keyhole_radius_mm * max(0.3, 1.0 + p.keyhole_fluct * self._radius.step())
-        length = p.tip_length_mm * max(0.2, 1.0 + 0.3 * self._tip_length.step())
+        radius, length = d.keyhole_radius_mm, d.tip_length_mm
         apex_u = radius + length
-        apex_v = p.tip_lean * deviation_mm + p.tip_wander_mm * self._tip_wander.step()
+        apex_v = p.tip_lean * deviation_mm + p.tip_wander_mm * d.tip_wander
         n = self._patch_px
         r0, r1 = max(cam.beam_row_px - n, 0), min(cam.beam_row_px + n + 1, cam.height_px)
         c0, c1 = max(cam.beam_col_px - n, 0), min(cam.beam_col_px + n + 1, cam.width_px)
@@ -174,10 +231,11 @@ class IrCameraRenderer:
         rho = radius * (1.0 - t)
         edge = EDGE_PX * mm
         inside = 1.0 / (1.0 + np.exp(np.clip((dist - rho) / edge, -30.0, 30.0)))
-        patch = radiance[r0:r1, c0:c1]
+        patch = radiance[r0 - row0:r1 - row0, c0:c1]
         np.maximum(patch, KEYHOLE_RADIANCE * inside, out=patch)
 
-    def _add_spatter(self, radiance: np.ndarray, occlusion: Occlusion | None) -> None:
+    def _spatter(self, occlusion: Occlusion | None) -> list[tuple[int, int, np.ndarray]]:
+        """Spatter droplets and streaks: (first row, first column, float32 radiance patch)."""
         p, cam = self.params, self.camera
         rng = self._rng
         rate = p.spatter_rate
@@ -185,7 +243,7 @@ class IrCameraRenderer:
             rate *= 40.0
         count = int(rng.poisson(rate))
         if count == 0:
-            return
+            return []
         mm = cam.mm_per_px
         h, w = cam.height_px, cam.width_px
         dist_px = rng.exponential(SPATTER_RANGE_MM / mm, count) + p.keyhole_radius_mm / mm
@@ -195,6 +253,7 @@ class IrCameraRenderer:
         if occlusion is not None and occlusion.kind == "spatter":  # a shower toward the front
             angle = rng.normal(0.0, 0.35, count)
             dist_px = rng.uniform(0.3, 1.2, count) * (cam.p1_row_px - cam.beam_row_px)
+        out = []
         for d, a, s, pk in zip(dist_px, angle, streak_px, peak):
             row0 = cam.beam_row_px + d * math.cos(a)
             col0 = cam.beam_col_px + d * math.sin(a)
@@ -212,12 +271,39 @@ class IrCameraRenderer:
             t = np.clip(((rr - row0) * (row1 - row0) + (cc - col0) * (col1 - col0)) / seg2, 0, 1)
             d2 = (rr - row0 - t * (row1 - row0)) ** 2 + (cc - col0 - t * (col1 - col0)) ** 2
             # A streak spreads the droplet's light over its length (constant energy).
-            radiance[rlo:rhi, clo:chi] += (pk / (1.0 + 0.15 * s)) * np.exp(-d2 / 1.2)
+            out.append((rlo, clo, (pk / (1.0 + 0.15 * s)) * np.exp(-d2 / 1.2)))
+        return out
 
-    def _expose(self, radiance: np.ndarray) -> np.ndarray:
-        """Sensor: fixed-pattern gain/offset, shot + read noise, 8-bit saturation."""
+    @staticmethod
+    def _add_spatter(radiance: np.ndarray, row0: int,
+                     droplets: list[tuple[int, int, np.ndarray]]) -> None:
+        """Add the droplets' patches to rows ``row0`` on."""
+        for rlo, clo, patch in droplets:
+            skip = max(row0 - rlo, 0)
+            if skip >= patch.shape[0]:
+                continue
+            r = rlo + skip - row0
+            radiance[r:r + patch.shape[0] - skip, clo:clo + patch.shape[1]] += patch[skip:]
+
+    def _expose(self, radiance: np.ndarray, row0: int, d: FrameDraws) -> np.ndarray:
+        """Sensor on rows ``row0`` on: fixed-pattern gain/offset, shot + read noise, 8 bits."""
         p = self.params
-        return expose(radiance, self._gain, self._offset, NORMAL_LUT32,
-                      random_u16(self._sensor_rng, radiance.shape),
-                      np.float32(p.read_noise_dn ** 2), np.float32(p.shot_dn_per_dn),
-                      np.float32(4.0 * FULL_SCALE_DN), np.float32(FULL_SCALE_DN))
+        return expose(radiance, self._gain[row0:], self._offset[row0:], NORMAL_LUT32,
+                      d.noise[row0 - d.noise_row0:], np.float32(p.read_noise_dn ** 2),
+                      np.float32(p.shot_dn_per_dn), np.float32(4.0 * FULL_SCALE_DN),
+                      np.float32(FULL_SCALE_DN))
+
+
+@dataclass(frozen=True)
+class FrameDraws:
+    """The random draws of one frame (``IrCameraRenderer.draw``)."""
+
+    ridge_flicker: float
+    ridge_wander: float
+    plume: tuple[float, np.ndarray, np.ndarray]   # amplitude, profile along, across
+    keyhole_radius_mm: float
+    tip_length_mm: float
+    tip_wander: float
+    droplets: list[tuple[int, int, np.ndarray]]   # first row, first column, patch
+    noise: np.ndarray                             # (H - noise_row0, W) uint16 noise indices
+    noise_row0: int = 0                           # the first row ``noise`` holds

@@ -1,48 +1,104 @@
-"""Offset command law: PI on the estimated deviation, with deadband, limits and a watchdog.
+"""Offset command law: aim where the gap will be, inside velocity, acceleration and travel limits.
 
-The camera rides on the head, so the deviation d (gap - beam) is measured
-relative to where the head is; moving the head by dh lowers d by dh. The law
-commands a lateral velocity (mm/s):
+The camera rides on the head, so a frame shows the deviation d (gap - beam)
+relative to where the head was *when the frame was exposed*. The gap's
+position in the path frame at that stamp is therefore
 
-    v = kp * d + ki * integral(d dt)      (0 inside the deadband)
+    g(stamp) = head(stamp) + d(stamp)
 
-then limits its rate of change (acceleration), its size (velocity) and the
-offset it leads to (travel). The integral term removes the lag on a ramp.
-v is the moveit_servo style (TwistStamped). The absolute offset setpoint
-(mm; the KUKA RSI / ABB EGM path-correction style) is, when the head's
-position is known, where the gap is: head + offset_gain * d, moved no faster
-than the velocity limit; without head feedback it is the integral of v.
-Setpoint control does not wind up over the interface's dead time: the
-setpoint is the gap's position, however late the head gets there.
+whatever the latency since. By the time a command takes effect the gap has
+moved on: the command leaves ``age_s`` after the exposure and the robot
+interface acts ``lead_dead_time_s`` later. The setpoint is the gap's
+predicted position then:
 
-Watchdog: when no valid estimate has arrived for ``watchdog_s``, the output
-goes to zero velocity with the offset held, until good estimates return.
-Whatever the input (NaN, huge, late), the output stays inside the limits.
+    goal = head(stamp) + offset_gain * d + seam_rate * (age_s + lead_dead_time_s)
+
+where seam_rate (mm/s) is the least-squares slope of g over the last
+``rate_window_frames`` frames. The absolute offset setpoint (mm; the KUKA
+RSI / ABB EGM path-correction style) moves toward the goal no faster than
+``max_velocity_mm_s`` and with no more than ``max_accel_mm_s2`` (it brakes
+in time to stop at the goal); it never leaves +-``max_offset_mm``. The
+commanded velocity (mm/s; the moveit_servo style, TwistStamped) is the
+setpoint's own velocity, so both outputs describe the same motion.
+
+Without head feedback the law falls back to PI on the deviation for the
+velocity (``kp_per_s``, ``ki_per_s2``) and integrates it for the setpoint.
+
+Invalid estimates (NaN) and the watchdog: the setpoint brakes to a stop
+inside the acceleration limit and holds; after ``watchdog_s`` without a
+valid estimate the state says "watchdog". Whatever the input (NaN, huge,
+alternating, late), the outputs stay inside the limits.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 from gap_tracking.config import CommandParams
+from gap_tracking.servo.feedback import HeadHistory
+
+MAX_STEP_S = 0.1    # a longer gap between two updates is integrated as this long
+OFF_CLOCK_S = 1.0   # a frame older than this is not on the command's clock (a replayed bag)
+MAX_PENDING_FRAMES = 1000  # frames waiting for the head's position at their stamp
 
 
 @dataclass(frozen=True)
 class Command:
-    """One command: velocity (mm/s), absolute offset setpoint (mm), state."""
+    """One command: velocity (mm/s), absolute offset setpoint (mm), state, lead (s)."""
 
     velocity_mm_s: float
     offset_mm: float
-    state: str  # "tracking", "deadband", "disabled", "watchdog", "waiting"
+    state: str  # "tracking", "deadband", "disabled", "watchdog", "waiting", "holding"
+    lead_s: float = 0.0  # how far ahead the goal was predicted
+
+
+def frame_age_s(stamp_ns: int, now_ns: int) -> float:
+    """How old a frame is when its command leaves (s): ``now - stamp``, 0 when the
+    stamp is not on the same clock (in the future, or older than OFF_CLOCK_S: a
+    replayed bag or a lock-step run, whose stamps are frame time)."""
+    age = (now_ns - stamp_ns) * 1e-9
+    return age if 0.0 <= age <= OFF_CLOCK_S else 0.0
+
+
+class SeamRate:
+    """Least-squares slope (mm/s) of the gap's path-frame position over a window of frames."""
+
+    def __init__(self, window: int) -> None:
+        self.window = window
+        self._points: deque[tuple[float, float]] = deque(maxlen=window)
+
+    def reset(self) -> None:
+        """Forget every point."""
+        self._points.clear()
+
+    def add(self, t_s: float, position_mm: float) -> float:
+        """Add (t, g) and return the slope over the window (0 below 3 points)."""
+        pts = self._points
+        pts.append((t_s, position_mm))
+        n = len(pts)
+        if n < 3:
+            return 0.0
+        t0 = pts[0][0]
+        st = sx = stt = stx = 0.0
+        for t, x in pts:
+            t -= t0
+            st += t
+            sx += x
+            stt += t * t
+            stx += t * x
+        den = n * stt - st * st
+        return (n * stx - st * sx) / den if den > 0 else 0.0
 
 
 class OffsetController:
-    """The command law; call ``update`` per estimate and ``tick`` when none arrives."""
+    """The command law; ``update`` per estimate, ``tick`` when none (or no valid one) came."""
 
     def __init__(self, params: CommandParams) -> None:
         self.params = params
         self.enabled = True
+        self.rate = SeamRate(params.rate_window_frames)
         self.reset()
 
     def reset(self, offset_mm: float = 0.0) -> None:
@@ -50,67 +106,146 @@ class OffsetController:
         self.offset_mm = offset_mm
         self.velocity_mm_s = 0.0
         self.integral_mm_s = 0.0
+        self.seam_rate_mm_s = 0.0
         self.last_good_s: float | None = None
         self.last_s: float | None = None
         self.state = "waiting"
+        self.rate.reset()
+        self._frames: deque[tuple[int, float]] = deque(maxlen=MAX_PENDING_FRAMES)
+        self._last_seen: tuple[int, float] | None = None
 
-    def _limited(self, target_mm_s: float, dt_s: float) -> float:
+    # ------------------------------------------------------------ limits
+    def _dt(self, now_s: float) -> float:
+        dt = 0.0 if self.last_s is None else max(0.0, min(now_s - self.last_s, MAX_STEP_S))
+        self.last_s = now_s if self.last_s is None else max(self.last_s, now_s)
+        return dt
+
+    def _move(self, target_mm_s: float, dt: float) -> None:
+        """Change the velocity toward ``target_mm_s`` inside the limits; integrate the offset."""
         p = self.params
-        dv = max(-p.max_accel_mm_s2 * dt_s, min(p.max_accel_mm_s2 * dt_s,
-                                                target_mm_s - self.velocity_mm_s))
-        v = max(-p.max_velocity_mm_s, min(p.max_velocity_mm_s, self.velocity_mm_s + dv))
-        # Travel: never command past the offset limit.
-        nxt = self.offset_mm + v * dt_s
-        if abs(nxt) > p.max_offset_mm:
-            v = (math.copysign(p.max_offset_mm, nxt) - self.offset_mm) / dt_s if dt_s > 0 else 0.0
-            v = max(-p.max_velocity_mm_s, min(p.max_velocity_mm_s, v))
-        return v
+        if dt <= 0.0:
+            return
+        if not math.isfinite(target_mm_s):
+            target_mm_s = 0.0
+        dv = p.max_accel_mm_s2 * dt
+        v = min(max(target_mm_s, self.velocity_mm_s - dv), self.velocity_mm_s + dv)
+        v = min(max(v, -p.max_velocity_mm_s), p.max_velocity_mm_s)
+        # Travel: brake so as to stop at the limit, never cross it.
+        room = p.max_offset_mm - math.copysign(self.offset_mm, v) if v else 0.0
+        if v and room < v * v / (2.0 * p.max_accel_mm_s2 + 1e-12) + abs(v) * dt:
+            v = math.copysign(min(abs(v), max(room, 0.0) / dt), v) if room > 0 else 0.0
+            v = min(max(v, self.velocity_mm_s - dv), self.velocity_mm_s + dv)
+        x = self.offset_mm + v * dt
+        if abs(x) > p.max_offset_mm:
+            x = math.copysign(p.max_offset_mm, x)
+            v = (x - self.offset_mm) / dt
+        self.offset_mm, self.velocity_mm_s = x, v
 
-    def _advance(self, target_mm_s: float, now_s: float, state: str) -> Command:
-        dt = 0.0 if self.last_s is None else max(0.0, min(now_s - self.last_s, 0.1))
-        self.last_s = now_s
-        v = self._limited(target_mm_s, dt) if dt > 0 else 0.0
-        nxt = self.offset_mm + v * dt
-        self.velocity_mm_s = v
-        self.offset_mm = max(-self.params.max_offset_mm, min(self.params.max_offset_mm, nxt))
-        self.state = state
-        return Command(v, self.offset_mm, state)
-
-    def update(self, deviation_mm: float, now_s: float, head_mm: float | None = None
-               ) -> Command:
-        """A new estimate of the deviation (mm; NaN = invalid) at time ``now_s`` (s),
-        with the head's lateral position (mm) when it is known."""
+    def _toward(self, goal_mm: float, goal_rate_mm_s: float, dt: float) -> None:
+        """Steer the setpoint to a (moving) goal: the fastest approach that can still stop."""
         p = self.params
-        if not self.enabled:
-            self.integral_mm_s = 0.0
-            return self._advance(0.0, now_s, "disabled")
-        if not math.isfinite(deviation_mm):
-            return self.tick(now_s)
-        self.last_good_s = now_s
-        dt = 0.0 if self.last_s is None else max(0.0, min(now_s - self.last_s, 0.1))
+        goal_mm = min(max(goal_mm, -p.max_offset_mm), p.max_offset_mm)
+        e = goal_mm - self.offset_mm
+        reach = min(math.sqrt(2.0 * p.max_accel_mm_s2 * abs(e)), abs(e) / dt)
+        self._move(goal_rate_mm_s + math.copysign(reach, e), dt)
+
+    # ------------------------------------------------------------ inputs
+    def update_path(self, path_mm: float, stamp_ns: int, age_s: float = 0.0) -> Command:
+        """A new estimate of the gap's lateral position in the path frame (mm; NaN =
+        invalid) at the frame stamped ``stamp_ns``, the frame's age when this command
+        leaves (s, ``frame_age_s``). The estimator's own path-frame estimate (the head
+        position it used + its deviation), so no feedback is needed here."""
+        stamp_s = stamp_ns * 1e-9
+        if not self._accepts(path_mm, stamp_s):
+            return self._idle(stamp_s)
+        dt = self._dt(stamp_s)
+        self.seam_rate_mm_s = self.rate.add(stamp_s, path_mm)
+        return self._track(path_mm, 0, age_s, dt)
+
+    def update(self, deviation_mm: float, stamp_ns: int, head: HeadHistory | None = None,
+               age_s: float = 0.0) -> Command:
+        """A new estimate of the deviation (mm; NaN = invalid) of the frame stamped
+        ``stamp_ns``, the head's stamped positions (None: no feedback) and the frame's age
+        when this command leaves (s, ``frame_age_s``)."""
+        p = self.params
+        stamp_s = stamp_ns * 1e-9
+        if not self._accepts(deviation_mm, stamp_s):
+            return self._idle(stamp_s)
+        dt = self._dt(stamp_s)
         error = 0.0 if abs(deviation_mm) <= p.deadband_mm else deviation_mm
-        self.integral_mm_s += p.ki_per_s2 * error * dt
-        limit = p.max_velocity_mm_s
-        self.integral_mm_s = max(-limit, min(limit, self.integral_mm_s))  # anti-windup
-        target = p.kp_per_s * error + self.integral_mm_s
-        state = "tracking" if error else "deadband"
-        if head_mm is None or not math.isfinite(head_mm):
-            return self._advance(target, now_s, state)
-        # Setpoint law: the gap's position, slew-limited.
-        self.last_s = now_s
-        goal = max(-p.max_offset_mm, min(p.max_offset_mm, head_mm + p.offset_gain * error))
-        step = p.max_velocity_mm_s * dt if dt > 0 else 0.0
-        self.offset_mm = max(self.offset_mm - step, min(self.offset_mm + step, goal))
-        self.velocity_mm_s = self._limited(target, dt) if dt > 0 else 0.0
-        self.state = state
-        return Command(self.velocity_mm_s, self.offset_mm, state)
+        self._frames.append((stamp_ns, error))
+        seen = self._seam_points(head) if head is not None else None
+        if seen is None:
+            # No position feedback: PI on the deviation, the setpoint its integral.
+            self.state = "tracking" if error else "deadband"
+            self.integral_mm_s += p.ki_per_s2 * error * dt
+            limit = p.max_velocity_mm_s
+            self.integral_mm_s = max(-limit, min(limit, self.integral_mm_s))  # anti-windup
+            self._move(p.kp_per_s * error + self.integral_mm_s, dt)
+            return Command(self.velocity_mm_s, self.offset_mm, self.state)
+        seen_ns, g = seen
+        return self._track(g, stamp_ns - seen_ns, age_s, dt)
+
+    def _accepts(self, value: float, stamp_s: float) -> bool:
+        if not self.enabled or not math.isfinite(value):
+            return False
+        self.last_good_s = stamp_s
+        return True
+
+    def _idle(self, stamp_s: float) -> Command:
+        if self.enabled:
+            return self.tick(stamp_s)
+        self.integral_mm_s = 0.0
+        self._move(0.0, self._dt(stamp_s))
+        self.state = "disabled"
+        return Command(self.velocity_mm_s, self.offset_mm, self.state)
+
+    def _track(self, g_mm: float, behind_ns: int, age_s: float, dt: float) -> Command:
+        """Steer the setpoint to the gap's predicted position: from a path-frame position
+        ``behind_ns`` older than the frame, over the frame's age and the dead time."""
+        p = self.params
+        lead = min(max(age_s, 0.0) + behind_ns * 1e-9 + p.lead_dead_time_s, p.max_lead_s)
+        goal = g_mm + self.seam_rate_mm_s * lead
+        if abs(goal - self.offset_mm) <= p.deadband_mm:
+            self.state = "deadband"
+            self._move(self.seam_rate_mm_s, dt)
+        else:
+            self.state = "tracking"
+            if dt > 0.0:
+                self._toward(goal, self.seam_rate_mm_s, dt)
+        return Command(self.velocity_mm_s, self.offset_mm, self.state, lead)
+
+    def _seam_points(self, head: HeadHistory) -> tuple[int, float] | None:
+        """Turn the frames whose head position is now known into gap positions in the path
+        frame (head at the stamp + gain x deviation); fit the seam rate over them.
+
+        Returns the newest such (stamp, position), or None while no head position is known.
+        The head is never extrapolated here: its motion is the loop's own, while the seam's
+        is not, so only the seam is predicted.
+        """
+        newest = head.newest_ns
+        if newest is None:
+            return self._last_seen
+        frames = self._frames
+        while frames and frames[0][0] <= newest:
+            stamp, error = frames.popleft()
+            at = head.at(stamp).position_mm
+            if at is None:
+                continue
+            g = at + self.params.offset_gain * error
+            self.seam_rate_mm_s = self.rate.add(stamp * 1e-9, g)
+            self._last_seen = (stamp, g)
+        return self._last_seen
 
     def tick(self, now_s: float) -> Command:
-        """No (valid) estimate now: hold the command, or stop once the watchdog expires."""
-        if self.last_good_s is None or now_s - self.last_good_s > self.params.watchdog_s:
-            self.integral_mm_s = 0.0
-            self.velocity_mm_s = 0.0
-            self.last_s = now_s
-            self.state = "watchdog" if self.last_good_s is not None else "waiting"
-            return Command(0.0, self.offset_mm, self.state)
-        return self._advance(self.velocity_mm_s, now_s, self.state)
+        """No valid estimate now: brake to a stop inside the limits and hold the offset;
+        the state turns "watchdog" once ``watchdog_s`` passed without a valid estimate."""
+        self._move(0.0, self._dt(now_s))
+        self.integral_mm_s = 0.0
+        if self.last_good_s is None:
+            self.state = "waiting"
+        elif now_s - self.last_good_s > self.params.watchdog_s:
+            self.state = "watchdog"
+        else:
+            self.state = "holding"
+        return Command(self.velocity_mm_s, self.offset_mm, self.state)

@@ -35,6 +35,12 @@ class Estimate:
     kf_mm: float
     kf_var_mm2: float
     view: FilterView
+    head_mm: float = 0.0  # the head position the frame was filtered at
+
+    @property
+    def path_mm(self) -> float:
+        """The gap's lateral position in the path frame (mm): head + compensated deviation."""
+        return self.head_mm + self.estimate_mm
 
 
 def model_from(params: FilterParams, period_s: float = 1e-3) -> GapStateModel:
@@ -122,4 +128,4 @@ class GapEstimator:
             kf = self.kf.step(measured_mm, dt, move)
             kf_mm, kf_var = kf.mean_mm, kf.var_mm2
         return Estimate(stamp_ns, measured_mm, pf.mean_mm, pf.var_mm2, pf.mean_mm + correction,
-                        pf.var_mm2, correction, kf_mm, kf_var, view)
+                        pf.var_mm2, correction, kf_mm, kf_var, view, head_mm)

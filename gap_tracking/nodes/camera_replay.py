@@ -7,8 +7,15 @@ Modes:
   their stamps at ``rate`` (0 = as fast as possible), ``loop_count`` times
   (stamps shifted so they keep increasing), from ``start_offset_s``.
 * ``closed_loop``: each frame is rendered from the scenario's seam minus the
-  latest /welding_head/position, so the tracking really steers the head;
-  /gap/ground_truth carries the true deviation of each frame.
+  head position *at the frame's stamp* (the stamped /welding_head/position
+  feedback, interpolated, or extrapolated over at most 20 ms), so the
+  tracking really steers the head; /gap/ground_truth carries the true
+  deviation of each frame. Without lock-step the world runs on the system
+  clock, as a cell does: frame k is exposed at start + k frame periods
+  (its stamp, on the system clock the servo simulation also runs on) and
+  rendered as soon as that time has come; ``rate`` must then be 1. A frame
+  that could not be sent within a frame period of its stamp is counted late,
+  and the final log line says whether the replay kept real time.
 
 ``lockstep`` sends frame k+1 only after /gap/estimate of frame k has come
 back (and, in closed loop, the head position of frame k), with a timeout:
@@ -41,12 +48,14 @@ from gap_tracking.camera.scenarios import get_scenario
 from gap_tracking.camera.synth import frame_stamp_ns
 from gap_tracking.config import CameraGeometry, RendererParams
 from gap_tracking.errors import ConfigError, GapTrackingError
-from gap_tracking.nodes.common import (CAMERA_QOS, MM, NS, STATE_QOS, STREAM_QOS, Diagnostics,
-                                       Readiness, declare_section, request_stop, run_nodes,
-                                       set_stamp, topic_counts)
+from gap_tracking.nodes.common import (CAMERA_QOS, END_QOS, MM, NS, STATE_QOS, STREAM_QOS,
+                                       Diagnostics, Readiness, declare_section, request_stop,
+                                       run_nodes, topic_counts)
+from gap_tracking.servo.feedback import HeadHistory
 
 
 SETTLE_S = 0.2  # after everything is matched, before the first frame
+WALL_TICK_LEAD_NS = 100_000  # on the wall clock, a frame's exposure precedes its tick by this
 
 
 class CameraReplayNode(Node):
@@ -78,11 +87,18 @@ class CameraReplayNode(Node):
             raise ConfigError("replay mode needs the parameter bag (a rosbag2 folder)")
         if self.mode == "closed_loop":
             get_scenario(self.scenario_name)
+        # Closed loop without lock-step: the simulated world runs on the system clock.
+        self.wall_clock = self.mode == "closed_loop" and not self.lockstep
+        if self.wall_clock and self.rate != 1.0:
+            raise ConfigError(f"closed loop on the wall clock runs at rate 1 (got {self.rate}); "
+                              "use lockstep for any other rate")
         if self.rate < 0 or self.loop_count < 1 or not math.isfinite(self.rate):
             raise ConfigError(f"rate must be >= 0 and loop_count >= 1 (got {self.rate}, "
                               f"{self.loop_count})")
         if self.mode == "replay":
             BagReader(self.bag).close()  # fail now, naming the problem, not mid-run
+        else:
+            self._prepare_closed_loop()
 
         self.diag = Diagnostics(self)
         self.ready = Readiness(self)
@@ -93,9 +109,13 @@ class CameraReplayNode(Node):
             if self.publish_clock else None
         self._estimate_ns = -1
         self._head_ns = -1
-        self.head_mm = 0.0
+        self.head = HeadHistory()
         self._paused = False
         self._steps = 0
+        self._late = 0
+        self._worst_late_ns = 0
+        self._last_stamp = 0
+        self._t0_ns = 0
         self._frames: Iterator[int] | None = None
         self._waiting_for: int | None = None  # lock-step: the stamp whose estimate is due
         self._sent_at = 0.0
@@ -109,6 +129,7 @@ class CameraReplayNode(Node):
         if self.mode == "closed_loop":
             self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
         self.create_subscription(Header, topics.GRAPH_READY, self.on_ready, 10)
+        self.pub_end = self.create_publisher(Header, topics.END_OF_STREAM, END_QOS)
         self.create_service(SetBool, "~/pause", self.on_pause)
         self.create_service(Trigger, "~/step", self.on_step)
         # Everything runs in executor callbacks (no thread): a start-up timer waits for
@@ -158,6 +179,11 @@ class CameraReplayNode(Node):
             self._ticker = self.create_timer(max(self.lockstep_timeout_s / 4, 0.01),
                                              self.on_lockstep_timeout)
             self._next()
+        elif self.wall_clock:
+            # The first exposure just before the first tick: each tick then comes
+            # just after a frame's exposure time.
+            self._t0_ns = time.time_ns() + self._period_ns - WALL_TICK_LEAD_NS
+            self._ticker = self.create_timer(self.camera.period_s, self.on_wall_tick)
         else:
             period = 0.0 if self.rate <= 0 else 1.0 / (self.camera.frame_rate_hz * self.rate)
             self._ticker = self.create_timer(max(period, 1e-4), self.on_tick)
@@ -187,19 +213,31 @@ class CameraReplayNode(Node):
             if not self._next():
                 return
 
+    def on_wall_tick(self) -> None:
+        """Closed loop on the system clock: send every frame whose exposure time has come."""
+        if self._paused:
+            return
+        for _ in range(50):
+            if self._frames is None or self._next_stamp() > time.time_ns():
+                return
+            if not self._next():
+                return
+
+    def _next_stamp(self) -> int:
+        return self._t0_ns + self._count_sent * self._period_ns
+
     def on_estimate(self, raw: bytes) -> None:
         """Lock-step: the estimate of a frame came back."""
         self._estimate_ns = max(self._estimate_ns, wire.stamp_of(raw))
         self._maybe_release()
 
     def on_head(self, raw: bytes) -> None:
-        """Closed loop: the head's lateral position (m)."""
+        """Closed loop: the head's stamped lateral position (m)."""
         msg = self.diag.read(wire.read_point_stamped, raw, work=False)
         if msg is None:
             return
         stamp, _, y = msg
-        if math.isfinite(y):
-            self.head_mm = y / MM
+        self.head.add(stamp, y / MM)
         self._head_ns = max(self._head_ns, stamp)
         self._maybe_release()
 
@@ -251,9 +289,15 @@ class CameraReplayNode(Node):
         except StopIteration:
             self._frames = None
             elapsed = time.monotonic() - self._t0
+            timing = ""
+            if self.wall_clock:
+                timing = ("; kept real time" if not self._late else
+                          f"; did NOT keep real time: {self._late} frames sent more than a "
+                          f"frame period late, worst {self._worst_late_ns / 1e6:.1f} ms")
             self.get_logger().info(f"replay finished: {self._count_sent} frames in "
                                    f"{elapsed:.2f} s "
-                                   f"({self._count_sent / max(elapsed, 1e-9):.0f} frames/s)")
+                                   f"({self._count_sent / max(elapsed, 1e-9):.0f} frames/s)"
+                                   f"{timing}")
             self._finish(0)
             return False
         except GapTrackingError as exc:
@@ -262,12 +306,16 @@ class CameraReplayNode(Node):
             self._finish(2)
             return False
         self._count_sent += 1
+        self._last_stamp = stamp
         self._waiting_for = stamp
         self._sent_at = time.monotonic()
         return True
 
     def _finish(self, code: int) -> None:
         self.exit_code = code
+        end = Header(frame_id=self.camera.frame_id)
+        end.stamp.sec, end.stamp.nanosec = self._last_stamp // NS, self._last_stamp % NS
+        self.pub_end.publish(end)  # a clean end, not a fault downstream
         for t in (self._ticker, self._progress):
             if t is not None:
                 t.cancel()
@@ -345,27 +393,47 @@ class CameraReplayNode(Node):
                 self.pub_truth.publish(truth)
             yield stamp
 
-    def _closed_loop_frames(self) -> Iterator[int]:
+    def _prepare_closed_loop(self) -> None:
+        """Everything the closed loop needs before the first frame: the scenario, the
+        seam and robot error series, a renderer whose pixel kernels are compiled and warm."""
         scenario = get_scenario(self.scenario_name)
         seed = scenario.seed if self.seed < 0 else self.seed
+        warm = IrCameraRenderer(self.camera, self.renderer_params, seed)
+        for _ in range(20):
+            draws, base = warm.prepare()
+            warm.finish_rows(draws, base, 0.0)
         renderer = IrCameraRenderer(self.camera, self.renderer_params, seed)
+        # What does not depend on the head is rendered now, before the first frame:
+        # per frame only the rows the ridge and the keyhole reach remain.
+        t0 = time.monotonic()
+        ahead = [renderer.prepare(scenario.occlusion_at(k)) for k in range(scenario.n_frames)]
+        self.get_logger().info(f"closed loop: {len(ahead)} frame backgrounds rendered ahead "
+                               f"in {time.monotonic() - t0:.1f} s")
         rate = self.camera.frame_rate_hz
-        seam = scenario.seam_mm(rate)
-        robot = scenario.robot_error_mm(rate, seed)
-        img = Image(height=self.camera.height_px, width=self.camera.width_px,
-                    encoding="mono8", is_bigendian=0, step=self.camera.width_px)
+        self._world = (scenario, renderer, ahead, scenario.seam_mm(rate),
+                       scenario.robot_error_mm(rate, seed))
+
+    def _closed_loop_frames(self) -> Iterator[int]:
+        scenario, renderer, ahead, seam, robot = self._world
+        rate = self.camera.frame_rate_hz
+        cam = self.camera
         for k in range(scenario.n_frames):
-            stamp = frame_stamp_ns(k, rate)
-            truth = float(seam[k] - self.head_mm - robot[k])
-            frame = renderer.render(truth, scenario.occlusion_at(k))
-            set_stamp(img.header, stamp, self.camera.frame_id)
-            img.data = frame.tobytes()
-            self.pub_image.publish(img)
+            stamp = self._next_stamp() if self.wall_clock else frame_stamp_ns(k, rate)
+            at = self.head.at(stamp)
+            if at.source != "interpolated":
+                self.diag.count(f"head_{at.source}")
+            head = at.position_mm if at.position_mm is not None else 0.0
+            truth = float(seam[k] - head - robot[k])
+            draws, base = ahead[k]
+            ahead[k] = None  # type: ignore[call-overload]  # free it as it is used
+            frame = renderer.finish_rows(draws, base, truth)
+            self.pub_image.publish(wire.image(stamp, cam.frame_id, "mono8", frame))
+            late = time.time_ns() - stamp
+            if self.wall_clock and late > self._period_ns:
+                self._late += 1
+                self._worst_late_ns = max(self._worst_late_ns, late)
             self._sent(stamp)
-            t = PointStamped()
-            set_stamp(t.header, stamp, self.camera.frame_id)
-            t.point.y = truth * MM
-            self.pub_truth.publish(t)
+            self.pub_truth.publish(wire.point_stamped(stamp, cam.frame_id, truth * MM))
             yield stamp
 
 

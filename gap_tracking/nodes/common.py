@@ -44,6 +44,10 @@ STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+# - The end-of-stream notice: latched (TRANSIENT_LOCAL), so a late joiner still hears it.
+END_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def set_stamp(header: Any, ns: int, frame_id: str) -> None:
@@ -51,6 +55,11 @@ def set_stamp(header: Any, ns: int, frame_id: str) -> None:
     header.stamp.sec = ns // NS
     header.stamp.nanosec = ns % NS
     header.frame_id = frame_id
+
+
+def wire_stamp_ns(stamp: Any) -> int:
+    """Integer nanoseconds of a builtin_interfaces/Time."""
+    return int(stamp.sec) * NS + int(stamp.nanosec)
 
 
 def _descriptor(f: Any) -> ParameterDescriptor:

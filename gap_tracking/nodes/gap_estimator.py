@@ -1,9 +1,14 @@
-"""gap_estimator: /gap/measurement + /welding_head/position -> /gap/estimate, /gap/estimate_pf.
+"""gap_estimator: /gap/measurement + /welding_head/position -> /gap/estimate, /gap/path_position.
 
-Thin adapter over ``GapEstimator`` (PF + BP, KF optional on /gap/estimate_kf).
-The time step of Eq. 14 comes from the measurement stamps; the latest head
-position is the model's known input. ``~/reset`` (std_srvs/Trigger) starts
-the filter over.
+Thin adapter over ``GapEstimator`` (PF + BP, KF optional on /gap/estimate_kf,
+the PF alone on /gap/estimate_pf). The time step of Eq. 14 comes from the
+measurement stamps. With ``use_head_position`` the head's position *at each
+frame's stamp* is the model's known input: the stamped feedback is kept
+(``HeadHistory``) and interpolated at the stamp, or extrapolated over at most
+20 ms when the feedback lags behind the frame; the node then also publishes
+the gap's position in the path frame (/gap/path_position: that head position
++ the estimate), which the command law steers by. ``~/reset``
+(std_srvs/Trigger) starts the filter over.
 """
 
 from __future__ import annotations
@@ -13,6 +18,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
@@ -25,6 +31,7 @@ from gap_tracking.errors import GapTrackingError
 from gap_tracking.estimation.estimator import GapEstimator, load_compensator_file
 from gap_tracking.nodes.common import (MM, STATE_QOS, STREAM_QOS, Diagnostics, Readiness,
                                        declare_section, run_nodes)
+from gap_tracking.servo.feedback import HeadHistory
 
 
 def _pose(stamp: int, frame_id: str, y_mm: float, var_mm2: float) -> bytes:
@@ -50,10 +57,17 @@ class GapEstimatorNode(Node):
         if warning:
             self.get_logger().warning(warning)
             self.diag.values["compensator"] = "fallback: PF only"
-            self.diag.level = 1
+            self.diag.level = DiagnosticStatus.WARN
             self.diag.message = "BP weights missing, PF only"
         else:
             self.diag.values["compensator"] = str(path) if compensator else "disabled"
+        # The PF alone and the KF baseline are for evaluation, not for the cell: two
+        # messages a frame on the critical path, so they are opt-in.
+        self.publish_filters = self.declare_parameter(
+            "publish_filters", False,
+            ParameterDescriptor(description="also publish /gap/estimate_pf and "
+                                "/gap/estimate_kf (evaluation; costs latency)")).value
+        params = replace(params, run_kf=params.run_kf and self.publish_filters)
         GapEstimator(replace(params, n_particles=16), camera.period_s, compensator).update(
             1, 0.0)  # compile the kernels before the first frame
         self.estimator = GapEstimator(params, camera.period_s, compensator)
@@ -63,10 +77,16 @@ class GapEstimatorNode(Node):
             "use_head_position", True,
             ParameterDescriptor(description="use /welding_head/position as the known input")
         ).value
-        self.head_mm = 0.0
+        self.head = HeadHistory()
+        self.head_mm = 0.0  # the last head position used (the fallback before any feedback)
+        self.path_frame_id = self.declare_parameter(
+            "path_frame_id", "path",
+            ParameterDescriptor(description="frame_id of /gap/path_position")).value
+        self.pub_path = self.ready.publisher(PointStamped, topics.PATH_POSITION, STREAM_QOS) \
+            if self.use_head else None
         self.pub = self.ready.publisher(PoseWithCovarianceStamped, topics.ESTIMATE, STREAM_QOS)
         self.pub_pf = self.ready.publisher(PoseWithCovarianceStamped, topics.ESTIMATE_PF,
-                                           STREAM_QOS)
+                                           STREAM_QOS) if self.publish_filters else None
         self.pub_kf = self.ready.publisher(PoseWithCovarianceStamped, topics.ESTIMATE_KF,
                                            STREAM_QOS) if params.run_kf else None
         if self.use_head:
@@ -76,8 +96,19 @@ class GapEstimatorNode(Node):
         self.create_service(Trigger, "~/reset", self.on_reset)
 
     def on_head(self, raw: bytes) -> None:
-        """The head's lateral position (m): the model's known input."""
-        self.head_mm = self.diag.head_mm(raw, self.head_mm)
+        """The head's stamped lateral position (m): the model's known input."""
+        msg = self.diag.read(wire.read_point_stamped, raw, work=False)
+        if msg is not None:
+            self.head.add(msg[0], msg[2] / MM)
+
+    def _head_at(self, stamp: int) -> float:
+        """The head position (mm) at a frame's stamp; counts how it was found."""
+        at = self.head.at(stamp)
+        if at.source != "interpolated":
+            self.diag.count(f"head_{at.source}")
+        if at.position_mm is not None:
+            self.head_mm = at.position_mm
+        return self.head_mm
 
     def on_measurement(self, raw: bytes) -> None:
         """Filter one measurement and publish the estimates with its header."""
@@ -85,14 +116,18 @@ class GapEstimatorNode(Node):
         self.diag.received()
         try:
             stamp, frame_id, y = wire.read_point_stamped(raw)
-            e = self.estimator.update(stamp, y / MM, self.head_mm)
+            e = self.estimator.update(stamp, y / MM,
+                                      self._head_at(stamp) if self.use_head else 0.0)
         except GapTrackingError as exc:
             self.diag.count("rejected")
             self.diag.values["last_error"] = str(exc)
             self.get_logger().error(f"measurement rejected: {exc}", throttle_duration_sec=1.0)
             return
         self.pub.publish(_pose(stamp, frame_id, e.estimate_mm, e.estimate_var_mm2))
-        self.pub_pf.publish(_pose(stamp, frame_id, e.pf_mm, e.pf_var_mm2))
+        if self.pub_path is not None:
+            self.pub_path.publish(wire.point_stamped(stamp, self.path_frame_id, e.path_mm * MM))
+        if self.pub_pf is not None:
+            self.pub_pf.publish(_pose(stamp, frame_id, e.pf_mm, e.pf_var_mm2))
         if self.pub_kf is not None:
             self.pub_kf.publish(_pose(stamp, frame_id, e.kf_mm, e.kf_var_mm2))
         self.diag.count("estimates")

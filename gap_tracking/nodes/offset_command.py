@@ -1,12 +1,23 @@
-"""offset_command: /gap/estimate -> /welding_head/cmd_twist and/or /welding_head/cmd_offset.
+"""offset_command: the gap's estimate -> /welding_head/cmd_offset and/or /welding_head/cmd_twist.
 
-Thin adapter over ``OffsetController``. Commands carry the estimate's
-(frame's) stamp; after each, /welding_head/cmd_sent (TimeReference) says
-when it left, for the frame-to-command latency. ``~/enable``
-(std_srvs/SetBool) switches tracking on/off. A watchdog (wall clock) stops
-motion when estimates stop or stay invalid longer than
-``command.watchdog_s``: zero velocity, offset held; diagnostics say so;
-tracking resumes with the next valid estimate.
+Thin adapter over ``OffsetController``. With ``command.source`` = path it
+steers by /gap/path_position (the gap's position in the path frame at each
+frame's stamp, from an estimator that uses the head feedback); with
+deviation by /gap/estimate and the head's stamped positions
+(/welding_head/position, interpolated at each frame's stamp). Either way
+the setpoint leads by the frame's age when the command leaves (system
+clock minus the frame's stamp; 0 when the stamps are frame time, as in a
+replayed bag or lock-step) plus ``command.lead_dead_time_s``.
+
+Commands carry the frame's stamp; after each, /welding_head/cmd_sent
+(TimeReference) says when it left, for the frame-to-command latency.
+``~/enable`` (std_srvs/SetBool) switches tracking on/off. A watchdog (wall
+clock) stops motion when estimates stop or stay invalid longer than
+``command.watchdog_s``: the setpoint brakes inside the acceleration limit
+and holds; diagnostics say "watchdog"; tracking resumes with the next valid
+estimate. When the camera says its stream has ended
+(/gap_tracking/end_of_stream) and the last frame is commanded, the node
+stops the same way but calls it "end of stream", not a fault.
 """
 
 from __future__ import annotations
@@ -14,16 +25,19 @@ from __future__ import annotations
 import math
 import time
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped, TwistStamped
 from rclpy.node import Node
 from sensor_msgs.msg import TimeReference
+from std_msgs.msg import Header
 from std_srvs.srv import SetBool
 
 from gap_tracking import topics, wire
-from gap_tracking.command.controller import Command, OffsetController
+from gap_tracking.command.controller import Command, OffsetController, frame_age_s
 from gap_tracking.config import CommandParams
-from gap_tracking.nodes.common import (MM, NS, STATE_QOS, STREAM_QOS, Diagnostics, Readiness,
-                                       declare_section, run_nodes)
+from gap_tracking.nodes.common import (END_QOS, MM, NS, STATE_QOS, STREAM_QOS, Diagnostics,
+                                       Readiness, declare_section, run_nodes, wire_stamp_ns)
+from gap_tracking.servo.feedback import HeadHistory
 
 WATCHDOG_CHECK_HZ = 200.0
 
@@ -37,35 +51,54 @@ class OffsetCommandNode(Node):
         self.controller = OffsetController(self.params)
         self.diag = Diagnostics(self)
         self.ready = Readiness(self)
-        self.head_mm: float | None = None
+        self.head = HeadHistory()
         self.last_stamp = 0
-        self.last_good_wall = None
+        self.last_good_wall: float | None = None
         self.watchdog_active = False
+        self.end_of_stream_ns: int | None = None
         p = self.params
         self.pub_twist = self.ready.publisher(TwistStamped, topics.CMD_TWIST, STREAM_QOS) \
             if p.publish_twist else None
         self.pub_offset = self.ready.publisher(PointStamped, topics.CMD_OFFSET, STREAM_QOS) \
             if p.publish_offset else None
         self.pub_sent = self.ready.publisher(TimeReference, topics.CMD_SENT, STREAM_QOS)
-        self.ready.subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self.on_estimate,
-                                STREAM_QOS)
-        self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
+        if p.source == "path":
+            self.ready.subscription(PointStamped, topics.PATH_POSITION, self.on_path,
+                                    STREAM_QOS)
+        else:
+            self.ready.subscription(PoseWithCovarianceStamped, topics.ESTIMATE,
+                                    self.on_estimate, STREAM_QOS)
+            self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
+        self.create_subscription(Header, topics.END_OF_STREAM, self.on_end_of_stream, END_QOS)
         self.create_service(SetBool, "~/enable", self.on_enable)
         self.create_timer(1.0 / WATCHDOG_CHECK_HZ, self.on_watchdog)
 
     def on_head(self, raw: bytes) -> None:
-        """Position feedback (m)."""
-        self.head_mm = self.diag.head_mm(raw, self.head_mm)
+        """Stamped position feedback (m)."""
+        msg = self.diag.read(wire.read_point_stamped, raw, work=False)
+        if msg is not None:
+            self.head.add(msg[0], msg[2] / MM)
+
+    def on_path(self, raw: bytes) -> None:
+        """Command from the gap's path-frame position of one frame."""
+        msg = self.diag.read(wire.read_point_stamped, raw)
+        if msg is None:
+            return
+        stamp, _, y = msg
+        age = frame_age_s(stamp, time.time_ns())
+        self._command(self.controller.update_path(y / MM, stamp, age), stamp, y, age)
 
     def on_estimate(self, raw: bytes) -> None:
-        """Command from one estimate."""
+        """Command from the deviation estimate of one frame."""
         msg = self.diag.read(wire.read_pose_y, raw)
         if msg is None:
             return
         stamp, _, y = msg
-        cmd = self.controller.update(y / MM if math.isfinite(y) else math.nan, stamp / NS,
-                                     self.head_mm)
-        if math.isfinite(y):
+        age = frame_age_s(stamp, time.time_ns())
+        self._command(self.controller.update(y / MM, stamp, self.head, age), stamp, y, age)
+
+    def _command(self, cmd: Command, stamp: int, value: float, age_s: float) -> None:
+        if math.isfinite(value):
             self.last_good_wall = time.monotonic()
             if self.watchdog_active:
                 self.watchdog_active = False
@@ -74,6 +107,12 @@ class OffsetCommandNode(Node):
         self._publish(cmd, stamp)
         self.pub_sent.publish(wire.time_reference(stamp, self.params.command_frame_id,
                                                   time.time_ns(), "offset_command"))
+        if age_s > 0.0:  # frames on this node's clock: the frame's age as it leaves
+            self.diag.latency(age_s)
+
+    def on_end_of_stream(self, msg: Header) -> None:
+        """The camera's stream ended cleanly after the frame stamped msg.stamp."""
+        self.end_of_stream_ns = wire_stamp_ns(msg.stamp)
 
     def on_watchdog(self) -> None:
         """Stop motion when valid estimates have stopped for longer than watchdog_s."""
@@ -81,21 +120,28 @@ class OffsetCommandNode(Node):
             return
         quiet = time.monotonic() - self.last_good_wall
         self.diag.values["since_last_estimate_s"] = f"{quiet:.3f}"
+        ended = self.end_of_stream_ns is not None and self.last_stamp >= self.end_of_stream_ns
         if quiet > self.params.watchdog_s and self.controller.enabled:
             if not self.watchdog_active:
                 self.watchdog_active = True
-                self.diag.count("watchdog_trips")
-                self.get_logger().warning(
-                    f"no valid estimate for {quiet:.3f} s: zero velocity, offset held")
-            self.controller.velocity_mm_s = 0.0
-            self.controller.integral_mm_s = 0.0
-            cmd = Command(0.0, self.controller.offset_mm, "watchdog")
+                if ended:
+                    self.get_logger().info("end of stream: motion stopped, offset held")
+                else:
+                    self.diag.count("watchdog_trips")
+                    self.get_logger().warning(
+                        f"no valid estimate for {quiet:.3f} s: motion stopped, offset held")
+            cmd = self.controller.tick(self.last_stamp / NS + quiet)
+            if ended:
+                cmd = Command(cmd.velocity_mm_s, cmd.offset_mm, "end of stream")
             self._publish(cmd, self.last_stamp)
-        self.diag.values["state"] = "watchdog" if self.watchdog_active else \
-            self.controller.state
-        self.diag.level = 1 if self.watchdog_active else 0
-        self.diag.message = ("watchdog: no valid estimates, motion stopped"
-                             if self.watchdog_active else "ok")
+        state = self.controller.state
+        if self.watchdog_active:
+            state = "end of stream" if ended else "watchdog"
+        self.diag.values["state"] = state
+        fault = self.watchdog_active and not ended
+        self.diag.level = DiagnosticStatus.WARN if fault else DiagnosticStatus.OK
+        self.diag.message = ("watchdog: no valid estimates, motion stopped" if fault else
+                             "end of stream" if self.watchdog_active else "ok")
 
     def _publish(self, cmd: Command, stamp: int) -> None:
         frame_id = self.params.command_frame_id

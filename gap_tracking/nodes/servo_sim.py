@@ -1,13 +1,18 @@
 """servo_sim: /welding_head/cmd_offset or cmd_twist -> /welding_head/position.
 
-Thin adapter over ``ServoAxis``. The axis runs in frame time: each command
-advances it to the command's stamp (so a slowed-down or lock-step replay
-sees the same dynamics as real time) and the position is published with
-that stamp, at most ``servo.publish_rate_hz`` times per second of frame time
-(the robot interface's feedback cycle; one message per frame at the default
-1000 Hz). While no command comes, a slow wall-clock timer republishes the
-latest position (``KEEPALIVE_S``), so a robot cell or a starting graph
-always sees where the head is.
+Thin adapter over ``ServoAxis``, on one of two clocks (``servo.clock``):
+
+* ``stamps`` (lock-step runs, bags): the axis runs in frame time. Each
+  command advances it to the command's stamp (so a slowed-down or lock-step
+  replay sees the same dynamics as real time) and the position is published
+  with that stamp, at most ``servo.publish_rate_hz`` times per second of
+  frame time. While no command comes, a slow wall-clock timer republishes
+  the latest position (``KEEPALIVE_S``).
+* ``system`` (the closed loop on the wall clock, as a cell runs): the axis
+  runs on the system clock, the clock of the frames' stamps. A timer at
+  ``servo.publish_rate_hz`` (the robot interface's feedback cycle) advances
+  it to now and publishes the position stamped now; a command acts
+  ``servo.dead_time_s`` after it *arrives*, whatever its stamp says.
 """
 
 from __future__ import annotations
@@ -19,7 +24,6 @@ from rclpy.node import Node
 
 from gap_tracking import topics, wire
 from gap_tracking.config import ServoParams
-from gap_tracking.errors import ConfigError
 from gap_tracking.nodes.common import (MM, NS, STATE_QOS, STREAM_QOS, Diagnostics, Readiness,
                                        declare_section, run_nodes)
 from gap_tracking.servo.model import ServoAxis
@@ -33,8 +37,6 @@ class ServoSimNode(Node):
     def __init__(self) -> None:
         super().__init__("servo_sim")
         p = declare_section(self, "servo", ServoParams)
-        if p.input not in ("offset", "twist"):
-            raise ConfigError(f"servo.input must be offset or twist, got {p.input!r}")
         self.params = p
         self.axis = ServoAxis(p)
         self.diag = Diagnostics(self)
@@ -52,16 +54,33 @@ class ServoSimNode(Node):
             kind = (TwistStamped, topics.CMD_TWIST, wire.read_twist_y, self.axis.command_velocity)
         msg_type, topic, self._decode, self._command = kind
         self.ready.subscription(msg_type, topic, self.on_command, STREAM_QOS)
-        self.create_timer(KEEPALIVE_S, self.on_keepalive)
+        self.system_clock = p.clock == "system"
+        self.origin_ns = time.time_ns()  # system clock: axis time is seconds since this
+        if self.system_clock:
+            self.axis.step(0.0)
+            self.create_timer(1.0 / p.publish_rate_hz, self.on_cycle)
+        else:
+            self.create_timer(KEEPALIVE_S, self.on_keepalive)
 
     def on_command(self, raw: bytes) -> None:
-        """One command (m or m/s): queue it on the axis, advance the axis to its stamp."""
+        """One command (m or m/s): queue it on the axis; in frame time, advance to its stamp."""
         msg = self.diag.read(self._decode, raw)
         if msg is None:
             return
         t, _, value = msg
+        if self.system_clock:
+            self._command((time.time_ns() - self.origin_ns) / NS, value / MM)
+            self.diag.count("commands")
+            return
         self._command(t / NS, value / MM)
         self._advance(t)
+
+    def on_cycle(self) -> None:
+        """System clock: one feedback cycle, the axis advanced to now."""
+        now = time.time_ns()
+        self.axis.step((now - self.origin_ns) / NS)
+        self.last_ns = now
+        self.publish()
 
     def _advance(self, t_ns: int) -> None:
         if t_ns > self.last_ns:

@@ -1,0 +1,100 @@
+"""The head's position at any instant, from stamped (late, lower-rate) feedback.
+
+A robot's position feedback arrives late and at its own rate (250 Hz to
+1 kHz), while each camera frame needs the head's position at its own
+exposure stamp: the camera rides on the head, so that is the position the
+frame was seen from. ``HeadHistory`` keeps the recent stamped positions and
+answers ``at(stamp_ns)``:
+
+* between two samples: linear interpolation (``"interpolated"``);
+* after the newest sample: linear extrapolation with the velocity of the
+  last two samples, over at most ``max_extrapolation_s`` (``"extrapolated"``);
+  further out the position stays where that limit puts it (``"stale"``);
+* before the oldest sample kept: the oldest position (``"held"``);
+* no sample yet: ``None`` (``"unknown"``); the caller chooses the fallback.
+
+Stamps are integer nanoseconds on the clock of the frames; positions in mm.
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_left
+from dataclasses import dataclass
+
+from gap_tracking.errors import ConfigError
+
+NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class HeadSample:
+    """The head's lateral position (mm) at a stamp, and how it was found."""
+
+    position_mm: float | None
+    source: str  # "interpolated", "extrapolated", "stale", "held", "unknown"
+
+
+class HeadHistory:
+    """Recent stamped head positions.
+
+    Args:
+        max_extrapolation_s: how far past the newest sample to extrapolate (s).
+        capacity: samples kept (1000 = 1 s of a 1 kHz feedback).
+    """
+
+    def __init__(self, max_extrapolation_s: float = 0.02, capacity: int = 1000) -> None:
+        if not (math.isfinite(max_extrapolation_s) and max_extrapolation_s >= 0):
+            raise ConfigError(f"max_extrapolation_s must be >= 0, got {max_extrapolation_s!r}")
+        if capacity < 2:
+            raise ConfigError(f"capacity must be >= 2, got {capacity!r}")
+        self.max_extrapolation_ns = int(max_extrapolation_s * NS)
+        self.capacity = capacity
+        self._t: list[int] = []
+        self._x: list[float] = []
+
+    def __len__(self) -> int:
+        return len(self._t)
+
+    @property
+    def newest_ns(self) -> int | None:
+        """Stamp of the newest sample, or None."""
+        return self._t[-1] if self._t else None
+
+    def add(self, stamp_ns: int, position_mm: float) -> None:
+        """One feedback sample; non-finite positions are ignored, a repeated stamp replaces."""
+        if not math.isfinite(position_mm):
+            return
+        t, x = self._t, self._x
+        if not t or stamp_ns > t[-1]:
+            t.append(stamp_ns)
+            x.append(position_mm)
+        else:  # late or repeated: keep the list sorted
+            i = bisect_left(t, stamp_ns)
+            if i < len(t) and t[i] == stamp_ns:
+                x[i] = position_mm
+            else:
+                t.insert(i, stamp_ns)
+                x.insert(i, position_mm)
+        if len(t) > 2 * self.capacity:
+            del t[:-self.capacity], x[:-self.capacity]
+
+    def at(self, stamp_ns: int) -> HeadSample:
+        """The position at ``stamp_ns`` (see the module docstring for the cases)."""
+        t, x = self._t, self._x
+        if not t:
+            return HeadSample(None, "unknown")
+        if stamp_ns >= t[-1]:
+            if stamp_ns == t[-1] or len(t) == 1:
+                return HeadSample(x[-1], "interpolated" if stamp_ns == t[-1] else "stale")
+            ahead = stamp_ns - t[-1]
+            rate = (x[-1] - x[-2]) / (t[-1] - t[-2])
+            if ahead > self.max_extrapolation_ns:
+                return HeadSample(x[-1] + rate * self.max_extrapolation_ns, "stale")
+            return HeadSample(x[-1] + rate * ahead, "extrapolated")
+        if stamp_ns <= t[0]:
+            return HeadSample(x[0], "held")
+        i = bisect_left(t, stamp_ns)
+        t0, t1 = t[i - 1], t[i]
+        w = (stamp_ns - t0) / (t1 - t0)
+        return HeadSample(x[i - 1] + w * (x[i] - x[i - 1]), "interpolated")
