@@ -102,6 +102,7 @@
       lead_dead_time_s: 0.004    # the robot interface's dead time: the goal leads by it
       max_lead_s: 0.05           # longest prediction (frame age + dead time)
       rate_window_frames: 20     # seam rate fitted over this many frames
+      max_seam_rate_mm_s: 5.0    # ... and limited to this (a step is met, not extrapolated)
       source: path               # path (/gap/path_position) or deviation (/gap/estimate + head)
       deadband_mm: 0.005
       max_velocity_mm_s: 20.0

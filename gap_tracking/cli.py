@@ -235,9 +235,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--filter-topics", action="store_true",
                    help="also publish /gap/estimate_pf and /gap/estimate_kf (always in "
                         "lock-step)")
-    p.add_argument("--realtime", action="store_true",
-                   help="SCHED_FIFO + mlockall for measurement, estimator and command "
-                        "(needs root or CAP_SYS_NICE); camera, servo, recorder stay below")
     p.add_argument("--verbose", action="store_true", help="print every node log line")
     _add_config(p)
     p.set_defaults(func=cmd_launch)

@@ -33,9 +33,6 @@ from gap_tracking.estimation.estimator import GapEstimator
 from gap_tracking.measurement.robust import GapMeasurer
 from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.servo.model import ServoAxis
-import os
-EXACT = bool(os.environ.get("EXACT"))
-PATH = bool(os.environ.get("PATH_LAW"))
 
 
 @dataclass(frozen=True)
@@ -105,11 +102,9 @@ def run_closed_loop(scenario: Scenario, config: Config, compensator: BpCompensat
         j, stamp, truth_j, measured = pipeline.popleft()
         seen = history.at(stamp).position_mm
         seen = 0.0 if seen is None else seen
-        e = estimator.update(stamp, measured, heads[j] if EXACT else seen)
-        if PATH:
-            cmd = controller.update_path(e.path_mm, stamp, (now_ns - stamp) * 1e-9)
-        else:
-            cmd = controller.update(e.estimate_mm, stamp, history, (now_ns - stamp) * 1e-9)
+        e = estimator.update(stamp, measured, seen)
+        # As the graph's closed loop: steer by the estimator's path-frame position.
+        cmd = controller.update_path(e.path_mm, stamp, (now_ns - stamp) * 1e-9)
         if use_offset:
             servo.command_offset(now_s, cmd.offset_mm)
         else:

@@ -224,6 +224,8 @@ class CommandParams(Section):
     max_lead_s: float = param(0.05, 0.0, 1.0,
                               "longest horizon (frame age + dead time) the goal is predicted")
     rate_window_frames: int = param(20, 3, 1000, "frames the seam rate is fitted over")
+    max_seam_rate_mm_s: float = param(5.0, 0.0, 1000.0,
+                                      "the predicted seam rate is limited to this")
     source: str = param("path", doc="path: steer by /gap/path_position (the estimator uses "
                         "head feedback); deviation: by /gap/estimate + /welding_head/position",
                         choices=("path", "deviation"))

@@ -87,3 +87,16 @@ def test_render_is_quick_enough_to_run(config: Config) -> None:
     frames = [f.image for f in synthesize(get_scenario("paper_ramp"), config)]
     assert len(frames) == 1000
     assert len({f.tobytes() for f in frames[:50]}) == 50
+
+
+def test_frames_rendered_ahead_and_finished_late_are_the_same_frames(config: Config) -> None:
+    """The closed loop renders what the head cannot change ahead (``prepare``) and finishes
+    each frame at its exposure (``finish_rows``): byte for byte what ``render`` gives."""
+    kinds = [None, Occlusion("plume"), None, Occlusion("spatter"), None]
+    whole = IrCameraRenderer(config.camera, config.renderer, 11)
+    split = IrCameraRenderer(config.camera, config.renderer, 11)
+    ahead = [split.prepare(kinds[k % 5]) for k in range(40)]
+    for k, (draws, base) in enumerate(ahead):
+        deviation = 0.3 * np.sin(k / 5.0)
+        assert np.array_equal(split.finish_rows(draws, base, deviation),
+                              whole.render(deviation, kinds[k % 5])), k

@@ -14,7 +14,8 @@ predicted position then:
     goal = head(stamp) + offset_gain * d + seam_rate * (age_s + lead_dead_time_s)
 
 where seam_rate (mm/s) is the least-squares slope of g over the last
-``rate_window_frames`` frames. The absolute offset setpoint (mm; the KUKA
+``rate_window_frames`` frames, limited to ``max_seam_rate_mm_s`` so that a
+step in the seam is met rather than extrapolated. The absolute offset setpoint (mm; the KUKA
 RSI / ABB EGM path-correction style) moves toward the goal no faster than
 ``max_velocity_mm_s`` and with no more than ``max_accel_mm_s2`` (it brakes
 in time to stop at the goal); it never leaves +-``max_offset_mm``. The
@@ -41,6 +42,7 @@ from gap_tracking.servo.feedback import HeadHistory
 
 MAX_STEP_S = 0.1    # a longer gap between two updates is integrated as this long
 OFF_CLOCK_S = 1.0   # a frame older than this is not on the command's clock (a replayed bag)
+SUBSTEP_S = 0.001   # the setpoint's integration step
 MAX_PENDING_FRAMES = 1000  # frames waiting for the head's position at their stamp
 
 
@@ -120,25 +122,35 @@ class OffsetController:
         self.last_s = now_s if self.last_s is None else max(self.last_s, now_s)
         return dt
 
+    def _stop_speed(self, distance_mm: float, dt: float) -> float:
+        """The highest speed (mm/s) from which steps of ``dt`` braking at the acceleration
+        limit stop within ``distance_mm``: v^2 / 2a + v dt / 2 <= distance."""
+        a = self.params.max_accel_mm_s2
+        half = 0.5 * a * dt
+        return -half + math.sqrt(half * half + 2.0 * a * max(distance_mm, 0.0))
+
     def _move(self, target_mm_s: float, dt: float) -> None:
-        """Change the velocity toward ``target_mm_s`` inside the limits; integrate the offset."""
+        """Change the velocity toward ``target_mm_s`` inside the limits and integrate the
+        offset over ``dt``, in sub-steps of at most SUBSTEP_S (so a long gap between two
+        updates still brakes in time before a travel limit)."""
         p = self.params
         if dt <= 0.0:
             return
         if not math.isfinite(target_mm_s):
             target_mm_s = 0.0
-        dv = p.max_accel_mm_s2 * dt
-        v = min(max(target_mm_s, self.velocity_mm_s - dv), self.velocity_mm_s + dv)
-        v = min(max(v, -p.max_velocity_mm_s), p.max_velocity_mm_s)
-        # Travel: brake so as to stop at the limit, never cross it.
-        room = p.max_offset_mm - math.copysign(self.offset_mm, v) if v else 0.0
-        if v and room < v * v / (2.0 * p.max_accel_mm_s2 + 1e-12) + abs(v) * dt:
-            v = math.copysign(min(abs(v), max(room, 0.0) / dt), v) if room > 0 else 0.0
-            v = min(max(v, self.velocity_mm_s - dv), self.velocity_mm_s + dv)
-        x = self.offset_mm + v * dt
-        if abs(x) > p.max_offset_mm:
-            x = math.copysign(p.max_offset_mm, x)
-            v = (x - self.offset_mm) / dt
+        n = max(1, math.ceil(dt / SUBSTEP_S - 1e-9))
+        h = dt / n
+        dv = p.max_accel_mm_s2 * h
+        x, v = self.offset_mm, self.velocity_mm_s
+        for _ in range(n):
+            # Travel: never faster toward a limit than one can still stop before it.
+            target = min(max(target_mm_s, -self._stop_speed(p.max_offset_mm + x, h)),
+                         self._stop_speed(p.max_offset_mm - x, h))
+            v = min(max(target, v - dv), v + dv)
+            v = min(max(v, -p.max_velocity_mm_s), p.max_velocity_mm_s)
+            x += v * h
+            if abs(x) > p.max_offset_mm:  # only by rounding: the caps brake in time
+                x = math.copysign(p.max_offset_mm, x)
         self.offset_mm, self.velocity_mm_s = x, v
 
     def _toward(self, goal_mm: float, goal_rate_mm_s: float, dt: float) -> None:
@@ -146,7 +158,7 @@ class OffsetController:
         p = self.params
         goal_mm = min(max(goal_mm, -p.max_offset_mm), p.max_offset_mm)
         e = goal_mm - self.offset_mm
-        reach = min(math.sqrt(2.0 * p.max_accel_mm_s2 * abs(e)), abs(e) / dt)
+        reach = min(self._stop_speed(abs(e), dt), abs(e) / dt)
         self._move(goal_rate_mm_s + math.copysign(reach, e), dt)
 
     # ------------------------------------------------------------ inputs
@@ -159,7 +171,7 @@ class OffsetController:
         if not self._accepts(path_mm, stamp_s):
             return self._idle(stamp_s)
         dt = self._dt(stamp_s)
-        self.seam_rate_mm_s = self.rate.add(stamp_s, path_mm)
+        self.seam_rate_mm_s = self._seam_rate(stamp_s, path_mm)
         return self._track(path_mm, 0, age_s, dt)
 
     def update(self, deviation_mm: float, stamp_ns: int, head: HeadHistory | None = None,
@@ -185,6 +197,12 @@ class OffsetController:
             return Command(self.velocity_mm_s, self.offset_mm, self.state)
         seen_ns, g = seen
         return self._track(g, stamp_ns - seen_ns, age_s, dt)
+
+    def _seam_rate(self, t_s: float, g_mm: float) -> float:
+        """The fitted seam rate, no faster than ``max_seam_rate_mm_s``: a step in the seam
+        (a tack, a joint mismatch) is met, not extrapolated."""
+        limit = self.params.max_seam_rate_mm_s
+        return min(max(self.rate.add(t_s, g_mm), -limit), limit)
 
     def _accepts(self, value: float, stamp_s: float) -> bool:
         if not self.enabled or not math.isfinite(value):
@@ -233,7 +251,7 @@ class OffsetController:
             if at is None:
                 continue
             g = at + self.params.offset_gain * error
-            self.seam_rate_mm_s = self.rate.add(stamp * 1e-9, g)
+            self.seam_rate_mm_s = self._seam_rate(stamp * 1e-9, g)
             self._last_seen = (stamp, g)
         return self._last_seen
 

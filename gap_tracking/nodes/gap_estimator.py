@@ -68,8 +68,12 @@ class GapEstimatorNode(Node):
             ParameterDescriptor(description="also publish /gap/estimate_pf and "
                                 "/gap/estimate_kf (evaluation; costs latency)")).value
         params = replace(params, run_kf=params.run_kf and self.publish_filters)
-        GapEstimator(replace(params, n_particles=16), camera.period_s, compensator).update(
-            1, 0.0)  # compile the kernels before the first frame
+        # Every code path once before the first frame (kernels load on first use):
+        # tracking, a jump, frames without a measurement, a track loss and its recovery.
+        warm = GapEstimator(params, camera.period_s, compensator)
+        for k in range(200):
+            y = math.nan if 40 <= k < 60 else (0.05 * math.sin(k / 20) if k < 120 else 0.4)
+            warm.update(1 + k * 1_000_000, y, 0.001 * k)
         self.estimator = GapEstimator(params, camera.period_s, compensator)
         # Open-loop replay: the head's motion does not change the recorded frames,
         # so it must not enter the model (the launcher sets this false there).

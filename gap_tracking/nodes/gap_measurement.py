@@ -18,12 +18,26 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from gap_tracking import topics, wire
-from gap_tracking.config import CameraGeometry, MeasurementParams
+from gap_tracking.config import CameraGeometry, MeasurementParams, RendererParams
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.measurement.frames import image_to_array
 from gap_tracking.measurement.robust import GapMeasurer
+from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.nodes.common import (CAMERA_QOS, MM, STREAM_QOS, Diagnostics, Readiness,
                                        declare_section, run_nodes)
+
+
+def warm_up(measurer: GapMeasurer, camera: CameraGeometry) -> None:
+    """Run every code path of the measurement once before the first frame.
+
+    The compiled kernels load (or compile) on first use, tens of ms each: a
+    dark frame alone stops before the ridge search, so frames of the
+    synthetic camera (valid gaps, both sides) and a dark one go through.
+    """
+    renderer = IrCameraRenderer(camera, RendererParams(), seed=0)
+    for deviation_mm in (0.0, 0.1, -0.1, 0.3):
+        measurer.measure(renderer.render(deviation_mm))
+    measurer.measure(np.zeros((camera.height_px, camera.width_px), np.uint8))
 
 
 class GapMeasurementNode(Node):
@@ -34,8 +48,7 @@ class GapMeasurementNode(Node):
         self.camera = declare_section(self, "camera", CameraGeometry)
         params = declare_section(self, "measurement", MeasurementParams)
         self.measurer = GapMeasurer(self.camera, params)
-        self.measurer.measure(np.zeros((self.camera.height_px, self.camera.width_px),
-                                       np.uint8))  # compile the kernels before the first frame
+        warm_up(self.measurer, self.camera)
         self.diag = Diagnostics(self)
         self.ready = Readiness(self)
         self.pub = self.ready.publisher(PointStamped, topics.MEASUREMENT, STREAM_QOS)

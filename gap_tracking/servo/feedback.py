@@ -7,8 +7,10 @@ frame was seen from. ``HeadHistory`` keeps the recent stamped positions and
 answers ``at(stamp_ns)``:
 
 * between two samples: linear interpolation (``"interpolated"``);
-* after the newest sample: linear extrapolation with the velocity of the
-  last two samples, over at most ``max_extrapolation_s`` (``"extrapolated"``);
+* after the newest sample: linear extrapolation with the velocity between
+  the newest sample and the newest one at least ``VELOCITY_BASE_NS`` (2 ms)
+  older (two samples that arrive together must not make a velocity), over
+  at most ``max_extrapolation_s`` (``"extrapolated"``);
   further out the position stays where that limit puts it (``"stale"``);
 * before the oldest sample kept: the oldest position (``"held"``);
 * no sample yet: ``None`` (``"unknown"``); the caller chooses the fallback.
@@ -25,6 +27,7 @@ from dataclasses import dataclass
 from gap_tracking.errors import ConfigError
 
 NS = 1_000_000_000
+VELOCITY_BASE_NS = 2_000_000  # extrapolation: velocity over at least this much feedback
 
 
 @dataclass(frozen=True)
@@ -88,7 +91,8 @@ class HeadHistory:
             if stamp_ns == t[-1] or len(t) == 1:
                 return HeadSample(x[-1], "interpolated" if stamp_ns == t[-1] else "stale")
             ahead = stamp_ns - t[-1]
-            rate = (x[-1] - x[-2]) / (t[-1] - t[-2])
+            j = max(bisect_left(t, t[-1] - VELOCITY_BASE_NS + 1) - 1, 0)
+            rate = (x[-1] - x[j]) / (t[-1] - t[j]) if t[j] < t[-1] else 0.0
             if ahead > self.max_extrapolation_ns:
                 return HeadSample(x[-1] + rate * self.max_extrapolation_ns, "stale")
             return HeadSample(x[-1] + rate * ahead, "extrapolated")

@@ -1,0 +1,142 @@
+"""The command law, the head-position history and the ROS-free closed loop (no rclpy)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gap_tracking.camera.scenarios import get_scenario
+from gap_tracking.closed_loop import LoopTiming, beam_on_gap, run_closed_loop
+from gap_tracking.command.controller import OffsetController, SeamRate, frame_age_s
+from gap_tracking.config import CommandParams, Config
+from gap_tracking.estimation.estimator import load_compensator
+from gap_tracking.servo.feedback import HeadHistory
+
+MS = 1_000_000
+
+
+# ------------------------------------------------------------------ history
+def test_history_interpolates_between_samples_and_extrapolates_a_little() -> None:
+    h = HeadHistory(max_extrapolation_s=0.01)
+    assert h.at(5).source == "unknown" and h.at(5).position_mm is None
+    for k in range(0, 11):  # 1 mm/s, a sample every 4 ms
+        h.add(k * 4 * MS, 0.004 * k)
+    mid = h.at(6 * MS)
+    assert mid.source == "interpolated" and mid.position_mm == pytest.approx(0.006)
+    ahead = h.at(44 * MS)
+    assert ahead.source == "extrapolated" and ahead.position_mm == pytest.approx(0.044)
+    stale = h.at(100 * MS)  # 60 ms past the newest: held at the 10 ms limit
+    assert stale.source == "stale" and stale.position_mm == pytest.approx(0.050)
+    assert h.at(-1).source == "held" and h.at(-1).position_mm == 0.0
+
+
+def test_history_velocity_ignores_samples_that_arrive_together() -> None:
+    h = HeadHistory()
+    for k in range(10):
+        h.add(k * MS, 0.001 * k)            # 1 mm/s
+    h.add(9 * MS + 10_000, 0.0091)          # 10 us later, 0.1 um further: 10 mm/s locally
+    at = h.at(19 * MS)
+    assert at.source == "extrapolated"
+    assert at.position_mm == pytest.approx(0.019, abs=0.002)  # not 0.1 mm away
+
+
+def test_history_keeps_late_samples_sorted_and_ignores_nan() -> None:
+    h = HeadHistory()
+    h.add(2 * MS, 0.2)
+    h.add(1 * MS, 0.1)
+    h.add(3 * MS, math.nan)
+    assert h.at(1500_000).position_mm == pytest.approx(0.15)
+    assert h.newest_ns == 2 * MS
+
+
+# --------------------------------------------------------------- controller
+def test_seam_rate_is_the_least_squares_slope() -> None:
+    rate = SeamRate(20)
+    for k in range(30):
+        slope = rate.add(k * 1e-3, 0.5 + 2.0 * k * 1e-3)  # 2 mm/s
+    assert slope == pytest.approx(2.0)
+
+
+def test_frame_age_is_zero_for_stamps_not_on_the_clock() -> None:
+    assert frame_age_s(1_000 * MS, 1_003 * MS) == pytest.approx(0.003)
+    assert frame_age_s(1_000 * MS, 999 * MS) == 0.0                  # from the future
+    assert frame_age_s(1_000 * MS, 1_000 * MS + 5 * 10**9) == 0.0    # a replayed bag
+
+
+def test_path_law_aims_where_the_gap_will_be() -> None:
+    """A gap moving at 3 mm/s, commanded 10 ms after exposure: the setpoint leads by
+    age + dead time, so once settled it sits on the gap's position when it acts."""
+    p = CommandParams(lead_dead_time_s=0.004, deadband_mm=0.0)
+    c = OffsetController(p)
+    for k in range(400):
+        cmd = c.update_path(3.0 * k * 1e-3, k * MS, age_s=0.010)
+    g_then = 3.0 * (399 * 1e-3 + 0.014)
+    assert cmd.offset_mm == pytest.approx(g_then, abs=0.004)  # within a frame's motion
+    assert cmd.lead_s == pytest.approx(0.014)
+    assert cmd.velocity_mm_s == pytest.approx(3.0, abs=0.05)
+
+
+@pytest.mark.parametrize("law", ["path", "deviation"])
+def test_limits_hold_for_any_input(law: str) -> None:
+    """Alternating +-0.5 mm, NaN bursts, huge values, stamp gaps: velocity, acceleration
+    and travel stay inside the limits."""
+    p = CommandParams()
+    c = OffsetController(p)
+    head = HeadHistory()
+    rng = np.random.default_rng(3)
+    t = prev_t = 0
+    last_v = last_x = 0.0
+    for k in range(3000):
+        t += int(rng.choice([1, 1, 1, 2, 7, 40])) * MS
+        y = [0.5, -0.5][k % 2] if k < 1000 else float(rng.choice([0.3, -1e6, 1e6, math.nan]))
+        head.add(t, c.offset_mm)
+        cmd = c.update_path(y, t) if law == "path" else c.update(y, t, head)
+        assert abs(cmd.velocity_mm_s) <= p.max_velocity_mm_s + 1e-9
+        assert abs(cmd.offset_mm) <= p.max_offset_mm + 1e-12
+        if k:  # (the controller integrates at most 0.1 s of a longer gap)
+            step_s = min((t - prev_t) * 1e-9, 0.1)
+            assert abs(cmd.velocity_mm_s - last_v) <= p.max_accel_mm_s2 * step_s + 1e-6
+            assert abs(cmd.offset_mm - last_x) <= p.max_velocity_mm_s * step_s + 1e-9
+        prev_t, last_v, last_x = t, cmd.velocity_mm_s, cmd.offset_mm
+
+
+def test_invalid_estimates_brake_and_hold_then_say_watchdog() -> None:
+    p = CommandParams()
+    c = OffsetController(p)
+    for k in range(100):
+        c.update_path(0.01 * k, k * MS)
+    moving = c.velocity_mm_s
+    assert moving > 1.0
+    states = [c.update_path(math.nan, (100 + k) * MS).state for k in range(100)]
+    assert states[0] == "holding" and states[-1] == "watchdog"
+    assert c.velocity_mm_s == 0.0  # braked within the acceleration limit, then held
+
+
+# -------------------------------------------------------------- closed loop
+@pytest.fixture(scope="module")
+def loop_inputs(config: Config):
+    compensator, _ = load_compensator(config)
+    return config, compensator
+
+
+@pytest.mark.parametrize("latency_frames, feedback_hz, feedback_delay_s, floor", [
+    (0, 1000.0, 0.0, 0.99),
+    (5, 1000.0, 0.001, 0.99),
+    (10, 250.0, 0.004, 0.99),   # a 4 ms robot interface cycle, reported one cycle late
+    (20, 1000.0, 0.001, 0.95),
+])
+def test_closed_loop_holds_with_latency_and_late_lower_rate_feedback(
+        loop_inputs, latency_frames: int, feedback_hz: float, feedback_delay_s: float,
+        floor: float) -> None:
+    """The cores in closed loop (sine, scenario seed) with a transport delay between a
+    frame and its command and the head known only through late, lower-rate feedback."""
+    config, compensator = loop_inputs
+    frames = list(run_closed_loop(get_scenario("sine"), config, compensator,
+                                  timing=LoopTiming(latency_frames, feedback_hz,
+                                                    feedback_delay_s)))
+    on_gap, worst = beam_on_gap(frames, config.camera.frame_rate_hz)
+    assert on_gap >= floor, (on_gap, worst)
+    head = np.array([f.head_mm for f in frames])
+    assert np.ptp(head) > 0.4  # the head really followed the 0.3 mm sine
