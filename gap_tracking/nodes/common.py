@@ -11,6 +11,7 @@ from typing import Any, Callable, Sequence, TypeVar
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -19,6 +20,7 @@ from std_msgs.msg import Header
 
 from gap_tracking import topics, wire
 from gap_tracking.errors import ConfigError, GapTrackingError
+from gap_tracking.servo.feedback import HeadHistory
 
 T = TypeVar("T")
 NS = 1_000_000_000
@@ -139,11 +141,22 @@ class Diagnostics:
             self.values["last_bad_message"] = str(exc)
             return None
 
-    def head_mm(self, raw: bytes, previous: float | None) -> float | None:
-        """The head position (mm) in a /welding_head/position message; ``previous``
-        if the message is malformed or carries no finite value."""
+    def head_sample(self, raw: bytes, history: HeadHistory) -> int | None:
+        """Add the stamped position of a /welding_head/position message (m) to
+        ``history`` (mm); its stamp, or None if the message is malformed."""
         msg = self.read(wire.read_point_stamped, raw, work=False)
-        return msg[2] / MM if msg is not None and math.isfinite(msg[2]) else previous
+        if msg is None:
+            return None
+        history.add(msg[0], msg[2] / MM)
+        return msg[0]
+
+    def head_at(self, history: HeadHistory, stamp_ns: int, fallback_mm: float) -> float:
+        """The head position (mm) at a frame's stamp, ``fallback_mm`` while none is known;
+        counts every frame that needed more than interpolation (``head_<source>``)."""
+        at = history.at(stamp_ns)
+        if at.source != "interpolated":
+            self.count(f"head_{at.source}")
+        return fallback_mm if at.position_mm is None else at.position_mm
 
     def latency(self, seconds: float) -> None:
         """Record one processing latency sample."""
@@ -311,6 +324,12 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         while rclpy.ok() and not all(drained(n) for n in nodes) and \
                 time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
+        # A reliable writer that goes away takes what its readers have not yet
+        # acknowledged with it (a lagging recorder lost the last 100 ms of frames):
+        # wait until every message sent has reached every matched reader.
+        for n in nodes:
+            for pub in n.publishers:
+                pub.wait_for_all_acked(Duration(seconds=max(deadline - time.monotonic(), 1.0)))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ConfigError, ValueError) as exc:
