@@ -264,8 +264,7 @@ class Launcher:
                       (closed or t not in (topics.HEAD_POSITION, topics.PATH_POSITION))]
             out["/recorder"] = {"output": str(Path(a.record).resolve()), "topics": wanted}
             for t in wanted:
-                if t not in silent:
-                    readers.setdefault(t, []).append("recorder")
+                readers.setdefault(t, []).append("recorder")
         external = collections.Counter()
         for item in a.wait_for:  # e.g. a robot cell's subscribers
             topic, n = parse_wait_for(item)

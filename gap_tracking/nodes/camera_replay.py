@@ -56,6 +56,7 @@ from gap_tracking.servo.feedback import HeadHistory
 
 SETTLE_S = 0.2  # after everything is matched, before the first frame
 WALL_TICK_LEAD_NS = 100_000  # on the wall clock, a frame's exposure precedes its tick by this
+MAX_CATCH_UP_FRAMES = 50  # frames sent in one tick at most when the replay is behind
 
 
 class CameraReplayNode(Node):
@@ -217,7 +218,7 @@ class CameraReplayNode(Node):
         """Closed loop on the system clock: send every frame whose exposure time has come."""
         if self._paused:
             return
-        for _ in range(50):
+        for _ in range(MAX_CATCH_UP_FRAMES):
             if self._frames is None or self._next_stamp() > time.time_ns():
                 return
             if not self._next():
@@ -233,11 +234,9 @@ class CameraReplayNode(Node):
 
     def on_head(self, raw: bytes) -> None:
         """Closed loop: the head's stamped lateral position (m)."""
-        msg = self.diag.read(wire.read_point_stamped, raw, work=False)
-        if msg is None:
+        stamp = self.diag.head_sample(raw, self.head)
+        if stamp is None:
             return
-        stamp, _, y = msg
-        self.head.add(stamp, y / MM)
         self._head_ns = max(self._head_ns, stamp)
         self._maybe_release()
 
@@ -419,11 +418,7 @@ class CameraReplayNode(Node):
         cam = self.camera
         for k in range(scenario.n_frames):
             stamp = self._next_stamp() if self.wall_clock else frame_stamp_ns(k, rate)
-            at = self.head.at(stamp)
-            if at.source != "interpolated":
-                self.diag.count(f"head_{at.source}")
-            head = at.position_mm if at.position_mm is not None else 0.0
-            truth = float(seam[k] - head - robot[k])
+            truth = float(seam[k] - self.diag.head_at(self.head, stamp, 0.0) - robot[k])
             draws, base = ahead[k]
             ahead[k] = None  # type: ignore[call-overload]  # free it as it is used
             frame = renderer.finish_rows(draws, base, truth)

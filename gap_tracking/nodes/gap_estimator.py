@@ -101,17 +101,11 @@ class GapEstimatorNode(Node):
 
     def on_head(self, raw: bytes) -> None:
         """The head's stamped lateral position (m): the model's known input."""
-        msg = self.diag.read(wire.read_point_stamped, raw, work=False)
-        if msg is not None:
-            self.head.add(msg[0], msg[2] / MM)
+        self.diag.head_sample(raw, self.head)
 
     def _head_at(self, stamp: int) -> float:
-        """The head position (mm) at a frame's stamp; counts how it was found."""
-        at = self.head.at(stamp)
-        if at.source != "interpolated":
-            self.diag.count(f"head_{at.source}")
-        if at.position_mm is not None:
-            self.head_mm = at.position_mm
+        """The head position (mm) at a frame's stamp (the last one used while none is known)."""
+        self.head_mm = self.diag.head_at(self.head, stamp, self.head_mm)
         return self.head_mm
 
     def on_measurement(self, raw: bytes) -> None:

@@ -18,11 +18,11 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from gap_tracking import topics, wire
+from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.config import CameraGeometry, MeasurementParams, RendererParams
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.measurement.frames import image_to_array
 from gap_tracking.measurement.robust import GapMeasurer
-from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.nodes.common import (CAMERA_QOS, MM, STREAM_QOS, Diagnostics, Readiness,
                                        declare_section, run_nodes)
 

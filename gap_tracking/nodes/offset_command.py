@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped, TwistStamped
@@ -75,29 +76,27 @@ class OffsetCommandNode(Node):
 
     def on_head(self, raw: bytes) -> None:
         """Stamped position feedback (m)."""
-        msg = self.diag.read(wire.read_point_stamped, raw, work=False)
-        if msg is not None:
-            self.head.add(msg[0], msg[2] / MM)
+        self.diag.head_sample(raw, self.head)
 
     def on_path(self, raw: bytes) -> None:
         """Command from the gap's path-frame position of one frame."""
-        msg = self.diag.read(wire.read_point_stamped, raw)
-        if msg is None:
-            return
-        stamp, _, y = msg
-        age = frame_age_s(stamp, time.time_ns())
-        self._command(self.controller.update_path(y / MM, stamp, age), stamp, y, age)
+        self._command(raw, wire.read_point_stamped,
+                      lambda y_mm, stamp, age: self.controller.update_path(y_mm, stamp, age))
 
     def on_estimate(self, raw: bytes) -> None:
         """Command from the deviation estimate of one frame."""
-        msg = self.diag.read(wire.read_pose_y, raw)
+        self._command(raw, wire.read_pose_y, lambda y_mm, stamp, age: self.controller.update(
+            y_mm, stamp, self.head, age))
+
+    def _command(self, raw: bytes, reader: Callable[[bytes], tuple[int, str, float]],
+                 law: Callable[[float, int, float], Command]) -> None:
+        """Read one frame's value (m), run the law on it (mm), publish the command."""
+        msg = self.diag.read(reader, raw)
         if msg is None:
             return
-        stamp, _, y = msg
-        age = frame_age_s(stamp, time.time_ns())
-        self._command(self.controller.update(y / MM, stamp, self.head, age), stamp, y, age)
-
-    def _command(self, cmd: Command, stamp: int, value: float, age_s: float) -> None:
+        stamp, _, value = msg
+        age_s = frame_age_s(stamp, time.time_ns())
+        cmd = law(value / MM, stamp, age_s)
         if math.isfinite(value):
             self.last_good_wall = time.monotonic()
             if self.watchdog_active:
