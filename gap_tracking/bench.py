@@ -60,7 +60,7 @@ def bench_render(config: Config, frames: int) -> dict[str, float]:
     # Closed loop: the head-independent part rendered ahead, the rest at the exposure.
     ahead = [r.prepare() for _ in range(frames + 1)]
     it = iter(ahead)
-    finish_us = _per_call_us(lambda: r.finish_rows(*next(it), 0.1), frames)
+    finish_us = _per_call_us(lambda: r.finish_background(*next(it), 0.1), frames)
     return {"render_us_per_frame": us, "render_frames_per_s": 1e6 / us,
             "render_closed_loop_us_per_frame": finish_us}
 

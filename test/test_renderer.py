@@ -91,12 +91,13 @@ def test_render_is_quick_enough_to_run(config: Config) -> None:
 
 def test_frames_rendered_ahead_and_finished_late_are_the_same_frames(config: Config) -> None:
     """The closed loop renders what the head cannot change ahead (``prepare``) and finishes
-    each frame at its exposure (``finish_rows``): byte for byte what ``render`` gives."""
+    each frame at its exposure (``finish_background``): byte for byte what ``render`` gives,
+    for deviations across the whole search range."""
     kinds = [None, Occlusion("plume"), None, Occlusion("spatter"), None]
     whole = IrCameraRenderer(config.camera, config.renderer, 11)
     split = IrCameraRenderer(config.camera, config.renderer, 11)
     ahead = [split.prepare(kinds[k % 5]) for k in range(40)]
     for k, (draws, base) in enumerate(ahead):
-        deviation = 0.3 * np.sin(k / 5.0)
-        assert np.array_equal(split.finish_rows(draws, base, deviation),
+        deviation = 0.9 * np.sin(k / 5.0)
+        assert np.array_equal(split.finish_background(draws, base, deviation),
                               whole.render(deviation, kinds[k % 5])), k

@@ -38,6 +38,9 @@ RIDGE_WANDER_CORR_FRAMES = 1.0  # edge waviness: the weld advances 0.04 mm a fra
 SPATTER_RANGE_MM = 0.9       # mean flight distance of a droplet from the keyhole
 POOL_BLUR_MM = 0.05           # heat diffusion + optics blur of the pool outline
 SPATTER_MAX_STREAK_PX = 14.0  # motion-blur length of the fastest droplets in one exposure
+# A closed-loop frame renders again only where the deviation changes a pixel:
+RIDGE_REACH_SIGMA = 15.0  # the ridge's float32 profile is exactly 0 beyond ~14.4 sigma
+KEYHOLE_REACH_EDGES = 16  # beyond 16 blurred edges the keyhole adds < 1e-6 of full scale
 
 
 @dataclass(frozen=True)
@@ -138,41 +141,77 @@ class IrCameraRenderer:
 
     def finish(self, d: FrameDraws, deviation_mm: float) -> np.ndarray:
         """The frame of draws ``d`` for the true deviation (mm), (H, W) uint8."""
-        return self._expose(self._radiance(d, deviation_mm, 0), 0, d)
+        whole = (0, self.camera.height_px, 0, self.camera.width_px)
+        return self._expose(self._radiance(d, deviation_mm, whole), whole, d)
 
     def background(self, d: FrameDraws) -> np.ndarray:
-        """The frame of draws ``d`` as it is above the rows the deviation can change,
-        (H, W) uint8; ``finish_rows`` completes it."""
+        """The frame of draws ``d`` without the ridge and the keyhole, (H, W) uint8: every
+        pixel the deviation cannot change is final; ``finish_background`` does the rest."""
         amp, gu, gv = d.plume
+        whole = (0, self.camera.height_px, 0, self.camera.width_px)
         radiance = compose(self._pool, self.camera.height_px, gu, gv, np.float32(amp), gu, gv)
-        self._add_spatter(radiance, 0, d.droplets)
-        return self._expose(radiance, 0, d)
+        self._add_spatter(radiance, whole, d.droplets)
+        return self._expose(radiance, whole, d)
 
     def prepare(self, occlusion: Occlusion | None = None) -> tuple[FrameDraws, np.ndarray]:
-        """The next frame's draws (keeping only what ``finish_rows`` needs) and its
+        """The next frame's draws (keeping only what ``finish_background`` needs) and its
         background: the work a closed loop does ahead of time."""
         d = self.draw(occlusion)
         base = self.background(d)
         r = self._dynamic_row0
         return replace(d, noise=np.ascontiguousarray(d.noise[r:]), noise_row0=r), base
 
-    def finish_rows(self, d: FrameDraws, background: np.ndarray, deviation_mm: float
-                    ) -> np.ndarray:
-        """``finish(d, deviation_mm)`` from its ``background``: only the rows the ridge
-        and the keyhole reach are rendered again. Bit-identical to ``finish``."""
-        r = self._dynamic_row0
+    def finish_background(self, d: FrameDraws, background: np.ndarray, deviation_mm: float
+                          ) -> np.ndarray:
+        """``finish(d, deviation_mm)`` from its ``background``: only the rectangle the ridge
+        and the keyhole reach in this frame is rendered again. Bit-identical to ``finish``:
+        outside it the ridge adds exact zeros (its profile underflows beyond
+        RIDGE_REACH_SIGMA) and the keyhole's edge is below every pool radiance."""
+        rect = self._dynamic_rect(d, deviation_mm)
+        r0, r1, c0, c1 = rect
         out = background.copy()
-        out[r:] = self._expose(self._radiance(d, deviation_mm, r), r, d)
+        out[r0:r1, c0:c1] = self._expose(self._radiance(d, deviation_mm, rect), rect, d)
         return out
 
-    def _radiance(self, d: FrameDraws, deviation_mm: float, row0: int) -> np.ndarray:
-        """Radiance of rows ``row0`` on, (H - row0, W) float32."""
+    def _dynamic_rect(self, d: FrameDraws, deviation_mm: float) -> tuple[int, int, int, int]:
+        """(row0, row1, col0, col1) holding every pixel the deviation changes in frame ``d``."""
+        cam, p = self.camera, self.params
+        mm = cam.mm_per_px
+        centre_px = cam.beam_col_px + (deviation_mm + p.ridge_wander_mm * d.ridge_wander) / mm
+        half_px = RIDGE_REACH_SIGMA * p.gap_width_mm / 2.3548 / mm + 1.0
+        kr0, kr1, kc0, kc1 = self._keyhole_box(d, deviation_mm)
+        c0 = max(min(int(math.floor(centre_px - half_px)), kc0), 0)
+        c1 = min(max(int(math.ceil(centre_px + half_px)) + 1, kc1), cam.width_px)
+        return min(self._ridge_row0, kr0), cam.height_px, c0, max(c1, c0 + 1)
+
+    def _keyhole_box(self, d: FrameDraws, deviation_mm: float) -> tuple[int, int, int, int]:
+        """(row0, row1, col0, col1) of the keyhole patch that its cone can brighten: the
+        cone's bounding box grown by KEYHOLE_REACH_EDGES blurred edges, inside the patch."""
+        cam, p = self.camera, self.params
+        mm = cam.mm_per_px
+        apex_u = d.keyhole_radius_mm + d.tip_length_mm
+        apex_v = p.tip_lean * deviation_mm + p.tip_wander_mm * d.tip_wander
+        reach = d.keyhole_radius_mm + KEYHOLE_REACH_EDGES * EDGE_PX * mm
+        n = self._patch_px
+        r0 = max(cam.beam_row_px + int(math.floor(-reach / mm)), cam.beam_row_px - n, 0)
+        r1 = min(cam.beam_row_px + int(math.ceil((apex_u + reach) / mm)) + 1,
+                 cam.beam_row_px + n + 1, cam.height_px)
+        c0 = max(cam.beam_col_px + int(math.floor((min(apex_v, 0.0) - reach) / mm)),
+                 cam.beam_col_px - n, 0)
+        c1 = min(cam.beam_col_px + int(math.ceil((max(apex_v, 0.0) + reach) / mm)) + 1,
+                 cam.beam_col_px + n + 1, cam.width_px)
+        return r0, max(r1, r0), c0, max(c1, c0)
+
+    def _radiance(self, d: FrameDraws, deviation_mm: float, rect: tuple[int, int, int, int]
+                  ) -> np.ndarray:
+        """Radiance of the rectangle (row0, row1, col0, col1), float32."""
+        r0, r1, c0, c1 = rect
         along, across = self._ridge(deviation_mm, d.ridge_flicker, d.ridge_wander)
         amp, gu, gv = d.plume
-        radiance = compose(self._pool[row0:], self._ridge_row0 - row0, along, across,
-                           np.float32(amp), gu[row0:], gv)
-        self._add_keyhole(radiance, row0, deviation_mm, d)
-        self._add_spatter(radiance, row0, d.droplets)
+        radiance = compose(self._pool[r0:r1, c0:c1], self._ridge_row0 - r0, along,
+                           across[c0:c1], np.float32(amp), gu[r0:r1], gv[c0:c1])
+        self._add_keyhole(radiance, rect, deviation_mm, d)
+        self._add_spatter(radiance, rect, d.droplets)
         return radiance
 
     def _ridge(self, deviation_mm: float, flicker: float, wander: float
@@ -209,17 +248,16 @@ class IrCameraRenderer:
         gv = np.exp(-0.5 * ((self._v_mm - centre_v) / sigma) ** 2)
         return amp, gu, gv
 
-    def _add_keyhole(self, radiance: np.ndarray, row0: int, deviation_mm: float,
-                     d: FrameDraws) -> None:
+    def _add_keyhole(self, radiance: np.ndarray, rect: tuple[int, int, int, int],
+                     deviation_mm: float, d: FrameDraws) -> None:
         """Saturated keyhole with a sharp front point leaning toward the gap."""
         p, cam = self.params, self.camera
-        mm = cam.mm_per_px
         radius, length = d.keyhole_radius_mm, d.tip_length_mm
         apex_u = radius + length
         apex_v = p.tip_lean * deviation_mm + p.tip_wander_mm * d.tip_wander
-        n = self._patch_px
-        r0, r1 = max(cam.beam_row_px - n, 0), min(cam.beam_row_px + n + 1, cam.height_px)
-        c0, c1 = max(cam.beam_col_px - n, 0), min(cam.beam_col_px + n + 1, cam.width_px)
+        r0, r1, c0, c1 = self._keyhole_box(d, deviation_mm)
+        if r0 >= r1 or c0 >= c1:
+            return
         u = self._u_mm[r0:r1, None]
         v = self._v_mm[None, c0:c1]
         # Cone from the keyhole centre to the apex, its radius shrinking linearly:
@@ -229,9 +267,9 @@ class IrCameraRenderer:
         t = np.clip((u * du + v * dv) / length_ca, 0.0, 1.0)
         dist = np.hypot(u - t * apex_u, v - t * apex_v)
         rho = radius * (1.0 - t)
-        edge = EDGE_PX * mm
+        edge = EDGE_PX * cam.mm_per_px
         inside = 1.0 / (1.0 + np.exp(np.clip((dist - rho) / edge, -30.0, 30.0)))
-        patch = radiance[r0 - row0:r1 - row0, c0:c1]
+        patch = radiance[r0 - rect[0]:r1 - rect[0], c0 - rect[2]:c1 - rect[2]]
         np.maximum(patch, KEYHOLE_RADIANCE * inside, out=patch)
 
     def _spatter(self, occlusion: Occlusion | None) -> list[tuple[int, int, np.ndarray]]:
@@ -275,23 +313,29 @@ class IrCameraRenderer:
         return out
 
     @staticmethod
-    def _add_spatter(radiance: np.ndarray, row0: int,
+    def _add_spatter(radiance: np.ndarray, rect: tuple[int, int, int, int],
                      droplets: list[tuple[int, int, np.ndarray]]) -> None:
-        """Add the droplets' patches to rows ``row0`` on."""
+        """Add the droplets' patches, as far as they fall inside the rectangle."""
+        r0, r1, c0, c1 = rect
         for rlo, clo, patch in droplets:
-            skip = max(row0 - rlo, 0)
-            if skip >= patch.shape[0]:
+            top, left = max(r0 - rlo, 0), max(c0 - clo, 0)
+            bottom = min(r1 - rlo, patch.shape[0])
+            right = min(c1 - clo, patch.shape[1])
+            if top >= bottom or left >= right:
                 continue
-            r = rlo + skip - row0
-            radiance[r:r + patch.shape[0] - skip, clo:clo + patch.shape[1]] += patch[skip:]
+            radiance[rlo + top - r0:rlo + bottom - r0, clo + left - c0:clo + right - c0] += \
+                patch[top:bottom, left:right]
 
-    def _expose(self, radiance: np.ndarray, row0: int, d: FrameDraws) -> np.ndarray:
-        """Sensor on rows ``row0`` on: fixed-pattern gain/offset, shot + read noise, 8 bits."""
+    def _expose(self, radiance: np.ndarray, rect: tuple[int, int, int, int], d: FrameDraws
+                ) -> np.ndarray:
+        """Sensor on the rectangle: fixed-pattern gain/offset, shot + read noise, 8 bits."""
         p = self.params
-        return expose(radiance, self._gain[row0:], self._offset[row0:], NORMAL_LUT32,
-                      d.noise[row0 - d.noise_row0:], np.float32(p.read_noise_dn ** 2),
-                      np.float32(p.shot_dn_per_dn), np.float32(4.0 * FULL_SCALE_DN),
-                      np.float32(FULL_SCALE_DN))
+        r0, r1, c0, c1 = rect
+        n0 = d.noise_row0
+        return expose(radiance, self._gain[r0:r1, c0:c1], self._offset[r0:r1, c0:c1],
+                      NORMAL_LUT32, d.noise[r0 - n0:r1 - n0, c0:c1],
+                      np.float32(p.read_noise_dn ** 2), np.float32(p.shot_dn_per_dn),
+                      np.float32(4.0 * FULL_SCALE_DN), np.float32(FULL_SCALE_DN))
 
 
 @dataclass(frozen=True)

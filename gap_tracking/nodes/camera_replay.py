@@ -57,6 +57,7 @@ from gap_tracking.servo.feedback import HeadHistory
 SETTLE_S = 0.2  # after everything is matched, before the first frame
 WALL_TICK_LEAD_NS = 100_000  # on the wall clock, a frame's exposure precedes its tick by this
 MAX_CATCH_UP_FRAMES = 50  # frames sent in one tick at most when the replay is behind
+HEAD_WAIT_NS = 20_000_000  # a frame waits this long at most for the head position at its stamp
 
 
 class CameraReplayNode(Node):
@@ -215,11 +216,17 @@ class CameraReplayNode(Node):
                 return
 
     def on_wall_tick(self) -> None:
-        """Closed loop on the system clock: send every frame whose exposure time has come."""
+        """Closed loop on the system clock: send every frame whose exposure time has come
+        and whose head position is known (the camera sees the head where it really was:
+        the frame waits for a feedback sample at or after its stamp, at most
+        HEAD_WAIT_NS, then renders from the extrapolated position, counted as such)."""
         if self._paused:
             return
         for _ in range(MAX_CATCH_UP_FRAMES):
-            if self._frames is None or self._next_stamp() > time.time_ns():
+            if self._frames is None:
+                return
+            stamp, now = self._next_stamp(), time.time_ns()
+            if stamp > now or (self._head_ns < stamp and now - stamp < HEAD_WAIT_NS):
                 return
             if not self._next():
                 return
@@ -238,6 +245,8 @@ class CameraReplayNode(Node):
         if stamp is None:
             return
         self._head_ns = max(self._head_ns, stamp)
+        if self.wall_clock and self._ticker is not None:
+            self.on_wall_tick()  # a frame may have been waiting for this position
         self._maybe_release()
 
     def _maybe_release(self) -> None:
@@ -400,7 +409,7 @@ class CameraReplayNode(Node):
         warm = IrCameraRenderer(self.camera, self.renderer_params, seed)
         for _ in range(20):
             draws, base = warm.prepare()
-            warm.finish_rows(draws, base, 0.0)
+            warm.finish_background(draws, base, 0.0)
         renderer = IrCameraRenderer(self.camera, self.renderer_params, seed)
         # What does not depend on the head is rendered now, before the first frame:
         # per frame only the rows the ridge and the keyhole reach remain.
@@ -421,7 +430,7 @@ class CameraReplayNode(Node):
             truth = float(seam[k] - self.diag.head_at(self.head, stamp, 0.0) - robot[k])
             draws, base = ahead[k]
             ahead[k] = None  # type: ignore[call-overload]  # free it as it is used
-            frame = renderer.finish_rows(draws, base, truth)
+            frame = renderer.finish_background(draws, base, truth)
             self.pub_image.publish(wire.image(stamp, cam.frame_id, "mono8", frame))
             late = time.time_ns() - stamp
             if self.wall_clock and late > self._period_ns:
