@@ -30,6 +30,7 @@ from gap_tracking.command.controller import OffsetController
 from gap_tracking.config import Config
 from gap_tracking.estimation.compensator import BpCompensator
 from gap_tracking.estimation.estimator import GapEstimator
+from gap_tracking.evaluation import closed_loop_figures
 from gap_tracking.measurement.robust import GapMeasurer
 from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.servo.model import ServoAxis
@@ -113,8 +114,9 @@ def run_closed_loop(scenario: Scenario, config: Config, compensator: BpCompensat
                         e.estimate_mm, cmd.velocity_mm_s, cmd.offset_mm)
 
 
-def beam_on_gap(frames: list[LoopFrame], rate_hz: float, settle_s: float = 0.1,
-                half_gap_mm: float = 0.05) -> tuple[float, float]:
-    """(fraction of frames after ``settle_s`` with |truth| <= half_gap_mm, max |truth|)."""
-    dev = np.array([f.truth_mm for f in frames[int(settle_s * rate_hz):]])
-    return float(np.mean(np.abs(dev) <= half_gap_mm)), float(np.max(np.abs(dev)))
+def beam_on_gap(frames: list[LoopFrame], rate_hz: float) -> tuple[float, float]:
+    """(fraction of frames with the beam on the gap, max |true deviation| mm), from the
+    evaluation's settle time on (``evaluation.closed_loop_figures``)."""
+    figures = closed_loop_figures(np.array([f.truth_mm for f in frames]),
+                                  np.arange(len(frames)) / rate_hz)
+    return figures["beam_on_gap_fraction"], figures["max_abs_deviation_mm"]

@@ -162,14 +162,18 @@ def evaluate_run(run: RunSeries, first: int | None = None, last: int | None = No
                               "methods": methods}
     if run.head_mm is not None:
         t_s = (run.stamps_ns - run.stamps_ns[0]) * 1e-9
-        settled = (t_s >= CLOSED_LOOP_SETTLE_S)[sl]
-        dev = run.truth_mm[sl][settled]
-        out["closed_loop"] = {
-            "beam_on_gap_fraction": float(np.mean(np.abs(dev) <= BEAM_ON_GAP_MM))
-            if dev.size else float("nan"),
-            "max_abs_deviation_mm": float(np.max(np.abs(dev))) if dev.size else float("nan"),
-        }
+        out["closed_loop"] = closed_loop_figures(run.truth_mm[sl], t_s[sl])
     return out
+
+
+def closed_loop_figures(truth_mm: np.ndarray, t_s: np.ndarray) -> dict[str, float]:
+    """Beam on gap (|true deviation| <= BEAM_ON_GAP_MM) and the largest |deviation| (mm)
+    over the frames from CLOSED_LOOP_SETTLE_S on; truth_mm, t_s: (n,), t from the start."""
+    dev = np.asarray(truth_mm)[np.asarray(t_s) >= CLOSED_LOOP_SETTLE_S]
+    if not dev.size:
+        return {"beam_on_gap_fraction": float("nan"), "max_abs_deviation_mm": float("nan")}
+    return {"beam_on_gap_fraction": float(np.mean(np.abs(dev) <= BEAM_ON_GAP_MM)),
+            "max_abs_deviation_mm": float(np.max(np.abs(dev)))}
 
 
 def valid_fractions(run: RunSeries, first: int, last: int) -> dict[str, float]:

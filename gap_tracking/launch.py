@@ -119,6 +119,7 @@ class Launcher:
             line = line.rstrip()
             child.tail.append(line)
             if self.args.verbose or ("progress " in line or "replay " in line
+                                     or "latency" in line
                                      or "error" in line.lower() or "warn" in line.lower()):
                 print(f"[{child.name}] {line}", flush=True)
 
@@ -254,6 +255,8 @@ class Launcher:
         silent = {topics.ESTIMATE_KF} if not (cfg.filter.run_kf and filters) else set()
         silent |= {topics.ESTIMATE_PF} if not filters else set()
         silent |= {topics.PATH_POSITION} if not closed else set()
+        # On the wall clock a frame's stamp is its exposure time: no send-time probe.
+        silent |= {topics.FRAME_SENT} if closed and not a.lockstep else set()
         silent |= {topics.CMD_TWIST} if not command.get("command.publish_twist",
                                                         cfg.command.publish_twist) else set()
         silent |= {topics.CMD_OFFSET} if not command.get("command.publish_offset",

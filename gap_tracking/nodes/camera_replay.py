@@ -34,6 +34,7 @@ import math
 import time
 from typing import Iterator
 
+import numpy as np
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -48,6 +49,7 @@ from gap_tracking.camera.scenarios import get_scenario
 from gap_tracking.camera.synth import frame_stamp_ns
 from gap_tracking.config import CameraGeometry, RendererParams
 from gap_tracking.errors import ConfigError, GapTrackingError
+from gap_tracking.evaluation import CLOSED_LOOP_SETTLE_S, closed_loop_figures
 from gap_tracking.nodes.common import (CAMERA_QOS, END_QOS, MM, NS, STATE_QOS, STREAM_QOS,
                                        Diagnostics, Readiness, declare_section, request_stop,
                                        run_nodes, topic_counts)
@@ -58,6 +60,8 @@ SETTLE_S = 0.2  # after everything is matched, before the first frame
 WALL_TICK_LEAD_NS = 100_000  # on the wall clock, a frame's exposure precedes its tick by this
 MAX_CATCH_UP_FRAMES = 50  # frames sent in one tick at most when the replay is behind
 HEAD_WAIT_NS = 20_000_000  # a frame waits this long at most for the head position at its stamp
+HEAD_FRESH_NS = 2_000_000  # ... unless the newest head position is at most this much older
+LATE_NS = 2 * HEAD_FRESH_NS  # a frame sent later than this after its exposure is late
 
 
 class CameraReplayNode(Node):
@@ -115,6 +119,7 @@ class CameraReplayNode(Node):
         self._paused = False
         self._steps = 0
         self._late = 0
+        self._truths: list[float] = []  # closed loop: the true deviation of every frame (mm)
         self._worst_late_ns = 0
         self._last_stamp = 0
         self._t0_ns = 0
@@ -217,16 +222,18 @@ class CameraReplayNode(Node):
 
     def on_wall_tick(self) -> None:
         """Closed loop on the system clock: send every frame whose exposure time has come
-        and whose head position is known (the camera sees the head where it really was:
-        the frame waits for a feedback sample at or after its stamp, at most
-        HEAD_WAIT_NS, then renders from the extrapolated position, counted as such)."""
+        and whose head position is known (the camera sees the head where it really was):
+        the newest feedback sample must be at most HEAD_FRESH_NS older than the frame's
+        stamp (the history then extrapolates over at most that: 0.5 a t^2, 4 um at the
+        command's 2000 mm/s^2), or the frame waits for one, at most HEAD_WAIT_NS."""
         if self._paused:
             return
         for _ in range(MAX_CATCH_UP_FRAMES):
             if self._frames is None:
                 return
             stamp, now = self._next_stamp(), time.time_ns()
-            if stamp > now or (self._head_ns < stamp and now - stamp < HEAD_WAIT_NS):
+            if stamp > now or (self._head_ns < stamp - HEAD_FRESH_NS
+                               and now - stamp < HEAD_WAIT_NS):
                 return
             if not self._next():
                 return
@@ -300,8 +307,14 @@ class CameraReplayNode(Node):
             timing = ""
             if self.wall_clock:
                 timing = ("; kept real time" if not self._late else
-                          f"; did NOT keep real time: {self._late} frames sent more than a "
-                          f"frame period late, worst {self._worst_late_ns / 1e6:.1f} ms")
+                          f"; did NOT keep real time: {self._late} frames sent more than "
+                          f"{LATE_NS / 1e6:g} ms late, worst {self._worst_late_ns / 1e6:.1f} ms")
+            if self._truths:
+                cl = closed_loop_figures(np.array(self._truths),
+                                         np.arange(len(self._truths)) * self.camera.period_s)
+                timing += (f"; beam on gap {cl['beam_on_gap_fraction']:.2%} after "
+                           f"{CLOSED_LOOP_SETTLE_S * 1e3:.0f} ms, max |deviation| "
+                           f"{cl['max_abs_deviation_mm']:.4f} mm")
             self.get_logger().info(f"replay finished: {self._count_sent} frames in "
                                    f"{elapsed:.2f} s "
                                    f"({self._count_sent / max(elapsed, 1e-9):.0f} frames/s)"
@@ -385,8 +398,9 @@ class CameraReplayNode(Node):
             return bag.count(topics.IMAGE) * self.loop_count
 
     def _sent(self, stamp: int) -> None:
-        self.pub_sent.publish(wire.time_reference(stamp, self.camera.frame_id, time.time_ns(),
-                                                  "camera_replay"))
+        if not self.wall_clock:  # on the wall clock the stamp is the exposure time itself
+            self.pub_sent.publish(wire.time_reference(stamp, self.camera.frame_id,
+                                                      time.time_ns(), "camera_replay"))
         if self.pub_clock is not None:
             c = Clock()
             c.clock.sec, c.clock.nanosec = stamp // NS, stamp % NS
@@ -432,8 +446,9 @@ class CameraReplayNode(Node):
             ahead[k] = None  # type: ignore[call-overload]  # free it as it is used
             frame = renderer.finish_background(draws, base, truth)
             self.pub_image.publish(wire.image(stamp, cam.frame_id, "mono8", frame))
+            self._truths.append(truth)
             late = time.time_ns() - stamp
-            if self.wall_clock and late > self._period_ns:
+            if self.wall_clock and late > LATE_NS:
                 self._late += 1
                 self._worst_late_ns = max(self._worst_late_ns, late)
             self._sent(stamp)

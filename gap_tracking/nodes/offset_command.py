@@ -24,7 +24,10 @@ from __future__ import annotations
 
 import math
 import time
+from array import array
 from typing import Callable
+
+import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped, TwistStamped
@@ -57,6 +60,7 @@ class OffsetCommandNode(Node):
         self.last_good_wall: float | None = None
         self.watchdog_active = False
         self.end_of_stream_ns: int | None = None
+        self.ages_s = array("d")  # each command's frame age (s), for the final latency line
         p = self.params
         self.pub_twist = self.ready.publisher(TwistStamped, topics.CMD_TWIST, STREAM_QOS) \
             if p.publish_twist else None
@@ -108,6 +112,20 @@ class OffsetCommandNode(Node):
                                                   time.time_ns(), "offset_command"))
         if age_s > 0.0:  # frames on this node's clock: the frame's age as it leaves
             self.diag.latency(age_s)
+            self.ages_s.append(age_s)
+
+    def latency_line(self) -> str:
+        """The frames' ages when their commands left (frames stamped on this clock)."""
+        if not self.ages_s:
+            return "no frame stamped on this node's clock"
+        ms = np.frombuffer(self.ages_s, dtype=np.float64) * 1e3
+        return (f"exposure-to-command latency over {ms.size} frames: p50 "
+                f"{np.percentile(ms, 50):.3f} ms, p99 {np.percentile(ms, 99):.3f} ms, "
+                f"max {ms.max():.3f} ms")
+
+    def on_stop(self) -> None:
+        """Stopped: say how old the frames were when their commands left."""
+        self.get_logger().info(self.latency_line())
 
     def on_end_of_stream(self, msg: Header) -> None:
         """The camera's stream ended cleanly after the frame stamped msg.stamp."""
