@@ -235,6 +235,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--filter-topics", action="store_true",
                    help="also publish /gap/estimate_pf and /gap/estimate_kf (always in "
                         "lock-step)")
+    p.add_argument("--realtime", action="store_true",
+                   help="SCHED_FIFO + mlockall for the nodes (needs root or CAP_SYS_NICE; "
+                        "README, Real time)")
     p.add_argument("--verbose", action="store_true", help="print every node log line")
     _add_config(p)
     p.set_defaults(func=cmd_launch)

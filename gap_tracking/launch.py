@@ -37,6 +37,7 @@ import yaml
 from gap_tracking import topics, wire
 from gap_tracking.config import default_config_path, load_config, read_yaml
 from gap_tracking.errors import GapTrackingError
+from gap_tracking.realtime import SCHED_ENV
 
 # The node that writes each topic of the graph.
 WRITERS = {topics.IMAGE: "camera_replay", topics.GROUND_TRUTH: "camera_replay",
@@ -51,6 +52,7 @@ STOP_GRACE_S = 15.0  # > the nodes' own drain limit (common.DRAIN_MAX_S)
 DRAIN_S = 0.5
 RECORDER_DRAIN_S = 0.5
 RECORDER_GRACE_S = 20.0
+RT_PRIORITY = 40  # --realtime: SCHED_FIFO priority of the critical path (world: one below)
 
 
 @dataclass
@@ -103,9 +105,11 @@ class Launcher:
 
     # ----------------------------------------------------------- process ops
     def start(self, name: str, module: str, params: Path) -> Child:
-        """Start ``python -m module --ros-args --params-file params``."""
+        """Start ``python -m module --ros-args --params-file params`` on its scheduling
+        class (``scheduling``)."""
         cmd = [sys.executable, "-m", module, "--ros-args", "--params-file", str(params)]
-        proc = subprocess.Popen(cmd, env=self.env, stdout=subprocess.PIPE,
+        env = dict(self.env, **{SCHED_ENV: scheduling(name, self.args.realtime)})
+        proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True, bufsize=1,
                                 start_new_session=True)
         child = Child(name, proc)
@@ -290,6 +294,24 @@ class Launcher:
                                    ("expect_readers" in p or "expect_writers" in p))
         cam["wait_topics"] = [f"{topics.IMAGE}:{len(readers[topics.IMAGE])}"]
         return out
+
+
+def scheduling(process: str, realtime: bool) -> str:
+    """The scheduling class of one of the run's processes (``common.apply_scheduling``).
+
+    The recorder always runs at nice 19: it has deep reliable queues and catches up,
+    while the loop has no time to give. With ``--realtime`` the processes of the
+    critical path (measurement, estimator, command; all five nodes in the one-process
+    mode) run SCHED_FIFO with their memory locked; the camera replay and the servo
+    simulation, the world around the tracker, run SCHED_FIFO one step below, so the
+    recorder and everything else on the machine come after them.
+    """
+    if process == "recorder":
+        return "nice:19"
+    if not realtime:
+        return ""
+    world = process in ("camera_replay", "servo_sim")
+    return f"fifo:{RT_PRIORITY - 1 if world else RT_PRIORITY}"
 
 
 def parse_wait_for(item: str) -> tuple[str, int]:

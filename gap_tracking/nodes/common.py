@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import time
 from dataclasses import MISSING, fields
 from typing import Any, Callable, Sequence, TypeVar
@@ -20,6 +21,7 @@ from std_msgs.msg import Header
 
 from gap_tracking import topics, wire
 from gap_tracking.errors import ConfigError, GapTrackingError
+from gap_tracking.realtime import SCHED_ENV, apply_scheduling
 from gap_tracking.servo.feedback import HeadHistory
 
 T = TypeVar("T")
@@ -253,7 +255,6 @@ def make_executor() -> Any:
     behind and drop frames; the EventsExecutor keeps up.
     ``GAP_TRACKING_EXECUTOR=single`` picks the SingleThreadedExecutor.
     """
-    import os
     if os.environ.get("GAP_TRACKING_EXECUTOR", "events") == "single":
         from rclpy.executors import SingleThreadedExecutor
         return SingleThreadedExecutor()
@@ -301,6 +302,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     """
     import signal
     from rclpy.signals import SignalHandlerOptions
+    apply_scheduling(os.environ.get(SCHED_ENV, ""))  # before rclpy starts its threads
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *_: request_stop())
