@@ -148,7 +148,12 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    """The performance suite."""
+    """The performance suite (``--graph``: the node graph on the wall clock)."""
+    if args.graph:
+        from gap_tracking.graph_bench import format_graph_bench, run_graph_bench
+        graph = run_graph_bench(loops=args.loops, progress=not args.json)
+        print(json.dumps(graph) if args.json else format_graph_bench(graph))
+        return 0
     from gap_tracking.bench import format_bench, run_bench
     report = run_bench(load_config(args.config), quick=args.quick, progress=not args.json)
     print(json.dumps(report) if args.json else format_bench(report))
@@ -226,7 +231,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lockstep", action="store_true", help="frame k+1 after estimate k")
     p.add_argument("--loop", type=int, default=1, help="replay the bag this many times")
     p.add_argument("--record", type=Path, default=None, help="record a run bag (MCAP)")
-    p.add_argument("--single-process", action="store_true", help="all nodes in one process")
+    p.add_argument("--deployment", choices=["per-node", "cell", "single"], default="per-node",
+                   help="processes of the run: one per node; cell: measurement, estimator "
+                        "and command in one, camera and servo apart; single: all in one")
+    p.add_argument("--single-process", dest="deployment", action="store_const",
+                   const="single", help="same as --deployment single")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random)")
     p.add_argument("--timeout", type=float, default=600.0, help="give up after this many s")
     p.add_argument("--wait-for", action="append", default=[], metavar="TOPIC:N",
@@ -244,6 +253,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="performance suite (figures, targets, peer ratios)")
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
+    p.add_argument("--graph", action="store_true",
+                   help="the node graph on the wall clock, in each deployment mode: latency "
+                        "per second, drops, beam on gap, CPU and RSS per process")
+    p.add_argument("--loops", type=int, default=10,
+                   help="--graph: seconds of replay (1000-frame loops of paper_ramp)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     _add_config(p)
     p.set_defaults(func=cmd_bench)

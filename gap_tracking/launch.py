@@ -48,6 +48,15 @@ WRITERS = {topics.IMAGE: "camera_replay", topics.GROUND_TRUTH: "camera_replay",
            topics.CMD_OFFSET: "offset_command", topics.CMD_SENT: "offset_command",
            topics.HEAD_POSITION: "servo_sim"}
 NODES = ["servo_sim", "offset_command", "gap_estimator", "gap_measurement", "camera_replay"]
+# Deployment modes: the processes of a run, each a group of nodes.
+DEPLOYMENTS = {
+    "per-node": [[n] for n in NODES],
+    # The tracker in one process, the world (camera, axis) apart: as in a cell, where
+    # the camera driver and the robot interface are processes of their own.
+    "cell": [["servo_sim"], ["gap_measurement", "gap_estimator", "offset_command"],
+             ["camera_replay"]],
+    "single": [list(NODES)],
+}
 STOP_GRACE_S = 15.0  # > the nodes' own drain limit (common.DRAIN_MAX_S)
 DRAIN_S = 0.5
 RECORDER_DRAIN_S = 0.5
@@ -104,10 +113,11 @@ class Launcher:
         self.domain = domain
 
     # ----------------------------------------------------------- process ops
-    def start(self, name: str, module: str, params: Path) -> Child:
-        """Start ``python -m module --ros-args --params-file params`` on its scheduling
-        class (``scheduling``)."""
-        cmd = [sys.executable, "-m", module, "--ros-args", "--params-file", str(params)]
+    def start(self, name: str, module: str, params: Path, argv: list[str] = ()) -> Child:
+        """Start ``python -m module ARGV --ros-args --params-file params`` on its
+        scheduling class (``scheduling``)."""
+        cmd = [sys.executable, "-m", module, *argv, "--ros-args", "--params-file",
+               str(params)]
         env = dict(self.env, **{SCHED_ENV: scheduling(name, self.args.realtime)})
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True, bufsize=1,
@@ -142,9 +152,9 @@ class Launcher:
 
     def stop_all(self) -> None:
         """Upstream first (the camera), the recorder last."""
-        order = sorted(self.children, key=lambda c: (c.name == "recorder",
-                                                     -NODES.index(c.name)
-                                                     if c.name in NODES else 0))
+        order = sorted(self.children, key=lambda c: (
+            c.name == "recorder", -max(NODES.index(n) for n in c.name.split("+"))
+            if c.name != "recorder" else 0))
         for child in order:
             if child.name == "recorder":
                 time.sleep(RECORDER_DRAIN_S)  # messages still in flight reach the bag
@@ -163,12 +173,16 @@ class Launcher:
             try:
                 if a.record:
                     self.start("recorder", "gap_tracking.nodes.recorder", params)
-                if a.single_process:
-                    camera = self.start("camera_replay", "gap_tracking.nodes.all_in_one", params)
-                else:
-                    for name in NODES:
+                camera = None
+                for group in DEPLOYMENTS[a.deployment]:
+                    name = "+".join(group)
+                    if len(group) == 1:
                         child = self.start(name, f"gap_tracking.nodes.{name}", params)
-                    camera = child
+                    else:
+                        child = self.start(name, "gap_tracking.nodes.group", params, group)
+                    if "camera_replay" in group:
+                        camera = child
+                assert camera is not None
                 print(f"launch: {len(self.children)} processes on ROS_DOMAIN_ID={self.domain}",
                       flush=True)
                 code = self._watch(camera)
@@ -310,7 +324,7 @@ def scheduling(process: str, realtime: bool) -> str:
         return "nice:19"
     if not realtime:
         return ""
-    world = process in ("camera_replay", "servo_sim")
+    world = process in ("camera_replay", "servo_sim")  # a group is on the critical path
     return f"fifo:{RT_PRIORITY - 1 if world else RT_PRIORITY}"
 
 

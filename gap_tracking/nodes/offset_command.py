@@ -61,6 +61,7 @@ class OffsetCommandNode(Node):
         self.watchdog_active = False
         self.end_of_stream_ns: int | None = None
         self.ages_s = array("d")  # each command's frame age (s), for the final latency line
+        self.age_stamps = array("q")  # ... and that frame's stamp (ns)
         p = self.params
         self.pub_twist = self.ready.publisher(TwistStamped, topics.CMD_TWIST, STREAM_QOS) \
             if p.publish_twist else None
@@ -113,15 +114,20 @@ class OffsetCommandNode(Node):
         if age_s > 0.0:  # frames on this node's clock: the frame's age as it leaves
             self.diag.latency(age_s)
             self.ages_s.append(age_s)
+            self.age_stamps.append(stamp)
 
     def latency_line(self) -> str:
-        """The frames' ages when their commands left (frames stamped on this clock)."""
+        """The frames' ages when their commands left (frames stamped on this clock):
+        overall, then the p99 of each second of frames."""
         if not self.ages_s:
             return "no frame stamped on this node's clock"
         ms = np.frombuffer(self.ages_s, dtype=np.float64) * 1e3
+        second = (np.frombuffer(self.age_stamps, dtype=np.int64) - self.age_stamps[0]) // NS
+        per_s = " ".join(f"{np.percentile(ms[second == k], 99):.1f}"
+                         for k in range(int(second[-1]) + 1) if np.any(second == k))
         return (f"exposure-to-command latency over {ms.size} frames: p50 "
                 f"{np.percentile(ms, 50):.3f} ms, p99 {np.percentile(ms, 99):.3f} ms, "
-                f"max {ms.max():.3f} ms")
+                f"max {ms.max():.3f} ms; p99 per second: {per_s} ms")
 
     def on_stop(self) -> None:
         """Stopped: say how old the frames were when their commands left."""

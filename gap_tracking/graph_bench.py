@@ -1,0 +1,194 @@
+"""``gap-tracking bench --graph``: the node graph on the wall clock, in each deployment mode.
+
+Two runs per deployment mode (``launch --deployment``), each through the
+project's own launcher in a subprocess, as a user starts them:
+
+* **replay**: a rendered ``paper_ramp`` bag replayed at rate 1, ``loops``
+  times (10 = 10 000 frames, 10 s), recorded. Frame-to-command latency
+  from the recorded send-time probes (``launch.run_latency_ms``): overall
+  and per second of the run; frames without a measurement and estimate.
+* **closed loop**: ``sine`` rendered in closed loop on the system clock, not
+  recorded (the recorder competes for the same 2 cores): beam on gap and
+  whether the replay kept real time (the replay's own figures), and the
+  exposure-to-command latency the command node measured.
+
+For both, the CPU time (user + system, from /proc) and the peak resident
+memory of every process of the run. Figures are this machine's: a
+benchmark, not a test.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+MODES = ("per-node", "cell", "single")
+POLL_S = 0.1
+TICKS = os.sysconf("SC_CLK_TCK")
+
+
+@dataclass
+class ProcessUse:
+    """CPU seconds and peak resident memory of one process of a run."""
+
+    cpu_s: float = 0.0
+    rss_mb: float = 0.0
+
+
+@dataclass
+class GraphRun:
+    """What one launch printed, how long it took, what its processes used."""
+
+    returncode: int
+    stdout: str
+    wall_s: float
+    processes: dict[str, ProcessUse] = field(default_factory=dict)
+
+
+def _process_name(cmdline: list[str]) -> str:
+    """'gap_measurement', 'recorder', 'gap_measurement+gap_estimator+offset_command', ..."""
+    module = cmdline[cmdline.index("-m") + 1].rsplit(".", 1)[-1]
+    if module in ("group", "all_in_one"):
+        names = cmdline[cmdline.index("-m") + 2:]
+        names = names[:names.index("--ros-args")] if "--ros-args" in names else names
+        return "+".join(names) or module
+    return module
+
+
+def _sample(domain: int, into: dict[str, ProcessUse]) -> None:
+    """Read CPU time and resident memory of the run's node processes from /proc."""
+    tag = f"ROS_DOMAIN_ID={domain}\0".encode()
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmd = (entry / "cmdline").read_bytes()
+            if b"gap_tracking.nodes" not in cmd or tag not in (entry / "environ").read_bytes():
+                continue
+            stat = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            status = (entry / "status").read_text()
+        except OSError:
+            continue
+        use = into.setdefault(_process_name(cmd.decode().split("\0")), ProcessUse())
+        use.cpu_s = max(use.cpu_s, (int(stat[11]) + int(stat[12])) / TICKS)
+        rss = re.search(r"VmRSS:\s+(\d+) kB", status)
+        if rss:
+            use.rss_mb = max(use.rss_mb, int(rss.group(1)) / 1024)
+
+
+def run_launch(args: list[str], timeout_s: float = 600.0) -> GraphRun:
+    """``gap-tracking launch ARGS`` on a fresh domain, its processes sampled meanwhile."""
+    domain = random.randint(101, 200)
+    cmd = [sys.executable, "-m", "gap_tracking.cli", "launch", *args, "--domain-id",
+           str(domain)]
+    processes: dict[str, ProcessUse] = {}
+    start = time.monotonic()
+    with tempfile.TemporaryFile("w+") as out:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, text=True)
+        while proc.poll() is None:
+            _sample(domain, processes)
+            if time.monotonic() - start > timeout_s:
+                proc.kill()
+            time.sleep(POLL_S)
+        out.seek(0)
+        return GraphRun(proc.returncode, out.read(), time.monotonic() - start, processes)
+
+
+def _percentiles(ms: np.ndarray) -> dict[str, float]:
+    return {"p50_ms": float(np.percentile(ms, 50)), "p99_ms": float(np.percentile(ms, 99)),
+            "max_ms": float(ms.max())}
+
+
+def bench_replay(bag: Path, mode: str, loops: int, work: Path) -> dict[str, Any]:
+    """The recorded real-time replay of ``bag`` in one deployment mode."""
+    from gap_tracking.launch import run_latency_ms
+    run_bag = work / f"replay_{mode}"
+    run = run_launch(["--bag", str(bag), "--loop", str(loops), "--rate", "1",
+                      "--record", str(run_bag), "--deployment", mode])
+    out: dict[str, Any] = {"returncode": run.returncode, "wall_s": run.wall_s,
+                           "processes": {k: vars(v) for k, v in run.processes.items()}}
+    dropped = re.search(r"(\d+) frames sent, .* (-?\d+) dropped", run.stdout)
+    if run.returncode != 0 or dropped is None:
+        out["error"] = run.stdout[-800:]
+        return out
+    lat, _, _ = run_latency_ms(run_bag)
+    out.update(frames=int(dropped.group(1)), dropped=int(dropped.group(2)),
+               latency=_percentiles(lat),
+               p99_per_second_ms=[float(np.percentile(lat[i:i + 1000], 99))
+                                  for i in range(0, lat.size, 1000)])
+    return out
+
+
+def bench_closed_loop(mode: str) -> dict[str, Any]:
+    """``sine`` in closed loop on the system clock in one deployment mode (not recorded)."""
+    run = run_launch(["--scenario", "sine", "--deployment", mode])
+    out: dict[str, Any] = {"returncode": run.returncode, "wall_s": run.wall_s,
+                           "processes": {k: vars(v) for k, v in run.processes.items()}}
+    beam = re.search(r"beam on gap ([\d.]+)%", run.stdout)
+    lat = re.search(r"latency over (\d+) frames: p50 ([\d.]+) ms, p99 ([\d.]+) ms, "
+                    r"max ([\d.]+) ms; p99 per second: ([\d. ]+) ms", run.stdout)
+    if run.returncode != 0 or beam is None or lat is None:
+        out["error"] = run.stdout[-800:]
+        return out
+    out.update(beam_on_gap=float(beam.group(1)) / 100.0,
+               kept_real_time="; kept real time" in run.stdout,
+               latency={"p50_ms": float(lat.group(2)), "p99_ms": float(lat.group(3)),
+                        "max_ms": float(lat.group(4))},
+               p99_per_second_ms=[float(x) for x in lat.group(5).split()])
+    return out
+
+
+def run_graph_bench(loops: int = 10, modes: tuple[str, ...] = MODES,
+                    progress: bool = True) -> dict[str, Any]:
+    """Every mode, replay and closed loop; the report of ``format_graph_bench``."""
+    from gap_tracking.camera.scenarios import get_scenario
+    from gap_tracking.camera.synth import write_scenario_bag
+    from gap_tracking.config import load_config
+    report: dict[str, Any] = {"loops": loops, "modes": {}}
+    with tempfile.TemporaryDirectory(prefix="gap_tracking_graph_bench_") as tmp:
+        work = Path(tmp)
+        bag = work / "paper_ramp"
+        write_scenario_bag(get_scenario("paper_ramp"), load_config(), bag, progress=False)
+        for i, mode in enumerate(modes, 1):
+            if progress:
+                print(f"[{i}/{len(modes)}] {mode}: replay of {loops} s, then closed loop ...",
+                      file=sys.stderr, flush=True)
+            report["modes"][mode] = {"replay": bench_replay(bag, mode, loops, work),
+                                     "closed_loop": bench_closed_loop(mode)}
+    return report
+
+
+def format_graph_bench(report: dict[str, Any]) -> str:
+    """The human-readable report."""
+    lines = []
+    for mode, runs in report["modes"].items():
+        lines.append(f"deployment {mode}")
+        for kind, r in runs.items():
+            if "error" in r:
+                lines.append(f"  {kind}: FAILED (exit {r['returncode']}): {r['error'][-300:]}")
+                continue
+            lat = r["latency"]
+            head = (f"  {kind}: latency p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} "
+                    f"ms, max {lat['max_ms']:.2f} ms")
+            if kind == "replay":
+                head += f"; {r['frames']} frames, {r['dropped']} dropped"
+            else:
+                head += (f"; beam on gap {r['beam_on_gap']:.2%}, "
+                         f"{'kept' if r['kept_real_time'] else 'did NOT keep'} real time")
+            lines.append(head)
+            lines.append("    p99 per second (ms): " +
+                         " ".join(f"{v:.1f}" for v in r["p99_per_second_ms"]))
+            for name, use in sorted(r["processes"].items()):
+                lines.append(f"    {name:<48} CPU {use['cpu_s']:6.2f} s in a "
+                             f"{r['wall_s']:.0f} s launch, peak RSS {use['rss_mb']:6.0f} MB")
+    return "\n".join(lines)

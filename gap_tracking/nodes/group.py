@@ -1,0 +1,61 @@
+"""Several nodes of the graph in one process, on one executor.
+
+``python -m gap_tracking.nodes.group NODE [NODE ...] --ros-args ...`` runs the
+named nodes together: what the launcher's deployment modes start (``cell``:
+measurement, estimator and command in one process, as beside a real camera
+driver and robot interface; ``single``: all five). Messages between nodes of
+one process still go through DDS, but without a process switch. The exit
+code is the camera replay's when it is among them.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Callable
+
+from rclpy.node import Node
+
+from gap_tracking.errors import ConfigError
+from gap_tracking.nodes.camera_replay import CameraReplayNode
+from gap_tracking.nodes.common import run_nodes
+from gap_tracking.nodes.gap_estimator import GapEstimatorNode
+from gap_tracking.nodes.gap_measurement import GapMeasurementNode
+from gap_tracking.nodes.offset_command import OffsetCommandNode
+from gap_tracking.nodes.servo_sim import ServoSimNode
+
+NODE_CLASSES: dict[str, Callable[[], Node]] = {
+    "servo_sim": ServoSimNode, "offset_command": OffsetCommandNode,
+    "gap_estimator": GapEstimatorNode, "gap_measurement": GapMeasurementNode,
+    "camera_replay": CameraReplayNode}
+
+
+def run_group(names: list[str], args: list[str] | None = None) -> int:
+    """Run the named nodes in this process until they stop; the run's exit code."""
+    unknown = [n for n in names if n not in NODE_CLASSES]
+    if unknown or not names:
+        raise ConfigError(f"unknown node(s) {unknown}; known: {', '.join(NODE_CLASSES)}")
+    made: list[Node] = []
+
+    def factory(name: str) -> Callable[[], Node]:
+        def make() -> Node:
+            made.append(NODE_CLASSES[name]())
+            return made[-1]
+        return make
+    code = run_nodes([factory(n) for n in names], args)
+    camera = next((n for n in made if isinstance(n, CameraReplayNode)), None)
+    return code or (camera.exit_code if camera is not None else 0)
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the nodes named before ``--ros-args``."""
+    argv = sys.argv[1:] if args is None else args
+    names = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
+    try:
+        return run_group(list(names), args)
+    except ConfigError as exc:
+        print(f"gap_tracking: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
