@@ -159,7 +159,8 @@ class IrCameraRenderer:
         d = self.draw(occlusion)
         base = self.background(d)
         r = self._dynamic_row0
-        return replace(d, noise=d.noise[r:].copy(), noise_row0=r), base  # not a view: frees the rest
+        # A copy, not a view: the rows above are freed.
+        return replace(d, noise=d.noise[r:].copy(), noise_row0=r), base
 
     def finish_background(self, d: FrameDraws, background: np.ndarray, deviation_mm: float
                           ) -> np.ndarray:
