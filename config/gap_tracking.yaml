@@ -103,6 +103,7 @@
       max_lead_s: 0.05           # longest prediction (frame age + dead time)
       rate_window_frames: 20     # seam rate fitted over this many frames
       max_seam_rate_mm_s: 5.0    # ... and limited to this (a step is met, not extrapolated)
+      rate_fit_max_rms_mm: 0.01  # no rate when the window scatters more than this (a step)
       source: path               # path (/gap/path_position) or deviation (/gap/estimate + head)
       deadband_mm: 0.005
       max_velocity_mm_s: 20.0

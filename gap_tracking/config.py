@@ -226,6 +226,9 @@ class CommandParams(Section):
     rate_window_frames: int = param(20, 3, 1000, "frames the seam rate is fitted over")
     max_seam_rate_mm_s: float = param(5.0, 0.0, 1000.0,
                                       "the predicted seam rate is limited to this")
+    rate_fit_max_rms_mm: float = param(0.01, 0.0, 10.0,
+                                       "no rate when the window's positions scatter more "
+                                       "than this about their line (a step)")
     source: str = param("path", doc="path: steer by /gap/path_position (the estimator uses "
                         "head feedback); deviation: by /gap/estimate + /welding_head/position",
                         choices=("path", "deviation"))

@@ -140,3 +140,13 @@ def test_closed_loop_holds_with_latency_and_late_lower_rate_feedback(
     assert on_gap >= floor, (on_gap, worst)
     head = np.array([f.head_mm for f in frames])
     assert np.ptp(head) > 0.4  # the head really followed the 0.3 mm sine
+
+
+def test_seam_rate_is_zero_across_a_step() -> None:
+    """A step in the seam is not a rate: predicting with one would overshoot."""
+    rate = SeamRate(20, max_rms_mm=0.01)
+    slopes = [rate.add(k * 1e-3, 0.0 if k < 30 else 0.15) for k in range(60)]
+    assert all(s == 0.0 for s in slopes[30:49])  # the window holds both sides
+    assert slopes[-1] == 0.0 and slopes[25] == 0.0
+    ramp = SeamRate(20, max_rms_mm=0.01)
+    assert [ramp.add(k * 1e-3, 2e-3 * k) for k in range(30)][-1] == pytest.approx(2.0)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -152,6 +153,20 @@ def test_closed_loop_on_the_wall_clock_runs_on_one_clock(tmp_path: Path) -> None
     assert np.all(np.diff(frames) == 1_000_000)  # one exposure a millisecond
     assert started < heads[0] and frames[0] < heads[-1] < time.time_ns()
     assert len(frames) == 2000 and paths <= set(frames) and len(paths) > 1900
+
+
+@pytest.mark.slow
+def test_closed_loop_on_the_wall_clock_keeps_the_beam_on_the_gap() -> None:
+    """The main job as a cell runs it: sine in closed loop on the wall clock, start-up
+    included, all five nodes in one process, not recorded (the replay and the command
+    node report beam on gap and latency themselves)."""
+    proc, _ = _launch("--scenario", "sine", "--deployment", "single")
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    beam = re.search(r"replay finished: 3000 frames .* beam on gap ([\d.]+)% after 100 ms",
+                     proc.stdout)
+    assert beam is not None, proc.stdout[-3000:]
+    assert "exposure-to-command latency over 3000 frames" in proc.stdout
+    assert float(beam.group(1)) >= 99.0, proc.stdout[-2000:]
 
 
 ROBOT_CELL = """

@@ -14,8 +14,9 @@ predicted position then:
     goal = head(stamp) + offset_gain * d + seam_rate * (age_s + lead_dead_time_s)
 
 where seam_rate (mm/s) is the least-squares slope of g over the last
-``rate_window_frames`` frames, limited to ``max_seam_rate_mm_s`` so that a
-step in the seam is met rather than extrapolated. The absolute offset setpoint (mm; the KUKA
+``rate_window_frames`` frames (0 when the positions do not lie on a line within
+``rate_fit_max_rms_mm``), limited to ``max_seam_rate_mm_s``: a step in the
+seam is met rather than extrapolated. The absolute offset setpoint (mm; the KUKA
 RSI / ABB EGM path-correction style) moves toward the goal no faster than
 ``max_velocity_mm_s`` and with no more than ``max_accel_mm_s2`` (it brakes
 in time to stop at the goal); it never leaves +-``max_offset_mm``. The
@@ -65,10 +66,16 @@ def frame_age_s(stamp_ns: int, now_ns: int) -> float:
 
 
 class SeamRate:
-    """Least-squares slope (mm/s) of the gap's path-frame position over a window of frames."""
+    """Least-squares slope (mm/s) of the gap's path-frame position over a window of frames.
 
-    def __init__(self, window: int) -> None:
+    A seam that does not move along a line over the window (a step, a tack weld, a
+    track jump) has no rate to predict with: when the fit's residual RMS exceeds
+    ``max_rms_mm`` the rate is 0, so a step is met, never extrapolated into an overshoot.
+    """
+
+    def __init__(self, window: int, max_rms_mm: float = math.inf) -> None:
         self.window = window
+        self.max_rms_mm = max_rms_mm
         self._points: deque[tuple[float, float]] = deque(maxlen=window)
 
     def reset(self) -> None:
@@ -82,16 +89,23 @@ class SeamRate:
         n = len(pts)
         if n < 3:
             return 0.0
-        t0 = pts[0][0]
-        st = sx = stt = stx = 0.0
+        t0, x0 = pts[0]
+        st = sx = stt = stx = sxx = 0.0
         for t, x in pts:
             t -= t0
+            x -= x0
             st += t
             sx += x
             stt += t * t
             stx += t * x
-        den = n * stt - st * st
-        return (n * stx - st * sx) / den if den > 0 else 0.0
+            sxx += x * x
+        ctt = stt - st * st / n  # centred sums
+        if ctt <= 0:
+            return 0.0
+        ctx = stx - st * sx / n
+        slope = ctx / ctt
+        residual = max(sxx - sx * sx / n - slope * ctx, 0.0)
+        return slope if residual <= n * self.max_rms_mm ** 2 else 0.0
 
 
 class OffsetController:
@@ -100,7 +114,7 @@ class OffsetController:
     def __init__(self, params: CommandParams) -> None:
         self.params = params
         self.enabled = True
-        self.rate = SeamRate(params.rate_window_frames)
+        self.rate = SeamRate(params.rate_window_frames, params.rate_fit_max_rms_mm)
         self.reset()
 
     def reset(self, offset_mm: float = 0.0) -> None:
