@@ -22,7 +22,13 @@ $(BAGS)/paper_ramp: | $(STAMP)
 
 demo: setup $(BAGS)/paper_ramp
 	@mkdir -p $(OUT)
-	rm -rf $(OUT)/paper_ramp_graph
+	rm -rf $(OUT)/sine_closed_loop $(OUT)/paper_ramp_graph
+	@echo "== the main job: closed loop on the wall clock, as a cell runs it (sine, 3 s)"
+	$(VENV)/bin/gap-tracking launch --scenario sine --deployment single \
+		--record $(OUT)/sine_closed_loop
+	$(VENV)/bin/gap-tracking evaluate $(OUT)/sine_closed_loop \
+		--plot $(OUT)/sine_closed_loop.png
+	@echo "== regression: the paper's ramp in lock-step, Table 3"
 	$(VENV)/bin/gap-tracking launch --bag $(BAGS)/paper_ramp --lockstep \
 		--record $(OUT)/paper_ramp_graph
 	$(VENV)/bin/gap-tracking evaluate $(OUT)/paper_ramp_graph --from 501 --to 1000 \
