@@ -197,6 +197,10 @@ class FilterParams(Section):
     vibration_damping: float = param(0.02, 1e-4, 1.0, "damping ratio of that mode")
     recover_sigma: float = param(10.0, 1.0, 1e6, "a measurement this many spreads off is lost")
     recover_frames: int = param(5, 1, 100000, "re-draw the particles after this many lost frames")
+    coast_s: float = param(0.03, 0.0, 10.0,
+                           "an estimate stays valid this long after the last valid "
+                           "measurement; then NaN until one comes, around which the "
+                           "particles are re-drawn")
     seed: int = param(1, 0, 2**31 - 1, "seed of the filter's generator")
     run_kf: bool = param(True, doc="also run the Kalman filter baseline (/gap/estimate_kf)")
 

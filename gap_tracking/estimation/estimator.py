@@ -2,7 +2,10 @@
 
 ``GapEstimator.update`` is what the ``gap_estimator`` node and the offline
 pipeline both call. Time steps come from the frame stamps; the head's
-position (mm) is the known input of the model.
+position (mm) is the known input of the model. An estimate is reported only
+while it rests on a measurement: until the first valid one, and from
+``coast_s`` after the last valid one, every estimate is NaN (variance inf);
+the next valid measurement re-draws the particles around itself.
 """
 
 from __future__ import annotations
@@ -104,6 +107,13 @@ class GapEstimator:
         self.features.reset()
         self._last_stamp_ns: int | None = None
         self._last_head_mm: float | None = None
+        self._last_valid_ns: int | None = None  # stamp of the last valid measurement
+
+    def observed(self, stamp_ns: int) -> bool:
+        """Whether an estimate at ``stamp_ns`` rests on a measurement: one was valid at most
+        ``coast_s`` before it."""
+        last = self._last_valid_ns
+        return last is not None and stamp_ns - last <= self.params.coast_s * 1e9
 
     def update(self, stamp_ns: int, measured_mm: float, head_mm: float = 0.0) -> Estimate:
         """Filter one frame's measurement (NaN: no valid gap) at the head position head_mm."""
@@ -116,6 +126,11 @@ class GapEstimator:
             dt = (stamp_ns - self._last_stamp_ns) * 1e-9
         move = 0.0 if self._last_head_mm is None else head_mm - self._last_head_mm
         self._last_stamp_ns, self._last_head_mm = stamp_ns, head_mm
+        valid = math.isfinite(measured_mm)
+        if valid and self._last_valid_ns is not None and not self.observed(stamp_ns):
+            self.pf.reinit(measured_mm)  # the cloud has drifted unobserved for too long
+        if valid:
+            self._last_valid_ns = stamp_ns
 
         pf = self.pf.step(measured_mm, dt, move)
         view = FilterView(pf.mean_mm, math.sqrt(pf.var_mm2), pf.rate_mm_s, pf.prior_mean_mm,
@@ -127,5 +142,8 @@ class GapEstimator:
         if self.kf is not None:
             kf = self.kf.step(measured_mm, dt, move)
             kf_mm, kf_var = kf.mean_mm, kf.var_mm2
+        if not self.observed(stamp_ns):  # nothing seen for too long: no estimate to act on
+            return Estimate(stamp_ns, measured_mm, math.nan, math.inf, math.nan, math.inf,
+                            math.nan, math.nan, math.inf, view, head_mm)
         return Estimate(stamp_ns, measured_mm, pf.mean_mm, pf.var_mm2, pf.mean_mm + correction,
                         pf.var_mm2, correction, kf_mm, kf_var, view, head_mm)

@@ -130,6 +130,12 @@ class ParticleFilter:
                 self._recover(y_mm, rate)
         return PfEstimate(mean, var, rate, prior, ess, updated)
 
+    def reinit(self, y_mm: float) -> None:
+        """Re-draw the cloud around a measurement after a long unobserved stretch (the rate
+        is unknown again: drawn in +-init_rate_mm_s)."""
+        self._recover(y_mm, 0.0)
+        self._lost = 0
+
     def _recover(self, y_mm: float, rate: float) -> None:
         """Weights have collapsed onto the tail: re-draw the cloud around the measurement."""
         spread = 3.0 * self.model.meas_std_mm

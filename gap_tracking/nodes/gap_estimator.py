@@ -35,9 +35,9 @@ from gap_tracking.servo.feedback import HeadHistory
 
 
 def _pose(stamp: int, frame_id: str, y_mm: float, var_mm2: float) -> bytes:
-    """An estimate on the wire: position.y (m), covariance[7] (m^2; NaN if unknown)."""
-    return wire.pose_with_covariance_stamped(
-        stamp, frame_id, y_mm * MM, var_mm2 * MM * MM if math.isfinite(var_mm2) else math.nan)
+    """An estimate on the wire: position.y (m), covariance[7] (m^2); no estimate (nothing
+    observed for longer than the coast time) is NaN with an infinite variance."""
+    return wire.pose_with_covariance_stamped(stamp, frame_id, y_mm * MM, var_mm2 * MM * MM)
 
 
 class GapEstimatorNode(Node):
@@ -131,6 +131,8 @@ class GapEstimatorNode(Node):
         self.diag.count("estimates")
         if not math.isfinite(e.measured_mm):
             self.diag.count("predict_only")
+        if not math.isfinite(e.estimate_mm):
+            self.diag.count("unobserved")
         self.diag.values["pf_recoveries"] = self.estimator.pf.recoveries
         self.diag.latency(time.perf_counter() - t0)
 

@@ -1,0 +1,95 @@
+"""Never move on what was not seen: the estimator and the command law, property-tested.
+
+ROS-free: the cores the nodes call. For any stream of measurements (valid,
+NaN, outliers, huge values, stamp gaps, repeated or backwards stamps), every
+command is finite and inside its limits, and once nothing has been seen for
+longer than the coast time the setpoint brakes and then stays where it is.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from gap_tracking.command.controller import OffsetController
+from gap_tracking.config import Config
+from gap_tracking.errors import GapTrackingError
+from gap_tracking.estimation.estimator import GapEstimator
+
+MS = 1_000_000
+VALUES = st.one_of(st.floats(-0.6, 0.6), st.just(math.nan), st.sampled_from([1e6, -1e6, 5.0]))
+STEPS = st.sampled_from([1, 1, 1, 1, 2, 0, -3, 40, 250])  # ms; 0 and < 0: repeated, backwards
+
+
+def _braking_s(config: Config) -> float:
+    c = config.command
+    return c.max_velocity_mm_s / c.max_accel_mm_s2 + 0.002
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(stream=st.lists(st.tuples(STEPS, VALUES), min_size=20, max_size=300))
+def test_commands_stay_inside_the_limits_and_still_when_unobserved(
+        config: Config, stream: list) -> None:
+    est = GapEstimator(config.filter, config.camera.period_s)
+    ctl = OffsetController(config.command)
+    c = config.command
+    t = 1_000 * MS
+    last_ok_t = None  # the last stamp the controller accepted
+    last_v = last_x = 0.0
+    last_valid_ns = None
+    held_at = None
+    for step_ms, y in stream:
+        t += step_ms * MS
+        try:
+            e = est.update(t, y, 0.0)
+        except GapTrackingError:  # a repeated or backwards stamp: the node rejects it
+            continue
+        if math.isfinite(y):
+            last_valid_ns = t
+        cmd = ctl.update_path(e.path_mm, t)
+        assert math.isfinite(cmd.velocity_mm_s) and math.isfinite(cmd.offset_mm)
+        assert abs(cmd.velocity_mm_s) <= c.max_velocity_mm_s + 1e-9
+        assert abs(cmd.offset_mm) <= c.max_offset_mm + 1e-12
+        if last_ok_t is not None:
+            dt = min((t - last_ok_t) * 1e-9, 0.1)
+            assert abs(cmd.velocity_mm_s - last_v) <= c.max_accel_mm_s2 * dt + 1e-6
+            assert abs(cmd.offset_mm - last_x) <= c.max_velocity_mm_s * dt + 1e-9
+        unobserved_s = math.inf if last_valid_ns is None else (t - last_valid_ns) * 1e-9
+        if unobserved_s > config.filter.coast_s:
+            assert math.isnan(e.estimate_mm) and e.estimate_var_mm2 == math.inf
+        if unobserved_s > config.filter.coast_s + _braking_s(config):
+            held_at = cmd.offset_mm if held_at is None else held_at
+            assert cmd.offset_mm == held_at and cmd.velocity_mm_s == 0.0
+        else:
+            held_at = None
+        last_ok_t, last_v, last_x = t, cmd.velocity_mm_s, cmd.offset_mm
+
+
+def test_a_stream_without_a_valid_measurement_never_moves(config: Config) -> None:
+    """The real coaxial video case: no frame shows a gap, so nothing is commanded."""
+    est = GapEstimator(config.filter, config.camera.period_s)
+    ctl = OffsetController(config.command)
+    for k in range(600):
+        e = est.update((k + 1) * MS, math.nan, 0.0)
+        assert math.isnan(e.estimate_mm)
+        cmd = ctl.update_path(e.path_mm, (k + 1) * MS)
+        assert cmd.offset_mm == 0.0 and cmd.velocity_mm_s == 0.0
+
+
+def test_after_a_long_occlusion_the_filter_starts_over_at_the_measurement(
+        config: Config) -> None:
+    est = GapEstimator(config.filter, config.camera.period_s)
+    k = 0
+    for k in range(1, 200):
+        est.update(k * MS, 0.1, 0.0)
+    coast_ms = config.filter.coast_s * 1e3
+    for k in range(200, 400):  # 200 ms unseen: valid while coasting, then NaN
+        e = est.update(k * MS, math.nan, 0.0)
+        assert math.isnan(e.estimate_mm) == (k - 199 > coast_ms)
+    first = est.update(400 * MS, -0.3, 0.0)  # the gap reappears elsewhere
+    assert abs(first.pf_mm + 0.3) < 0.05
+    within = [est.update(k * MS, math.nan, 0.0).estimate_mm for k in range(401, 420)]
+    assert np.all(np.isfinite(within))  # coasting on the new track, up to coast_s
