@@ -99,8 +99,14 @@ def cmd_offline(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Error statistics of a run bag against its ground truth."""
-    from gap_tracking.evaluation import (evaluate_run, format_table, load_run, paper_rows,
-                                         plot_run, valid_fractions)
+    from gap_tracking.evaluation import (evaluate_run, format_overview, format_table,
+                                         has_truth, load_run, paper_rows, plot_run,
+                                         run_overview, valid_fractions)
+    if args.truth is None and not has_truth(args.run_bag):  # a real weld: no error figures
+        overview = run_overview(args.run_bag)
+        print(json.dumps(overview) if args.json else f"{args.run_bag}: "
+              f"{format_overview(overview)}")
+        return 0
     run = load_run(args.run_bag, args.truth)
     result = evaluate_run(run, args.from_, args.to)
     first, last = result["segment"]  # type: ignore[misc]

@@ -149,6 +149,57 @@ def load_run(run_bag: str | Path, truth_bag: str | Path | None = None) -> RunSer
     return RunSeries(stamps, np.array([truth[int(s)] for s in stamps]), methods, head)
 
 
+def has_truth(run_bag: str | Path) -> bool:
+    """Whether a run bag carries ground truth (a recording of a real weld does not)."""
+    with BagReader(run_bag) as bag:
+        return bag.topics.get(topics.GROUND_TRUTH) == topics.POINT_TYPE and \
+            bag.count(topics.GROUND_TRUTH) > 0
+
+
+def run_overview(run_bag: str | Path) -> dict[str, object]:
+    """What a run without ground truth can tell: frames, the fraction with a valid
+    measurement and a valid estimate, and the range of the commands (mm, mm/s)."""
+    values: dict[str, list[float]] = {t: [] for t in (topics.MEASUREMENT, topics.ESTIMATE,
+                                                      topics.CMD_OFFSET, topics.CMD_TWIST)}
+    with BagReader(run_bag) as bag:
+        wanted = [t for t in values if bag.count(t)]
+        if topics.MEASUREMENT not in wanted and topics.ESTIMATE not in wanted:
+            raise BagError(f"{bag.path}: holds neither {topics.MEASUREMENT} nor "
+                           f"{topics.ESTIMATE}")
+        for m in bag.messages(wanted):
+            msg = m.decode()
+            if m.topic == topics.CMD_TWIST:
+                values[m.topic].append(float(msg.twist.linear.y) * 1e3)  # type: ignore
+            else:
+                values[m.topic].append(_value_mm(msg, m.msgtype))
+
+    def fraction(t: str) -> float:
+        v = np.array(values[t])
+        return float(np.mean(np.isfinite(v))) if v.size else float("nan")
+
+    def extent(t: str) -> list[float] | None:
+        v = np.array(values[t])
+        return [float(v.min()), float(v.max())] if v.size else None
+    return {"frames": max(len(values[topics.MEASUREMENT]), len(values[topics.ESTIMATE])),
+            "ground_truth": False,
+            "valid_fraction": {"measured": fraction(topics.MEASUREMENT),
+                               "pf_bp": fraction(topics.ESTIMATE)},
+            "command_offset_mm": extent(topics.CMD_OFFSET),
+            "command_velocity_mm_s": extent(topics.CMD_TWIST)}
+
+
+def format_overview(overview: dict[str, object]) -> str:
+    """One paragraph of ``run_overview``."""
+    valid = overview["valid_fraction"]
+    lines = [f"no ground truth: {overview['frames']} frames, valid measurement "
+             f"{valid['measured']:.1%}, valid estimate {valid['pf_bp']:.1%}"]  # type: ignore
+    for key, unit in (("command_offset_mm", "mm"), ("command_velocity_mm_s", "mm/s")):
+        if overview[key] is not None:
+            lo, hi = overview[key]  # type: ignore[misc]
+            lines.append(f"{key.split('_')[1]} commands from {lo:.4f} to {hi:.4f} {unit}")
+    return "\n".join(lines)
+
+
 def evaluate_run(run: RunSeries, first: int | None = None, last: int | None = None
                  ) -> dict[str, object]:
     """The ``evaluate --json`` object (SPEC section 5) for frames [first, last] (1-based)."""

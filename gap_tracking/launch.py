@@ -396,13 +396,14 @@ def _stamps(run_bag: Path, wanted: list[str]) -> dict[str, set[int]]:
 
 
 def summarize(run_bag: Path) -> str:
-    """Frames, drops, latency and the evaluation table of a recorded run."""
-    from gap_tracking.evaluation import evaluate_run, format_table, load_run, paper_rows
-    run = load_run(run_bag)
-    n = len(run.stamps_ns)
+    """Frames, drops, latency and the evaluation table of a recorded run (without ground
+    truth, a real weld: what can be told without it)."""
+    from gap_tracking.evaluation import (evaluate_run, format_overview, format_table,
+                                         has_truth, load_run, paper_rows, run_overview)
     lat, n_sent, n_cmd = run_latency_ms(run_bag)
-    got = _stamps(run_bag, [topics.MEASUREMENT, topics.ESTIMATE])
-    frames = max(n_sent, n)
+    got = _stamps(run_bag, [topics.MEASUREMENT, topics.ESTIMATE, topics.GROUND_TRUTH])
+    n = len(got[topics.GROUND_TRUTH])
+    frames = max(n_sent, n, len(got[topics.MEASUREMENT]))
     complete = len(got[topics.MEASUREMENT] & got[topics.ESTIMATE])
     lines = [f"summary: {frames} frames sent, {n} with ground truth, "
              f"{len(got[topics.MEASUREMENT])} with a measurement, "
@@ -411,6 +412,10 @@ def summarize(run_bag: Path) -> str:
     if lat.size:
         lines.append(f"frame-to-command latency: p50 {np.percentile(lat, 50):.3f} ms, "
                      f"p99 {np.percentile(lat, 99):.3f} ms, max {lat.max():.3f} ms")
+    if not has_truth(run_bag):
+        lines.append(format_overview(run_overview(run_bag)))
+        return "\n".join(lines)
+    run = load_run(run_bag)
     result = evaluate_run(run)
     lines.append(format_table(result["methods"], paper_rows(1, n)))  # type: ignore[arg-type]
     if "closed_loop" in result:

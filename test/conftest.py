@@ -56,3 +56,31 @@ class BagFactory:
 def scenario_bag(tmp_path_factory: pytest.TempPathFactory, config: Config) -> BagFactory:
     """``scenario_bag("paper_ramp", seed)`` -> path of a rendered bag."""
     return BagFactory(tmp_path_factory.mktemp("bags"), config)
+
+
+REAL_FRAMES = REPO / "test" / "data" / "meltpool_hs_mit"
+
+
+def real_recording(out: Path, frames: int = 300) -> Path:
+    """A rosbag2 of real mono16 512x512 frames (test/data, MIT licence) at 1 ms and no
+    ground truth: a recording of a real process in which no seam is visible."""
+    import cv2
+    import numpy as np
+
+    from gap_tracking import topics
+    from gap_tracking.bagio import BagWriter, image_msg
+    images = [cv2.imread(str(p), cv2.IMREAD_UNCHANGED) for p in sorted(REAL_FRAMES.glob("*.png"))]
+    assert len(images) == 3 and all(i.dtype == np.uint16 for i in images)
+    with BagWriter(out, {topics.IMAGE: topics.IMAGE_TYPE}) as bag:
+        for k in range(frames):
+            stamp = 1_700_000_000_000_000_000 + k * 1_000_000
+            bag.write(topics.IMAGE, stamp, image_msg(stamp, images[k % 3], "ir"))
+    return out
+
+
+def real_camera_config(out: Path) -> Path:
+    """A config overlay for the real frames' camera (512x512, beam in the middle)."""
+    out.write_text("/**:\n  ros__parameters:\n    camera:\n      width_px: 512\n"
+                   "      height_px: 512\n      beam_row_px: 256\n      beam_col_px: 256\n"
+                   "      p1_row_px: 301\n")
+    return out

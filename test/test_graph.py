@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import CLI, REPO, BagFactory, run_cli
+from conftest import CLI, REPO, BagFactory, real_camera_config, real_recording, run_cli
 from gap_tracking import topics
 from gap_tracking.bagio import BagReader
 from gap_tracking.evaluation import load_run
@@ -356,3 +356,29 @@ def test_watchdog_stops_motion_when_estimates_stop(tmp_path: Path) -> None:
     assert float(max_after) == 0.0       # ... zero velocity
     assert said == "True"                # and /diagnostics says why
     assert not _procs_on(domain)
+
+
+def test_a_real_recording_without_a_visible_gap_moves_nothing(tmp_path: Path) -> None:
+    """Real frames (another camera: 512x512 mono16) with no seam in view, no ground truth:
+    no valid gap is claimed, no estimate is published as valid, no motion is commanded,
+    and the run summarises what it can and exits 0; evaluate does the same."""
+    bag = real_recording(tmp_path / "real")
+    overlay = real_camera_config(tmp_path / "camera512.yaml")
+    proc, _ = _launch("--bag", str(bag), "--lockstep", "--config", str(overlay),
+                      "--record", str(tmp_path / "run"))
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "300 frames sent, 0 with ground truth, 300 with a measurement, 300 with an " \
+        "estimate, 0 dropped" in proc.stdout
+    assert "no ground truth: 300 frames, valid measurement 0.0%, valid estimate 0.0%" \
+        in proc.stdout
+    with BagReader(tmp_path / "run") as run:
+        offsets = [m.decode().point.y for m in run.messages([topics.CMD_OFFSET])]
+        twists = [m.decode().twist.linear.y for m in run.messages([topics.CMD_TWIST])]
+    assert len(offsets) >= 300 and set(offsets) == {0.0}  # the head never moved
+    assert len(twists) >= 300 and set(twists) == {0.0}
+    ev = run_cli("evaluate", tmp_path / "run", "--json")
+    assert ev.returncode == 0, ev.stderr
+    doc = json.loads(ev.stdout)
+    assert doc["ground_truth"] is False and doc["frames"] == 300
+    assert doc["valid_fraction"] == {"measured": 0.0, "pf_bp": 0.0}
+    assert doc["command_offset_mm"] == [0.0, 0.0]

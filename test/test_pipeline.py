@@ -10,7 +10,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from conftest import BagFactory, run_cli
+from conftest import BagFactory, real_camera_config, real_recording, run_cli
 from gap_tracking import topics
 from gap_tracking.bagio import BagReader
 from gap_tracking.evaluation import STAT_KEYS
@@ -116,3 +116,14 @@ def test_committed_weights_record_how_they_were_trained() -> None:
     assert record["frames"] == [1, 500]
     assert "paper_ramp" in record["training_bags"][0]
     assert "command" in record and record["rows_train"] > 100
+
+
+def test_offline_and_evaluate_summarise_a_recording_without_ground_truth(tmp_path) -> None:
+    """A real weld has no ground truth: offline runs, evaluate tells what it can, exit 0."""
+    bag = real_recording(tmp_path / "real", frames=60)
+    overlay = real_camera_config(tmp_path / "camera512.yaml")
+    run_cli("offline", bag, "--out", tmp_path / "run", "--config", overlay, "--quiet",
+            check=True)
+    ev = run_cli("evaluate", tmp_path / "run")
+    assert ev.returncode == 0, ev.stderr
+    assert "no ground truth: 60 frames, valid measurement 0.0%, valid estimate 0.0%" in ev.stdout
