@@ -61,6 +61,7 @@ STOP_GRACE_S = 15.0  # > the nodes' own drain limit (common.DRAIN_MAX_S)
 DRAIN_S = 0.5
 RECORDER_DRAIN_S = 0.5
 RECORDER_GRACE_S = 20.0
+MAX_DOMAIN_ID = 101  # the ROS 2 domain ids whose DDS ports are valid on Linux
 RT_PRIORITY = 40  # --realtime: SCHED_FIFO priority of the critical path (world: one below)
 
 
@@ -355,6 +356,17 @@ def launch_main(args: Any) -> int:
         raise GapTrackingError(f"{args.record}: output bag already exists")
     if not args.rate >= 0:
         raise GapTrackingError(f"--rate must be >= 0, got {args.rate}")
+    if args.loop < 1:
+        raise GapTrackingError(f"--loop must be >= 1, got {args.loop}")
+    if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
+        raise GapTrackingError(f"--domain-id must be 0-{MAX_DOMAIN_ID} (ROS 2 on Linux), "
+                               f"got {args.domain_id}")
+    if not args.timeout > 0:
+        raise GapTrackingError(f"--timeout must be > 0 s, got {args.timeout}")
+    if args.scenario is not None and not args.lockstep and args.rate != 1.0 and \
+            (args.mode or "closed-loop") == "closed-loop":
+        raise GapTrackingError(f"--rate {args.rate:g}: the closed loop on the wall clock runs "
+                               "at rate 1; add --lockstep for another rate")
     load_config(args.config)  # refuse a bad config before starting anything
     return Launcher(args).run()
 

@@ -286,6 +286,18 @@ def test_sigint_ends_every_child_and_leaves_a_readable_bag(scenario_bag: BagFact
     assert indexed > 100 and n == indexed
 
 
+@pytest.mark.parametrize("args, says", [
+    (["--loop", "0"], "--loop must be >= 1"),
+    (["--domain-id", "999"], "--domain-id must be 0-101"),
+    (["--timeout", "0"], "--timeout must be > 0"),
+])
+def test_launch_refuses_bad_arguments_before_starting(scenario_bag: BagFactory, args: list,
+                                                      says: str) -> None:
+    proc = run_cli("launch", "--bag", str(scenario_bag("paper_ramp")), *args)
+    assert proc.returncode == 2 and says in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not proc.stdout
+
+
 def test_launch_bad_input_is_one_line(tmp_path: Path) -> None:
     proc = run_cli("launch", "--bag", str(tmp_path / "nope"))
     assert proc.returncode == 2 and "no such bag" in proc.stderr
