@@ -124,5 +124,6 @@
       travel_mm: 5.0
       substep_s: 0.0005
       publish_rate_hz: 1000.0
+      command_timeout_s: 0.02     # stop when commands stop, as RSI / EGM do
       input: offset               # obey cmd_offset (setpoint) or cmd_twist (velocity)
       clock: stamps               # stamps (frame time) or system (wall clock; the launcher sets it)

@@ -257,6 +257,9 @@ class ServoParams(Section):
     substep_s: float = param(0.0005, 1e-5, 0.01, "integration step")
     publish_rate_hz: float = param(1000.0, 1.0, 10000.0,
                                    "feedback cycle: positions per second of frame time")
+    command_timeout_s: float = param(0.02, 0.0, 10.0,
+                                     "stop (velocity 0) when the last command is older "
+                                     "than this, as a robot interface does; 0 = never")
     input: str = param("offset", doc="which command to obey: offset or twist",
                        choices=("offset", "twist"))
     clock: str = param("stamps", doc="stamps: the axis runs in frame time, advanced by the "

@@ -150,3 +150,25 @@ def test_seam_rate_is_zero_across_a_step() -> None:
     assert slopes[-1] == 0.0 and slopes[25] == 0.0
     ramp = SeamRate(20, max_rms_mm=0.01)
     assert [ramp.add(k * 1e-3, 2e-3 * k) for k in range(30)][-1] == pytest.approx(2.0)
+
+
+def test_the_axis_stops_on_its_own_when_commands_stop(config: Config) -> None:
+    """Like RSI / EGM: commands that stop coming (the command node died) stop the axis."""
+    from gap_tracking.servo.model import ServoAxis
+    axis = ServoAxis(config.servo)
+    for k in range(200):  # a setpoint running away at 10 mm/s
+        axis.command_offset(k * 1e-3, 10.0 * k * 1e-3)
+        axis.step(k * 1e-3)
+    assert axis.velocity_mm_s > 5.0 and not axis.timed_out
+    at_loss = axis.position_mm
+    for k in range(200, 400):
+        axis.step(k * 1e-3)
+    assert axis.timed_out and abs(axis.velocity_mm_s) < 1e-3
+    stopped = axis.position_mm
+    assert stopped - at_loss < 0.3  # dead time + timeout + lag, not the runaway's 2 mm
+    axis.step(0.5)
+    assert axis.position_mm == pytest.approx(stopped, abs=1e-6)
+    for k in range(500, 600):  # commands back: it obeys again
+        axis.command_offset(k * 1e-3, stopped + 0.1)
+        axis.step(k * 1e-3)
+    assert not axis.timed_out and axis.position_mm == pytest.approx(stopped + 0.1, abs=1e-3)

@@ -394,3 +394,59 @@ def test_a_real_recording_without_a_visible_gap_moves_nothing(tmp_path: Path) ->
     assert doc["ground_truth"] is False and doc["frames"] == 300
     assert doc["valid_fraction"] == {"measured": 0.0, "pf_bp": 0.0}
     assert doc["command_offset_mm"] == [0.0, 0.0]
+
+
+SERVO_PROBE = """
+import time, rclpy
+from geometry_msgs.msg import PointStamped
+rclpy.init()
+node = rclpy.create_node("robot_side_probe")
+seen = []
+node.create_subscription(PointStamped, "/welding_head/position",
+                         lambda m: seen.append((time.monotonic(), m.point.y)), 100)
+pub = node.create_publisher(PointStamped, "/welding_head/cmd_offset", 100)
+end = time.monotonic() + 15.0
+while node.count_subscribers("/welding_head/cmd_offset") < 1 and time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+time.sleep(1.0)
+t0 = time.monotonic()
+while time.monotonic() < t0 + 0.5:  # a setpoint running away at 10 mm/s, then silence
+    msg = PointStamped()
+    ns = time.time_ns()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10**9, ns % 10**9
+    msg.point.y = 10e-3 * (time.monotonic() - t0)
+    pub.publish(msg)
+    rclpy.spin_once(node, timeout_sec=0.001)
+stopped = time.monotonic()
+while time.monotonic() < stopped + 1.0:
+    rclpy.spin_once(node, timeout_sec=0.01)
+before = [y for t, y in seen if t0 < t < stopped]
+after = [y for t, y in seen if t > stopped + 0.2]
+print(max(before) - min(before), len(after), max(after) - min(after))
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_the_servo_stops_on_its_own_when_commands_stop() -> None:
+    """The command node dies: the axis, like a real robot interface, stops by itself."""
+    domain = _domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    node = subprocess.Popen([sys.executable, "-m", "gap_tracking.nodes.servo_sim", "--ros-args",
+                             "-p", "servo.clock:=system"], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        probe = subprocess.run([sys.executable, "-c", SERVO_PROBE], env=env,
+                               capture_output=True, text=True, timeout=60)
+    finally:
+        os.killpg(node.pid, signal.SIGINT)
+        try:
+            node.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(node.pid, signal.SIGKILL)
+            node.wait()
+    moved, n_after, drift_after = probe.stdout.split()
+    assert float(moved) > 2e-3             # it followed the setpoint while commands came
+    assert int(n_after) > 100              # it still reports its position
+    assert float(drift_after) < 1e-6       # ... and does not move any more
+    assert not _procs_on(domain)

@@ -45,6 +45,7 @@ class ServoSimNode(Node):
         self.next_publish_ns = 0
         self.cycle_ns = int(round(NS / p.publish_rate_hz))
         self.last_publish_wall = 0.0
+        self._timed_out = False
         self.pub = self.ready.publisher(PointStamped, topics.HEAD_POSITION, STATE_QOS)
         # One command topic, read one way: (message type, topic, decoder, axis input).
         if p.input == "offset":  # an absolute setpoint (m)
@@ -101,6 +102,11 @@ class ServoSimNode(Node):
         self.pub.publish(wire.point_stamped(self.last_ns, "tool0", self.axis.position_mm * MM))
         self.last_publish_wall = time.monotonic()
         self.diag.values["position_mm"] = f"{self.axis.position_mm:.4f}"
+        if self.axis.timed_out and not self._timed_out:
+            self.diag.count("command_timeouts")
+            self.get_logger().warning("no command for longer than servo.command_timeout_s: "
+                                      "axis stopped")
+        self._timed_out = self.axis.timed_out
 
 
 def main(args: list[str] | None = None) -> int:

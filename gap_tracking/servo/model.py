@@ -5,6 +5,10 @@ with the time it was sent. The axis sees a command ``dead_time_s`` later
 (the robot interface cycle), follows it with a first-order lag
 (``time_constant_s``), never faster than ``max_velocity_mm_s`` nor past
 ``travel_mm``. ``step`` advances it to a given time in fixed sub-steps.
+Like a real robot's correction interface (KUKA RSI, ABB EGM), it stops on
+its own when the commands stop: ``command_timeout_s`` after the last command
+was sent it holds still (velocity 0) until the next one, and says so
+(``timed_out``).
 """
 
 from __future__ import annotations
@@ -29,16 +33,20 @@ class ServoAxis:
         self.time_s: float | None = None
         self._queue: deque[tuple[float, str, float]] = deque()
         self._mode, self._value = "velocity", 0.0
+        self._last_sent_s: float | None = None
+        self.timed_out = False
 
     def command_velocity(self, sent_s: float, velocity_mm_s: float) -> None:
         """A velocity command sent at ``sent_s``."""
         if math.isfinite(velocity_mm_s):
             self._queue.append((sent_s + self.params.dead_time_s, "velocity", velocity_mm_s))
+            self._last_sent_s = sent_s
 
     def command_offset(self, sent_s: float, offset_mm: float) -> None:
         """An absolute offset setpoint sent at ``sent_s``."""
         if math.isfinite(offset_mm):
             self._queue.append((sent_s + self.params.dead_time_s, "offset", offset_mm))
+            self._last_sent_s = sent_s
 
     def step(self, now_s: float) -> float:
         """Advance to ``now_s``; returns the position (mm)."""
@@ -51,6 +59,11 @@ class ServoAxis:
             t = self.time_s + h
             while self._queue and self._queue[0][0] <= t:
                 _, self._mode, self._value = self._queue.popleft()
+            timeout = p.command_timeout_s
+            self.timed_out = bool(timeout) and self._last_sent_s is not None and \
+                t - self._last_sent_s > timeout + p.dead_time_s
+            if self.timed_out:
+                self._mode, self._value = "velocity", 0.0
             if self._mode == "velocity":
                 target_v = self._value
             else:  # position loop: a P controller whose bandwidth is the lag's
