@@ -307,7 +307,7 @@ def test_launch_bad_input_is_one_line(tmp_path: Path) -> None:
 
 WATCHDOG_PROBE = """
 import math, sys, time, rclpy
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
 rclpy.init()
 node = rclpy.create_node("probe")
@@ -315,8 +315,8 @@ twists, diags = [], []
 node.create_subscription(TwistStamped, "/welding_head/cmd_twist",
                          lambda m: twists.append((time.monotonic(), m.twist.linear.y)), 100)
 node.create_subscription(DiagnosticArray, "/diagnostics",
-                         lambda m: diags.extend(s.message for s in m.status
-                                                if s.name == "offset_command"), 10)
+                         lambda m: diags.extend((s.level, s.message) for s in m.status
+                                                if s.name.startswith("offset_command")), 10)
 pub = node.create_publisher(PoseWithCovarianceStamped, "/gap/estimate", 100)
 end = time.monotonic() + 15.0
 while node.count_subscribers("/gap/estimate") < 1 and time.monotonic() < end:
@@ -338,7 +338,8 @@ while time.monotonic() < stopped + 2.5:
 moving = [v for t, v in twists if t < stopped]
 after = [v for t, v in twists if t > stopped + 0.2]
 print(max(abs(v) for v in moving) if moving else 0.0, len(after),
-      max((abs(v) for v in after), default=-1.0), any("watchdog" in d for d in diags))
+      max((abs(v) for v in after), default=-1.0),
+      any("watchdog" in d and level == DiagnosticStatus.ERROR for level, d in diags))
 node.destroy_node()
 rclpy.try_shutdown()
 """
@@ -366,7 +367,7 @@ def test_watchdog_stops_motion_when_estimates_stop(tmp_path: Path) -> None:
     assert float(moving) > 1e-4          # it was commanding motion toward the gap
     assert int(n_after) > 10             # it keeps publishing after the estimates stop
     assert float(max_after) == 0.0       # ... zero velocity
-    assert said == "True"                # and /diagnostics says why
+    assert said == "True"                # and /diagnostics says why, at level ERROR
     assert not _procs_on(domain)
 
 
@@ -450,3 +451,58 @@ def test_the_servo_stops_on_its_own_when_commands_stop() -> None:
     assert int(n_after) > 100              # it still reports its position
     assert float(drift_after) < 1e-6       # ... and does not move any more
     assert not _procs_on(domain)
+
+
+DIAG_PROBE = """
+import sys, time, rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+rclpy.init()
+node = rclpy.create_node("diagnostics_probe")
+got = []
+node.create_subscription(DiagnosticArray, "/diagnostics",
+                         lambda m: got.extend((s.name, s.level, s.hardware_id, s.message)
+                                              for s in m.status), 100)
+print("listening", flush=True)
+end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+for name, level, hw, message in got:
+    print(repr((name, level, hw, message)))
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_diagnostics_are_decoded_by_another_process_with_valid_levels(
+        scenario_bag: BagFactory) -> None:
+    """Every status of a real run, decoded in another process: a level among the four,
+    named "<node>: <task>", about a device; the watchdog's stop at the end of a replay
+    whose stream ended cleanly is no fault, and inputs that stopped say STALE."""
+    import ast
+    domain = _domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    probe = subprocess.Popen([sys.executable, "-c", DIAG_PROBE, "25"], env=env,
+                             stdout=subprocess.PIPE, text=True)
+    try:
+        assert probe.stdout is not None and probe.stdout.readline().strip() == "listening"
+        launch = subprocess.run([*CLI, "launch", "--bag", str(scenario_bag("paper_ramp")),
+                                 "--loop", "3", "--domain-id", str(domain)],
+                                capture_output=True, text=True, timeout=120, cwd=REPO)
+        assert launch.returncode == 0, launch.stdout[-2000:] + launch.stderr[-2000:]
+        out, _ = probe.communicate(timeout=60)
+    finally:
+        if probe.poll() is None:
+            probe.kill()
+            probe.wait()
+    statuses = [ast.literal_eval(line) for line in out.splitlines() if line.startswith("(")]
+    names = {name for name, *_ in statuses}
+    for node, task in (("camera_replay", "frame source"), ("gap_measurement", "gap measurement"),
+                       ("gap_estimator", "gap estimation"), ("offset_command", "offset command"),
+                       ("servo_sim", "simulated axis")):
+        assert f"{node}: {task}" in names, names
+    levels = {level for _, level, _, _ in statuses}
+    assert levels <= {b"\x00", b"\x01", b"\x02", b"\x03"}, levels
+    assert all(hw and hw != "gap_tracking" for _, _, hw, _ in statuses)
+    command = [(level, message) for name, level, _, message in statuses
+               if name.startswith("offset_command")]
+    assert command and all(level != b"\x02" for level, _ in command), command  # no ERROR

@@ -106,7 +106,7 @@ class CameraReplayNode(Node):
         else:
             self._prepare_closed_loop()
 
-        self.diag = Diagnostics(self)
+        self.diag = Diagnostics(self, "frame source", self.camera.frame_id)
         self.ready = Readiness(self)
         self.pub_image = self.ready.publisher(Image, topics.IMAGE, CAMERA_QOS)
         self.pub_truth = self.ready.publisher(PointStamped, topics.GROUND_TRUTH, STREAM_QOS)

@@ -101,10 +101,21 @@ def declare_section(node: Node, prefix: str, cls: type[T]) -> T:
 
 
 class Diagnostics:
-    """About-1-Hz /diagnostics for one node: counters, rates, latency, state."""
+    """About-1-Hz /diagnostics for one node, as diagnostic_updater does them.
 
-    def __init__(self, node: Node, period_s: float = 1.0) -> None:
+    One DiagnosticStatus named ``"<node>: <task>"`` with the device it is about as
+    ``hardware_id`` (the camera's or the tool's frame), the counters, their rates,
+    latency percentiles and values. Its level is the node's own (``level``: OK, WARN,
+    ERROR, as the byte constants of DiagnosticStatus), raised to STALE while the node's
+    input, after it had started, has stopped for longer than ``stale_s``.
+    """
+
+    def __init__(self, node: Node, task: str, hardware_id: str, period_s: float = 1.0,
+                 stale_s: float = 1.0) -> None:
         self.node = node
+        self.name = f"{node.get_name()}: {task}"
+        self.hardware_id = hardware_id
+        self.stale_s = stale_s
         self.pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.counts: dict[str, int] = {}
         self.values: dict[str, Any] = {}
@@ -114,6 +125,7 @@ class Diagnostics:
         self._last_s = time.monotonic()
         self._latency: list[float] = []
         self.last_input_s = time.monotonic()
+        self._had_input = False
         node.create_timer(period_s, self.publish)
 
     def count(self, key: str, n: int = 1) -> None:
@@ -121,8 +133,9 @@ class Diagnostics:
         self.counts[key] = self.counts.get(key, 0) + n
 
     def received(self) -> None:
-        """Note that an input message came (for ``quiet``)."""
+        """Note that an input message came (for ``quiet`` and STALE)."""
         self.last_input_s = time.monotonic()
+        self._had_input = True
 
     def quiet(self, seconds: float) -> bool:
         """No input message for ``seconds``."""
@@ -169,8 +182,12 @@ class Diagnostics:
         """Publish the status (counters, rates since the last one, latency percentiles)."""
         now = time.monotonic()
         dt = max(now - self._last_s, 1e-9)
-        status = DiagnosticStatus(level=self.level, name=self.node.get_name(),
-                                  message=self.message, hardware_id="gap_tracking")
+        level, message = self.level, self.message
+        if self._had_input and self.quiet(self.stale_s) and level < DiagnosticStatus.STALE:
+            level = DiagnosticStatus.STALE
+            message = f"no input for {now - self.last_input_s:.1f} s; {message}"
+        status = DiagnosticStatus(level=level, name=self.name, message=message,
+                                  hardware_id=self.hardware_id)
         kv = [KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())]
         for k, v in sorted(self.counts.items()):
             rate = (v - self._last_counts.get(k, 0)) / dt

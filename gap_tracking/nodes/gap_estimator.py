@@ -51,7 +51,7 @@ class GapEstimatorNode(Node):
         path = Path(comp_params.weights)
         if not path.is_absolute():
             path = default_config_path().parent / path
-        self.diag = Diagnostics(self)
+        self.diag = Diagnostics(self, "gap estimation", camera.frame_id)
         self.ready = Readiness(self)
         compensator, warning = load_compensator_file(comp_params, path)
         if warning:

@@ -49,7 +49,7 @@ class GapMeasurementNode(Node):
         params = declare_section(self, "measurement", MeasurementParams)
         self.measurer = GapMeasurer(self.camera, params)
         warm_up(self.measurer, self.camera)
-        self.diag = Diagnostics(self)
+        self.diag = Diagnostics(self, "gap measurement", self.camera.frame_id)
         self.ready = Readiness(self)
         self.pub = self.ready.publisher(PointStamped, topics.MEASUREMENT, STREAM_QOS)
         self.ready.subscription(Image, topics.IMAGE, self.on_image, CAMERA_QOS)

@@ -53,7 +53,7 @@ class OffsetCommandNode(Node):
         super().__init__("offset_command")
         self.params = declare_section(self, "command", CommandParams)
         self.controller = OffsetController(self.params)
-        self.diag = Diagnostics(self)
+        self.diag = Diagnostics(self, "offset command", self.params.command_frame_id)
         self.ready = Readiness(self)
         self.head = HeadHistory()
         self.last_stamp = 0
@@ -162,7 +162,7 @@ class OffsetCommandNode(Node):
             state = "end of stream" if ended else "watchdog"
         self.diag.values["state"] = state
         fault = self.watchdog_active and not ended
-        self.diag.level = DiagnosticStatus.WARN if fault else DiagnosticStatus.OK
+        self.diag.level = DiagnosticStatus.ERROR if fault else DiagnosticStatus.OK
         self.diag.message = ("watchdog: no valid estimates, motion stopped" if fault else
                              "end of stream" if self.watchdog_active else "ok")
 

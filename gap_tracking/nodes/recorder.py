@@ -46,7 +46,8 @@ class RecorderNode(Node):
         self.writer = BagWriter(output, {t: topics.TYPES[t] for t in wanted})
         self.writer.__enter__()
         self.counts = {t: 0 for t in wanted}
-        self.diag = Diagnostics(self)  # also what tells, after SIGINT, that the queues are empty
+        # Diagnostics is also what tells, after SIGINT, that the queues are empty.
+        self.diag = Diagnostics(self, "recording", output or "recorder")
         # Readiness from DDS matching (common.Readiness, ``expect_writers``): the
         # replay starts only once every expected writer is matched with our readers.
         self.ready = Readiness(self)

@@ -29,6 +29,7 @@ from gap_tracking.nodes.common import (MM, NS, STATE_QOS, STREAM_QOS, Diagnostic
 from gap_tracking.servo.model import ServoAxis
 
 KEEPALIVE_S = 0.1
+SERVO_FRAME_ID = "tool0"  # the frame of the reported head position
 
 
 class ServoSimNode(Node):
@@ -39,7 +40,7 @@ class ServoSimNode(Node):
         p = declare_section(self, "servo", ServoParams)
         self.params = p
         self.axis = ServoAxis(p)
-        self.diag = Diagnostics(self)
+        self.diag = Diagnostics(self, "simulated axis", SERVO_FRAME_ID)
         self.ready = Readiness(self)
         self.last_ns = 0
         self.next_publish_ns = 0
@@ -99,7 +100,8 @@ class ServoSimNode(Node):
 
     def publish(self) -> None:
         """Publish the latest position, stamped with the axis time."""
-        self.pub.publish(wire.point_stamped(self.last_ns, "tool0", self.axis.position_mm * MM))
+        self.pub.publish(wire.point_stamped(self.last_ns, SERVO_FRAME_ID,
+                                            self.axis.position_mm * MM))
         self.last_publish_wall = time.monotonic()
         self.diag.values["position_mm"] = f"{self.axis.position_mm:.4f}"
         if self.axis.timed_out and not self._timed_out:
