@@ -229,31 +229,91 @@ def test_wait_for_refuses_a_malformed_topic() -> None:
     assert "--wait-for 'cmd_twist:x'" in proc.stderr and "Traceback" not in proc.stderr
 
 
-def test_a_crashing_node_fails_the_launch_naming_it(scenario_bag: BagFactory) -> None:
+ROBOT_SIDE = """
+import sys, time, rclpy
+from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
+from rclpy.qos import QoSProfile
+rclpy.init()
+node = rclpy.create_node("robot_side")
+twists, estimates = [], []
+node.create_subscription(TwistStamped, "/welding_head/cmd_twist",
+                         lambda m: twists.append((time.monotonic(), m.twist.linear.y)),
+                         QoSProfile(depth=5000))
+node.create_subscription(PoseWithCovarianceStamped, "/gap/estimate",
+                         lambda m: estimates.append(time.monotonic()), QoSProfile(depth=5000))
+print("listening", flush=True)
+end = time.monotonic() + float(sys.argv[1])
+last = None
+while time.monotonic() < end:  # until the commands have stopped for 2 s
+    n = len(twists)
+    rclpy.spin_once(node, timeout_sec=0.01)
+    if len(twists) > n:
+        last = time.monotonic()
+    if last is not None and time.monotonic() - last > 2.0:
+        break
+t_est = estimates[-1]
+first_zero = next((t for t, v in twists if t > t_est and v == 0.0), float("inf"))
+print(len(estimates), len(twists), twists[-1][1], first_zero - t_est, flush=True)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("victim", ["gap_measurement", "gap_estimator", "camera_replay",
+                                    "servo_sim"])
+def test_a_node_killed_mid_run_leaves_the_robot_at_rest(scenario_bag: BagFactory,
+                                                        tmp_path: Path, victim: str) -> None:
+    """kill -9 a node mid-run: the launcher names it and exits 1; the robot side's last
+    command is zero velocity, the first one within the watchdog time of the last estimate;
+    the recording opens in both readers."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
     domain = _domain()
-    proc = subprocess.Popen([*CLI, "launch", "--bag", str(scenario_bag("paper_ramp")),
-                             "--loop", "30", "--domain-id", str(domain)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    robot = subprocess.Popen([sys.executable, "-c", ROBOT_SIDE, "120"], env=env,
+                             stdout=subprocess.PIPE, text=True)
+    proc = None
     try:
-        victim = None
-        for _ in range(300):
-            time.sleep(0.1)
-            victim = next((p for p in _procs_on(domain) if b"gap_measurement" in
-                           Path(f"/proc/{p}/cmdline").read_bytes()), None)
-            if victim:
+        assert robot.stdout is not None and robot.stdout.readline().strip() == "listening"
+        proc = subprocess.Popen([*CLI, "launch", "--bag", str(scenario_bag("paper_ramp")),
+                                 "--loop", "30", "--domain-id", str(domain), "--record",
+                                 str(tmp_path / "run"), "--wait-for",
+                                 "/welding_head/cmd_twist:1", "--wait-for", "/gap/estimate:1"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                cwd=REPO)
+        assert proc.stdout is not None
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline:  # until frames are flowing
+            if "progress " in proc.stdout.readline():
                 break
-        assert victim, "measurement node never started"
-        time.sleep(3.0)
-        os.kill(victim, signal.SIGKILL)
-        out, err = proc.communicate(timeout=60)
+        time.sleep(1.0)
+        pid = next(p for p in _procs_on(domain)
+                   if f"gap_tracking.nodes.{victim}".encode() in
+                   Path(f"/proc/{p}/cmdline").read_bytes())
+        os.kill(pid, signal.SIGKILL)
+        _, err = proc.communicate(timeout=90)
+        out, _ = robot.communicate(timeout=90)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode != 0
-    assert "node gap_measurement died" in err
+        for p in (proc, robot):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait()
+    assert proc.returncode == 1 and f"node {victim} died" in err, err[-2000:]
+    n_est, n_twist, last_v, first_zero_s = out.split()
+    assert int(n_est) > 500 and int(n_twist) > 500
+    assert float(last_v) == 0.0                      # the robot was left at rest
+    assert float(first_zero_s) <= 0.05 + 0.05        # watchdog_s + a check and a margin
     time.sleep(0.5)
     assert not _procs_on(domain)
+    with BagReader(tmp_path / "run") as bag:         # rosbags
+        n = bag.count(topics.ESTIMATE)
+        assert n > 500 and sum(1 for _ in bag.messages([topics.ESTIMATE])) == n
+    mcap_file = next((tmp_path / "run").glob("*.mcap"))
+    with open(mcap_file, "rb") as f:                 # the independent mcap ROS 2 reader
+        decoded = sum(1 for _ in make_reader(f, decoder_factories=[DecoderFactory()])
+                      .iter_decoded_messages(topics=[topics.ESTIMATE]))
+    assert decoded == n
 
 
 def test_sigint_ends_every_child_and_leaves_a_readable_bag(scenario_bag: BagFactory,

@@ -130,7 +130,10 @@ class OffsetCommandNode(Node):
                 f"max {ms.max():.3f} ms; p99 per second: {per_s} ms")
 
     def on_stop(self) -> None:
-        """Stopped: say how old the frames were when their commands left."""
+        """Stopped: leave the robot at rest (a last command of zero velocity at the held
+        setpoint), and say how old the frames were when their commands left."""
+        if self.last_good_wall is not None:
+            self._publish(Command(0.0, self.controller.offset_mm, "stopped"), self.last_stamp)
         self.get_logger().info(self.latency_line())
 
     def on_end_of_stream(self, msg: Header) -> None:
