@@ -316,34 +316,46 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(scenario_bag: BagFactory
     assert decoded == n
 
 
-def test_sigint_ends_every_child_and_leaves_a_readable_bag(scenario_bag: BagFactory,
-                                                           tmp_path: Path) -> None:
+@pytest.mark.parametrize("signum, moment", [
+    (signal.SIGINT, "mid-run"), (signal.SIGTERM, "mid-run"),
+    (signal.SIGINT, "start-up"), (signal.SIGTERM, "drain")])
+def test_a_signal_at_any_moment_ends_every_child_and_leaves_a_readable_bag(
+        scenario_bag: BagFactory, tmp_path: Path, signum: int, moment: str) -> None:
+    """SIGINT / SIGTERM to the launcher while the graph starts, streams, or drains."""
     domain = _domain()
     out_bag = tmp_path / "cut"
+    loops = "1" if moment == "drain" else "30"
     proc = subprocess.Popen([*CLI, "launch", "--bag", str(scenario_bag("paper_ramp")),
-                             "--loop", "30", "--record", str(out_bag), "--domain-id",
+                             "--loop", loops, "--record", str(out_bag), "--domain-id",
                              str(domain)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, cwd=REPO)
+    wait_for = {"start-up": "launch: ", "mid-run": "progress ", "drain": "replay finished"}
     try:
         assert proc.stdout is not None
         deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:  # until frames are flowing
-            if "progress " in proc.stdout.readline():
+        while time.monotonic() < deadline:
+            if wait_for[moment] in proc.stdout.readline():
                 break
-        time.sleep(1.0)
-        proc.send_signal(signal.SIGINT)
+        if moment == "mid-run":
+            time.sleep(1.0)
+        proc.send_signal(signum)
         proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 130
+    # Interrupted runs end 130; one whose replay had already finished ends normally.
+    assert proc.returncode in ((0, 130) if moment == "drain" else (130,)), proc.returncode
     time.sleep(0.5)
     assert not _procs_on(domain)
+    if moment == "start-up" and not out_bag.exists():
+        return  # stopped before the recorder had opened its bag: nothing was sent
     with BagReader(out_bag) as bag:
         indexed = bag.count(topics.ESTIMATE)
         n = sum(1 for _ in bag.messages([topics.ESTIMATE]))
-    assert indexed > 100 and n == indexed
+    assert n == indexed
+    if moment != "start-up":
+        assert indexed > 100
 
 
 @pytest.mark.parametrize("args, says", [
