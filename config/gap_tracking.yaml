@@ -86,6 +86,7 @@
       vibration_damping: 0.02
       recover_sigma: 10.0
       recover_frames: 5
+      max_abs_measurement_mm: 5.0  # beyond it a measurement is none (NaN)
       coast_s: 0.03              # valid this long without a valid measurement (dropout bursts: 20 ms)
       seed: 1
       run_kf: true

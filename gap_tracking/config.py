@@ -197,6 +197,9 @@ class FilterParams(Section):
     vibration_damping: float = param(0.02, 1e-4, 1.0, "damping ratio of that mode")
     recover_sigma: float = param(10.0, 1.0, 1e6, "a measurement this many spreads off is lost")
     recover_frames: int = param(5, 1, 100000, "re-draw the particles after this many lost frames")
+    max_abs_measurement_mm: float = param(5.0, 0.0, 1000.0,
+                                          "a measured deviation beyond this is no "
+                                          "measurement (NaN): it cannot be in the image")
     coast_s: float = param(0.03, 0.0, 10.0,
                            "an estimate stays valid this long after the last valid "
                            "measurement; then NaN until one comes, around which the "

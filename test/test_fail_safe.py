@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -20,7 +21,8 @@ from gap_tracking.errors import GapTrackingError
 from gap_tracking.estimation.estimator import GapEstimator
 
 MS = 1_000_000
-VALUES = st.one_of(st.floats(-0.6, 0.6), st.just(math.nan), st.sampled_from([1e6, -1e6, 5.0]))
+VALUES = st.one_of(st.floats(-0.6, 0.6), st.just(math.nan),
+                   st.sampled_from([1e6, -1e6, 5.0, 1e300, math.inf, -math.inf]))
 STEPS = st.sampled_from([1, 1, 1, 1, 2, 0, -3, 40, 250])  # ms; 0 and < 0: repeated, backwards
 
 
@@ -47,7 +49,7 @@ def test_commands_stay_inside_the_limits_and_still_when_unobserved(
             e = est.update(t, y, 0.0)
         except GapTrackingError:  # a repeated or backwards stamp: the node rejects it
             continue
-        if math.isfinite(y):
+        if abs(y) <= config.filter.max_abs_measurement_mm:
             last_valid_ns = t
         cmd = ctl.update_path(e.path_mm, t)
         assert math.isfinite(cmd.velocity_mm_s) and math.isfinite(cmd.offset_mm)
@@ -93,3 +95,13 @@ def test_after_a_long_occlusion_the_filter_starts_over_at_the_measurement(
     assert abs(first.pf_mm + 0.3) < 0.05
     within = [est.update(k * MS, math.nan, 0.0).estimate_mm for k in range(401, 420)]
     assert np.all(np.isfinite(within))  # coasting on the new track, up to coast_s
+
+
+def test_an_absurd_measurement_is_no_measurement(config: Config) -> None:
+    """1e300 once broke the particle weights for good; now it is a NaN frame."""
+    est = GapEstimator(config.filter, config.camera.period_s)
+    for k in range(1, 50):
+        est.update(k * MS, 0.1, 0.0)
+    for k, y in enumerate((1e300, math.inf, -1e9), start=50):
+        assert est.update(k * MS, y, 0.0).estimate_mm == pytest.approx(0.1, abs=0.02)
+    assert est.update(60 * MS, 0.1, 0.0).estimate_mm == pytest.approx(0.1, abs=0.02)

@@ -126,6 +126,8 @@ class GapEstimator:
             dt = (stamp_ns - self._last_stamp_ns) * 1e-9
         move = 0.0 if self._last_head_mm is None else head_mm - self._last_head_mm
         self._last_stamp_ns, self._last_head_mm = stamp_ns, head_mm
+        if not abs(measured_mm) <= self.params.max_abs_measurement_mm:
+            measured_mm = math.nan  # inf, or far outside any image: not a measurement
         valid = math.isfinite(measured_mm)
         if valid and self._last_valid_ns is not None and not self.observed(stamp_ns):
             self.pf.reinit(measured_mm)  # the cloud has drifted unobserved for too long
