@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import signal
@@ -578,3 +579,104 @@ def test_diagnostics_are_decoded_by_another_process_with_valid_levels(
     command = [(level, message) for name, level, _, message in statuses
                if name.startswith("offset_command")]
     assert command and all(level != b"\x02" for level, _ in command), command  # no ERROR
+
+
+GARBAGE = """
+import math, sys, time, rclpy
+import numpy as np
+from geometry_msgs.msg import PointStamped
+from sensor_msgs.msg import Image
+from diagnostic_msgs.msg import DiagnosticArray
+from gap_tracking.camera.renderer import IrCameraRenderer
+from gap_tracking.config import load_config
+rclpy.init()
+node = rclpy.create_node("garbage")
+got = {}
+node.create_subscription(PointStamped, "/gap/measurement",
+                         lambda m: got.setdefault(m.header.stamp.nanosec, m.point.y), 100)
+counts = {}
+def on_diag(msg):
+    for st in msg.status:
+        for kv in st.values:
+            counts[(st.name.split(":")[0], kv.key)] = kv.value
+node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
+images = node.create_publisher(Image, "/camera/ir/image_raw", 100)
+meas = node.create_publisher(PointStamped, "/gap/measurement", 100)
+head = node.create_publisher(PointStamped, "/welding_head/position", 100)
+end = time.monotonic() + 20
+while node.count_subscribers("/camera/ir/image_raw") < 1 and time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+time.sleep(1.0)
+cfg = load_config()
+good = IrCameraRenderer(cfg.camera, cfg.renderer, 5).render(0.1)
+H, W = good.shape
+
+def image(k, enc="mono8", h=H, w=W, step=None, data=None):
+    m = Image(height=h, width=w, encoding=enc, is_bigendian=0,
+              step=w if step is None else step)
+    m.header.stamp.sec, m.header.stamp.nanosec = 1, k * 1_000_000
+    m.data = (good.tobytes() if data is None else data)
+    return m
+
+def point(pub, k, y):
+    m = PointStamped()
+    m.header.stamp.sec, m.header.stamp.nanosec = 1, k * 1_000_000
+    m.point.y = y
+    pub.publish(m)
+
+images.publish(image(1))
+bad = [image(2, enc="rgb16"), image(3, h=10, w=10, data=bytes(100)),
+       image(4, step=100), image(5, data=b""),
+       image(6, h=2160, w=3840, data=bytes(2160 * 3840))]
+for m in bad:
+    images.publish(m)
+for y in (math.nan, math.inf, -math.inf, 1e300):
+    point(meas, 7, y)
+point(meas, 3, 0.0)  # backwards
+point(head, 8, math.nan)
+point(head, 8, math.inf)
+images.publish(image(9))
+end = time.monotonic() + 5
+while 9_000_000 not in got and time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+end = time.monotonic() + 3  # the next diagnostics after the garbage
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+print(got.get(1_000_000), got.get(9_000_000),
+      counts.get(("gap_measurement", "bad_frames"), "0"),
+      counts.get(("gap_estimator", "rejected"), "0"), flush=True)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_malformed_messages_are_counted_and_the_next_good_frame_is_measured() -> None:
+    """Wrong encoding, wrong size, step mismatch, empty data, a 4K image, NaN / inf /
+    absurd measurements, backwards stamps, NaN head positions: the nodes count them and
+    keep running; the next good frame is measured as the first one was."""
+    domain = _domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    nodes = [subprocess.Popen([sys.executable, "-m", f"gap_tracking.nodes.{n}"], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                              start_new_session=True)
+             for n in ("gap_measurement", "gap_estimator", "offset_command")]
+    try:
+        probe = subprocess.run([sys.executable, "-c", GARBAGE], env=env, capture_output=True,
+                               text=True, timeout=90, cwd=REPO)
+        alive = [n.poll() is None for n in nodes]
+    finally:
+        logs = []
+        for n in nodes:
+            os.killpg(n.pid, signal.SIGINT)
+            try:
+                logs.append(n.communicate(timeout=15)[0])
+            except subprocess.TimeoutExpired:
+                os.killpg(n.pid, signal.SIGKILL)
+                logs.append(n.communicate()[0])
+    assert probe.returncode == 0, probe.stderr[-2000:]
+    assert all(alive), logs
+    first, last, bad_frames, rejected = probe.stdout.split()
+    assert math.isfinite(float(first)) and float(last) == pytest.approx(float(first), abs=1e-12)
+    assert int(bad_frames) == 5  # every malformed image counted in /diagnostics
+    assert int(rejected) >= 1    # the backwards stamp
+    assert not _procs_on(domain)
