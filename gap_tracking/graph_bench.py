@@ -34,15 +34,18 @@ import numpy as np
 
 MODES = ("per-node", "cell", "single")
 POLL_S = 0.1
+SOAK_SETTLE_S = 20.0  # a soak's "start" memory: this long after the launch began
 TICKS = os.sysconf("SC_CLK_TCK")
 
 
 @dataclass
 class ProcessUse:
-    """CPU seconds and peak resident memory of one process of a run."""
+    """CPU seconds and resident memory (peak, first and last sample) of one process."""
 
     cpu_s: float = 0.0
     rss_mb: float = 0.0
+    rss_first_mb: float = 0.0
+    rss_last_mb: float = 0.0
 
 
 @dataclass
@@ -65,8 +68,9 @@ def _process_name(cmdline: list[str]) -> str:
     return module
 
 
-def _sample(domain: int, into: dict[str, ProcessUse]) -> None:
-    """Read CPU time and resident memory of the run's node processes from /proc."""
+def _sample(domain: int, into: dict[str, ProcessUse], settled: bool = True) -> None:
+    """Read CPU time and resident memory of the run's node processes from /proc
+    (``settled``: the run is past its start-up, so this is a "start" memory sample)."""
     tag = f"ROS_DOMAIN_ID={domain}\0".encode()
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
@@ -83,12 +87,16 @@ def _sample(domain: int, into: dict[str, ProcessUse]) -> None:
         use.cpu_s = max(use.cpu_s, (int(stat[11]) + int(stat[12])) / TICKS)
         rss = re.search(r"VmRSS:\s+(\d+) kB", status)
         if rss:
-            use.rss_mb = max(use.rss_mb, int(rss.group(1)) / 1024)
+            mb = int(rss.group(1)) / 1024
+            use.rss_mb = max(use.rss_mb, mb)
+            use.rss_first_mb = use.rss_first_mb or (mb if settled else 0.0)
+            use.rss_last_mb = mb
 
 
-def run_launch(args: list[str], timeout_s: float = 600.0) -> GraphRun:
-    """``gap-tracking launch ARGS`` on a fresh domain, its processes sampled meanwhile."""
-    domain = random.randint(101, 200)
+def run_launch(args: list[str], timeout_s: float = 600.0, settle_s: float = 0.0) -> GraphRun:
+    """``gap-tracking launch ARGS`` on a fresh domain, its processes sampled meanwhile
+    (memory "at the start": the first sample ``settle_s`` after the launch began)."""
+    domain = random.randint(1, 101)
     cmd = [sys.executable, "-m", "gap_tracking.cli", "launch", *args, "--domain-id",
            str(domain)]
     processes: dict[str, ProcessUse] = {}
@@ -96,7 +104,7 @@ def run_launch(args: list[str], timeout_s: float = 600.0) -> GraphRun:
     with tempfile.TemporaryFile("w+") as out:
         proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, text=True)
         while proc.poll() is None:
-            _sample(domain, processes)
+            _sample(domain, processes, time.monotonic() - start >= settle_s)
             if time.monotonic() - start > timeout_s:
                 proc.kill()
             time.sleep(POLL_S)
@@ -146,6 +154,57 @@ def bench_closed_loop(mode: str) -> dict[str, Any]:
                         "max_ms": float(lat.group(4))},
                p99_per_second_ms=[float(x) for x in lat.group(5).split()])
     return out
+
+
+def run_soak(minutes: float, progress: bool = True) -> dict[str, Any]:
+    """A long real-time replay with the recorder on (one process per node): drops, the
+    memory of every process at the start and the end, and the latency per minute."""
+    from gap_tracking.camera.scenarios import get_scenario
+    from gap_tracking.camera.synth import write_scenario_bag
+    from gap_tracking.config import load_config
+    from gap_tracking.launch import run_latency_ms
+    loops = max(1, int(round(minutes * 60)))
+    with tempfile.TemporaryDirectory(prefix="gap_tracking_soak_") as tmp:
+        work = Path(tmp)
+        bag = work / "paper_ramp"
+        write_scenario_bag(get_scenario("paper_ramp"), load_config(), bag, progress=False)
+        if progress:
+            print(f"soak: {loops} s of real-time replay, recorded ...", file=sys.stderr,
+                  flush=True)
+        run = run_launch(["--bag", str(bag), "--loop", str(loops), "--rate", "1",
+                          "--record", str(work / "run")], timeout_s=loops + 600,
+                         settle_s=SOAK_SETTLE_S)
+        out: dict[str, Any] = {"seconds": loops, "returncode": run.returncode,
+                               "wall_s": run.wall_s,
+                               "processes": {k: vars(v) for k, v in run.processes.items()}}
+        dropped = re.search(r"(\d+) frames sent, .* (-?\d+) dropped", run.stdout)
+        if run.returncode != 0 or dropped is None:
+            out["error"] = run.stdout[-800:]
+            return out
+        lat, _, _ = run_latency_ms(work / "run")
+    out.update(frames=int(dropped.group(1)), dropped=int(dropped.group(2)),
+               latency=_percentiles(lat),
+               per_minute=[_percentiles(lat[i:i + 60_000]) for i in range(0, lat.size, 60_000)])
+    return out
+
+
+def format_soak(r: dict[str, Any]) -> str:
+    """The human-readable soak report."""
+    if "error" in r:
+        return f"soak: FAILED (exit {r['returncode']}): {r['error'][-300:]}"
+    lat = r["latency"]
+    lines = [f"soak: {r['seconds']} s, {r['frames']} frames, {r['dropped']} dropped; latency "
+             f"p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms, max "
+             f"{lat['max_ms']:.2f} ms",
+             "  per minute (p50 / p99 / max ms): " + "; ".join(
+                 f"{m['p50_ms']:.1f} / {m['p99_ms']:.1f} / {m['max_ms']:.0f}"
+                 for m in r["per_minute"])]
+    for name, use in sorted(r["processes"].items()):
+        lines.append(f"  {name:<20} RSS {use['rss_first_mb']:6.0f} MB "
+                     f"{SOAK_SETTLE_S:.0f} s in, "
+                     f"{use['rss_last_mb']:6.0f} MB at the end (peak {use['rss_mb']:.0f}); "
+                     f"CPU {use['cpu_s']:.0f} s")
+    return "\n".join(lines)
 
 
 def run_graph_bench(loops: int = 10, modes: tuple[str, ...] = MODES,
