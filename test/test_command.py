@@ -172,3 +172,74 @@ def test_the_axis_stops_on_its_own_when_commands_stop(config: Config) -> None:
         axis.command_offset(k * 1e-3, stopped + 0.1)
         axis.step(k * 1e-3)
     assert not axis.timed_out and axis.position_mm == pytest.approx(stopped + 0.1, abs=1e-3)
+
+
+# ------------------------------------------------------------- law details
+def test_deadband_holds_the_setpoint_still_for_a_still_gap() -> None:
+    p = CommandParams(deadband_mm=0.005)
+    c = OffsetController(p)
+    for k in range(100):
+        cmd = c.update_path(0.003, k * MS)  # a still gap 3 um off the setpoint
+    assert cmd.state == "deadband" and cmd.offset_mm == 0.0 and cmd.velocity_mm_s == 0.0
+
+
+def test_pi_fallback_without_feedback_winds_up_no_further_than_the_velocity_limit() -> None:
+    p = CommandParams()
+    c = OffsetController(p)
+    for k in range(2000):  # a deviation that never goes away, no head feedback
+        c.update(1.0, k * MS)
+    assert c.integral_mm_s <= p.max_velocity_mm_s
+    for k in range(2000, 2100):  # the deviation reverses: the law turns within 100 ms
+        cmd = c.update(-1.0, k * MS)
+    assert cmd.velocity_mm_s < 0.0
+
+
+def test_disable_brakes_and_holds_then_enable_resumes_tracking() -> None:
+    p = CommandParams(deadband_mm=0.0)
+    c = OffsetController(p)
+    for k in range(100):
+        c.update_path(0.3 + 3e-3 * k, k * MS)
+    c.enabled = False
+    states = [c.update_path(0.6 + 3e-3 * k, (100 + k) * MS) for k in range(100)]
+    assert all(s.state == "disabled" for s in states)
+    held = states[-1].offset_mm
+    assert states[-1].velocity_mm_s == 0.0 and states[-2].offset_mm == held
+    c.enabled = True
+    for k in range(200, 400):
+        cmd = c.update_path(3e-3 * k, k * MS)
+    assert cmd.state == "tracking" and cmd.offset_mm == pytest.approx(3e-3 * 399, abs=0.02)
+
+
+def test_tracking_resumes_after_the_watchdog() -> None:
+    c = OffsetController(CommandParams(deadband_mm=0.0))
+    for k in range(50):
+        c.update_path(0.1, k * MS)
+    assert c.tick(0.2).state == "watchdog"
+    for k in range(300, 500):
+        cmd = c.update_path(0.3, k * MS)
+    assert cmd.state in ("tracking", "deadband")
+    assert cmd.offset_mm == pytest.approx(0.3, abs=1e-3)
+
+
+# -------------------------------------------------------------- servo model
+def test_servo_dead_time_lag_and_limits(config: Config) -> None:
+    from dataclasses import replace
+
+    from gap_tracking.servo.model import ServoAxis
+    p = replace(config.servo, command_timeout_s=0.0)
+    axis = ServoAxis(p)
+    axis.step(0.0)
+    axis.command_offset(0.0, 0.1)
+    assert axis.step(p.dead_time_s - 1e-4) == 0.0          # nothing before the dead time
+    axis.step(p.dead_time_s + p.time_constant_s)
+    assert 0.0 < axis.position_mm < 0.1                    # a lag, not a jump
+    axis.step(0.2)
+    assert axis.position_mm == pytest.approx(0.1, abs=1e-4)
+    axis.command_offset(0.2, 100.0)                        # far beyond the travel
+    speeds = []
+    for k in range(1, 400):
+        before = axis.position_mm
+        axis.step(0.2 + k * 1e-3)
+        speeds.append((axis.position_mm - before) / 1e-3)
+    assert max(speeds) <= p.max_velocity_mm_s + 1e-6
+    assert axis.position_mm == pytest.approx(p.travel_mm)
