@@ -172,7 +172,8 @@ def run_soak(minutes: float, progress: bool = True) -> dict[str, Any]:
             print(f"soak: {loops} s of real-time replay, recorded ...", file=sys.stderr,
                   flush=True)
         run = run_launch(["--bag", str(bag), "--loop", str(loops), "--rate", "1",
-                          "--record", str(work / "run")], timeout_s=loops + 600,
+                          "--record", str(work / "run"), "--timeout", str(loops + 300)],
+                         timeout_s=loops + 600,
                          settle_s=SOAK_SETTLE_S)
         out: dict[str, Any] = {"seconds": loops, "returncode": run.returncode,
                                "wall_s": run.wall_s,
