@@ -11,17 +11,24 @@ moved on: the command leaves ``age_s`` after the exposure and the robot
 interface acts ``lead_dead_time_s`` later. The setpoint is the gap's
 predicted position then:
 
-    goal = head(stamp) + offset_gain * d + seam_rate * (age_s + lead_dead_time_s)
+    goal = g + seam_rate * (age_s + lead_dead_time_s)
 
-where seam_rate (mm/s) is the least-squares slope of g over the last
-``rate_window_frames`` frames (0 when the positions do not lie on a line within
-``rate_fit_max_rms_mm``), limited to ``max_seam_rate_mm_s``: a step in the
-seam is met rather than extrapolated. The absolute offset setpoint (mm; the KUKA
-RSI / ABB EGM path-correction style) moves toward the goal no faster than
-``max_velocity_mm_s`` and with no more than ``max_accel_mm_s2`` (it brakes
-in time to stop at the goal); it never leaves +-``max_offset_mm``. The
-commanded velocity (mm/s; the moveit_servo style, TwistStamped) is the
-setpoint's own velocity, so both outputs describe the same motion.
+``update_path`` takes g from the estimator (``/gap/path_position``: the head
+position it filtered the frame at + its estimate), so estimate and aim use
+the same head position. ``update`` builds it itself from the deviation and
+the stamped head feedback, as g = head(stamp) + offset_gain * d, only for
+frames whose head position is already known (never extrapolating the head,
+whose motion is the loop's own), and predicts over the feedback's lag behind
+the frame as well. The seam rate (mm/s) is the least-squares slope of g over
+the last ``rate_window_frames`` frames (0 when the positions do not lie on a
+line within ``rate_fit_max_rms_mm``), limited to ``max_seam_rate_mm_s``: a
+step in the seam is met rather than extrapolated. The absolute offset
+setpoint (mm; the KUKA RSI / ABB EGM path-correction style) moves toward the
+goal no faster than ``max_velocity_mm_s`` and with no more than
+``max_accel_mm_s2`` (it brakes in time to stop at the goal); it never leaves
++-``max_offset_mm``. The commanded velocity (mm/s; the moveit_servo style,
+TwistStamped) is the setpoint's own velocity, so both outputs describe the
+same motion.
 
 Without head feedback the law falls back to PI on the deviation for the
 velocity (``kp_per_s``, ``ki_per_s2``) and integrates it for the setpoint.
