@@ -165,6 +165,12 @@ class BagReader:
         """Topic name -> message type of every connection in the bag."""
         return {c.topic: c.msgtype for c in self._reader.connections}
 
+    @property
+    def size_bytes(self) -> int:
+        """The bag's size on disk (every file of its folder)."""
+        return sum(f.stat().st_size for f in self.path.iterdir() if f.is_file()) \
+            if self.path.is_dir() else self.path.stat().st_size
+
     def count(self, topic: str) -> int:
         """Number of messages on ``topic`` according to the bag's index."""
         return sum(c.msgcount for c in self._reader.connections if c.topic == topic)

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from typing import Iterator
 
 import numpy as np
@@ -85,6 +86,7 @@ class CameraReplayNode(Node):
         self.wait_topics = topic_counts(d("wait_topics", [f"{topics.IMAGE}:1"]).value)
         self.wait_timeout_s = float(d("wait_timeout_s", 30.0).value)
         self.exit_when_done = d("exit_when_done", True).value
+        self.preload_mb = float(d("preload_mb", 2048.0).value)
         self.wait_ready = [n for n in d("wait_ready", [""]).value if n]
         self._ready_nodes: set[str] = set()
         if self.mode not in ("replay", "closed_loop"):
@@ -118,6 +120,7 @@ class CameraReplayNode(Node):
         self.head = HeadHistory()
         self._paused = False
         self._steps = 0
+        self._anchor: tuple[float, int, int] | None = None  # paced: (monotonic, frames, ns)
         self._late = 0
         self._truths: list[float] = []  # closed loop: the true deviation of every frame (mm)
         self._worst_late_ns = 0
@@ -126,15 +129,19 @@ class CameraReplayNode(Node):
         self._frames: Iterator[int] | None = None
         self._waiting_for: int | None = None  # lock-step: the stamp whose estimate is due
         self._sent_at = 0.0
+        self._lap_ns = 0  # a loop's length: the shift of each further loop's stamps
         self._total = 0
         self._count_sent = 0
         self.exit_code = 0
         # Only what this mode needs: each subscription costs a delivery per frame.
+        # Always through DDS and the executor, even beside the tracker in one process:
+        # the replay paces itself on its timers, never inside another node's callback.
         if self.lockstep:
             self.ready.subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self.on_estimate,
-                                    STREAM_QOS)
+                                    STREAM_QOS, local=False)
         if self.mode == "closed_loop":
-            self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
+            self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS,
+                                    local=False)
         self.create_subscription(Header, topics.GRAPH_READY, self.on_ready, 10)
         self.pub_end = self.create_publisher(Header, topics.END_OF_STREAM, END_QOS)
         self.create_service(SetBool, "~/pause", self.on_pause)
@@ -150,8 +157,10 @@ class CameraReplayNode(Node):
     # ----------------------------------------------------------- callbacks
     def on_startup(self) -> None:
         """Wait until the graph is matched (wait_topics, wait_ready, own writers), then start."""
-        missing = [f"{t} subscribers ({self.count_subscribers(t)}/{n})"
-                   for t, n in self.wait_topics.items() if self.count_subscribers(t) < n]
+        def subscribers(t: str) -> int:  # in the ROS graph, or served in this process
+            return self.count_subscribers(t) + self.ready.local_readers.get(t, 0)
+        missing = [f"{t} subscribers ({subscribers(t)}/{n})"
+                   for t, n in self.wait_topics.items() if subscribers(t) < n]
         missing += self.ready.missing()
         missing += [f"{name} not ready" for name in self.wait_ready
                     if name not in self._ready_nodes]
@@ -172,8 +181,11 @@ class CameraReplayNode(Node):
         self._startup.cancel()
         try:
             self._total = self._count()
-            self._frames = self._closed_loop_frames() if self.mode == "closed_loop" \
-                else self._publish_bag_frames()
+            if self.mode == "closed_loop":
+                self._frames = self._closed_loop_frames()
+            else:
+                self._frames = self._publish_bag_frames()
+                next(self._frames)
         except GapTrackingError as exc:
             self.get_logger().error(f"replay stopped: {exc}")
             self._finish(2)
@@ -209,8 +221,8 @@ class CameraReplayNode(Node):
                     return
             return
         now = time.monotonic()
-        if getattr(self, "_anchor", None) is None:
-            self._anchor = (now, self._count_sent)
+        if self._anchor is None:
+            self._anchor = (now, self._count_sent, time.time_ns())
         due = self._anchor[1] + int((now - self._anchor[0]) * self.camera.frame_rate_hz
                                     * self.rate) + 1
         late = due - self._count_sent
@@ -355,37 +367,56 @@ class CameraReplayNode(Node):
         self._frames = None
 
     # ------------------------------------------------------------- sources
-    def _bag_frames(self) -> Iterator[tuple[int, bytes, bytes | None]]:
-        """(stamp, image CDR, truth CDR or None) from the bag, loop_count times."""
+    def _bag_frames(self) -> Iterator[tuple[int, bytes, bytes | None] | None]:
+        """None once the bag is open, then (stamp, image CDR, truth CDR or None), loop_count times, from start_offset_s.
+
+        A bag of up to ``preload_mb`` is read into memory before the first frame, so
+        no frame waits for the disk or the MCAP decoder; a larger one is read as it
+        plays, once per loop. Each loop's stamps are shifted to keep increasing.
+        """
         with BagReader(self.bag) as bag:
             bag.require(topics.IMAGE, topics.IMAGE_TYPE)
-            has_truth = bag.topics.get(topics.GROUND_TRUTH) == topics.POINT_TYPE
-            wanted = [topics.IMAGE] + ([topics.GROUND_TRUTH] if has_truth else [])
-            first = last = None
+            preload = bag.size_bytes <= self.preload_mb * 1e6
+            if preload:
+                t0 = time.monotonic()
+                frames = list(self._bag_pass(bag))
+                self.get_logger().info(f"{len(frames)} frames read into memory in "
+                                       f"{time.monotonic() - t0:.1f} s")
+            yield None  # ready: the first frame follows on the next call
             for lap in range(self.loop_count):
-                shift = 0 if lap == 0 or first is None else lap * (last - first + self._period_ns)
-                truth: dict[int, bytes] = {}
-                pending: list[tuple[int, bytes]] = []
-                for m in bag.messages(wanted):
-                    s = wire.stamp_of(m.raw)
-                    if m.topic == topics.GROUND_TRUTH:
-                        truth[s] = m.raw
-                    else:
-                        pending.append((s, m.raw))
-                    while pending and (not has_truth or pending[0][0] in truth
-                                       or pending[0][0] < s - 5_000_000):
-                        ps, raw = pending.pop(0)
-                        if lap == 0:
-                            first = ps if first is None else first
-                            last = ps
-                        if (ps - (first or ps)) < self.start_offset_s * NS:
-                            truth.pop(ps, None)
-                            continue
-                        t = truth.pop(ps, None)
-                        yield (ps + shift, wire.with_stamp(raw, ps + shift) if shift else raw,
-                               (wire.with_stamp(t, ps + shift) if shift else t) if t else None)
-                for ps, raw in pending:
-                    yield ps + shift, wire.with_stamp(raw, ps + shift) if shift else raw, None
+                one = frames if preload else self._bag_pass(bag)
+                first = None
+                for ps, raw, truth in one:
+                    first = ps if first is None else first
+                    if ps - first < self.start_offset_s * NS:
+                        continue
+                    if lap == 0:
+                        yield ps, raw, truth
+                        continue
+                    s = ps + lap * self._lap_ns
+                    yield s, wire.with_stamp(raw, s), wire.with_stamp(truth, s) if truth else None
+                if lap == 0:
+                    self._lap_ns = (ps - first + self._period_ns) if first is not None else 0
+
+    def _bag_pass(self, bag: BagReader) -> Iterator[tuple[int, bytes, bytes | None]]:
+        """One pass over the bag: each image with the ground truth of its stamp (None
+        when the bag has none, or none came within 5 ms of stamps)."""
+        has_truth = bag.topics.get(topics.GROUND_TRUTH) == topics.POINT_TYPE
+        wanted = [topics.IMAGE] + ([topics.GROUND_TRUTH] if has_truth else [])
+        truth: dict[int, bytes] = {}
+        pending: deque[tuple[int, bytes]] = deque()
+        for m in bag.messages(wanted):
+            s = wire.stamp_of(m.raw)
+            if m.topic == topics.GROUND_TRUTH:
+                truth[s] = m.raw
+            else:
+                pending.append((s, m.raw))
+            while pending and (not has_truth or pending[0][0] in truth
+                               or pending[0][0] < s - 5_000_000):
+                ps, raw = pending.popleft()
+                yield ps, raw, truth.pop(ps, None)
+        for ps, raw in pending:
+            yield ps, raw, truth.pop(ps, None)
 
     @property
     def _period_ns(self) -> int:
@@ -397,10 +428,19 @@ class CameraReplayNode(Node):
         with BagReader(self.bag) as bag:
             return bag.count(topics.IMAGE) * self.loop_count
 
-    def _sent(self, stamp: int) -> None:
+    def _due_ns(self) -> int:
+        """When the frame about to be sent is due (system clock): a camera sends each
+        frame on time whatever its receivers are doing, so a frame's latency counts from
+        then, including any wait for this process. Unpaced (lock-step, rate 0): now."""
+        a = self._anchor
+        if a is None or self.lockstep or self.rate <= 0:
+            return time.time_ns()
+        return a[2] + int((self._count_sent - a[1]) * self._period_ns / self.rate)
+
+    def _sent(self, stamp: int, due_ns: int) -> None:
         if not self.wall_clock:  # on the wall clock the stamp is the exposure time itself
             self.pub_sent.publish(wire.time_reference(stamp, self.camera.frame_id,
-                                                      time.time_ns(), "camera_replay"))
+                                                      due_ns, "camera_replay"))
         if self.pub_clock is not None:
             c = Clock()
             c.clock.sec, c.clock.nanosec = stamp // NS, stamp % NS
@@ -408,9 +448,13 @@ class CameraReplayNode(Node):
         self.diag.count("frames")
 
     def _publish_bag_frames(self) -> Iterator[int]:
-        for stamp, raw, truth in self._bag_frames():
+        frames = self._bag_frames()
+        next(frames)  # the bag opened (and read into memory), before the first frame is due
+        yield -1
+        for stamp, raw, truth in frames:
+            due = self._due_ns()
             self.pub_image.publish(raw)
-            self._sent(stamp)
+            self._sent(stamp, due)
             if truth is not None:
                 self.pub_truth.publish(truth)
             yield stamp
@@ -445,13 +489,14 @@ class CameraReplayNode(Node):
             draws, base = ahead[k]
             ahead[k] = None  # type: ignore[call-overload]  # free it as it is used
             frame = renderer.finish_background(draws, base, truth)
+            due = self._due_ns()
             self.pub_image.publish(wire.image(stamp, cam.frame_id, "mono8", frame))
             self._truths.append(truth)
             late = time.time_ns() - stamp
             if self.wall_clock and late > LATE_NS:
                 self._late += 1
                 self._worst_late_ns = max(self._worst_late_ns, late)
-            self._sent(stamp)
+            self._sent(stamp, due)
             self.pub_truth.publish(wire.point_stamped(stamp, cam.frame_id, truth * MM))
             yield stamp
 

@@ -6,6 +6,7 @@ import gc
 import math
 import os
 import time
+from collections import deque
 from dataclasses import MISSING, fields
 from typing import Any, Callable, Sequence, TypeVar
 
@@ -207,6 +208,89 @@ class Diagnostics:
         self._last_s = now
 
 
+class LocalBus:
+    """Delivery between the nodes of one process without DDS: ROS 2's intra-process
+    communication, which rclpy lacks.
+
+    In a process that runs several nodes (``nodes.group``: the cell and single
+    deployments), a subscription to a topic that a node of the same process writes
+    is served in the process: the writer's ``publish`` calls the reader's callback
+    with the same CDR bytes, then sends the message on DDS to the other processes
+    (the recorder, a robot cell). Frame -> measurement -> estimate -> command then
+    runs inside one callback, and the command leaves after one DDS write instead of
+    four round trips through the executor.
+
+    A reader served in the process hears only the writers of its process on that
+    topic. A callback is never re-entered: a message for a callback that is still
+    running waits until the outermost delivery returns. Subscriptions created with
+    ``local=False`` always stay on DDS (the camera replay's: it paces itself on its
+    executor's timers).
+    """
+
+    def __init__(self) -> None:
+        self.enabled = False
+        self.writers: dict[str, list["LocalPublisher"]] = {}
+        self.readers: dict[str, list[tuple["Readiness", Any, Callable[[bytes], None]]]] = {}
+        self._active: set[Callable[[bytes], None]] = set()
+        self._deferred: deque[tuple[Callable[[bytes], None], bytes]] = deque()
+
+    def bind(self) -> list[str]:
+        """Serve in the process every local subscription whose topic a node of this
+        process writes; the topics so bound."""
+        bound = []
+        for topic, readers in self.readers.items():
+            writers = self.writers.get(topic)
+            if not writers:
+                continue
+            for readiness, sub, callback in readers:
+                readiness.node.destroy_subscription(sub)
+                readiness.local_writers[topic] = len(writers)
+                for w in writers:
+                    w.local.append(callback)
+                    w.readiness.local_readers[topic] = \
+                        w.readiness.local_readers.get(topic, 0) + 1
+            bound.append(topic)
+        self.readers.clear()
+        return sorted(bound)
+
+    def deliver(self, callbacks: list[Callable[[bytes], None]], raw: bytes) -> None:
+        """Call each callback with the message, depth first, none re-entered."""
+        for callback in callbacks:
+            if callback in self._active:
+                self._deferred.append((callback, raw))
+                continue
+            self._active.add(callback)
+            try:
+                callback(raw)
+            finally:
+                self._active.discard(callback)
+        while self._deferred and not self._active:
+            callback, raw = self._deferred.popleft()
+            self.deliver([callback], raw)
+
+
+LOCAL_BUS = LocalBus()
+
+
+class LocalPublisher:
+    """A DDS publisher of CDR bytes that first serves the readers of its process
+    (``LocalBus``); ``pub`` is the rclpy publisher."""
+
+    __slots__ = ("pub", "topic", "readiness", "local")
+
+    def __init__(self, pub: Any, topic: str, readiness: "Readiness") -> None:
+        self.pub = pub
+        self.topic = topic
+        self.readiness = readiness
+        self.local: list[Callable[[bytes], None]] = []
+
+    def publish(self, raw: bytes) -> None:
+        """Deliver to the process's readers, then send on DDS."""
+        if self.local:
+            LOCAL_BUS.deliver(self.local, raw)
+        self.pub.publish(raw)
+
+
 class Readiness:
     """Says on topics.GRAPH_READY when this node's endpoints are matched in DDS.
 
@@ -225,29 +309,45 @@ class Readiness:
         self.writers = topic_counts(node.declare_parameter("expect_writers", [""]).value)
         self.matched_readers: dict[str, int] = {}
         self.matched_writers: dict[str, int] = {}
+        self.local_readers: dict[str, int] = {}  # served in the process (LocalBus)
+        self.local_writers: dict[str, int] = {}
         self.pub = node.create_publisher(Header, topics.GRAPH_READY, 10)
         self._timer = node.create_timer(0.1, self._announce)
 
-    def publisher(self, msg_type: type, topic: str, qos: QoSProfile) -> Any:
-        """A publisher whose matched readers are counted."""
+    def publisher(self, msg_type: type, topic: str, qos: QoSProfile) -> LocalPublisher:
+        """A publisher of CDR bytes whose matched readers are counted; it also serves
+        the readers of its process (``LocalBus``)."""
         events = PublisherEventCallbacks(
             matched=lambda info: self.matched_readers.__setitem__(topic, info.current_count))
-        return self.node.create_publisher(msg_type, topic, qos, event_callbacks=events)
+        pub = LocalPublisher(
+            self.node.create_publisher(msg_type, topic, qos, event_callbacks=events),
+            topic, self)
+        LOCAL_BUS.writers.setdefault(topic, []).append(pub)
+        return pub
 
     def subscription(self, msg_type: type, topic: str, callback: Callable[[bytes], None],
-                     qos: QoSProfile) -> Any:
-        """A raw (CDR bytes) subscription whose matched writers are counted."""
+                     qos: QoSProfile, local: bool = True) -> Any:
+        """A raw (CDR bytes) subscription whose matched writers are counted; with
+        ``local``, served in the process when a node of it writes the topic."""
         events = SubscriptionEventCallbacks(
             matched=lambda info: self.matched_writers.__setitem__(topic, info.current_count))
-        return self.node.create_subscription(msg_type, topic, callback, qos, raw=True,
-                                             event_callbacks=events)
+        sub = self.node.create_subscription(msg_type, topic, callback, qos, raw=True,
+                                            event_callbacks=events)
+        if local:
+            LOCAL_BUS.readers.setdefault(topic, []).append((self, sub, callback))
+        return sub
 
     def missing(self) -> list[str]:
-        """What is not matched yet, e.g. ['/gap/measurement readers 1/2']."""
-        out = [f"{t} readers {self.matched_readers.get(t, 0)}/{n}"
-               for t, n in self.readers.items() if self.matched_readers.get(t, 0) < n]
-        return out + [f"{t} writers {self.matched_writers.get(t, 0)}/{n}"
-                      for t, n in self.writers.items() if self.matched_writers.get(t, 0) < n]
+        """What is not matched yet, e.g. ['/gap/measurement readers 1/2']; a reader or
+        writer served in the process counts as matched."""
+        def have(matched: dict[str, int], local: dict[str, int], t: str) -> int:
+            return matched.get(t, 0) + local.get(t, 0)
+        out = [f"{t} readers {have(self.matched_readers, self.local_readers, t)}/{n}"
+               for t, n in self.readers.items()
+               if have(self.matched_readers, self.local_readers, t) < n]
+        return out + [f"{t} writers {have(self.matched_writers, self.local_writers, t)}/{n}"
+                      for t, n in self.writers.items()
+                      if have(self.matched_writers, self.local_writers, t) < n]
 
     def _announce(self) -> None:
         if not self.missing():
@@ -291,6 +391,7 @@ def spin(executor: Any, stop: Callable[[], bool] = lambda: False) -> None:
         executor.spin_once(timeout_sec=0.1)
 
 
+INTRA_PROCESS_ENV = "GAP_TRACKING_INTRA_PROCESS"  # "0": every message through DDS
 DRAIN_MAX_S = 10.0  # on stop, a node works off its queues for at most this long
 QUIET_S = 0.3  # ... and is done once no message has come for this long
 _STOP = [False]
@@ -328,6 +429,10 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     try:
         for make in factories:
             nodes.append(make())
+        if len(nodes) > 1 and os.environ.get(INTRA_PROCESS_ENV, "1") != "0":
+            LOCAL_BUS.bind()
+        else:
+            LOCAL_BUS.readers.clear()
         executor = make_executor()
         for n in nodes:
             executor.add_node(n)

@@ -54,7 +54,8 @@ class RecorderNode(Node):
         for t in wanted:
             qos = CAMERA_QOS if t == topics.IMAGE else STREAM_QOS
             self.ready.subscription(message_class(topics.TYPES[t]), t,
-                                    lambda raw, t=t: self.on_message(t, raw), qos)
+                                    lambda raw, t=t: self.on_message(t, raw), qos,
+                                    local=False)  # every writer, in any process
         self.get_logger().info(f"recording {len(wanted)} topics to {output}")
 
     def on_message(self, topic: str, raw: bytes) -> None:
