@@ -368,7 +368,8 @@ class CameraReplayNode(Node):
 
     # ------------------------------------------------------------- sources
     def _bag_frames(self) -> Iterator[tuple[int, bytes, bytes | None] | None]:
-        """None once the bag is open, then (stamp, image CDR, truth CDR or None), loop_count times, from start_offset_s.
+        """None once the bag is open, then (stamp, image CDR, truth CDR or None),
+        loop_count times, from start_offset_s.
 
         A bag of up to ``preload_mb`` is read into memory before the first frame, so
         no frame waits for the disk or the MCAP decoder; a larger one is read as it
