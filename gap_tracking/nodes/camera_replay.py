@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import time
+from array import array
 from collections import deque
 from typing import Iterator
 
@@ -122,6 +123,7 @@ class CameraReplayNode(Node):
         self._steps = 0
         self._anchor: tuple[float, int, int] | None = None  # paced: (monotonic, frames, ns)
         self._late = 0
+        self._lags_ns = array("q")  # paced: how long after its due time each frame left
         self._truths: list[float] = []  # closed loop: the true deviation of every frame (mm)
         self._worst_late_ns = 0
         self._last_stamp = 0
@@ -317,8 +319,12 @@ class CameraReplayNode(Node):
             self._frames = None
             elapsed = time.monotonic() - self._t0
             timing = ""
+            if self._lags_ns:
+                lag = np.frombuffer(self._lags_ns, dtype=np.int64) / 1e6
+                timing = (f"; sent after due p50 {np.percentile(lag, 50):.3f} ms, p99 "
+                          f"{np.percentile(lag, 99):.3f} ms, max {lag.max():.3f} ms")
             if self.wall_clock:
-                timing = ("; kept real time" if not self._late else
+                timing += ("; kept real time" if not self._late else
                           f"; did NOT keep real time: {self._late} frames sent more than "
                           f"{LATE_NS / 1e6:g} ms late, worst {self._worst_late_ns / 1e6:.1f} ms")
             if self._truths:
@@ -430,18 +436,18 @@ class CameraReplayNode(Node):
             return bag.count(topics.IMAGE) * self.loop_count
 
     def _due_ns(self) -> int:
-        """When the frame about to be sent is due (system clock): a camera sends each
-        frame on time whatever its receivers are doing, so a frame's latency counts from
-        then, including any wait for this process. Unpaced (lock-step, rate 0): now."""
+        """When the frame about to be sent is due (system clock); unpaced (lock-step,
+        rate 0): now."""
         a = self._anchor
         if a is None or self.lockstep or self.rate <= 0:
             return time.time_ns()
         return a[2] + int((self._count_sent - a[1]) * self._period_ns / self.rate)
 
-    def _sent(self, stamp: int, due_ns: int) -> None:
+    def _sent(self, stamp: int, sent_ns: int) -> None:
+        """After a frame went out at sent_ns: the send-time probe, /clock, the count."""
         if not self.wall_clock:  # on the wall clock the stamp is the exposure time itself
             self.pub_sent.publish(wire.time_reference(stamp, self.camera.frame_id,
-                                                      due_ns, "camera_replay"))
+                                                      sent_ns, "camera_replay"))
         if self.pub_clock is not None:
             c = Clock()
             c.clock.sec, c.clock.nanosec = stamp // NS, stamp % NS
@@ -453,9 +459,11 @@ class CameraReplayNode(Node):
         next(frames)  # the bag opened (and read into memory), before the first frame is due
         yield -1
         for stamp, raw, truth in frames:
-            due = self._due_ns()
+            sent = time.time_ns()  # the probe's time: before the image (and, in this
+            if self._anchor is not None:  # process, the tracking of it) goes out
+                self._lags_ns.append(sent - self._due_ns())
             self.pub_image.publish(raw)
-            self._sent(stamp, due)
+            self._sent(stamp, sent)
             if truth is not None:
                 self.pub_truth.publish(truth)
             yield stamp
@@ -490,14 +498,16 @@ class CameraReplayNode(Node):
             draws, base = ahead[k]
             ahead[k] = None  # type: ignore[call-overload]  # free it as it is used
             frame = renderer.finish_background(draws, base, truth)
-            due = self._due_ns()
+            sent = time.time_ns()
             self.pub_image.publish(wire.image(stamp, cam.frame_id, "mono8", frame))
             self._truths.append(truth)
-            late = time.time_ns() - stamp
+            late = sent - stamp
+            if self.wall_clock:
+                self._lags_ns.append(late)
             if self.wall_clock and late > LATE_NS:
                 self._late += 1
                 self._worst_late_ns = max(self._worst_late_ns, late)
-            self._sent(stamp, due)
+            self._sent(stamp, sent)
             self.pub_truth.publish(wire.point_stamped(stamp, cam.frame_id, truth * MM))
             yield stamp
 

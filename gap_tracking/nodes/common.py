@@ -220,8 +220,10 @@ class LocalBus:
     runs inside one callback, and the command leaves after one DDS write instead of
     four round trips through the executor.
 
-    A reader served in the process hears only the writers of its process on that
-    topic. A callback is never re-entered: a message for a callback that is still
+    A writer made with ``out_first`` (the commands: they leave for the robot) sends
+    on DDS first and serves the readers of its process after the delivery under way
+    has returned. A reader served in the process hears only the writers of its
+    process on that topic. A callback is never re-entered: a message for a callback that is still
     running waits until the outermost delivery returns. Subscriptions created with
     ``local=False`` always stay on DDS (the camera replay's: it paces itself on its
     executor's timers).
@@ -268,6 +270,13 @@ class LocalBus:
             callback, raw = self._deferred.popleft()
             self.deliver([callback], raw)
 
+    def later(self, callbacks: list[Callable[[bytes], None]], raw: bytes) -> None:
+        """Call each callback with the message once the delivery under way has returned
+        (now, if none is)."""
+        self._deferred.extend((callback, raw) for callback in callbacks)
+        if not self._active:
+            self.deliver([], raw)
+
 
 LOCAL_BUS = LocalBus()
 
@@ -276,19 +285,26 @@ class LocalPublisher:
     """A DDS publisher of CDR bytes that first serves the readers of its process
     (``LocalBus``); ``pub`` is the rclpy publisher."""
 
-    __slots__ = ("pub", "topic", "readiness", "local")
+    __slots__ = ("pub", "topic", "readiness", "local", "out_first")
 
-    def __init__(self, pub: Any, topic: str, readiness: "Readiness") -> None:
+    def __init__(self, pub: Any, topic: str, readiness: "Readiness", out_first: bool) -> None:
         self.pub = pub
         self.topic = topic
         self.readiness = readiness
+        self.out_first = out_first
         self.local: list[Callable[[bytes], None]] = []
 
     def publish(self, raw: bytes) -> None:
-        """Deliver to the process's readers, then send on DDS."""
-        if self.local:
+        """Deliver to the process's readers, then send on DDS (``out_first``: send,
+        then deliver once the delivery under way has returned)."""
+        if not self.local:
+            self.pub.publish(raw)
+        elif self.out_first:
+            self.pub.publish(raw)
+            LOCAL_BUS.later(self.local, raw)
+        else:
             LOCAL_BUS.deliver(self.local, raw)
-        self.pub.publish(raw)
+            self.pub.publish(raw)
 
 
 class Readiness:
@@ -314,14 +330,15 @@ class Readiness:
         self.pub = node.create_publisher(Header, topics.GRAPH_READY, 10)
         self._timer = node.create_timer(0.1, self._announce)
 
-    def publisher(self, msg_type: type, topic: str, qos: QoSProfile) -> LocalPublisher:
+    def publisher(self, msg_type: type, topic: str, qos: QoSProfile,
+                  out_first: bool = False) -> LocalPublisher:
         """A publisher of CDR bytes whose matched readers are counted; it also serves
-        the readers of its process (``LocalBus``)."""
+        the readers of its process (``LocalBus``), after DDS with ``out_first``."""
         events = PublisherEventCallbacks(
             matched=lambda info: self.matched_readers.__setitem__(topic, info.current_count))
         pub = LocalPublisher(
             self.node.create_publisher(msg_type, topic, qos, event_callbacks=events),
-            topic, self)
+            topic, self, out_first)
         LOCAL_BUS.writers.setdefault(topic, []).append(pub)
         return pub
 

@@ -63,10 +63,11 @@ class OffsetCommandNode(Node):
         self.ages_s = array("d")  # each command's frame age (s), for the final latency line
         self.age_stamps = array("q")  # ... and that frame's stamp (ns)
         p = self.params
-        self.pub_twist = self.ready.publisher(TwistStamped, topics.CMD_TWIST, STREAM_QOS) \
-            if p.publish_twist else None
-        self.pub_offset = self.ready.publisher(PointStamped, topics.CMD_OFFSET, STREAM_QOS) \
-            if p.publish_offset else None
+        # Commands leave for the robot before anything else of the frame is done.
+        self.pub_twist = self.ready.publisher(TwistStamped, topics.CMD_TWIST, STREAM_QOS,
+                                              out_first=True) if p.publish_twist else None
+        self.pub_offset = self.ready.publisher(PointStamped, topics.CMD_OFFSET, STREAM_QOS,
+                                               out_first=True) if p.publish_offset else None
         self.pub_sent = self.ready.publisher(TimeReference, topics.CMD_SENT, STREAM_QOS)
         if p.source == "path":
             self.ready.subscription(PointStamped, topics.PATH_POSITION, self.on_path,
