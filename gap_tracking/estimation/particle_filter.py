@@ -28,7 +28,7 @@ from gap_tracking.estimation.model import GapStateModel
 from gap_tracking.estimation.resampling import CODES, SCHEMES
 from gap_tracking.fastrandom import NORMAL_LUT_4096, random_u16
 
-NOISE_BLOCK = 64
+NOISE_BLOCK = 8  # rows drawn at once: 50 us a refill (64 rows: 350 us, one frame in 64)
 
 
 class PfEstimate(NamedTuple):

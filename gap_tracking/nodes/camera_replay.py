@@ -317,26 +317,7 @@ class CameraReplayNode(Node):
             stamp = next(self._frames)
         except StopIteration:
             self._frames = None
-            elapsed = time.monotonic() - self._t0
-            timing = ""
-            if self._lags_ns:
-                lag = np.frombuffer(self._lags_ns, dtype=np.int64) / 1e6
-                timing = (f"; sent after due p50 {np.percentile(lag, 50):.3f} ms, p99 "
-                          f"{np.percentile(lag, 99):.3f} ms, max {lag.max():.3f} ms")
-            if self.wall_clock:
-                timing += ("; kept real time" if not self._late else
-                          f"; did NOT keep real time: {self._late} frames sent more than "
-                          f"{LATE_NS / 1e6:g} ms late, worst {self._worst_late_ns / 1e6:.1f} ms")
-            if self._truths:
-                cl = closed_loop_figures(np.array(self._truths),
-                                         np.arange(len(self._truths)) * self.camera.period_s)
-                timing += (f"; beam on gap {cl['beam_on_gap_fraction']:.2%} after "
-                           f"{CLOSED_LOOP_SETTLE_S * 1e3:.0f} ms, max |deviation| "
-                           f"{cl['max_abs_deviation_mm']:.4f} mm")
-            self.get_logger().info(f"replay finished: {self._count_sent} frames in "
-                                   f"{elapsed:.2f} s "
-                                   f"({self._count_sent / max(elapsed, 1e-9):.0f} frames/s)"
-                                   f"{timing}")
+            self.get_logger().info(self._finish_line())
             self._finish(0)
             return False
         except GapTrackingError as exc:
@@ -349,6 +330,28 @@ class CameraReplayNode(Node):
         self._waiting_for = stamp
         self._sent_at = time.monotonic()
         return True
+
+    def _finish_line(self) -> str:
+        """The replay's last line: frames, rate; paced: how long after due frames left;
+        on the wall clock whether it kept real time; closed loop: beam on gap."""
+        elapsed = time.monotonic() - self._t0
+        line = (f"replay finished: {self._count_sent} frames in {elapsed:.2f} s "
+                f"({self._count_sent / max(elapsed, 1e-9):.0f} frames/s)")
+        if self._lags_ns:
+            lag = np.frombuffer(self._lags_ns, dtype=np.int64) / 1e6
+            line += (f"; sent after due p50 {np.percentile(lag, 50):.3f} ms, p99 "
+                     f"{np.percentile(lag, 99):.3f} ms, max {lag.max():.3f} ms")
+        if self.wall_clock:
+            line += ("; kept real time" if not self._late else
+                     f"; did NOT keep real time: {self._late} frames sent more than "
+                     f"{LATE_NS / 1e6:g} ms late, worst {self._worst_late_ns / 1e6:.1f} ms")
+        if self._truths:
+            cl = closed_loop_figures(np.array(self._truths),
+                                     np.arange(len(self._truths)) * self.camera.period_s)
+            line += (f"; beam on gap {cl['beam_on_gap_fraction']:.2%} after "
+                     f"{CLOSED_LOOP_SETTLE_S * 1e3:.0f} ms, max |deviation| "
+                     f"{cl['max_abs_deviation_mm']:.4f} mm")
+        return line
 
     def _finish(self, code: int) -> None:
         self.exit_code = code

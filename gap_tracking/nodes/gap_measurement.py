@@ -30,14 +30,19 @@ from gap_tracking.nodes.common import (CAMERA_QOS, MM, STREAM_QOS, Diagnostics, 
 def warm_up(measurer: GapMeasurer, camera: CameraGeometry) -> None:
     """Run every code path of the measurement once before the first frame.
 
-    The compiled kernels load (or compile) on first use, tens of ms each: a
-    dark frame alone stops before the ridge search, so frames of the
-    synthetic camera (valid gaps, both sides) and a dark one go through.
+    The compiled kernels load (or compile) on first use, tens of ms each, and
+    once more for each kind of array they meet: a frame read in place from a
+    message is a read-only array, another kind than a rendered one. So frames
+    of the synthetic camera (valid gaps, both sides) and a dark one go through
+    the node's own path, as messages, in both gray encodings.
     """
     renderer = IrCameraRenderer(camera, RendererParams(), seed=0)
-    for deviation_mm in (0.0, 0.1, -0.1, 0.3):
-        measurer.measure(renderer.render(deviation_mm))
-    measurer.measure(np.zeros((camera.height_px, camera.width_px), np.uint8))
+    frames = [renderer.render(d) for d in (0.0, 0.1, -0.1, 0.3)]
+    frames.append(np.zeros((camera.height_px, camera.width_px), np.uint8))
+    for frame in frames:
+        for encoding, pixels in (("mono8", frame), ("mono16", frame.astype(np.uint16) * 257)):
+            raw = wire.image(0, camera.frame_id, encoding, pixels)
+            measurer.measure(image_to_array(wire.read_image(raw), camera))
 
 
 class GapMeasurementNode(Node):
