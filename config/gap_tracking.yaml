@@ -109,7 +109,7 @@
       source: path               # path (/gap/path_position) or deviation (/gap/estimate + head)
       deadband_mm: 0.005
       max_velocity_mm_s: 20.0
-      max_accel_mm_s2: 2000.0
+      max_accel_mm_s2: 5000.0    # 0.5 g: a 0.15 mm step is met within 18 ms (2000: 21 ms)
       max_offset_mm: 2.0
       watchdog_s: 0.05
       publish_twist: true

@@ -241,7 +241,7 @@ class CommandParams(Section):
                         choices=("path", "deviation"))
     deadband_mm: float = param(0.005, 0.0, 1.0, "no correction below this deviation")
     max_velocity_mm_s: float = param(20.0, 0.0, 1000.0, "largest commanded lateral velocity")
-    max_accel_mm_s2: float = param(2000.0, 0.0, 1e6, "largest change of velocity per second")
+    max_accel_mm_s2: float = param(5000.0, 0.0, 1e6, "largest change of velocity per second")
     max_offset_mm: float = param(2.0, 0.0, 100.0, "largest commanded offset from the path")
     watchdog_s: float = param(0.05, 0.001, 10.0, "stop moving after this long without estimates")
     publish_twist: bool = param(True, doc="publish /welding_head/cmd_twist (TwistStamped)")

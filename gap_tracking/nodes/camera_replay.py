@@ -238,8 +238,8 @@ class CameraReplayNode(Node):
         """Closed loop on the system clock: send every frame whose exposure time has come
         and whose head position is known (the camera sees the head where it really was):
         the newest feedback sample must be at most HEAD_FRESH_NS older than the frame's
-        stamp (the history then extrapolates over at most that: 0.5 a t^2, 4 um at the
-        command's 2000 mm/s^2), or the frame waits for one, at most HEAD_WAIT_NS."""
+        stamp (the history then extrapolates over at most that: 0.5 a t^2, 10 um at the
+        command's 5000 mm/s^2), or the frame waits for one, at most HEAD_WAIT_NS."""
         if self._paused:
             return
         for _ in range(MAX_CATCH_UP_FRAMES):
