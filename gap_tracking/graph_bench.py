@@ -19,6 +19,7 @@ benchmark, not a test.
 
 from __future__ import annotations
 
+import math
 import os
 import random
 import re
@@ -40,12 +41,15 @@ TICKS = os.sysconf("SC_CLK_TCK")
 
 @dataclass
 class ProcessUse:
-    """CPU seconds and resident memory (peak, first and last sample) of one process."""
+    """CPU seconds and resident memory (peak, first and last sample) of one process;
+    its CPU share (of one core) while the frames streamed."""
 
     cpu_s: float = 0.0
     rss_mb: float = 0.0
     rss_first_mb: float = 0.0
     rss_last_mb: float = 0.0
+    streaming_cpu_share: float = math.nan
+    cpu_at_start_s: float = math.nan
 
 
 @dataclass
@@ -95,21 +99,36 @@ def _sample(domain: int, into: dict[str, ProcessUse], settled: bool = True) -> N
 
 def run_launch(args: list[str], timeout_s: float = 600.0, settle_s: float = 0.0) -> GraphRun:
     """``gap-tracking launch ARGS`` on a fresh domain, its processes sampled meanwhile
-    (memory "at the start": the first sample ``settle_s`` after the launch began)."""
+    (memory "at the start": the first sample ``settle_s`` after the launch began; the
+    CPU share over the stream: between the replay's "started" and "finished" lines)."""
     domain = random.randint(1, 101)
     cmd = [sys.executable, "-m", "gap_tracking.cli", "launch", *args, "--domain-id",
            str(domain)]
     processes: dict[str, ProcessUse] = {}
     start = time.monotonic()
-    with tempfile.TemporaryFile("w+") as out:
-        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, text=True)
-        while proc.poll() is None:
-            _sample(domain, processes, time.monotonic() - start >= settle_s)
-            if time.monotonic() - start > timeout_s:
-                proc.kill()
-            time.sleep(POLL_S)
-        out.seek(0)
-        return GraphRun(proc.returncode, out.read(), time.monotonic() - start, processes)
+    streaming_since: float | None = None
+    with tempfile.NamedTemporaryFile("w+") as out:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, text=True,
+                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        with open(out.name) as log:
+            text = ""
+            while proc.poll() is None:
+                _sample(domain, processes, time.monotonic() - start >= settle_s)
+                text += log.read()
+                if streaming_since is None and "replay started" in text:
+                    streaming_since = time.monotonic()
+                    for use in processes.values():
+                        use.cpu_at_start_s = use.cpu_s
+                elif streaming_since not in (None, math.inf) and "replay finished" in text:
+                    span = time.monotonic() - streaming_since
+                    for use in processes.values():
+                        use.streaming_cpu_share = (use.cpu_s - use.cpu_at_start_s) / span
+                    streaming_since = math.inf  # measured once
+                if time.monotonic() - start > timeout_s:
+                    proc.kill()
+                time.sleep(POLL_S)
+            text += log.read()
+        return GraphRun(proc.returncode, text, time.monotonic() - start, processes)
 
 
 def _percentiles(ms: np.ndarray) -> dict[str, float]:
@@ -248,7 +267,12 @@ def format_graph_bench(report: dict[str, Any]) -> str:
             lines.append(head)
             lines.append("    p99 per second (ms): " +
                          " ".join(f"{v:.1f}" for v in r["p99_per_second_ms"]))
+            shares = [u["streaming_cpu_share"] for u in r["processes"].values()]
             for name, use in sorted(r["processes"].items()):
                 lines.append(f"    {name:<48} CPU {use['cpu_s']:6.2f} s in a "
-                             f"{r['wall_s']:.0f} s launch, peak RSS {use['rss_mb']:6.0f} MB")
+                             f"{r['wall_s']:.0f} s launch, {use['streaming_cpu_share']:4.0%} "
+                             f"of a core while streaming, peak RSS {use['rss_mb']:6.0f} MB")
+            if all(math.isfinite(x) for x in shares):
+                lines.append(f"    all processes while streaming: {sum(shares):.0%} of a core "
+                             f"({os.cpu_count()} cores)")
     return "\n".join(lines)
