@@ -175,6 +175,56 @@ def bench_closed_loop(mode: str) -> dict[str, Any]:
     return out
 
 
+def floor_process(role: str, seconds: float) -> None:
+    """One side of the messaging floor: ``pub`` sends a PointStamped every ms from a
+    timer, ``sub`` takes them (raw), each on the nodes' executor; prints its CPU share
+    (all of its threads, of one core) and the messages taken."""
+    import rclpy
+    from geometry_msgs.msg import PointStamped
+    from gap_tracking import wire
+    from gap_tracking.nodes.common import STREAM_QOS, make_executor
+    rclpy.init()
+    node = rclpy.create_node(f"floor_{role}")
+    executor = make_executor()
+    executor.add_node(node)
+    taken = [0]
+    if role == "sub":
+        node.create_subscription(PointStamped, "/floor", lambda raw: taken.__setitem__(
+            0, taken[0] + 1), STREAM_QOS, raw=True)
+    else:
+        pub = node.create_publisher(PointStamped, "/floor", STREAM_QOS)
+        msg = wire.point_stamped(1, "floor", 0.0)
+        node.create_timer(0.001, lambda: pub.publish(msg))
+    cpu0, t0 = time.process_time(), time.monotonic()
+    while time.monotonic() < t0 + seconds:
+        executor.spin_once(timeout_sec=0.1)
+    share = (time.process_time() - cpu0) / (time.monotonic() - t0)
+    print(f"{role} {share:.4f} {taken[0]}", flush=True)
+    rclpy.try_shutdown()
+
+
+def bench_messaging_floor(seconds: float = 5.0) -> dict[str, float]:
+    """What one message a millisecond costs here, apart from any work: a publisher and a
+    subscriber process, 1000 messages/s between them; each one's CPU share of a core."""
+    env = {**os.environ, "ROS_DOMAIN_ID": str(random.randint(1, 101)),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+
+    def start(role: str, s: float) -> subprocess.Popen[str]:
+        code = f"from gap_tracking.graph_bench import floor_process; floor_process({role!r}, {s})"
+        return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                                text=True, env=env)
+    sub = start("sub", seconds + 2.0)
+    time.sleep(1.0)
+    pub = start("pub", seconds)
+    out = {}
+    for proc in (pub, sub):
+        role, share, taken = proc.communicate(timeout=seconds + 30)[0].split()
+        out[f"{role}_cpu_share"] = float(share)
+        if role == "sub":
+            out["taken"] = int(taken)
+    return out
+
+
 def run_soak(minutes: float, progress: bool = True) -> dict[str, Any]:
     """A long real-time replay with the recorder on (one process per node): drops, the
     memory of every process at the start and the end, and the latency per minute."""
@@ -233,7 +283,8 @@ def run_graph_bench(loops: int = 10, modes: tuple[str, ...] = MODES,
     from gap_tracking.camera.scenarios import get_scenario
     from gap_tracking.camera.synth import write_scenario_bag
     from gap_tracking.config import load_config
-    report: dict[str, Any] = {"loops": loops, "modes": {}}
+    report: dict[str, Any] = {"loops": loops, "modes": {},
+                              "messaging_floor": bench_messaging_floor()}
     with tempfile.TemporaryDirectory(prefix="gap_tracking_graph_bench_") as tmp:
         work = Path(tmp)
         bag = work / "paper_ramp"
@@ -249,7 +300,10 @@ def run_graph_bench(loops: int = 10, modes: tuple[str, ...] = MODES,
 
 def format_graph_bench(report: dict[str, Any]) -> str:
     """The human-readable report."""
-    lines = []
+    f = report["messaging_floor"]
+    lines = [f"messaging floor, 1000 messages/s between two processes, no work: publisher "
+             f"{f['pub_cpu_share']:.0%} of a core, subscriber {f['sub_cpu_share']:.0%} "
+             f"({f['taken']} taken)"]
     for mode, runs in report["modes"].items():
         lines.append(f"deployment {mode}")
         for kind, r in runs.items():
