@@ -129,9 +129,9 @@ def test_closed_loop_keeps_the_beam_on_the_gap(tmp_path: Path, scenario: str) ->
     proc, _ = _launch("--scenario", scenario, "--lockstep", "--record", str(tmp_path / "cl"))
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     doc = json.loads(run_cli("evaluate", tmp_path / "cl", "--json", check=True).stdout)
-    # The 0.15 mm step: the acceleration-limited setpoint law holds 98.x %, below the
-    # 99 % target (README, "Closed loop"; an open point).
-    assert doc["closed_loop"]["beam_on_gap_fraction"] >= (0.99 if scenario == "sine" else 0.98)
+    # The 0.15 mm step: 99.0-99.1 % (the setpoint's velocity and acceleration limits and
+    # the axis' dead time and lag take 18 frames; README, "Closed loop").
+    assert doc["closed_loop"]["beam_on_gap_fraction"] >= (0.99 if scenario == "sine" else 0.985)
     run = load_run(tmp_path / "cl")
     assert run.head_mm is not None and np.ptp(run.head_mm) > 0.1  # the head really moved
 
@@ -167,9 +167,9 @@ def test_closed_loop_on_the_wall_clock_keeps_the_beam_on_the_gap() -> None:
                      proc.stdout)
     assert beam is not None, proc.stdout[-3000:]
     assert "exposure-to-command latency over 3000 frames" in proc.stdout
-    # 99.6-100 % in nine of ten runs here, 98.4 % in one (README, "Closed loop"): the
-    # target is 99 %; this guards the loop against losing the gap (0.24 % before).
-    assert float(beam.group(1)) >= 98.0, proc.stdout[-2000:]
+    # 100 % in each of eight runs here (README, "Closed loop"); 0.24 % before the loop
+    # ran on one clock.
+    assert float(beam.group(1)) >= 99.0, proc.stdout[-2000:]
 
 
 ROBOT_CELL = """
