@@ -157,7 +157,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """The performance suite (``--graph``: the node graph on the wall clock)."""
     if args.soak:
         from gap_tracking.graph_bench import format_soak, run_soak
-        soak = run_soak(args.soak, progress=not args.json)
+        soak = run_soak(args.soak, args.deployment, progress=not args.json)
         print(json.dumps(soak) if args.json else format_soak(soak))
         return 0 if "error" not in soak else 1
     if args.graph:
@@ -270,6 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--soak", type=float, default=0.0, metavar="MINUTES",
                    help="a real-time replay this long, recorded: drops, RSS at start and "
                         "end, latency per minute")
+    p.add_argument("--deployment", choices=["per-node", "cell", "single"], default="cell",
+                   help="--soak: how the nodes share processes (default cell: measurement, "
+                        "estimator and command in one, camera and servo apart)")
     p.add_argument("--loops", type=int, default=10,
                    help="--graph: seconds of replay (1000-frame loops of paper_ramp)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")

@@ -225,8 +225,9 @@ def bench_messaging_floor(seconds: float = 5.0) -> dict[str, float]:
     return out
 
 
-def run_soak(minutes: float, progress: bool = True) -> dict[str, Any]:
-    """A long real-time replay with the recorder on (one process per node): drops, the
+def run_soak(minutes: float, deployment: str = "cell", progress: bool = True
+             ) -> dict[str, Any]:
+    """A long real-time replay with the recorder on, in one deployment mode: drops, the
     memory of every process at the start and the end, and the latency per minute."""
     from gap_tracking.camera.scenarios import get_scenario
     from gap_tracking.camera.synth import write_scenario_bag
@@ -238,13 +239,15 @@ def run_soak(minutes: float, progress: bool = True) -> dict[str, Any]:
         bag = work / "paper_ramp"
         write_scenario_bag(get_scenario("paper_ramp"), load_config(), bag, progress=False)
         if progress:
-            print(f"soak: {loops} s of real-time replay, recorded ...", file=sys.stderr,
-                  flush=True)
+            print(f"soak: {loops} s of real-time replay, recorded, deployment {deployment} ...",
+                  file=sys.stderr, flush=True)
         run = run_launch(["--bag", str(bag), "--loop", str(loops), "--rate", "1",
-                          "--record", str(work / "run"), "--timeout", str(loops + 300)],
+                          "--record", str(work / "run"), "--timeout", str(loops + 300),
+                          "--deployment", deployment],
                          timeout_s=loops + 600,
                          settle_s=SOAK_SETTLE_S)
-        out: dict[str, Any] = {"seconds": loops, "returncode": run.returncode,
+        out: dict[str, Any] = {"seconds": loops, "deployment": deployment,
+                               "returncode": run.returncode,
                                "wall_s": run.wall_s,
                                "processes": {k: vars(v) for k, v in run.processes.items()}}
         dropped = re.search(r"(\d+) frames sent, .* (-?\d+) dropped", run.stdout)
@@ -263,14 +266,14 @@ def format_soak(r: dict[str, Any]) -> str:
     if "error" in r:
         return f"soak: FAILED (exit {r['returncode']}): {r['error'][-300:]}"
     lat = r["latency"]
-    lines = [f"soak: {r['seconds']} s, {r['frames']} frames, {r['dropped']} dropped; latency "
-             f"p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms, max "
+    lines = [f"soak: {r['seconds']} s, deployment {r['deployment']}, {r['frames']} frames, "
+             f"{r['dropped']} dropped; latency p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms, max "
              f"{lat['max_ms']:.2f} ms",
              "  per minute (p50 / p99 / max ms): " + "; ".join(
                  f"{m['p50_ms']:.1f} / {m['p99_ms']:.1f} / {m['max_ms']:.0f}"
                  for m in r["per_minute"])]
     for name, use in sorted(r["processes"].items()):
-        lines.append(f"  {name:<20} RSS {use['rss_first_mb']:6.0f} MB "
+        lines.append(f"  {name:<44} RSS {use['rss_first_mb']:6.0f} MB "
                      f"{SOAK_SETTLE_S:.0f} s in, "
                      f"{use['rss_last_mb']:6.0f} MB at the end (peak {use['rss_mb']:.0f}); "
                      f"CPU {use['cpu_s']:.0f} s")
