@@ -267,8 +267,8 @@ def format_soak(r: dict[str, Any]) -> str:
         return f"soak: FAILED (exit {r['returncode']}): {r['error'][-300:]}"
     lat = r["latency"]
     lines = [f"soak: {r['seconds']} s, deployment {r['deployment']}, {r['frames']} frames, "
-             f"{r['dropped']} dropped; latency p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms, max "
-             f"{lat['max_ms']:.2f} ms",
+             f"{r['dropped']} dropped; latency p50 {lat['p50_ms']:.2f} ms, "
+             f"p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.2f} ms",
              "  per minute (p50 / p99 / max ms): " + "; ".join(
                  f"{m['p50_ms']:.1f} / {m['p99_ms']:.1f} / {m['max_ms']:.0f}"
                  for m in r["per_minute"])]
