@@ -137,6 +137,10 @@ class Launcher:
                                      or "latency" in line
                                      or "error" in line.lower() or "warn" in line.lower()):
                 print(f"[{child.name}] {line}", flush=True)
+            if "did NOT keep real time" in line and self.args.deployment == "per-node":
+                print("launch: one process per node did not keep real time here; "
+                      "--deployment cell runs measurement, estimator and command in one "
+                      "process", flush=True)
 
     def stop(self, child: Child, grace_s: float = STOP_GRACE_S) -> None:
         """SIGINT, then SIGKILL after a grace period."""
