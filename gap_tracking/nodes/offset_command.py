@@ -13,13 +13,11 @@ Commands carry the frame's stamp; after each, /welding_head/cmd_sent
 (TimeReference) says when it left, for the frame-to-command latency.
 ``~/enable`` (std_srvs/SetBool) switches tracking on/off. A watchdog (wall
 clock) stops motion when estimates stop or stay invalid longer than
-``command.watchdog_s``; its timer is re-armed by every valid estimate, so it
-trips watchdog_s after the last one, not at the next periodic check. The
-setpoint then brakes inside the acceleration limit and holds; diagnostics
-say "watchdog"; tracking resumes with the next valid estimate. When the
-camera says its stream has ended (/gap_tracking/end_of_stream) and the last
-frame is commanded, the node stops the same way but calls it "end of
-stream", not a fault.
+``command.watchdog_s``: the setpoint brakes inside the acceleration limit
+and holds; diagnostics say "watchdog"; tracking resumes with the next valid
+estimate. When the camera says its stream has ended
+(/gap_tracking/end_of_stream) and the last frame is commanded, the node
+stops the same way but calls it "end of stream", not a fault.
 """
 
 from __future__ import annotations
@@ -81,8 +79,6 @@ class OffsetCommandNode(Node):
         self.create_subscription(Header, topics.END_OF_STREAM, self.on_end_of_stream, END_QOS)
         self.create_service(SetBool, "~/enable", self.on_enable)
         self.create_timer(1.0 / WATCHDOG_CHECK_HZ, self.on_watchdog)
-        # ... and exactly watchdog_s after the last valid estimate: re-armed by each one.
-        self.deadline = self.create_timer(self.params.watchdog_s, self.on_watchdog)
 
     def on_head(self, raw: bytes) -> None:
         """Stamped position feedback (m)."""
@@ -109,7 +105,6 @@ class OffsetCommandNode(Node):
         cmd = law(value / MM, stamp, age_s)
         if math.isfinite(value):
             self.last_good_wall = time.monotonic()
-            self.deadline.reset()
             if self.watchdog_active:
                 self.watchdog_active = False
                 self.get_logger().info("estimates are back: tracking resumed")
