@@ -18,7 +18,11 @@ import pytest
 from conftest import CLI, REPO, BagFactory, real_camera_config, real_recording, run_cli
 from gap_tracking import topics
 from gap_tracking.bagio import BagReader
+from gap_tracking.config import CommandParams
 from gap_tracking.evaluation import load_run
+from gap_tracking.nodes.offset_command import WATCHDOG_CHECK_HZ
+
+WATCHDOG_S = CommandParams().watchdog_s
 
 pytestmark = pytest.mark.graph
 _DOMAIN = [10 + os.getpid() % 80]
@@ -232,13 +236,13 @@ def test_wait_for_refuses_a_malformed_topic() -> None:
 
 ROBOT_SIDE = """
 import sys, time, rclpy
-from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
+from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from rclpy.qos import QoSProfile
 rclpy.init()
 node = rclpy.create_node("robot_side")
-twists, estimates = [], []
-node.create_subscription(TwistStamped, "/welding_head/cmd_twist",
-                         lambda m: twists.append((time.monotonic(), m.twist.linear.y)),
+offsets, estimates = [], []
+node.create_subscription(PointStamped, "/welding_head/cmd_offset",
+                         lambda m: offsets.append((time.monotonic(), m.point.y)),
                          QoSProfile(depth=5000))
 node.create_subscription(PoseWithCovarianceStamped, "/gap/estimate",
                          lambda m: estimates.append(time.monotonic()), QoSProfile(depth=5000))
@@ -246,15 +250,18 @@ print("listening", flush=True)
 end = time.monotonic() + float(sys.argv[1])
 last = None
 while time.monotonic() < end:  # until the commands have stopped for 2 s
-    n = len(twists)
+    n = len(offsets)
     rclpy.spin_once(node, timeout_sec=0.01)
-    if len(twists) > n:
+    if len(offsets) > n:
         last = time.monotonic()
     if last is not None and time.monotonic() - last > 2.0:
         break
 t_est = estimates[-1]
-first_zero = next((t for t, v in twists if t > t_est and v == 0.0), float("inf"))
-print(len(estimates), len(twists), twists[-1][1], first_zero - t_est, flush=True)
+# The robot moves while its setpoint changes: the last command that moved it.
+moves = [t for (t, y), (_, y0) in zip(offsets[1:], offsets) if y != y0]
+moved_for = max(max(moves, default=0.0) - t_est, 0.0)
+held = offsets[-1][1] == offsets[-2][1]
+print(len(estimates), len(offsets), int(held), moved_for, len(moves), flush=True)
 node.destroy_node()
 rclpy.try_shutdown()
 """
@@ -263,10 +270,10 @@ rclpy.try_shutdown()
 @pytest.mark.slow
 @pytest.mark.parametrize("victim", ["gap_measurement", "gap_estimator", "camera_replay",
                                     "servo_sim"])
-def test_a_node_killed_mid_run_leaves_the_robot_at_rest(scenario_bag: BagFactory,
-                                                        tmp_path: Path, victim: str) -> None:
-    """kill -9 a node mid-run: the launcher names it and exits 1; the robot side's last
-    command is zero velocity, the first one within the watchdog time of the last estimate;
+def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: str) -> None:
+    """kill -9 a node while the head is tracking (sine, closed loop on the wall clock): the
+    launcher names it and exits 1; the robot side's setpoint ends held, and no command
+    moves it later than the watchdog time and one check period after the last estimate;
     the recording opens in both readers."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
@@ -277,10 +284,9 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(scenario_bag: BagFactory
     proc = None
     try:
         assert robot.stdout is not None and robot.stdout.readline().strip() == "listening"
-        proc = subprocess.Popen([*CLI, "launch", "--bag", str(scenario_bag("paper_ramp")),
-                                 "--loop", "30", "--domain-id", str(domain), "--record",
-                                 str(tmp_path / "run"), "--wait-for",
-                                 "/welding_head/cmd_twist:1", "--wait-for", "/gap/estimate:1"],
+        proc = subprocess.Popen([*CLI, "launch", "--scenario", "sine", "--domain-id",
+                                 str(domain), "--record", str(tmp_path / "run"), "--wait-for",
+                                 "/welding_head/cmd_offset:1", "--wait-for", "/gap/estimate:1"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 cwd=REPO)
         assert proc.stdout is not None
@@ -288,10 +294,12 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(scenario_bag: BagFactory
         while time.monotonic() < deadline:  # until frames are flowing
             if "progress " in proc.stdout.readline():
                 break
-        time.sleep(1.0)
-        pid = next(p for p in _procs_on(domain)
-                   if f"gap_tracking.nodes.{victim}".encode() in
-                   Path(f"/proc/{p}/cmdline").read_bytes())
+        time.sleep(0.3)  # mid-run: the first progress line comes 1 s into 3 s
+        pid = next((p for p in _procs_on(domain)
+                    if f"gap_tracking.nodes.{victim}".encode() in
+                    Path(f"/proc/{p}/cmdline").read_bytes()), None)
+        assert pid is not None, [Path(f"/proc/{p}/cmdline").read_bytes()
+                                 for p in _procs_on(domain)]
         os.kill(pid, signal.SIGKILL)
         _, err = proc.communicate(timeout=90)
         out, _ = robot.communicate(timeout=90)
@@ -301,10 +309,14 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(scenario_bag: BagFactory
                 p.kill()
                 p.wait()
     assert proc.returncode == 1 and f"node {victim} died" in err, err[-2000:]
-    n_est, n_twist, last_v, first_zero_s = out.split()
-    assert int(n_est) > 500 and int(n_twist) > 500
-    assert float(last_v) == 0.0                      # the robot was left at rest
-    assert float(first_zero_s) <= 0.05 + 0.05        # watchdog_s + a check and a margin
+    n_est, n_cmd, held, moved_for_s, moving = out.split()
+    assert int(n_est) > 500 and int(n_cmd) > 500
+    assert int(moving) > 200                         # the head was tracking
+    assert held == "1"                               # the robot was left at rest
+    # No motion commanded later than the watchdog time and one check period (+ 5 ms
+    # margin for the two deliveries) after the last estimate the robot side saw.
+    assert float(moved_for_s) <= WATCHDOG_S + 1 / WATCHDOG_CHECK_HZ + 0.005
+    print(f"motion commanded until {float(moved_for_s) * 1e3:.1f} ms after the last estimate")
     time.sleep(0.5)
     assert not _procs_on(domain)
     with BagReader(tmp_path / "run") as bag:         # rosbags
