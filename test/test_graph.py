@@ -128,9 +128,16 @@ def _stamp(msg: object) -> int:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario", ["sine", "step"])
-def test_closed_loop_keeps_the_beam_on_the_gap(tmp_path: Path, scenario: str) -> None:
-    proc, _ = _launch("--scenario", scenario, "--lockstep", "--record", str(tmp_path / "cl"))
+@pytest.mark.parametrize("scenario, axis_input", [("sine", "offset"), ("step", "offset"),
+                                                  ("sine", "twist")])
+def test_closed_loop_keeps_the_beam_on_the_gap(tmp_path: Path, scenario: str,
+                                               axis_input: str) -> None:
+    """Lock-step closed loop, the axis obeying the offset setpoint or (integrating) the
+    velocity command."""
+    config = tmp_path / "axis.yaml"
+    config.write_text(f"/servo_sim:\n  ros__parameters:\n    servo:\n      input: {axis_input}\n")
+    proc, _ = _launch("--scenario", scenario, "--lockstep", "--config", str(config),
+                      "--record", str(tmp_path / "cl"))
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     doc = json.loads(run_cli("evaluate", tmp_path / "cl", "--json", check=True).stdout)
     # The 0.15 mm step: 99.0-99.1 % (the setpoint's velocity and acceleration limits and

@@ -75,6 +75,7 @@ class OffsetCommandNode(Node):
         else:
             self.ready.subscription(PoseWithCovarianceStamped, topics.ESTIMATE,
                                     self.on_estimate, STREAM_QOS)
+        if p.source == "deviation" or (p.publish_twist and p.twist_position_gain_per_s > 0):
             self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
         self.create_subscription(Header, topics.END_OF_STREAM, self.on_end_of_stream, END_QOS)
         self.create_service(SetBool, "~/enable", self.on_enable)
@@ -170,10 +171,24 @@ class OffsetCommandNode(Node):
         self.diag.message = ("watchdog: no valid estimates, motion stopped" if fault else
                              "end of stream" if self.watchdog_active else "ok")
 
+    def _twist_mm_s(self, cmd: Command) -> float:
+        """The velocity command: the setpoint's own velocity, plus a correction toward the
+        setpoint by how far the head (its newest feedback) lags it, so an axis that
+        integrates velocity commands stays on the setpoint; within the velocity limit."""
+        p = self.params
+        newest = self.head.newest_ns
+        if newest is None or p.twist_position_gain_per_s <= 0 or cmd.velocity_mm_s == 0.0 \
+                and cmd.state in ("holding", "watchdog", "stopped", "end of stream"):
+            return cmd.velocity_mm_s  # at rest means zero, whatever the lag
+        head = self.head.at(newest).position_mm or 0.0
+        v = cmd.velocity_mm_s + p.twist_position_gain_per_s * (cmd.offset_mm - head)
+        return min(max(v, -p.max_velocity_mm_s), p.max_velocity_mm_s)
+
     def _publish(self, cmd: Command, stamp: int) -> None:
         frame_id = self.params.command_frame_id
         if self.pub_twist is not None:
-            self.pub_twist.publish(wire.twist_stamped(stamp, frame_id, cmd.velocity_mm_s * MM))
+            self.pub_twist.publish(wire.twist_stamped(stamp, frame_id,
+                                                      self._twist_mm_s(cmd) * MM))
         if self.pub_offset is not None:
             self.pub_offset.publish(wire.point_stamped(stamp, frame_id, cmd.offset_mm * MM))
         self.diag.count("commands")
