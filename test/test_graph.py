@@ -297,16 +297,16 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 cwd=REPO)
         assert proc.stdout is not None
-        deadline = time.monotonic() + 90
-        while time.monotonic() < deadline:  # until frames are flowing
-            if "progress " in proc.stdout.readline():
+        seen = []
+        while not seen or seen[-1]:  # until frames are flowing (or the launcher ended)
+            seen.append(proc.stdout.readline())
+            if "replay started" in seen[-1]:
                 break
-        time.sleep(0.3)  # mid-run: the first progress line comes 1 s into 3 s
+        time.sleep(1.0)  # mid-run: 1 s into 3 s
         pid = next((p for p in _procs_on(domain)
                     if f"gap_tracking.nodes.{victim}".encode() in
                     Path(f"/proc/{p}/cmdline").read_bytes()), None)
-        assert pid is not None, [Path(f"/proc/{p}/cmdline").read_bytes()
-                                 for p in _procs_on(domain)]
+        assert pid is not None, "".join(seen)[-3000:]
         os.kill(pid, signal.SIGKILL)
         _, err = proc.communicate(timeout=90)
         out, _ = robot.communicate(timeout=90)
