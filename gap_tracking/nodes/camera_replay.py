@@ -376,37 +376,36 @@ class CameraReplayNode(Node):
         self._frames = None
 
     # ------------------------------------------------------------- sources
-    def _bag_frames(self) -> Iterator[tuple[int, bytes, bytes | None] | None]:
-        """None once the bag is open, then (stamp, image CDR, truth CDR or None),
-        loop_count times, from start_offset_s.
+    def _preload(self, bag: BagReader) -> list[tuple[int, bytes, bytes | None]] | None:
+        """The bag's frames in memory when it is at most ``preload_mb`` (no frame then
+        waits for the disk or the MCAP decoder), else None: read as it plays."""
+        if bag.size_bytes > self.preload_mb * 1e6:
+            self.get_logger().info(f"bag larger than preload_mb ({self.preload_mb:g} MB): "
+                                   "read as it plays")
+            return None
+        t0 = time.monotonic()
+        frames = list(self._bag_pass(bag))
+        self.get_logger().info(f"{len(frames)} frames read into memory in "
+                               f"{time.monotonic() - t0:.1f} s")
+        return frames
 
-        A bag of up to ``preload_mb`` is read into memory before the first frame, so
-        no frame waits for the disk or the MCAP decoder; a larger one is read as it
-        plays, once per loop. Each loop's stamps are shifted to keep increasing.
-        """
-        with BagReader(self.bag) as bag:
-            bag.require(topics.IMAGE, topics.IMAGE_TYPE)
-            preload = bag.size_bytes <= self.preload_mb * 1e6
-            if preload:
-                t0 = time.monotonic()
-                frames = list(self._bag_pass(bag))
-                self.get_logger().info(f"{len(frames)} frames read into memory in "
-                                       f"{time.monotonic() - t0:.1f} s")
-            yield None  # ready: the first frame follows on the next call
-            for lap in range(self.loop_count):
-                one = frames if preload else self._bag_pass(bag)
-                first = None
-                for ps, raw, truth in one:
-                    first = ps if first is None else first
-                    if ps - first < self.start_offset_s * NS:
-                        continue
-                    if lap == 0:
-                        yield ps, raw, truth
-                        continue
-                    s = ps + lap * self._lap_ns
-                    yield s, wire.with_stamp(raw, s), wire.with_stamp(truth, s) if truth else None
+    def _laps(self, bag: BagReader, frames: list[tuple[int, bytes, bytes | None]] | None
+              ) -> Iterator[tuple[int, bytes, bytes | None]]:
+        """(stamp, image CDR, truth CDR or None), loop_count times, from start_offset_s;
+        each further loop's stamps shifted by the loop's length, so they keep increasing."""
+        for lap in range(self.loop_count):
+            first = None
+            for ps, raw, truth in frames if frames is not None else self._bag_pass(bag):
+                first = ps if first is None else first
+                if ps - first < self.start_offset_s * NS:
+                    continue
                 if lap == 0:
-                    self._lap_ns = (ps - first + self._period_ns) if first is not None else 0
+                    yield ps, raw, truth
+                    continue
+                s = ps + lap * self._lap_ns
+                yield s, wire.with_stamp(raw, s), wire.with_stamp(truth, s) if truth else None
+            if lap == 0:
+                self._lap_ns = (ps - first + self._period_ns) if first is not None else 0
 
     def _bag_pass(self, bag: BagReader) -> Iterator[tuple[int, bytes, bytes | None]]:
         """One pass over the bag: each image with the ground truth of its stamp (None
@@ -458,18 +457,21 @@ class CameraReplayNode(Node):
         self.diag.count("frames")
 
     def _publish_bag_frames(self) -> Iterator[int]:
-        frames = self._bag_frames()
-        next(frames)  # the bag opened (and read into memory), before the first frame is due
-        yield -1
-        for stamp, raw, truth in frames:
-            sent = time.time_ns()  # the probe's time: before the image (and, in this
-            if self._anchor is not None:  # process, the tracking of it) goes out
-                self._lags_ns.append(sent - self._due_ns())
-            self.pub_image.publish(raw)
-            self._sent(stamp, sent)
-            if truth is not None:
-                self.pub_truth.publish(truth)
-            yield stamp
+        """The first step opens the bag (and reads it into memory): -1; each further one
+        publishes a frame (image, probe, truth) and gives its stamp."""
+        with BagReader(self.bag) as bag:
+            bag.require(topics.IMAGE, topics.IMAGE_TYPE)
+            frames = self._preload(bag)
+            yield -1
+            for stamp, raw, truth in self._laps(bag, frames):
+                sent = time.time_ns()  # the probe's time: before the image (and, in this
+                if self._anchor is not None:  # process, the tracking of it) goes out
+                    self._lags_ns.append(sent - self._due_ns())
+                self.pub_image.publish(raw)
+                self._sent(stamp, sent)
+                if truth is not None:
+                    self.pub_truth.publish(truth)
+                yield stamp
 
     def _prepare_closed_loop(self) -> None:
         """Everything the closed loop needs before the first frame: the scenario, the
