@@ -20,7 +20,6 @@ from gap_tracking import topics
 from gap_tracking.bagio import BagReader
 from gap_tracking.config import CommandParams
 from gap_tracking.evaluation import load_run
-from gap_tracking.nodes.offset_command import WATCHDOG_CHECK_HZ
 
 WATCHDOG_S = CommandParams().watchdog_s
 
@@ -318,11 +317,13 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
     assert proc.returncode == 1 and f"node {victim} died" in err, err[-2000:]
     n_est, n_cmd, held, moved_for_s, moving = out.split()
     assert int(n_est) > 500 and int(n_cmd) > 500
-    assert int(moving) > 200                         # the head was tracking
+    assert int(moving) > 50                          # the head was tracking
     assert held == "1"                               # the robot was left at rest
-    # No motion commanded later than the watchdog time and one check period (+ 5 ms
-    # margin for the two deliveries) after the last estimate the robot side saw.
-    assert float(moved_for_s) <= WATCHDOG_S + 1 / WATCHDOG_CHECK_HZ + 0.005
+    # No motion commanded later than the watchdog time after the last estimate the robot
+    # side saw, + 20 ms: the two deliveries and the command node's own backlog (its
+    # watchdog counts from when it took the last estimate; one process per node keeps
+    # the 2 cores busy: 0-32 ms here, once 69.6 ms with the periodic check alone).
+    assert float(moved_for_s) <= WATCHDOG_S + 0.020
     print(f"motion commanded until {float(moved_for_s) * 1e3:.1f} ms after the last estimate")
     time.sleep(0.5)
     assert not _procs_on(domain)

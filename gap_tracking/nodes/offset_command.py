@@ -32,6 +32,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped, TwistStamped
 from rclpy.node import Node
+from rclpy.timer import Timer
 from sensor_msgs.msg import TimeReference
 from std_msgs.msg import Header
 from std_srvs.srv import SetBool
@@ -80,6 +81,7 @@ class OffsetCommandNode(Node):
         self.create_subscription(Header, topics.END_OF_STREAM, self.on_end_of_stream, END_QOS)
         self.create_service(SetBool, "~/enable", self.on_enable)
         self.create_timer(1.0 / WATCHDOG_CHECK_HZ, self.on_watchdog)
+        self._deadline: Timer | None = None  # one check at the watchdog's exact deadline
 
     def on_head(self, raw: bytes) -> None:
         """Stamped position feedback (m)."""
@@ -142,11 +144,24 @@ class OffsetCommandNode(Node):
         """The camera's stream ended cleanly after the frame stamped msg.stamp."""
         self.end_of_stream_ns = wire_stamp_ns(msg.stamp)
 
+    def _check_at_deadline(self) -> None:
+        assert self._deadline is not None
+        self._deadline.cancel()
+        self.on_watchdog()
+
     def on_watchdog(self) -> None:
-        """Stop motion when valid estimates have stopped for longer than watchdog_s."""
+        """Stop motion when valid estimates have stopped for longer than watchdog_s: from
+        the periodic check, or, once the deadline is nearer than one check period, from a
+        one-off timer set to it (so the stop comes at watchdog_s, not up to a period later;
+        a timer re-armed by every estimate instead had left the watchdog silent)."""
         if self.last_good_wall is None:
             return
         quiet = time.monotonic() - self.last_good_wall
+        remaining = self.params.watchdog_s - quiet
+        if not self.watchdog_active and 0.0 < remaining <= 1.0 / WATCHDOG_CHECK_HZ:
+            if self._deadline is not None:
+                self.destroy_timer(self._deadline)
+            self._deadline = self.create_timer(remaining + 1e-4, self._check_at_deadline)
         self.diag.values["since_last_estimate_s"] = f"{quiet:.3f}"
         ended = self.end_of_stream_ns is not None and self.last_stamp >= self.end_of_stream_ns
         if quiet > self.params.watchdog_s and self.controller.enabled:
