@@ -56,10 +56,13 @@ def _launch(*args: str, timeout: float = 300) -> tuple[subprocess.CompletedProce
     return proc, domain
 
 
+@pytest.mark.parametrize("deployment", ["per-node", "single"])
 def test_lockstep_replay_matches_offline_frame_by_frame(scenario_bag: BagFactory,
-                                                        tmp_path: Path) -> None:
+                                                        tmp_path: Path, deployment: str) -> None:
+    """Bit for bit, through DDS between processes and through the in-process delivery."""
     bag = scenario_bag("paper_ramp")
-    proc, _ = _launch("--bag", str(bag), "--lockstep", "--record", str(tmp_path / "graph"))
+    proc, _ = _launch("--bag", str(bag), "--lockstep", "--deployment", deployment,
+                      "--record", str(tmp_path / "graph"))
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     run_cli("offline", bag, "--out", tmp_path / "offline", "--quiet", check=True)
     graph, offline = load_run(tmp_path / "graph"), load_run(tmp_path / "offline")
