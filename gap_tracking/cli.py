@@ -244,7 +244,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--record", type=Path, default=None, help="record a run bag (MCAP)")
     p.add_argument("--deployment", choices=["per-node", "cell", "single"], default="per-node",
                    help="processes of the run: one per node; cell: measurement, estimator "
-                        "and command in one, camera and servo apart; single: all in one")
+                        "and command in one, the simulated camera and servo in another; "
+                        "single: all in one")
     p.add_argument("--single-process", dest="deployment", action="store_const",
                    const="single", help="same as --deployment single")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random)")
@@ -272,7 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "end, latency per minute")
     p.add_argument("--deployment", choices=["per-node", "cell", "single"], default="cell",
                    help="--soak: how the nodes share processes (default cell: measurement, "
-                        "estimator and command in one, camera and servo apart)")
+                        "estimator and command in one, camera and servo in another)")
     p.add_argument("--loops", type=int, default=10,
                    help="--graph: seconds of replay (1000-frame loops of paper_ramp)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")

@@ -51,10 +51,10 @@ NODES = ["servo_sim", "offset_command", "gap_estimator", "gap_measurement", "cam
 # Deployment modes: the processes of a run, each a group of nodes.
 DEPLOYMENTS = {
     "per-node": [[n] for n in NODES],
-    # The tracker in one process, the world (camera, axis) apart: as in a cell, where
-    # the camera driver and the robot interface are processes of their own.
-    "cell": [["servo_sim"], ["gap_measurement", "gap_estimator", "offset_command"],
-             ["camera_replay"]],
+    # The tracker in one process, the simulated world (camera, axis) in another: in a
+    # cell, the camera driver and the robot interface are processes of their own.
+    "cell": [["servo_sim", "camera_replay"],
+             ["gap_measurement", "gap_estimator", "offset_command"]],
     "single": [list(NODES)],
 }
 STOP_GRACE_S = 15.0  # > the nodes' own drain limit (common.DRAIN_MAX_S)

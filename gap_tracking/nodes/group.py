@@ -3,9 +3,10 @@
 ``python -m gap_tracking.nodes.group NODE [NODE ...] --ros-args ...`` runs the
 named nodes together: what the launcher's deployment modes start (``cell``:
 measurement, estimator and command in one process, as beside a real camera
-driver and robot interface; ``single``: all five). Messages between nodes of
-one process still go through DDS, but without a process switch. The exit
-code is the camera replay's when it is among them.
+driver and robot interface, and camera replay and servo sim in another;
+``single``: all five). Nodes of one process hand their messages to each
+other in the process (``common.LocalBus``) and send them on DDS to the other
+processes. The exit code is the camera replay's when it is among them.
 """
 
 from __future__ import annotations
