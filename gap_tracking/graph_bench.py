@@ -175,34 +175,6 @@ def bench_closed_loop(mode: str) -> dict[str, Any]:
     return out
 
 
-def floor_process(role: str, seconds: float) -> None:
-    """One side of the messaging floor: ``pub`` sends a PointStamped every ms from a
-    timer, ``sub`` takes them (raw), each on the nodes' executor; prints its CPU share
-    (all of its threads, of one core) and the messages taken."""
-    import rclpy
-    from geometry_msgs.msg import PointStamped
-    from gap_tracking import wire
-    from gap_tracking.nodes.common import STREAM_QOS, make_executor
-    rclpy.init()
-    node = rclpy.create_node(f"floor_{role}")
-    executor = make_executor()
-    executor.add_node(node)
-    taken = [0]
-    if role == "sub":
-        node.create_subscription(PointStamped, "/floor", lambda raw: taken.__setitem__(
-            0, taken[0] + 1), STREAM_QOS, raw=True)
-    else:
-        pub = node.create_publisher(PointStamped, "/floor", STREAM_QOS)
-        msg = wire.point_stamped(1, "floor", 0.0)
-        node.create_timer(0.001, lambda: pub.publish(msg))
-    cpu0, t0 = time.process_time(), time.monotonic()
-    while time.monotonic() < t0 + seconds:
-        executor.spin_once(timeout_sec=0.1)
-    share = (time.process_time() - cpu0) / (time.monotonic() - t0)
-    print(f"{role} {share:.4f} {taken[0]}", flush=True)
-    rclpy.try_shutdown()
-
-
 def bench_messaging_floor(seconds: float = 5.0) -> dict[str, float]:
     """What one message a millisecond costs here, apart from any work: a publisher and a
     subscriber process, 1000 messages/s between them; each one's CPU share of a core."""
@@ -210,9 +182,8 @@ def bench_messaging_floor(seconds: float = 5.0) -> dict[str, float]:
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
 
     def start(role: str, s: float) -> subprocess.Popen[str]:
-        code = f"from gap_tracking.graph_bench import floor_process; floor_process({role!r}, {s})"
-        return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
-                                text=True, env=env)
+        return subprocess.Popen([sys.executable, "-m", "gap_tracking.nodes.floor", role, str(s)],
+                                stdout=subprocess.PIPE, text=True, env=env)
     sub = start("sub", seconds + 2.0)
     time.sleep(1.0)
     pub = start("pub", seconds)
