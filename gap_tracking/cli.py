@@ -242,10 +242,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lockstep", action="store_true", help="frame k+1 after estimate k")
     p.add_argument("--loop", type=int, default=1, help="replay the bag this many times")
     p.add_argument("--record", type=Path, default=None, help="record a run bag (MCAP)")
-    p.add_argument("--deployment", choices=["per-node", "cell", "single"], default="per-node",
-                   help="processes of the run: one per node; cell: measurement, estimator "
-                        "and command in one, the simulated camera and servo in another; "
-                        "single: all in one")
+    p.add_argument("--deployment", default="cell", metavar="MODE|LAYOUT",
+                   help="processes of the run. cell (default): measurement, estimator and "
+                        "command in one, the simulated camera and servo in another; single: "
+                        "all in one; per-node: one per node; or a layout of your own, e.g. "
+                        "servo_sim+camera_replay,gap_measurement,gap_estimator+offset_command")
     p.add_argument("--single-process", dest="deployment", action="store_const",
                    const="single", help="same as --deployment single")
     p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random)")

@@ -49,6 +49,8 @@ WRITERS = {topics.IMAGE: "camera_replay", topics.GROUND_TRUTH: "camera_replay",
            topics.HEAD_POSITION: "servo_sim"}
 NODES = ["servo_sim", "offset_command", "gap_estimator", "gap_measurement", "camera_replay"]
 # Deployment modes: the processes of a run, each a group of nodes.
+LOCKSTEP_WATCHDOG_S = 2.0  # the command watchdog in lock-step: > the camera's lockstep_timeout_s
+
 DEPLOYMENTS = {
     "per-node": [[n] for n in NODES],
     # The tracker in one process, the simulated world (camera, axis) in another: in a
@@ -57,6 +59,25 @@ DEPLOYMENTS = {
              ["gap_measurement", "gap_estimator", "offset_command"]],
     "single": [list(NODES)],
 }
+
+
+def deployment_groups(deployment: str) -> list[list[str]]:
+    """The processes of a run: a named mode (``DEPLOYMENTS``) or a layout of your own,
+    processes separated by commas and the nodes of one process by ``+``, e.g.
+    ``servo_sim+camera_replay,gap_measurement+gap_estimator,offset_command``; every node
+    exactly once."""
+    if deployment in DEPLOYMENTS:
+        return DEPLOYMENTS[deployment]
+    groups = [[n.strip() for n in g.split("+")] for g in deployment.split(",")]
+    named = [n for g in groups for n in g]
+    if sorted(named) != sorted(NODES):
+        raise GapTrackingError(
+            f"--deployment {deployment!r}: one of {', '.join(DEPLOYMENTS)}, or a layout "
+            f"naming each of {', '.join(NODES)} exactly once (processes split by ',', "
+            "nodes of one process joined by '+')")
+    return groups
+
+
 STOP_GRACE_S = 15.0  # > the nodes' own drain limit (common.DRAIN_MAX_S)
 DRAIN_S = 0.5
 RECORDER_DRAIN_S = 0.5
@@ -179,7 +200,7 @@ class Launcher:
                 if a.record:
                     self.start("recorder", "gap_tracking.nodes.recorder", params)
                 camera = None
-                for group in DEPLOYMENTS[a.deployment]:
+                for group in deployment_groups(a.deployment):
                     name = "+".join(group)
                     if len(group) == 1:
                         child = self.start(name, f"gap_tracking.nodes.{name}", params)
@@ -196,7 +217,8 @@ class Launcher:
                 for s, h in previous.items():
                     signal.signal(s, h)
         if self.failed:
-            print(f"launch: node {self.failed} died; its last lines:", file=sys.stderr)
+            what = "node" if "+" not in self.failed else "process of nodes"
+            print(f"launch: {what} {self.failed} died; its last lines:", file=sys.stderr)
             for child in self.children:
                 if child.name == self.failed:
                     for line in list(child.tail)[-15:]:
@@ -256,6 +278,11 @@ class Launcher:
         # or on request (each costs a message a frame on the critical path).
         filters = bool(a.lockstep or a.filter_topics)
         command: dict[str, Any] = {"command.source": source}
+        if a.lockstep:
+            # Lock-step keeps frames, axis and commands in frame time, and the camera waits
+            # up to lockstep_timeout_s for each estimate: a pause on the wall clock (a busy
+            # machine) is no fault there, and a watchdog stop would make the run depend on it.
+            command["command.watchdog_s"] = max(cfg.command.watchdog_s, LOCKSTEP_WATCHDOG_S)
         if closed:  # the simulated axis obeys one command; the other is not sent
             command["command.publish_twist"] = cfg.servo.input == "twist"
             command["command.publish_offset"] = cfg.servo.input == "offset"
@@ -329,7 +356,7 @@ def scheduling(process: str, realtime: bool) -> str:
         return "nice:19"
     if not realtime:
         return ""
-    world = process in ("camera_replay", "servo_sim")  # a group is on the critical path
+    world = set(process.split("+")) <= {"camera_replay", "servo_sim"}  # the simulated world
     return f"fifo:{RT_PRIORITY - 1 if world else RT_PRIORITY}"
 
 
@@ -371,6 +398,7 @@ def launch_main(args: Any) -> int:
             (args.mode or "closed-loop") == "closed-loop":
         raise GapTrackingError(f"--rate {args.rate:g}: the closed loop on the wall clock runs "
                                "at rate 1; add --lockstep for another rate")
+    deployment_groups(args.deployment)
     load_config(args.config)  # refuse a bad config before starting anything
     return Launcher(args).run()
 

@@ -221,6 +221,37 @@ def test_tracking_resumes_after_the_watchdog() -> None:
     assert cmd.offset_mm == pytest.approx(0.3, abs=1e-3)
 
 
+def test_a_stale_frame_is_not_steered_by() -> None:
+    """Frames older than watchdog_s when their command leaves (the tracker fell behind the
+    camera): the setpoint brakes and holds on them, and tracks again on fresh ones."""
+    p = CommandParams(deadband_mm=0.0)
+    c = OffsetController(p)
+    for k in range(50):
+        c.update_path(0.1, k * MS, age_s=0.002)
+    stale = [c.update_path(0.3, k * MS, age_s=p.watchdog_s + 0.01) for k in range(50, 100)]
+    assert all(s.state == "stale" for s in stale)
+    assert stale[-1].velocity_mm_s == 0.0 and stale[-1].offset_mm == stale[-2].offset_mm
+    assert stale[-1].offset_mm == pytest.approx(0.1, abs=1e-3)
+    for k in range(100, 200):
+        cmd = c.update_path(0.3, k * MS, age_s=0.002)
+    assert cmd.state in ("tracking", "deadband") and cmd.offset_mm == pytest.approx(0.3, abs=1e-3)
+
+
+def test_tracking_resumes_at_once_after_the_watchdog_ran_ahead_of_the_frames() -> None:
+    """Lock-step (frame time) stalled on the wall clock: the watchdog's ticks carried the
+    clock 0.3 s past the frames; the frames that come after still move the setpoint."""
+    c = OffsetController(CommandParams(deadband_mm=0.0))
+    for k in range(50):
+        c.update_path(0.1, k * MS)
+    for q in range(1, 61):  # 60 wall-clock watchdog ticks, 5 ms apart
+        c.tick(0.049 + 0.005 * q)
+    held = c.offset_mm
+    moves = [c.update_path(0.3, k * MS).offset_mm for k in range(50, 150)]
+    assert moves[10] > held + 0.005       # moving within 10 frames, not after 300
+    assert moves[-1] == pytest.approx(0.3, abs=1e-3)
+    assert all(b >= a - 1e-9 for a, b in zip(moves, moves[1:]))  # and never back
+
+
 # -------------------------------------------------------------- servo model
 def test_servo_dead_time_lag_and_limits(config: Config) -> None:
     from dataclasses import replace

@@ -77,9 +77,9 @@ def test_lockstep_replay_matches_offline_frame_by_frame(scenario_bag: BagFactory
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("single", [False, True], ids=["process-per-node", "one-process"])
+@pytest.mark.parametrize("deployment", ["per-node", "single"])
 def test_paced_replay_drops_no_frame(scenario_bag: BagFactory, tmp_path: Path,
-                                     single: bool) -> None:
+                                     deployment: str) -> None:
     """Paced replay (not lock-step) at 250 frames/s, 2000 frames, stamps continued.
 
     Real time (1000 frames/s) is a benchmark on the machine at hand
@@ -87,7 +87,7 @@ def test_paced_replay_drops_no_frame(scenario_bag: BagFactory, tmp_path: Path,
     the graph must lose nothing when it has the time, in both modes.
     """
     args = ["--bag", str(scenario_bag("paper_ramp")), "--loop", "2", "--rate", "0.25",
-            "--record", str(tmp_path / "rt")] + (["--single-process"] if single else [])
+            "--record", str(tmp_path / "rt"), "--deployment", deployment]
     proc, _ = _launch(*args)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     stamps = {}
@@ -113,7 +113,7 @@ def test_real_time_1000_fps_for_10_s_drops_no_frame(scenario_bag: BagFactory,
     machine's, while losing a frame is the graph's fault.
     """
     proc, _ = _launch("--bag", str(scenario_bag("paper_ramp")), "--loop", "10", "--rate", "1",
-                      "--record", str(tmp_path / "rt"))
+                      "--record", str(tmp_path / "rt"), "--deployment", "per-node")
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     with BagReader(tmp_path / "rt") as bag:
         sent = {_stamp(m.decode()) for m in bag.messages([topics.FRAME_SENT])}
@@ -129,18 +129,61 @@ def _stamp(msg: object) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+def _node_pid(domain: int, node: str) -> int | None:
+    """The pid of the process that runs ``node`` (alone, or in a group)."""
+    for p in _procs_on(domain):
+        argv = Path(f"/proc/{p}/cmdline").read_bytes().decode().split("\0")
+        group = argv[argv.index("gap_tracking.nodes.group") + 1:] \
+            if "gap_tracking.nodes.group" in argv else []
+        if f"gap_tracking.nodes.{node}" in argv or node in group:
+            return p
+    return None
+
+
+def _until_replay_started(launch: subprocess.Popen) -> list[str]:
+    """The launcher's output lines up to "replay started" (or its end)."""
+    assert launch.stdout is not None
+    seen: list[str] = []
+    while not seen or seen[-1]:
+        seen.append(launch.stdout.readline())
+        if "replay started" in seen[-1]:
+            break
+    return seen
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario, axis_input", [("sine", "offset"), ("step", "offset"),
                                                   ("sine", "twist")])
 def test_closed_loop_keeps_the_beam_on_the_gap(tmp_path: Path, scenario: str,
                                                axis_input: str) -> None:
     """Lock-step closed loop, the axis obeying the offset setpoint or (integrating) the
-    velocity command."""
+    velocity command. In the sine run with the offset setpoint the estimator is held off the
+    CPU for 0.3 s on the way (a busy machine; it once cost a CI run 10 % of the frames):
+    lock-step keeps frame time, so the result must not change."""
     config = tmp_path / "axis.yaml"
     config.write_text(f"/servo_sim:\n  ros__parameters:\n    servo:\n      input: {axis_input}\n")
-    proc, _ = _launch("--scenario", scenario, "--lockstep", "--config", str(config),
-                      "--record", str(tmp_path / "cl"))
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    domain = _domain()
+    launch = subprocess.Popen([*CLI, "launch", "--scenario", scenario, "--lockstep", "--config",
+                               str(config), "--record", str(tmp_path / "cl"), "--domain-id",
+                               str(domain)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True, cwd=REPO)
+    try:
+        head = "".join(_until_replay_started(launch))
+        if (scenario, axis_input) == ("sine", "offset"):  # 1 s in: lock-step takes 3-5 s
+            time.sleep(1.0)
+            pid = _node_pid(domain, "gap_estimator")
+            assert pid is not None
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(0.3)
+            os.kill(pid, signal.SIGCONT)
+        out, err = launch.communicate(timeout=300)
+        out = head + out
+    finally:
+        if launch.poll() is None:
+            launch.kill()
+            launch.wait()
+    assert launch.returncode == 0, out[-3000:] + err[-3000:]
+    assert not _procs_on(domain), "processes left behind"
     doc = json.loads(run_cli("evaluate", tmp_path / "cl", "--json", check=True).stdout)
     # The 0.15 mm step: 99.0-99.1 % (the setpoint's velocity and acceleration limits and
     # the axis' dead time and lag take 18 frames; README, "Closed loop").
@@ -250,11 +293,16 @@ from rclpy.qos import QoSProfile
 rclpy.init()
 node = rclpy.create_node("robot_side")
 offsets, estimates = [], []
+# When each message was written (its DDS source timestamp, system clock, s): what the
+# tracker did when, whatever the delivery delays on a loaded machine and the order in
+# which this loop takes its two queues.
 node.create_subscription(PointStamped, "/welding_head/cmd_offset",
-                         lambda m: offsets.append((time.monotonic(), m.point.y)),
+                         lambda m, info: offsets.append((info["source_timestamp"] * 1e-9,
+                                                         m.point.y)),
                          QoSProfile(depth=5000))
 node.create_subscription(PoseWithCovarianceStamped, "/gap/estimate",
-                         lambda m: estimates.append(time.monotonic()), QoSProfile(depth=5000))
+                         lambda m, info: estimates.append(info["source_timestamp"] * 1e-9),
+                         QoSProfile(depth=5000))
 print("listening", flush=True)
 end = time.monotonic() + float(sys.argv[1])
 last = None
@@ -265,7 +313,7 @@ while time.monotonic() < end:  # until the commands have stopped for 2 s
         last = time.monotonic()
     if last is not None and time.monotonic() - last > 2.0:
         break
-t_est = estimates[-1]
+t_est = max(estimates)
 # The robot moves while its setpoint changes: the last command that moved it.
 moves = [t for (t, y), (_, y0) in zip(offsets[1:], offsets) if y != y0]
 moved_for = max(max(moves, default=0.0) - t_est, 0.0)
@@ -276,14 +324,23 @@ rclpy.try_shutdown()
 """
 
 
+# The victim in a process of its own, the command node alive in another, the rest grouped
+# so that the loop keeps real time on 2 cores (one process per node does not: README).
+KILL_LAYOUTS = {
+    "gap_measurement": "servo_sim+camera_replay,gap_measurement,gap_estimator+offset_command",
+    "gap_estimator": "servo_sim+camera_replay+gap_measurement,gap_estimator,offset_command",
+    "camera_replay": "cell",  # the simulated world's process: camera and servo
+    "servo_sim": "servo_sim,camera_replay,gap_measurement+gap_estimator+offset_command",
+}
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("victim", ["gap_measurement", "gap_estimator", "camera_replay",
-                                    "servo_sim"])
+@pytest.mark.parametrize("victim", list(KILL_LAYOUTS))
 def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: str) -> None:
-    """kill -9 a node while the head is tracking (sine, closed loop on the wall clock): the
-    launcher names it and exits 1; the robot side's setpoint ends held, and no command
-    moves it later than the watchdog time and one check period after the last estimate;
-    the recording opens in both readers."""
+    """kill -9 a node's process while the head is tracking (sine, closed loop on the wall
+    clock): the launcher names it and exits 1; the robot side's setpoint ends held, and no
+    command moves it later than the watchdog time and one check period after the last
+    estimate; the recording opens in both readers."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     domain = _domain()
@@ -295,19 +352,13 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
         assert robot.stdout is not None and robot.stdout.readline().strip() == "listening"
         proc = subprocess.Popen([*CLI, "launch", "--scenario", "sine", "--domain-id",
                                  str(domain), "--record", str(tmp_path / "run"), "--wait-for",
-                                 "/welding_head/cmd_offset:1", "--wait-for", "/gap/estimate:1"],
+                                 "/welding_head/cmd_offset:1", "--wait-for", "/gap/estimate:1",
+                                 "--deployment", KILL_LAYOUTS[victim]],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 cwd=REPO)
-        assert proc.stdout is not None
-        seen = []
-        while not seen or seen[-1]:  # until frames are flowing (or the launcher ended)
-            seen.append(proc.stdout.readline())
-            if "replay started" in seen[-1]:
-                break
+        seen = _until_replay_started(proc)
         time.sleep(1.0)  # mid-run: 1 s into 3 s
-        pid = next((p for p in _procs_on(domain)
-                    if f"gap_tracking.nodes.{victim}".encode() in
-                    Path(f"/proc/{p}/cmdline").read_bytes()), None)
+        pid = _node_pid(domain, victim)
         assert pid is not None, "".join(seen)[-3000:]
         os.kill(pid, signal.SIGKILL)
         _, err = proc.communicate(timeout=90)
@@ -317,17 +368,19 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
             if p is not None and p.poll() is None:
                 p.kill()
                 p.wait()
-    assert proc.returncode == 1 and f"node {victim} died" in err, err[-2000:]
+    died = re.search(r"launch: (?:node|process of nodes) (\S+) died", err)
+    assert proc.returncode == 1 and died and victim in died.group(1).split("+"), err[-2000:]
     n_est, n_cmd, held, moved_for_s, moving = out.split()
     assert int(n_est) > 500 and int(n_cmd) > 500
     assert int(moving) > 50                          # the head was tracking
     assert held == "1"                               # the robot was left at rest
-    # No motion commanded later than the watchdog time after the last estimate the robot
-    # side saw, + 20 ms: the two deliveries and the command node's own backlog (its
-    # watchdog counts from when it took the last estimate; one process per node keeps
-    # the 2 cores busy: 0-32 ms here, once 69.6 ms with the periodic check alone).
+    # No motion commanded later than the watchdog time after the last estimate was
+    # written, + 20 ms: its delivery to the command node, whose watchdog counts from when
+    # it took it, and the braking step (once 99 ms by this robot side's own receipt
+    # times on a loaded machine, 55 ms by the write times).
     assert float(moved_for_s) <= WATCHDOG_S + 0.020
-    print(f"motion commanded until {float(moved_for_s) * 1e3:.1f} ms after the last estimate")
+    print(f"{n_est} estimates, {moving} moves; motion commanded until "
+          f"{float(moved_for_s) * 1e3:.1f} ms after the last estimate")
     time.sleep(0.5)
     assert not _procs_on(domain)
     with BagReader(tmp_path / "run") as bag:         # rosbags

@@ -33,10 +33,12 @@ same motion.
 Without head feedback the law falls back to PI on the deviation for the
 velocity (``kp_per_s``, ``ki_per_s2``) and integrates it for the setpoint.
 
-Invalid estimates (NaN) and the watchdog: the setpoint brakes to a stop
-inside the acceleration limit and holds; after ``watchdog_s`` without a
-valid estimate the state says "watchdog". Whatever the input (NaN, huge,
-alternating, late), the outputs stay inside the limits.
+Invalid estimates (NaN), stale ones (a frame older than ``watchdog_s`` when
+its command would leave: the tracker fell behind the camera) and the
+watchdog: the setpoint brakes to a stop inside the acceleration limit and
+holds; after ``watchdog_s`` without a valid estimate the state says
+"watchdog". Whatever the input (NaN, huge, alternating, late), the outputs
+stay inside the limits.
 """
 
 from __future__ import annotations
@@ -132,6 +134,7 @@ class OffsetController:
         self.seam_rate_mm_s = 0.0
         self.last_good_s: float | None = None
         self.last_s: float | None = None
+        self.last_frame_s: float | None = None
         self.state = "waiting"
         self.rate.reset()
         self._frames: deque[tuple[int, float]] = deque(maxlen=MAX_PENDING_FRAMES)
@@ -142,6 +145,19 @@ class OffsetController:
         dt = 0.0 if self.last_s is None else max(0.0, min(now_s - self.last_s, MAX_STEP_S))
         self.last_s = now_s if self.last_s is None else max(self.last_s, now_s)
         return dt
+
+    def _frame_dt(self, stamp_s: float) -> float:
+        """``_dt`` for a frame. The watchdog's ticks run on the wall clock and may carry the
+        clock past the frames' stamps (a lock-step or slowed-down run keeps its frames in
+        frame time): a frame newer than every frame before it but older than the ticked
+        clock restarts the clock at its stamp, with no motion of its own, so tracking
+        resumes at once instead of freezing until the stamps catch up."""
+        newest = self.last_frame_s
+        self.last_frame_s = stamp_s if newest is None else max(newest, stamp_s)
+        if newest is not None and self.last_s is not None and newest < stamp_s < self.last_s:
+            self.last_s = stamp_s
+            return 0.0
+        return self._dt(stamp_s)
 
     def _stop_speed(self, distance_mm: float, dt: float) -> float:
         """The highest speed (mm/s) from which steps of ``dt`` braking at the acceleration
@@ -189,9 +205,11 @@ class OffsetController:
         leaves (s, ``frame_age_s``). The estimator's own path-frame estimate (the head
         position it used + its deviation), so no feedback is needed here."""
         stamp_s = stamp_ns * 1e-9
+        if self.is_stale(age_s):
+            return self._stale(stamp_s)
         if not self._accepts(path_mm, stamp_s):
             return self._idle(stamp_s)
-        dt = self._dt(stamp_s)
+        dt = self._frame_dt(stamp_s)
         self.seam_rate_mm_s = self._seam_rate(stamp_s, path_mm)
         return self._track(path_mm, 0, age_s, dt)
 
@@ -202,9 +220,11 @@ class OffsetController:
         when this command leaves (s, ``frame_age_s``)."""
         p = self.params
         stamp_s = stamp_ns * 1e-9
+        if self.is_stale(age_s):
+            return self._stale(stamp_s)
         if not self._accepts(deviation_mm, stamp_s):
             return self._idle(stamp_s)
-        dt = self._dt(stamp_s)
+        dt = self._frame_dt(stamp_s)
         error = 0.0 if abs(deviation_mm) <= p.deadband_mm else deviation_mm
         self._frames.append((stamp_ns, error))
         seen = self._seam_points(head) if head is not None else None
@@ -230,6 +250,19 @@ class OffsetController:
             return False
         self.last_good_s = stamp_s
         return True
+
+    def is_stale(self, age_s: float) -> bool:
+        """A frame older than ``watchdog_s`` when its command would leave is too old to
+        steer by (a backlog: the tracker fell behind the camera)."""
+        return age_s > self.params.watchdog_s
+
+    def _stale(self, stamp_s: float) -> Command:
+        """A stale frame is no estimate: brake and hold, as for an invalid one."""
+        if not self.enabled:
+            return self._idle(stamp_s)
+        cmd = self.tick(stamp_s)
+        self.state = "stale"
+        return Command(cmd.velocity_mm_s, cmd.offset_mm, self.state)
 
     def _idle(self, stamp_s: float) -> Command:
         if self.enabled:

@@ -11,9 +11,11 @@ replayed bag or lock-step) plus ``command.lead_dead_time_s``.
 
 Commands carry the frame's stamp; after each, /welding_head/cmd_sent
 (TimeReference) says when it left, for the frame-to-command latency.
-``~/enable`` (std_srvs/SetBool) switches tracking on/off. A watchdog (wall
-clock) stops motion when estimates stop or stay invalid longer than
-``command.watchdog_s``: the setpoint brakes inside the acceleration limit
+``~/enable`` (std_srvs/SetBool) switches tracking on/off. A frame older
+than ``command.watchdog_s`` when its command would leave (frames stamped on
+the system clock) is not steered by: the node has fallen behind the camera.
+A watchdog (wall clock) stops motion when estimates stop, stay invalid or
+stay stale longer than ``command.watchdog_s``: the setpoint brakes inside the acceleration limit
 and holds; diagnostics say "watchdog"; tracking resumes with the next valid
 estimate. When the camera says its stream has ended
 (/gap_tracking/end_of_stream) and the last frame is commanded, the node
@@ -60,6 +62,7 @@ class OffsetCommandNode(Node):
         self.last_stamp = 0
         self.last_good_wall: float | None = None
         self.watchdog_active = False
+        self.stale = False  # the last frame was older than watchdog_s
         self.end_of_stream_ns: int | None = None
         self.ages_s = array("d")  # each command's frame age (s), for the final latency line
         self.age_stamps = array("q")  # ... and that frame's stamp (ns)
@@ -106,8 +109,17 @@ class OffsetCommandNode(Node):
         stamp, _, value = msg
         age_s = frame_age_s(stamp, time.time_ns())
         cmd = law(value / MM, stamp, age_s)
-        if math.isfinite(value):
+        if cmd.state == "stale":
+            self.diag.count("stale_frames")
+            if not self.stale:
+                self.get_logger().warning(
+                    f"frame {age_s * 1e3:.0f} ms old (> command.watchdog_s): the tracker is "
+                    "behind the camera; braking and holding until frames are fresh again",
+                    throttle_duration_sec=1.0)
+            self.stale = True
+        elif math.isfinite(value):
             self.last_good_wall = time.monotonic()
+            self.stale = False
             if self.watchdog_active:
                 self.watchdog_active = False
                 self.get_logger().info("estimates are back: tracking resumed")
