@@ -19,6 +19,7 @@ its own process (default) or all five in one process, with its own
 from __future__ import annotations
 
 import collections
+import ctypes
 import os
 import random
 import signal
@@ -61,6 +62,17 @@ DEPLOYMENTS = {
 }
 
 
+def _stop_with_parent() -> None:
+    """In the child, before exec: SIGINT when the launcher dies, even by kill -9, so no
+    node outlives it and the recorder still closes its bag (Linux prctl PR_SET_PDEATHSIG;
+    elsewhere a no-op)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGINT)
+    except (OSError, AttributeError):
+        pass
+
+
 def deployment_groups(deployment: str) -> list[list[str]]:
     """The processes of a run: a named mode (``DEPLOYMENTS``) or a layout of your own,
     processes separated by commas and the nodes of one process by ``+``, e.g.
@@ -78,6 +90,7 @@ def deployment_groups(deployment: str) -> list[list[str]]:
     return groups
 
 
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
 STOP_GRACE_S = 15.0  # > the nodes' own drain limit (common.DRAIN_MAX_S)
 DRAIN_S = 0.5
 RECORDER_DRAIN_S = 0.5
@@ -143,7 +156,7 @@ class Launcher:
         env = dict(self.env, **{SCHED_ENV: scheduling(name, self.args.realtime)})
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True, bufsize=1,
-                                start_new_session=True)
+                                start_new_session=True, preexec_fn=_stop_with_parent)
         child = Child(name, proc)
         threading.Thread(target=self._pump, args=(child,), daemon=True).start()
         self.children.append(child)

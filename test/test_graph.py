@@ -395,10 +395,11 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
 
 @pytest.mark.parametrize("signum, moment", [
     (signal.SIGINT, "mid-run"), (signal.SIGTERM, "mid-run"),
-    (signal.SIGINT, "start-up"), (signal.SIGTERM, "drain")])
+    (signal.SIGINT, "start-up"), (signal.SIGTERM, "drain"), (signal.SIGKILL, "mid-run")])
 def test_a_signal_at_any_moment_ends_every_child_and_leaves_a_readable_bag(
         scenario_bag: BagFactory, tmp_path: Path, signum: int, moment: str) -> None:
-    """SIGINT / SIGTERM to the launcher while the graph starts, streams, or drains."""
+    """SIGINT / SIGTERM to the launcher while the graph starts, streams, or drains; kill -9
+    of the launcher: its nodes, told by the kernel, stop as on SIGINT."""
     domain = _domain()
     out_bag = tmp_path / "cut"
     loops = "1" if moment == "drain" else "30"
@@ -422,8 +423,12 @@ def test_a_signal_at_any_moment_ends_every_child_and_leaves_a_readable_bag(
             proc.kill()
             proc.wait()
     # Interrupted runs end 130; one whose replay had already finished ends normally.
-    assert proc.returncode in ((0, 130) if moment == "drain" else (130,)), proc.returncode
-    time.sleep(0.5)
+    expected = (-signal.SIGKILL,) if signum == signal.SIGKILL else \
+        (0, 130) if moment == "drain" else (130,)
+    assert proc.returncode in expected, proc.returncode
+    end = time.monotonic() + 30.0  # orphans drain and close their bags, then exit
+    while _procs_on(domain) and time.monotonic() < end:
+        time.sleep(0.2)
     assert not _procs_on(domain)
     if moment == "start-up" and not out_bag.exists():
         return  # stopped before the recorder had opened its bag: nothing was sent
