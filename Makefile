@@ -42,7 +42,7 @@ bench: setup
 	$(PY) -m pip install --quiet --no-deps particles
 	$(VENV)/bin/gap-tracking bench
 	$(VENV)/bin/gap-tracking bench --graph --loops 30
-	$(VENV)/bin/gap-tracking bench --soak 10 --deployment cell
+	$(VENV)/bin/gap-tracking bench --soak 10 --deployment cell --realtime
 	$(PY) -m pytest -q test/test_bench.py --benchmark-enable --benchmark-columns=min,median,mean,ops
 
 lint: setup

@@ -157,7 +157,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """The performance suite (``--graph``: the node graph on the wall clock)."""
     if args.soak:
         from gap_tracking.graph_bench import format_soak, run_soak
-        soak = run_soak(args.soak, args.deployment, progress=not args.json)
+        from gap_tracking.launch import deployment_groups
+        deployment_groups(args.deployment)  # a bad layout is refused before anything runs
+        soak = run_soak(args.soak, args.deployment, args.realtime, progress=not args.json)
         print(json.dumps(soak) if args.json else format_soak(soak))
         return 0 if "error" not in soak else 1
     if args.graph:
@@ -272,9 +274,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--soak", type=float, default=0.0, metavar="MINUTES",
                    help="a real-time replay this long, recorded: drops, RSS at start and "
                         "end, latency per minute")
-    p.add_argument("--deployment", choices=["per-node", "cell", "single"], default="cell",
-                   help="--soak: how the nodes share processes (default cell: measurement, "
-                        "estimator and command in one, camera and servo in another)")
+    p.add_argument("--deployment", default="cell", metavar="MODE|LAYOUT",
+                   help="--soak: how the nodes share processes, as for launch (default cell: "
+                        "measurement, estimator and command in one, camera and servo in "
+                        "another)")
+    p.add_argument("--realtime", action="store_true", help="--soak: as launch --realtime")
     p.add_argument("--loops", type=int, default=10,
                    help="--graph: seconds of replay (1000-frame loops of paper_ramp)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")

@@ -1,7 +1,8 @@
 """``gap-tracking bench --graph``: the node graph on the wall clock, in each deployment mode.
 
-Two runs per deployment mode (``launch --deployment``), each through the
-project's own launcher in a subprocess, as a user starts them:
+Two runs per deployment mode (``launch --deployment``; ``cell`` and
+``single`` also with ``--realtime``), each through the project's own
+launcher in a subprocess, as a user starts them:
 
 * **replay**: a rendered ``paper_ramp`` bag replayed at rate 1, ``loops``
   times (10 = 10 000 frames, 10 s), recorded. Frame-to-command latency
@@ -33,7 +34,8 @@ from typing import Any
 
 import numpy as np
 
-MODES = ("per-node", "cell", "single")
+# Deployment modes (``launch --deployment``), each optionally with the launcher's own flags.
+MODES = ("per-node", "cell", "cell --realtime", "single", "single --realtime")
 POLL_S = 0.1
 SOAK_SETTLE_S = 20.0  # a soak's "start" memory: this long after the launch began
 TICKS = os.sysconf("SC_CLK_TCK")
@@ -139,9 +141,9 @@ def _percentiles(ms: np.ndarray) -> dict[str, float]:
 def bench_replay(bag: Path, mode: str, loops: int, work: Path) -> dict[str, Any]:
     """The recorded real-time replay of ``bag`` in one deployment mode."""
     from gap_tracking.launch import run_latency_ms
-    run_bag = work / f"replay_{mode}"
+    run_bag = work / f"replay_{mode.replace(' ', '_')}"
     run = run_launch(["--bag", str(bag), "--loop", str(loops), "--rate", "1",
-                      "--record", str(run_bag), "--deployment", mode])
+                      "--record", str(run_bag), "--deployment", *mode.split()])
     out: dict[str, Any] = {"returncode": run.returncode, "wall_s": run.wall_s,
                            "processes": {k: vars(v) for k, v in run.processes.items()}}
     dropped = re.search(r"(\d+) frames sent, .* (-?\d+) dropped", run.stdout)
@@ -158,7 +160,7 @@ def bench_replay(bag: Path, mode: str, loops: int, work: Path) -> dict[str, Any]
 
 def bench_closed_loop(mode: str) -> dict[str, Any]:
     """``sine`` in closed loop on the system clock in one deployment mode (not recorded)."""
-    run = run_launch(["--scenario", "sine", "--deployment", mode])
+    run = run_launch(["--scenario", "sine", "--deployment", *mode.split()])
     out: dict[str, Any] = {"returncode": run.returncode, "wall_s": run.wall_s,
                            "processes": {k: vars(v) for k, v in run.processes.items()}}
     beam = re.search(r"beam on gap ([\d.]+)%", run.stdout)
@@ -196,8 +198,8 @@ def bench_messaging_floor(seconds: float = 5.0) -> dict[str, float]:
     return out
 
 
-def run_soak(minutes: float, deployment: str = "cell", progress: bool = True
-             ) -> dict[str, Any]:
+def run_soak(minutes: float, deployment: str = "cell", realtime: bool = False,
+             progress: bool = True) -> dict[str, Any]:
     """A long real-time replay with the recorder on, in one deployment mode: drops, the
     memory of every process at the start and the end, and the latency per minute."""
     from gap_tracking.camera.scenarios import get_scenario
@@ -214,10 +216,10 @@ def run_soak(minutes: float, deployment: str = "cell", progress: bool = True
                   file=sys.stderr, flush=True)
         run = run_launch(["--bag", str(bag), "--loop", str(loops), "--rate", "1",
                           "--record", str(work / "run"), "--timeout", str(loops + 300),
-                          "--deployment", deployment],
+                          "--deployment", deployment] + (["--realtime"] if realtime else []),
                          timeout_s=loops + 600,
                          settle_s=SOAK_SETTLE_S)
-        out: dict[str, Any] = {"seconds": loops, "deployment": deployment,
+        out: dict[str, Any] = {"seconds": loops, "deployment": deployment, "realtime": realtime,
                                "returncode": run.returncode,
                                "wall_s": run.wall_s,
                                "processes": {k: vars(v) for k, v in run.processes.items()}}
@@ -237,7 +239,8 @@ def format_soak(r: dict[str, Any]) -> str:
     if "error" in r:
         return f"soak: FAILED (exit {r['returncode']}): {r['error'][-300:]}"
     lat = r["latency"]
-    lines = [f"soak: {r['seconds']} s, deployment {r['deployment']}, {r['frames']} frames, "
+    rt = " --realtime" if r.get("realtime") else ""
+    lines = [f"soak: {r['seconds']} s, deployment {r['deployment']}{rt}, {r['frames']} frames, "
              f"{r['dropped']} dropped; latency p50 {lat['p50_ms']:.2f} ms, "
              f"p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.2f} ms",
              "  per minute (p50 / p99 / max ms): " + "; ".join(
