@@ -111,7 +111,7 @@
       max_velocity_mm_s: 20.0
       max_accel_mm_s2: 5000.0    # 0.5 g: a 0.15 mm step is met within 18 ms (2000: 21 ms)
       max_offset_mm: 2.0
-      watchdog_s: 0.05
+      watchdog_s: 0.05           # stop after this long without a valid estimate; never steer by an older frame
       twist_position_gain_per_s: 20.0  # cmd_twist: + this x (setpoint - newest head position)
       publish_twist: true
       publish_offset: true

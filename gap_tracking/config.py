@@ -243,7 +243,9 @@ class CommandParams(Section):
     max_velocity_mm_s: float = param(20.0, 0.0, 1000.0, "largest commanded lateral velocity")
     max_accel_mm_s2: float = param(5000.0, 0.0, 1e6, "largest change of velocity per second")
     max_offset_mm: float = param(2.0, 0.0, 100.0, "largest commanded offset from the path")
-    watchdog_s: float = param(0.05, 0.001, 10.0, "stop moving after this long without estimates")
+    watchdog_s: float = param(
+        0.05, 0.001, 10.0, "stop moving after this long without a valid estimate; never "
+        "steer by a frame older than this")
     twist_position_gain_per_s: float = param(
         20.0, 0.0, 1000.0, "cmd_twist: mm/s added per mm the head (its newest feedback) "
         "lags the setpoint, so a velocity-driven axis does not drift from it")
