@@ -329,7 +329,7 @@ rclpy.try_shutdown()
 KILL_LAYOUTS = {
     "gap_measurement": "servo_sim+camera_replay,gap_measurement,gap_estimator+offset_command",
     "gap_estimator": "servo_sim+camera_replay+gap_measurement,gap_estimator,offset_command",
-    "camera_replay": "cell",  # the simulated world's process: camera and servo
+    "camera_replay": "servo_sim,camera_replay,gap_measurement+gap_estimator+offset_command",
     "servo_sim": "servo_sim,camera_replay,gap_measurement+gap_estimator+offset_command",
 }
 
