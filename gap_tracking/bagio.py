@@ -19,6 +19,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from gap_tracking import topics
 from gap_tracking.errors import BagError
+from gap_tracking.units import NS
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 _T = TYPESTORE.types
@@ -31,8 +32,6 @@ Pose = _T["geometry_msgs/msg/Pose"]
 Quaternion = _T["geometry_msgs/msg/Quaternion"]
 PoseWithCovariance = _T["geometry_msgs/msg/PoseWithCovariance"]
 PoseWithCovarianceStamped = _T["geometry_msgs/msg/PoseWithCovarianceStamped"]
-
-NS = 1_000_000_000
 
 
 # ------------------------------------------------------------------ messages

@@ -25,8 +25,7 @@ from gap_tracking.estimation.estimator import Estimate, GapEstimator
 from gap_tracking.measurement.frames import to_mono8
 from gap_tracking.measurement.reference import measure_reference
 from gap_tracking.measurement.robust import GapMeasurer, Measurement
-
-MM = 1e-3  # metres per millimetre: SI on the wire, mm in the cores
+from gap_tracking.units import MM
 
 
 @dataclass(frozen=True)

@@ -23,11 +23,11 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from gap_tracking.errors import FrameError
+from gap_tracking.units import NS
 
 if TYPE_CHECKING:
     import numpy as np
 
-NS = 1_000_000_000
 ENCAPSULATION = b"\x00\x01\x00\x00"
 _STAMP = struct.Struct("<iI")
 _U32 = struct.Struct("<I")

@@ -52,10 +52,11 @@ from gap_tracking.camera.synth import frame_stamp_ns
 from gap_tracking.config import CameraGeometry, RendererParams
 from gap_tracking.errors import ConfigError, GapTrackingError
 from gap_tracking.evaluation import CLOSED_LOOP_SETTLE_S, closed_loop_figures
-from gap_tracking.nodes.common import (CAMERA_QOS, END_QOS, MM, NS, STATE_QOS, STREAM_QOS,
-                                       Diagnostics, Readiness, declare_section, request_stop,
-                                       run_nodes, topic_counts)
+from gap_tracking.nodes.common import (CAMERA_QOS, END_QOS, STATE_QOS, STREAM_QOS, Diagnostics,
+                                       Readiness, declare_section, request_stop, run_nodes,
+                                       topic_counts)
 from gap_tracking.servo.feedback import HeadHistory
+from gap_tracking.units import MM, NS
 
 
 SETTLE_S = 0.2  # after everything is matched, before the first frame

@@ -24,10 +24,9 @@ from gap_tracking import topics, wire
 from gap_tracking.errors import ConfigError, GapTrackingError
 from gap_tracking.realtime import SCHED_ENV, apply_scheduling
 from gap_tracking.servo.feedback import HeadHistory
+from gap_tracking.units import MM, NS
 
 T = TypeVar("T")
-NS = 1_000_000_000
-MM = 1e-3  # metres per millimetre
 
 # QoS, chosen on purpose:
 # - The camera stream is RELIABLE with a 1000-deep queue (1 s of frames): replays

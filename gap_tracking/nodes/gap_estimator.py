@@ -29,9 +29,10 @@ from gap_tracking.config import (CameraGeometry, CompensatorParams, FilterParams
                                  default_config_path)
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.estimation.estimator import GapEstimator, load_compensator_file
-from gap_tracking.nodes.common import (MM, STATE_QOS, STREAM_QOS, Diagnostics, Readiness,
+from gap_tracking.nodes.common import (STATE_QOS, STREAM_QOS, Diagnostics, Readiness,
                                        declare_section, run_nodes)
 from gap_tracking.servo.feedback import HeadHistory
+from gap_tracking.units import MM
 
 
 def _pose(stamp: int, frame_id: str, y_mm: float, var_mm2: float) -> bytes:

@@ -23,8 +23,9 @@ from gap_tracking.config import CameraGeometry, MeasurementParams, RendererParam
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.measurement.frames import image_to_array
 from gap_tracking.measurement.robust import GapMeasurer
-from gap_tracking.nodes.common import (CAMERA_QOS, MM, STREAM_QOS, Diagnostics, Readiness,
+from gap_tracking.nodes.common import (CAMERA_QOS, STREAM_QOS, Diagnostics, Readiness,
                                        declare_section, run_nodes)
+from gap_tracking.units import MM
 
 
 def warm_up(measurer: GapMeasurer, camera: CameraGeometry) -> None:

@@ -42,9 +42,10 @@ from std_srvs.srv import SetBool
 from gap_tracking import topics, wire
 from gap_tracking.command.controller import Command, OffsetController, frame_age_s
 from gap_tracking.config import CommandParams
-from gap_tracking.nodes.common import (END_QOS, MM, NS, STATE_QOS, STREAM_QOS, Diagnostics,
-                                       Readiness, declare_section, run_nodes, wire_stamp_ns)
+from gap_tracking.nodes.common import (END_QOS, STATE_QOS, STREAM_QOS, Diagnostics, Readiness,
+                                       declare_section, run_nodes, wire_stamp_ns)
 from gap_tracking.servo.feedback import HeadHistory
+from gap_tracking.units import MM, NS
 
 WATCHDOG_CHECK_HZ = 200.0
 

@@ -24,9 +24,10 @@ from rclpy.node import Node
 
 from gap_tracking import topics, wire
 from gap_tracking.config import ServoParams
-from gap_tracking.nodes.common import (MM, NS, STATE_QOS, STREAM_QOS, Diagnostics, Readiness,
+from gap_tracking.nodes.common import (STATE_QOS, STREAM_QOS, Diagnostics, Readiness,
                                        declare_section, run_nodes)
 from gap_tracking.servo.model import ServoAxis
+from gap_tracking.units import MM, NS
 
 KEEPALIVE_S = 0.1
 SERVO_FRAME_ID = "tool0"  # the frame of the reported head position

@@ -25,8 +25,8 @@ from bisect import bisect_left
 from dataclasses import dataclass
 
 from gap_tracking.errors import ConfigError
+from gap_tracking.units import NS
 
-NS = 1_000_000_000
 VELOCITY_BASE_NS = 2_000_000  # extrapolation: velocity over at least this much feedback
 
 
