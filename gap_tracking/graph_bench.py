@@ -6,7 +6,7 @@ launcher in a subprocess, as a user starts them:
 
 * **replay**: a rendered ``paper_ramp`` bag replayed at rate 1, ``loops``
   times (10 = 10 000 frames, 10 s), recorded. Frame-to-command latency
-  from the recorded send-time probes (``launch.run_latency_ms``): overall
+  from the recorded send-time probes (``evaluation.run_latency_ms``): overall
   and per second of the run; frames without a measurement and estimate.
 * **closed loop**: ``sine`` rendered in closed loop on the system clock, not
   recorded (the recorder competes for the same 2 cores): beam on gap and
@@ -140,7 +140,7 @@ def _percentiles(ms: np.ndarray) -> dict[str, float]:
 
 def bench_replay(bag: Path, mode: str, loops: int, work: Path) -> dict[str, Any]:
     """The recorded real-time replay of ``bag`` in one deployment mode."""
-    from gap_tracking.launch import run_latency_ms
+    from gap_tracking.evaluation import run_latency_ms
     run_bag = work / f"replay_{mode.replace(' ', '_')}"
     run = run_launch(["--bag", str(bag), "--loop", str(loops), "--rate", "1",
                       "--record", str(run_bag), "--deployment", *mode.split()])
@@ -205,7 +205,7 @@ def run_soak(minutes: float, deployment: str = "cell", realtime: bool = False,
     from gap_tracking.camera.scenarios import get_scenario
     from gap_tracking.camera.synth import write_scenario_bag
     from gap_tracking.config import load_config
-    from gap_tracking.launch import run_latency_ms
+    from gap_tracking.evaluation import run_latency_ms
     loops = max(1, int(round(minutes * 60)))
     with tempfile.TemporaryDirectory(prefix="gap_tracking_soak_") as tmp:
         work = Path(tmp)

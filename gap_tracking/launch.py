@@ -32,10 +32,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
-from gap_tracking import topics, wire
+from gap_tracking import topics
 from gap_tracking.config import default_config_path, load_config, read_yaml
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.realtime import SCHED_ENV
@@ -238,7 +237,8 @@ class Launcher:
                         print(f"  {line}", file=sys.stderr)
             return 1
         if a.record and code == 0:
-            print(summarize(Path(a.record)), flush=True)
+            from gap_tracking.evaluation import run_summary
+            print(run_summary(Path(a.record)), flush=True)
         return code
 
     def _on_signal(self, signum: int, frame: object) -> None:
@@ -414,69 +414,3 @@ def launch_main(args: Any) -> int:
     deployment_groups(args.deployment)
     load_config(args.config)  # refuse a bad config before starting anything
     return Launcher(args).run()
-
-
-# ------------------------------------------------------------------ summary
-def run_latency_ms(run_bag: Path) -> tuple[np.ndarray, int, int]:
-    """Frame-to-command latencies (ms) of a recorded run, frames sent, frames commanded.
-
-    From the two latency probes (topics.FRAME_SENT, topics.CMD_SENT): for each
-    frame stamp, the first command's send time minus the frame's send time.
-    Without frame_sent (a live camera whose stamps are the system clock at
-    exposure), the command's send time minus the frame's stamp.
-    """
-    from gap_tracking.bagio import BagReader
-    sent: dict[int, int] = {}
-    cmd: dict[int, int] = {}
-    with BagReader(run_bag) as bag:
-        wanted = [t for t in (topics.FRAME_SENT, topics.CMD_SENT) if bag.count(t)]
-        for m in bag.messages(wanted):
-            msg = m.decode()
-            s = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-            ref = int(msg.time_ref.sec) * 1_000_000_000 + int(msg.time_ref.nanosec)
-            (sent if m.topic == topics.FRAME_SENT else cmd).setdefault(s, ref)
-    if not sent:
-        lat = np.array([(ref - s) / 1e6 for s, ref in cmd.items()])
-    else:
-        lat = np.array([(cmd[s] - sent[s]) / 1e6 for s in sent if s in cmd])
-    return lat, len(sent), len(cmd)
-
-
-def _stamps(run_bag: Path, wanted: list[str]) -> dict[str, set[int]]:
-    """The distinct header stamps each topic holds (a dropped frame has none)."""
-    from gap_tracking.bagio import BagReader
-    out: dict[str, set[int]] = {t: set() for t in wanted}
-    with BagReader(run_bag) as bag:
-        for m in bag.messages([t for t in wanted if bag.count(t)]):
-            out[m.topic].add(wire.stamp_of(m.raw))
-    return out
-
-
-def summarize(run_bag: Path) -> str:
-    """Frames, drops, latency and the evaluation table of a recorded run (without ground
-    truth, a real weld: what can be told without it)."""
-    from gap_tracking.evaluation import (evaluate_run, format_overview, format_table,
-                                         has_truth, load_run, paper_rows, run_overview)
-    lat, n_sent, n_cmd = run_latency_ms(run_bag)
-    got = _stamps(run_bag, [topics.MEASUREMENT, topics.ESTIMATE, topics.GROUND_TRUTH])
-    n = len(got[topics.GROUND_TRUTH])
-    frames = max(n_sent, n, len(got[topics.MEASUREMENT]))
-    complete = len(got[topics.MEASUREMENT] & got[topics.ESTIMATE])
-    lines = [f"summary: {frames} frames sent, {n} with ground truth, "
-             f"{len(got[topics.MEASUREMENT])} with a measurement, "
-             f"{len(got[topics.ESTIMATE])} with an estimate, {frames - complete} dropped; "
-             f"{n_cmd}/{frames} frames commanded"]
-    if lat.size:
-        lines.append(f"frame-to-command latency: p50 {np.percentile(lat, 50):.3f} ms, "
-                     f"p99 {np.percentile(lat, 99):.3f} ms, max {lat.max():.3f} ms")
-    if not has_truth(run_bag):
-        lines.append(format_overview(run_overview(run_bag)))
-        return "\n".join(lines)
-    run = load_run(run_bag)
-    result = evaluate_run(run)
-    lines.append(format_table(result["methods"], paper_rows(1, n)))  # type: ignore[arg-type]
-    if "closed_loop" in result:
-        cl = result["closed_loop"]
-        lines.append(f"closed loop: beam on gap {cl['beam_on_gap_fraction']:.2%} after 100 ms, "
-                     f"max |deviation| {cl['max_abs_deviation_mm']:.4f} mm")
-    return "\n".join(lines)
