@@ -525,6 +525,68 @@ def test_watchdog_stops_motion_when_estimates_stop(tmp_path: Path) -> None:
     assert not _procs_on(domain)
 
 
+SENSOR_DATA_CAMERA = """
+import sys, time, rclpy
+from geometry_msgs.msg import PointStamped
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Image
+rclpy.init()
+node = rclpy.create_node("sensor_data_camera")
+got = []
+node.create_subscription(PointStamped, "/gap/measurement", lambda m: got.append(m), 100)
+pub = node.create_publisher(Image, "/camera/ir/image_raw", qos_profile_sensor_data)
+end = time.monotonic() + 20.0
+while (pub.get_subscription_count() < 1 or node.count_publishers("/gap/measurement") < 1) \
+        and time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+time.sleep(1.0)  # let the DDS match settle
+img = Image(height=int(sys.argv[1]), width=int(sys.argv[2]), encoding="mono8",
+            step=int(sys.argv[2]))
+img.data = bytes(img.height * img.width)
+for k in range(200):
+    img.header.stamp.sec, img.header.stamp.nanosec = 1, k * 1_000_000
+    pub.publish(img)
+    rclpy.spin_once(node, timeout_sec=0.005)
+end = time.monotonic() + 3.0
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+print(len(got), flush=True)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_a_best_effort_camera_feeds_the_graph_through_a_qos_override() -> None:
+    """A camera driver publishing with the sensor-data profile (BEST_EFFORT) does not match
+    the measurement's RELIABLE subscription; the standard parameter
+    qos_overrides./camera/ir/image_raw.subscription.reliability makes it, and frames are
+    measured."""
+    from gap_tracking.config import load_config
+    camera = load_config().camera
+    domain = _domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    node = subprocess.Popen([sys.executable, "-m", "gap_tracking.nodes.gap_measurement",
+                             "--ros-args", "-p",
+                             "qos_overrides./camera/ir/image_raw.subscription.reliability:="
+                             "best_effort"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    try:
+        probe = subprocess.run([sys.executable, "-c", SENSOR_DATA_CAMERA,
+                                str(camera.height_px), str(camera.width_px)], env=env,
+                               capture_output=True, text=True, timeout=60)
+    finally:
+        os.killpg(node.pid, signal.SIGINT)
+        try:
+            node.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(node.pid, signal.SIGKILL)
+            node.wait()
+    assert probe.returncode == 0, probe.stderr[-2000:]
+    assert int(probe.stdout.split()[-1]) >= 150  # of 200 frames, best effort on localhost
+    assert not _procs_on(domain)
+
+
 def test_a_real_recording_without_a_visible_gap_moves_nothing(tmp_path: Path) -> None:
     """Real frames (another camera: 512x512 mono16) with no seam in view, no ground truth:
     no valid gap is claimed, no estimate is published as valid, no motion is commanded,

@@ -18,6 +18,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.qos_overriding_options import QoSOverridingOptions
 from std_msgs.msg import Header
 
 from gap_tracking import topics, wire
@@ -306,6 +307,12 @@ class LocalPublisher:
             self.pub.publish(raw)
 
 
+# Every data endpoint's QoS can be changed at start by the standard ROS 2 parameters
+# qos_overrides.<topic>.<publisher|subscription>.<reliability|history|depth|durability>
+# (e.g. a camera driver that publishes BEST_EFFORT: the measurement's subscription to it).
+QOS_OVERRIDES = QoSOverridingOptions.with_default_policies()
+
+
 class Readiness:
     """Says on topics.GRAPH_READY when this node's endpoints are matched in DDS.
 
@@ -336,7 +343,8 @@ class Readiness:
         events = PublisherEventCallbacks(
             matched=lambda info: self.matched_readers.__setitem__(topic, info.current_count))
         pub = LocalPublisher(
-            self.node.create_publisher(msg_type, topic, qos, event_callbacks=events),
+            self.node.create_publisher(msg_type, topic, qos, event_callbacks=events,
+                                       qos_overriding_options=QOS_OVERRIDES),
             topic, self, out_first)
         LOCAL_BUS.writers.setdefault(topic, []).append(pub)
         return pub
@@ -348,7 +356,8 @@ class Readiness:
         events = SubscriptionEventCallbacks(
             matched=lambda info: self.matched_writers.__setitem__(topic, info.current_count))
         sub = self.node.create_subscription(msg_type, topic, callback, qos, raw=True,
-                                            event_callbacks=events)
+                                            event_callbacks=events,
+                                            qos_overriding_options=QOS_OVERRIDES)
         if local:
             LOCAL_BUS.readers.setdefault(topic, []).append((self, sub, callback))
         return sub
