@@ -129,6 +129,30 @@ def _stamp(msg: object) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+def _probe_beside_node(module: str, ros_args: list[str], probe: str,
+                       *probe_args: str) -> subprocess.CompletedProcess:
+    """Start one node process on a fresh domain, run a probe script (a plain rclpy process)
+    beside it, end the node by SIGINT (SIGKILL after 10 s); the probe's result, once no
+    process is left on the domain."""
+    domain = _domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    node = subprocess.Popen([sys.executable, "-m", module, "--ros-args", *ros_args], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        result = subprocess.run([sys.executable, "-c", probe, *probe_args], env=env,
+                                capture_output=True, text=True, timeout=60)
+    finally:
+        os.killpg(node.pid, signal.SIGINT)
+        try:
+            node.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(node.pid, signal.SIGKILL)
+            node.wait()
+    assert not _procs_on(domain)
+    return result
+
+
 def _node_pid(domain: int, node: str) -> int | None:
     """The pid of the process that runs ``node`` (alone, or in a group)."""
     for p in _procs_on(domain):
@@ -501,28 +525,13 @@ rclpy.try_shutdown()
 
 def test_watchdog_stops_motion_when_estimates_stop(tmp_path: Path) -> None:
     """Estimates flow, then stop (as when the measurement node dies): zero velocity, said so."""
-    domain = _domain()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    node = subprocess.Popen([sys.executable, "-m", "gap_tracking.nodes.offset_command",
-                             "--ros-args", "-p", "command.source:=deviation"],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
-    try:
-        probe = subprocess.run([sys.executable, "-c", WATCHDOG_PROBE], env=env,
-                               capture_output=True, text=True, timeout=60)
-    finally:
-        os.killpg(node.pid, signal.SIGINT)
-        try:
-            node.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(node.pid, signal.SIGKILL)
-            node.wait()
+    probe = _probe_beside_node("gap_tracking.nodes.offset_command",
+                               ["-p", "command.source:=deviation"], WATCHDOG_PROBE)
     moving, n_after, max_after, said = probe.stdout.split()
     assert float(moving) > 1e-4          # it was commanding motion toward the gap
     assert int(n_after) > 10             # it keeps publishing after the estimates stop
     assert float(max_after) == 0.0       # ... zero velocity
     assert said == "True"                # and /diagnostics says why, at level ERROR
-    assert not _procs_on(domain)
 
 
 SENSOR_DATA_CAMERA = """
@@ -563,28 +572,12 @@ def test_a_best_effort_camera_feeds_the_graph_through_a_qos_override() -> None:
     measured."""
     from gap_tracking.config import load_config
     camera = load_config().camera
-    domain = _domain()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    node = subprocess.Popen([sys.executable, "-m", "gap_tracking.nodes.gap_measurement",
-                             "--ros-args", "-p",
-                             "qos_overrides./camera/ir/image_raw.subscription.reliability:="
-                             "best_effort"],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
-    try:
-        probe = subprocess.run([sys.executable, "-c", SENSOR_DATA_CAMERA,
-                                str(camera.height_px), str(camera.width_px)], env=env,
-                               capture_output=True, text=True, timeout=60)
-    finally:
-        os.killpg(node.pid, signal.SIGINT)
-        try:
-            node.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(node.pid, signal.SIGKILL)
-            node.wait()
+    probe = _probe_beside_node(
+        "gap_tracking.nodes.gap_measurement",
+        ["-p", "qos_overrides./camera/ir/image_raw.subscription.reliability:=best_effort"],
+        SENSOR_DATA_CAMERA, str(camera.height_px), str(camera.width_px))
     assert probe.returncode == 0, probe.stderr[-2000:]
     assert int(probe.stdout.split()[-1]) >= 150  # of 200 frames, best effort on localhost
-    assert not _procs_on(domain)
 
 
 def test_a_real_recording_without_a_visible_gap_moves_nothing(tmp_path: Path) -> None:
@@ -647,26 +640,12 @@ rclpy.try_shutdown()
 
 def test_the_servo_stops_on_its_own_when_commands_stop() -> None:
     """The command node dies: the axis, like a real robot interface, stops by itself."""
-    domain = _domain()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    node = subprocess.Popen([sys.executable, "-m", "gap_tracking.nodes.servo_sim", "--ros-args",
-                             "-p", "servo.clock:=system"], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
-    try:
-        probe = subprocess.run([sys.executable, "-c", SERVO_PROBE], env=env,
-                               capture_output=True, text=True, timeout=60)
-    finally:
-        os.killpg(node.pid, signal.SIGINT)
-        try:
-            node.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(node.pid, signal.SIGKILL)
-            node.wait()
+    probe = _probe_beside_node("gap_tracking.nodes.servo_sim", ["-p", "servo.clock:=system"],
+                               SERVO_PROBE)
     moved, n_after, drift_after = probe.stdout.split()
     assert float(moved) > 2e-3             # it followed the setpoint while commands came
     assert int(n_after) > 100              # it still reports its position
     assert float(drift_after) < 1e-6       # ... and does not move any more
-    assert not _procs_on(domain)
 
 
 DIAG_PROBE = """
