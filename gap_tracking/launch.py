@@ -1,9 +1,11 @@
 """``gap-tracking launch``: start the node graph, run to the end, shut down cleanly.
 
 The project's own launcher (there is no ``ros2 launch`` here). It writes one
-parameter file (the config plus this run's settings), starts each node as
-its own process (default) or all five in one process, with its own
-``ROS_DOMAIN_ID`` on localhost-only discovery, optionally a recorder, then:
+parameter file (the config plus this run's settings), starts the nodes in
+the processes of a deployment (``cell``, the default: the tracker in one,
+the simulated camera and servo in another; ``single``; ``per-node``; or a
+layout of your own), with its own ``ROS_DOMAIN_ID`` on localhost-only
+discovery, optionally a recorder, then:
 
 * prints the replay's progress lines;
 * when the replay ends, lets the pipeline drain and stops the nodes
@@ -11,7 +13,8 @@ its own process (default) or all five in one process, with its own
 * on SIGINT/SIGTERM to the launcher, the same orderly shutdown;
 * if any node dies, stops the rest and exits non-zero naming it and showing
   its last log lines;
-* never leaves a process behind (SIGKILL after a grace period);
+* never leaves a process behind (SIGKILL after a grace period; if the
+  launcher itself is killed, the kernel sends its nodes SIGINT);
 * prints a summary: frames, drops, frame-to-command latency p50/p99, and the
   evaluation table when recording.
 """
@@ -49,8 +52,6 @@ WRITERS = {topics.IMAGE: "camera_replay", topics.GROUND_TRUTH: "camera_replay",
            topics.HEAD_POSITION: "servo_sim"}
 NODES = ["servo_sim", "offset_command", "gap_estimator", "gap_measurement", "camera_replay"]
 # Deployment modes: the processes of a run, each a group of nodes.
-LOCKSTEP_WATCHDOG_S = 2.0  # the command watchdog in lock-step: > the camera's lockstep_timeout_s
-
 DEPLOYMENTS = {
     "per-node": [[n] for n in NODES],
     # The tracker in one process, the simulated world (camera, axis) in another: in a
@@ -89,12 +90,13 @@ def deployment_groups(deployment: str) -> list[list[str]]:
     return groups
 
 
-PR_SET_PDEATHSIG = 1  # linux/prctl.h
 STOP_GRACE_S = 15.0  # > the nodes' own drain limit (common.DRAIN_MAX_S)
 DRAIN_S = 0.5
 RECORDER_DRAIN_S = 0.5
 RECORDER_GRACE_S = 20.0
 MAX_DOMAIN_ID = 101  # the ROS 2 domain ids whose DDS ports are valid on Linux
+LOCKSTEP_WATCHDOG_S = 2.0  # the command watchdog in lock-step: > the camera's lockstep_timeout_s
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
 RT_PRIORITY = 40  # --realtime: SCHED_FIFO priority of the critical path (world: one below)
 
 

@@ -15,9 +15,9 @@ Commands carry the frame's stamp; after each, /welding_head/cmd_sent
 than ``command.watchdog_s`` when its command would leave (frames stamped on
 the system clock) is not steered by: the node has fallen behind the camera.
 A watchdog (wall clock) stops motion when estimates stop, stay invalid or
-stay stale longer than ``command.watchdog_s``: the setpoint brakes inside the acceleration limit
-and holds; diagnostics say "watchdog"; tracking resumes with the next valid
-estimate. When the camera says its stream has ended
+stay stale longer than ``command.watchdog_s``: the setpoint brakes inside
+the acceleration limit and holds; diagnostics say "watchdog"; tracking
+resumes with the next valid estimate. When the camera says its stream has ended
 (/gap_tracking/end_of_stream) and the last frame is commanded, the node
 stops the same way but calls it "end of stream", not a fault.
 """
