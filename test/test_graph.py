@@ -20,6 +20,7 @@ from gap_tracking import topics
 from gap_tracking.bagio import BagReader
 from gap_tracking.config import CommandParams
 from gap_tracking.evaluation import load_run
+from gap_tracking.nodes.offset_command import WATCHDOG_CHECK_HZ
 
 WATCHDOG_S = CommandParams().watchdog_s
 
@@ -348,18 +349,19 @@ rclpy.try_shutdown()
 """
 
 
-# The victim in a process of its own, the command node alive in another, the rest grouped
-# so that the loop keeps real time on 2 cores (one process per node does not: README).
-KILL_LAYOUTS = {
-    "gap_measurement": "servo_sim+camera_replay,gap_measurement,gap_estimator+offset_command",
-    "gap_estimator": "servo_sim+camera_replay+gap_measurement,gap_estimator,offset_command",
-    "camera_replay": "servo_sim,camera_replay,gap_measurement+gap_estimator+offset_command",
-    "servo_sim": "servo_sim,camera_replay,gap_measurement+gap_estimator+offset_command",
-}
+# The victim in a process of its own, every other node (the command node among them) in
+# one more: the loop keeps real time on 2 cores (one process per node does not: README).
+KILLED = ["gap_measurement", "gap_estimator", "camera_replay", "servo_sim"]
+
+
+def _alone(victim: str) -> str:
+    """The --deployment layout with ``victim`` alone."""
+    from gap_tracking.launch import NODES
+    return f"{victim}," + "+".join(n for n in NODES if n != victim)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("victim", list(KILL_LAYOUTS))
+@pytest.mark.parametrize("victim", KILLED)
 def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: str) -> None:
     """kill -9 a node's process while the head is tracking (sine, closed loop on the wall
     clock): the launcher names it and exits 1; the robot side's setpoint ends held, and no
@@ -377,11 +379,11 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
         proc = subprocess.Popen([*CLI, "launch", "--scenario", "sine", "--domain-id",
                                  str(domain), "--record", str(tmp_path / "run"), "--wait-for",
                                  "/welding_head/cmd_offset:1", "--wait-for", "/gap/estimate:1",
-                                 "--deployment", KILL_LAYOUTS[victim]],
+                                 "--deployment", _alone(victim)],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 cwd=REPO)
         seen = _until_replay_started(proc)
-        time.sleep(1.0)  # mid-run: 1 s into 3 s
+        time.sleep(2.0)  # mid-run: 2 s into 3 s, past the start-up second
         pid = _node_pid(domain, victim)
         assert pid is not None, "".join(seen)[-3000:]
         os.kill(pid, signal.SIGKILL)
@@ -399,10 +401,14 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
     assert int(moving) > 50                          # the head was tracking
     assert held == "1"                               # the robot was left at rest
     # No motion commanded later than the watchdog time after the last estimate was
-    # written, + 20 ms: its delivery to the command node, whose watchdog counts from when
-    # it took it, and the braking step (once 99 ms by this robot side's own receipt
-    # times on a loaded machine, 55 ms by the write times).
-    assert float(moved_for_s) <= WATCHDOG_S + 0.020
+    # written, + the braking (at most max_velocity / max_accel, in steps of the watchdog's
+    # check period) + 20 ms for the estimate's delivery to the command node, whose
+    # watchdog counts from when it took it (51-64 ms here by the write times; once 99 ms
+    # by this robot side's own receipt times on a loaded machine).
+    p = CommandParams()
+    braking_s = math.ceil(p.max_velocity_mm_s / p.max_accel_mm_s2 * WATCHDOG_CHECK_HZ) \
+        / WATCHDOG_CHECK_HZ
+    assert float(moved_for_s) <= WATCHDOG_S + braking_s + 0.020
     print(f"{n_est} estimates, {moving} moves; motion commanded until "
           f"{float(moved_for_s) * 1e3:.1f} ms after the last estimate")
     time.sleep(0.5)
