@@ -5,7 +5,7 @@ STAMP  := $(VENV)/.installed
 OUT    ?= out
 BAGS   ?= bags/cache
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo test regress lint bench clean
 
 $(STAMP): requirements-dev.txt setup.py
 	@test -x $(PY) || python3 -m venv $(VENV)
@@ -36,6 +36,11 @@ demo: setup $(BAGS)/paper_ramp
 
 test: setup
 	$(PY) -m pytest -q
+
+regress: setup
+	@mkdir -p $(OUT)
+	$(VENV)/bin/gap-tracking regress bags/scenarios.yaml --workers 2 --json $(OUT)/regress.json \
+		--junit $(OUT)/regress.xml
 
 bench: setup
 	$(PY) -m pip install --quiet -r requirements-bench.txt

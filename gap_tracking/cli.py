@@ -173,6 +173,46 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_regress(args: argparse.Namespace) -> int:
+    """Run a regression suite: 0 when every case passes, 1 on any regression."""
+    from tqdm import tqdm
+
+    from gap_tracking.regress.report import (format_results, read_baseline, write_json,
+                                             write_junit)
+    from gap_tracking.regress.runner import default_cache_dir, run_suite, worse_than_baseline
+    from gap_tracking.regress.suite import load_suite
+    if args.workers < 1:
+        raise GapTrackingError(f"--workers must be >= 1, got {args.workers}")
+    if not args.tolerance >= 0:
+        raise GapTrackingError(f"--tolerance must be >= 0, got {args.tolerance}")
+    suite = load_suite(args.suite).only(args.only)
+    baseline = read_baseline(args.baseline) if args.baseline else {}
+    for out in (args.json, args.junit):
+        if out is not None and not out.parent.is_dir():
+            raise GapTrackingError(f"{out}: folder {out.parent} does not exist")
+    cache = None if args.no_cache else (args.cache or default_cache_dir())
+    bar = tqdm(total=len(suite.cases), unit="case", desc="regress", file=sys.stderr,
+               disable=args.quiet)
+    failed = 0
+
+    def progress(r) -> None:  # type: ignore[no-untyped-def]
+        nonlocal failed
+        failed += not r.passed
+        bar.set_postfix_str(f"{failed} failed")
+        bar.update()
+    results = run_suite(suite.cases, cache, args.workers, args.scheduler, progress)
+    bar.close()
+    regressions = {r.name: worse_than_baseline(r, baseline[r.name], args.tolerance)
+                   for r in results if r.name in baseline and not r.error}
+    print(format_results(results, regressions))
+    if args.json:
+        write_json(results, regressions, suite.path, args.json)
+    if args.junit:
+        write_junit(results, regressions, suite.path.stem, args.junit)
+    ok = all(r.passed and not regressions.get(r.name) for r in results)
+    return 0 if ok else 1
+
+
 def cmd_launch(args: argparse.Namespace) -> int:
     """Start the node graph."""
     from gap_tracking.launch import launch_main
@@ -243,6 +283,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, default=1.0, help="replay rate (0 = as fast as possible)")
     p.add_argument("--lockstep", action="store_true", help="frame k+1 after estimate k")
     p.add_argument("--loop", type=int, default=1, help="replay the bag this many times")
+    p.add_argument("--weights", type=Path, default=None, help="BP weights (default: config)")
+    p.add_argument("--no-bp", action="store_true", help="PF only")
     p.add_argument("--record", type=Path, default=None, help="record a run bag (MCAP)")
     p.add_argument("--deployment", default="cell", metavar="MODE|LAYOUT",
                    help="processes of the run. cell (default): measurement, estimator and "
@@ -265,6 +307,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--verbose", action="store_true", help="print every node log line")
     _add_config(p)
     p.set_defaults(func=cmd_launch)
+
+    p = sub.add_parser("regress", help="run a regression suite of bags against bounds")
+    p.add_argument("suite", type=Path, help="suite YAML (cases: bags and expected bounds)")
+    p.add_argument("--json", type=Path, default=None, help="write every case's metrics here")
+    p.add_argument("--junit", type=Path, default=None, help="write JUnit XML here (CI)")
+    p.add_argument("--baseline", type=Path, default=None,
+                   help="an earlier --json report: fail a metric that got worse than there")
+    p.add_argument("--tolerance", type=float, default=0.05,
+                   help="relative worsening allowed against --baseline (default 0.05)")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="a Dask distributed scheduler (tcp://host:8786) to run the cases on")
+    p.add_argument("--only", default=None, metavar="PATTERN", help="cases whose name matches")
+    p.add_argument("--cache", type=Path, default=None,
+                   help="result cache folder (default ~/.cache/gap_tracking/regress)")
+    p.add_argument("--no-cache", action="store_true", help="run every case, store nothing")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_regress)
 
     p = sub.add_parser("bench", help="performance suite (figures, targets, peer ratios)")
     p.add_argument("--quick", action="store_true", help="fewer repetitions")

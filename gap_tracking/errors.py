@@ -27,3 +27,7 @@ class ScenarioError(GapTrackingError):
 
 class WeightsError(GapTrackingError):
     """A BP compensator weights file is missing, corrupt or does not fit."""
+
+
+class SuiteError(GapTrackingError):
+    """A regression suite file is malformed, names an unknown metric or a missing bag."""

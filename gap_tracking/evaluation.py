@@ -209,7 +209,7 @@ def evaluate_run(run: RunSeries, first: int | None = None, last: int | None = No
     methods = {}
     for name, values in run.methods.items():
         stats = error_stats(values[sl], run.truth_mm[sl])
-        methods[name] = {k: stats[k] for k in STAT_KEYS}
+        methods[name] = {k: stats[k] for k in STAT_KEYS + ("valid_fraction",)}
     out: dict[str, object] = {"frames": last - first + 1, "segment": [first, last],
                               "methods": methods}
     if run.head_mm is not None:
@@ -307,18 +307,41 @@ def _stamps(run_bag: Path, wanted: list[str]) -> dict[str, set[int]]:
     return out
 
 
+@dataclass(frozen=True)
+class RunCounts:
+    """How many frames a recorded run sent, and how many each stage answered."""
+
+    sent: int
+    with_truth: int
+    measured: int
+    estimated: int
+    complete: int       # frames with both a measurement and an estimate
+    commanded: int
+
+    @property
+    def dropped(self) -> int:
+        """Frames sent without both a measurement and an estimate."""
+        return self.sent - self.complete
+
+
+def run_counts(run_bag: Path, n_sent: int, n_cmd: int) -> RunCounts:
+    """Count a recorded run's frames by their distinct stamps on each topic."""
+    got = _stamps(run_bag, [topics.MEASUREMENT, topics.ESTIMATE, topics.GROUND_TRUTH])
+    n = len(got[topics.GROUND_TRUTH])
+    return RunCounts(max(n_sent, n, len(got[topics.MEASUREMENT])), n,
+                     len(got[topics.MEASUREMENT]), len(got[topics.ESTIMATE]),
+                     len(got[topics.MEASUREMENT] & got[topics.ESTIMATE]), n_cmd)
+
+
 def run_summary(run_bag: Path) -> str:
     """Frames, drops, latency and the evaluation table of a recorded run (without ground
     truth, a real weld: what can be told without it); what ``launch`` prints at its end."""
     lat, n_sent, n_cmd = run_latency_ms(run_bag)
-    got = _stamps(run_bag, [topics.MEASUREMENT, topics.ESTIMATE, topics.GROUND_TRUTH])
-    n = len(got[topics.GROUND_TRUTH])
-    frames = max(n_sent, n, len(got[topics.MEASUREMENT]))
-    complete = len(got[topics.MEASUREMENT] & got[topics.ESTIMATE])
+    c = run_counts(run_bag, n_sent, n_cmd)
+    n, frames = c.with_truth, c.sent
     lines = [f"summary: {frames} frames sent, {n} with ground truth, "
-             f"{len(got[topics.MEASUREMENT])} with a measurement, "
-             f"{len(got[topics.ESTIMATE])} with an estimate, {frames - complete} dropped; "
-             f"{n_cmd}/{frames} frames commanded"]
+             f"{c.measured} with a measurement, {c.estimated} with an estimate, "
+             f"{c.dropped} dropped; {n_cmd}/{frames} frames commanded"]
     if lat.size:
         lines.append(f"frame-to-command latency: p50 {np.percentile(lat, 50):.3f} ms, "
                      f"p99 {np.percentile(lat, 99):.3f} ms, max {lat.max():.3f} ms")

@@ -285,14 +285,15 @@ class Launcher:
             cam["mode"] = a.mode.replace("-", "_")
         closed = cam.get("mode") == "closed_loop"
         cfg = load_config(a.config)
-        # Closed loop: the estimator filters at the head position of each frame's stamp
-        # and the command steers by the gap's path-frame position; without lock-step
-        # the simulated axis runs on the system clock, the clock of the frames.
-        source = "path" if closed else "deviation"
+        # The command steers by the gap's path-frame position. Closed loop: the
+        # estimator filters at the head position of each frame's stamp; without
+        # lock-step the simulated axis runs on the system clock, the clock of the
+        # frames. Open-loop replay: the head's motion does not change the recorded
+        # frames, so the head is held at 0 (path position = estimate), as offline.
         # The PF / KF estimates only where they are evaluated: lock-step regression runs,
         # or on request (each costs a message a frame on the critical path).
         filters = bool(a.lockstep or a.filter_topics)
-        command: dict[str, Any] = {"command.source": source}
+        command: dict[str, Any] = {"command.source": "path"}
         if a.lockstep:
             # Lock-step keeps frames, axis and commands in frame time, and the camera waits
             # up to lockstep_timeout_s for each estimate: a pause on the wall clock (a busy
@@ -301,25 +302,28 @@ class Launcher:
         if closed:  # the simulated axis obeys one command; the other is not sent
             command["command.publish_twist"] = cfg.servo.input == "twist"
             command["command.publish_offset"] = cfg.servo.input == "offset"
+        estimator: dict[str, Any] = {"use_head_position": closed, "publish_filters": filters}
+        if a.no_bp:
+            estimator["compensator.enabled"] = False
+        elif a.weights is not None:
+            estimator["compensator.weights"] = str(Path(a.weights).resolve())
+            estimator["compensator.fallback_to_pf"] = False
         out: dict[str, dict[str, Any]] = {
             "/camera_replay": cam,
-            "/gap_estimator": {"use_head_position": closed, "publish_filters": filters},
+            "/gap_estimator": estimator,
             "/offset_command": command,
             "/servo_sim": {"servo.clock": "system" if closed and not a.lockstep else "stamps"}}
         # Who reads what in this run (the replay listens to estimates only in
         # lock-step; it and the estimator listen to the head only in closed loop).
         readers: dict[str, list[str]] = {
             topics.IMAGE: ["gap_measurement"], topics.MEASUREMENT: ["gap_estimator"],
-            topics.ESTIMATE: (["offset_command"] if source == "deviation" else [])
-            + (["camera_replay"] if a.lockstep else []),
-            topics.PATH_POSITION: ["offset_command"] if source == "path" else [],
-            topics.HEAD_POSITION: (["offset_command"] if source == "deviation" else [])
-            + (["gap_estimator", "camera_replay"] if closed else []),
+            topics.ESTIMATE: ["camera_replay"] if a.lockstep else [],
+            topics.PATH_POSITION: ["offset_command"],
+            topics.HEAD_POSITION: ["gap_estimator", "camera_replay"] if closed else [],
             topics.CMD_OFFSET if cfg.servo.input == "offset" else topics.CMD_TWIST:
                 ["servo_sim"]}
         silent = {topics.ESTIMATE_KF} if not (cfg.filter.run_kf and filters) else set()
         silent |= {topics.ESTIMATE_PF} if not filters else set()
-        silent |= {topics.PATH_POSITION} if not closed else set()
         # On the wall clock a frame's stamp is its exposure time: no send-time probe.
         silent |= {topics.FRAME_SENT} if closed and not a.lockstep else set()
         silent |= {topics.CMD_TWIST} if not command.get("command.publish_twist",
@@ -404,6 +408,11 @@ def launch_main(args: Any) -> int:
         raise GapTrackingError(f"--rate must be >= 0, got {args.rate}")
     if args.loop < 1:
         raise GapTrackingError(f"--loop must be >= 1, got {args.loop}")
+    if args.weights is not None:
+        if args.no_bp:
+            raise GapTrackingError("give --weights or --no-bp, not both")
+        from gap_tracking.estimation.compensator import BpCompensator
+        BpCompensator.load(args.weights)  # refuse bad weights before starting anything
     if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
         raise GapTrackingError(f"--domain-id must be 0-{MAX_DOMAIN_ID} (ROS 2 on Linux), "
                                f"got {args.domain_id}")

@@ -2,6 +2,10 @@
 
 Same core objects as the nodes (``GapMeasurer``, ``GapEstimator``), so the
 offline result and a lock-step replay through the graph cannot drift apart.
+The run bag also carries the offsets the command law (``OffsetController``)
+sets from the estimates with the head held where it was when the frames were
+recorded (path position = estimate): what the tracker would have asked of
+the robot.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from tqdm import tqdm
 from gap_tracking import topics
 from gap_tracking.bagio import BagWriter, point_msg, pose_cov_msg
 from gap_tracking.camera.replay import BagFrame, iter_bag_frames, open_image_bag
+from gap_tracking.command.controller import OffsetController
 from gap_tracking.config import Config
 from gap_tracking.estimation.compensator import BpCompensator, FeatureTracker
 from gap_tracking.estimation.estimator import Estimate, GapEstimator
@@ -72,12 +77,15 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
     total = _frame_count(bag)
     frame_id = config.camera.frame_id
     types = {t: topics.TYPES[t] for t in (topics.MEASUREMENT, topics.ESTIMATE_PF,
-                                          topics.ESTIMATE, topics.GROUND_TRUTH)}
+                                          topics.ESTIMATE, topics.GROUND_TRUTH,
+                                          topics.CMD_OFFSET)}
     if config.filter.run_kf:
         types[topics.ESTIMATE_KF] = topics.POSE_COV_TYPE
     if reference:
         types[topics.MEASUREMENT_REFERENCE] = topics.POINT_TYPE
     tracker = FrameTracker(config, compensator, reference=reference)
+    command = OffsetController(config.command)
+    tool_id = config.command.command_frame_id
     frames = iter_bag_frames(bag, config.camera)
     n = invalid = 0
     started = time.perf_counter()
@@ -97,9 +105,10 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
             if reference:
                 writer.write(topics.MEASUREMENT_REFERENCE, s,
                              point_msg(s, t.reference_mm * MM, frame_id))
-            if math.isfinite(t.frame.truth_mm):
-                writer.write(topics.GROUND_TRUTH, s, point_msg(s, t.frame.truth_mm * MM,
-                                                               frame_id))
+            cmd = command.update_path(e.estimate_mm, s)
+            writer.write(topics.CMD_OFFSET, s, point_msg(s, cmd.offset_mm * MM, tool_id))
+            if math.isfinite(t.frame.truth_m):
+                writer.write(topics.GROUND_TRUTH, s, point_msg(s, t.frame.truth_m, frame_id))
             n += 1
             invalid += not t.measurement.valid
     elapsed = time.perf_counter() - started

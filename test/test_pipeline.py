@@ -54,7 +54,7 @@ def test_evaluate_json_is_exactly_the_documented_object(ramp_run: Path) -> None:
     assert doc["frames"] == 500 and doc["segment"] == [501, 1000]
     assert {"measured", "pf", "pf_bp", "kf"} <= set(doc["methods"])
     for stats in doc["methods"].values():
-        assert set(stats) == set(STAT_KEYS)
+        assert set(stats) == set(STAT_KEYS) | {"valid_fraction"}
         assert all(isinstance(v, float) for v in stats.values())
 
 

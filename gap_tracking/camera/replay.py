@@ -21,12 +21,18 @@ TRUTH_WAIT_NS = 5_000_000
 
 @dataclass(frozen=True)
 class BagFrame:
-    """A frame from a bag: index, header stamp (ns), (H, W) image, true deviation (mm or NaN)."""
+    """A frame from a bag: index, header stamp (ns), (H, W) image, true deviation (mm or
+    NaN; ``truth_m`` the bag's own value, m, which a run bag carries on unchanged)."""
 
     index: int
     stamp_ns: int
     image: np.ndarray
-    truth_mm: float
+    truth_m: float
+
+    @property
+    def truth_mm(self) -> float:
+        """The true deviation, mm (NaN: none in the bag)."""
+        return self.truth_m * 1e3  # as evaluation reads a run bag's metres
 
 
 def open_image_bag(path: str | Path) -> BagReader:
@@ -56,7 +62,7 @@ def iter_bag_frames(path: str | Path, camera: CameraGeometry) -> Iterator[BagFra
             msg = m.decode()
             stamp = stamp_ns_of(msg)
             if m.topic == topics.GROUND_TRUTH:
-                truth[stamp] = float(msg.point.y) * 1e3
+                truth[stamp] = float(msg.point.y)
             else:
                 try:
                     waiting.append((stamp, image_to_array(msg, camera)))

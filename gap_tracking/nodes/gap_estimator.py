@@ -5,9 +5,11 @@ the PF alone on /gap/estimate_pf). The time step of Eq. 14 comes from the
 measurement stamps. With ``use_head_position`` the head's position *at each
 frame's stamp* is the model's known input: the stamped feedback is kept
 (``HeadHistory``) and interpolated at the stamp, or extrapolated over at most
-20 ms when the feedback lags behind the frame; the node then also publishes
-the gap's position in the path frame (/gap/path_position: that head position
-+ the estimate), which the command law steers by. ``~/reset``
+20 ms when the feedback lags behind the frame. The node also publishes the
+gap's position in the path frame (/gap/path_position: that head position +
+the estimate; without ``use_head_position``, as in an open-loop replay, the
+head is held at 0 and it is the estimate), which the command law steers by.
+``~/reset``
 (std_srvs/Trigger) starts the filter over.
 """
 
@@ -87,8 +89,9 @@ class GapEstimatorNode(Node):
         self.path_frame_id = self.declare_parameter(
             "path_frame_id", "path",
             ParameterDescriptor(description="frame_id of /gap/path_position")).value
-        self.pub_path = self.ready.publisher(PointStamped, topics.PATH_POSITION, STREAM_QOS) \
-            if self.use_head else None
+        # Without head feedback the path position is the estimate itself: the head held
+        # where it was when the frames were recorded.
+        self.pub_path = self.ready.publisher(PointStamped, topics.PATH_POSITION, STREAM_QOS)
         self.pub = self.ready.publisher(PoseWithCovarianceStamped, topics.ESTIMATE, STREAM_QOS)
         self.pub_pf = self.ready.publisher(PoseWithCovarianceStamped, topics.ESTIMATE_PF,
                                            STREAM_QOS) if self.publish_filters else None
@@ -123,8 +126,7 @@ class GapEstimatorNode(Node):
             self.get_logger().error(f"measurement rejected: {exc}", throttle_duration_sec=1.0)
             return
         self.pub.publish(_pose(stamp, frame_id, e.estimate_mm, e.estimate_var_mm2))
-        if self.pub_path is not None:
-            self.pub_path.publish(wire.point_stamped(stamp, self.path_frame_id, e.path_mm * MM))
+        self.pub_path.publish(wire.point_stamped(stamp, self.path_frame_id, e.path_mm * MM))
         if self.pub_pf is not None:
             self.pub_pf.publish(_pose(stamp, frame_id, e.pf_mm, e.pf_var_mm2))
         if self.pub_kf is not None:

@@ -1,0 +1,66 @@
+# The regression suite of our own scenarios: every scenario, two seeds each.
+#   gap-tracking regress bags/scenarios.yaml          (make regress; make test runs it too)
+#
+# Seeds 3001 and 3002 were never used to tune or train anything (tuning: the
+# scenarios' default seeds 11-51; BP training: paper_ramp seed 11, frames 1-500;
+# renderer calibration: 12-15; unseen-seed tests: 2001-2003). Each case is
+# rendered by the suite itself, so the suite needs no bag files.
+#
+# Bounds are our accuracy targets: the PF + BP estimate at most half the raw
+# measurement's RMSE, the PF no worse than the measurement, and on the paper's
+# ramp (frames 501-1000) the paper's Table 3 PF + BP row. Where today's tracker
+# misses a target the case says so and holds today's figure instead, so the
+# suite still catches any worsening there:
+#   - sine, dropout: the committed BP weights (trained on paper_ramp) add a
+#     little error on a curved seam: PF + BP 0.50-0.54 x the measurement
+#     (the PF alone 0.48-0.51 x);
+#   - vibration with the default config: the 25 Hz robot mode is not in the
+#     model, PF + BP 1.19-1.25 x the measurement; with the mode in the config
+#     (config/robot_25hz_mode.yaml) it meets the target (0.47-0.48 x).
+defaults:
+  mode: offline
+  expect:
+    pf_bp.rmse_mm: {max: 0.5, of: measured.rmse_mm}
+    pf.rmse_mm: {max: 1.0, of: measured.rmse_mm}
+    measured.valid_fraction: {min: 0.95}
+    pf_bp.valid_fraction: {min: 0.95}
+    command.max_abs_offset_mm: {max: 0.5}
+cases:
+  - {scenario: paper_ramp, seed: 3001}
+  - {scenario: paper_ramp, seed: 3002}
+  - scenario: paper_ramp
+    seed: 3001
+    name: paper_ramp-3001-table3
+    from: 501
+    to: 1000
+    expect: &table3
+      pf_bp.min_mm: {min: -0.0444}
+      pf_bp.max_mm: {max: 0.0298}
+      pf_bp.mean_abs_mm: {max: 0.0133}
+      pf_bp.variance_mm2: {max: 2.729e-4}
+  - {scenario: paper_ramp, seed: 3002, name: paper_ramp-3002-table3, from: 501, to: 1000,
+     expect: *table3}
+  - scenario: sine
+    seed: 3001
+    expect: &curved {pf_bp.rmse_mm: {max: 0.56, of: measured.rmse_mm}}  # target 0.5 x: see above
+  - {scenario: sine, seed: 3002, expect: *curved}
+  - {scenario: step, seed: 3001}
+  - {scenario: step, seed: 3002}
+  # Through the node graph, frame k+1 after estimate k: equals the offline case, drops nothing.
+  - scenario: step
+    seed: 3001
+    name: step-3001-lockstep
+    mode: lockstep
+    expect: {frames.dropped: {max: 0}}
+  - scenario: vibration
+    seed: 3001
+    expect: &unmodelled          # target 0.5 x: see above
+      pf_bp.rmse_mm: {max: 1.35, of: measured.rmse_mm}
+      pf.rmse_mm: {max: 1.2, of: measured.rmse_mm}
+  - {scenario: vibration, seed: 3002, expect: *unmodelled}
+  - {scenario: vibration, seed: 3001, name: vibration-3001-25hz-mode,
+     config: ../config/robot_25hz_mode.yaml}
+  - {scenario: vibration, seed: 3002, name: vibration-3002-25hz-mode,
+     config: ../config/robot_25hz_mode.yaml}
+  - {scenario: dropout, seed: 3001, expect: *curved}
+  - {scenario: dropout, seed: 3002, expect: *curved}
