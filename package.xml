@@ -20,18 +20,21 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <!-- Python libraries with a rosdep rule for Ubuntu 24.04 (noble), Jazzy's platform.
+       numba, torch, rosbags and mcap have none there (rosdistro rosdep/python.yaml:
+       python3-numba is bionic/focal only, python3-pytorch-pip is end-of-life, the
+       others are absent): setup.py's install_requires brings them, e.g.
+       `pip install -r requirements-dev.txt` in the workspace. -->
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-pytorch-pip</exec_depend>
-  <exec_depend>python3-rosbags-pip</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-mcap-ros2-support-pip</test_depend>
+  <test_depend>python3-pytest-benchmark</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>mcap-ros2-support</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

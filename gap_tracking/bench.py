@@ -11,14 +11,15 @@ from __future__ import annotations
 import math
 import sys
 import time
+from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 
 from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.camera.scenarios import get_scenario
-from gap_tracking.camera.synth import synthesize
-from gap_tracking.config import Config
+from gap_tracking.camera.synth import synthesize, write_scenario_bag
+from gap_tracking.config import Config, load_config
 from gap_tracking.estimation.compensator import FeatureTracker, FilterView
 from gap_tracking.estimation.estimator import GapEstimator, load_compensator, model_from
 from gap_tracking.estimation.kalman import KalmanFilter
@@ -203,6 +204,34 @@ def bench_offline(config: Config, frames: int) -> dict[str, float]:
             "offline_us_per_frame": elapsed / len(images) * 1e6, "bp_us_per_frame": bp_us}
 
 
+def bench_regress(bags: int) -> dict[str, float]:
+    """``regress`` throughput: ``bags`` rendered step bags (2000 frames each, rendering
+    not timed), offline, no cache; one worker, then two local worker processes."""
+    import tempfile
+
+    from gap_tracking.regress.runner import run_suite
+    from gap_tracking.regress.suite import load_suite
+    out: dict[str, float] = {}
+    with tempfile.TemporaryDirectory(prefix="gap-bench-regress-") as tmp:
+        root = Path(tmp)
+        config = load_config()
+        for k in range(bags):
+            write_scenario_bag(get_scenario("step"), config, root / f"b{k}", seed=4000 + k,
+                               progress=False)
+        (root / "suite.yaml").write_text(
+            "defaults: {expect: {frames.count: {min: 1}}}\ncases:\n" +
+            "".join(f"  - {{bag: b{k}}}\n" for k in range(bags)))
+        cases = load_suite(root / "suite.yaml").cases
+        for workers in (1, 2):
+            start = time.perf_counter()
+            results = run_suite(cases, None, workers=workers)
+            elapsed = time.perf_counter() - start
+            frames = sum(r.metrics["frames.count"] for r in results)
+            out[f"regress_bags_per_s_{workers}w"] = len(results) / elapsed
+            out[f"regress_frames_per_s_per_worker_{workers}w"] = frames / elapsed / workers
+    return out
+
+
 def run_bench(config: Config, quick: bool = False, progress: bool = True) -> dict[str, Any]:
     """Run every benchmark; returns the figures, the targets and their ratios."""
     steps = 1000 if quick else 5000
@@ -213,7 +242,8 @@ def run_bench(config: Config, quick: bool = False, progress: bool = True) -> dic
               ("particle filter", lambda: bench_pf(config, steps, rounds)),
               ("peer particle filters", lambda: bench_peers_pf(steps)),
               ("Kalman filter vs filterpy", lambda: bench_kf(config, steps)),
-              ("offline cores", lambda: bench_offline(config, 1000 if quick else 3000))]
+              ("offline cores", lambda: bench_offline(config, 1000 if quick else 3000)),
+              ("regression suite throughput", lambda: bench_regress(2 if quick else 6))]
     for i, (name, fn) in enumerate(stages, 1):
         if progress:
             print(f"[{i}/{len(stages)}] {name} ...", file=sys.stderr, flush=True)
@@ -223,6 +253,8 @@ def run_bench(config: Config, quick: bool = False, progress: bool = True) -> dic
     for peer in ("pfilter_pf_step_us_1000", "particles_pf_step_us_1000"):
         if results.get(peer):
             ratios[f"{peer.split('_')[0]}_over_ours"] = results[peer] / ours
+    ratios["regress_2w_over_1w_bags_per_s"] = (results["regress_bags_per_s_2w"]
+                                               / results["regress_bags_per_s_1w"])
     if results.get("filterpy_kf_step_us"):
         ratios["filterpy_kf_over_ours"] = results["filterpy_kf_step_us"] / results["kf_step_us"]
     targets = {}
@@ -239,7 +271,7 @@ def format_bench(report: dict[str, Any]) -> str:
     for key, value in report["results"].items():
         text = "not installed" if value is None else f"{value:,.2f}"
         lines.append(f"  {key:<40} {text}")
-    lines.append("ratios (peer time / our time)")
+    lines.append("ratios (peer time / our time; regress: two workers' bags/s over one's)")
     for key, value in report["ratios"].items():
         lines.append(f"  {key:<40} {value:,.1f}x")
     lines.append("targets")

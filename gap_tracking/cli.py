@@ -293,8 +293,22 @@ def build_parser() -> argparse.ArgumentParser:
                         "servo_sim+camera_replay,gap_measurement,gap_estimator+offset_command")
     p.add_argument("--single-process", dest="deployment", action="store_const",
                    const="single", help="same as --deployment single")
-    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: random)")
-    p.add_argument("--timeout", type=float, default=600.0, help="give up after this many s")
+    p.add_argument("--nodes", default=None, metavar="NODE,NODE",
+                   help="start only these nodes (e.g. gap_measurement,gap_estimator,"
+                        "offset_command: the cell's part of the graph), until SIGINT/SIGTERM")
+    p.add_argument("--namespace", default=None, metavar="NS",
+                   help="run every node under this namespace (topics /NS/gap/estimate, ...)")
+    p.add_argument("--domain-id", type=int, default=None,
+                   help="ROS_DOMAIN_ID (default: random for the whole graph, the environment's "
+                        "for --nodes)")
+    p.add_argument("--discovery", choices=["localhost", "subnet", "off"], default=None,
+                   help="ROS_AUTOMATIC_DISCOVERY_RANGE (default: localhost for the whole "
+                        "graph, subnet for --nodes)")
+    p.add_argument("--static-peers", default=None, metavar="HOST;HOST",
+                   help="ROS_STATIC_PEERS: hosts to discover beyond the range")
+    p.add_argument("--timeout", type=float, default=None,
+                   help="give up after this many s (default 600; none for --nodes without "
+                        "camera_replay)")
     p.add_argument("--wait-for", action="append", default=[], metavar="TOPIC:N",
                    help="also wait for N subscribers of TOPIC (e.g. a robot cell's) before "
                         "the first frame; repeatable")

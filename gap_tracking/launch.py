@@ -23,8 +23,10 @@ from __future__ import annotations
 
 import collections
 import ctypes
+import math
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -90,6 +92,29 @@ def deployment_groups(deployment: str) -> list[list[str]]:
     return groups
 
 
+def select_nodes(nodes: str | None) -> list[str]:
+    """The nodes ``--nodes`` names (comma-separated; all for None), in NODES order."""
+    if nodes is None:
+        return list(NODES)
+    picked = [n.strip() for n in nodes.split(",") if n.strip()]
+    unknown = sorted(set(picked) - set(NODES))
+    if unknown or not picked or len(set(picked)) != len(picked):
+        raise GapTrackingError(f"--nodes {nodes!r}: a comma-separated list of distinct "
+                               f"nodes from {', '.join(NODES)}")
+    return [n for n in NODES if n in picked]
+
+
+def check_namespace(namespace: str | None) -> str:
+    """The namespace without slashes at its ends ('' for none); GapTrackingError if it is
+    not a valid ROS 2 name."""
+    ns = (namespace or "").strip("/")
+    if ns and not NAMESPACE_RE.fullmatch(ns):
+        raise GapTrackingError(f"--namespace {namespace!r}: letters, digits and '_' in "
+                               "tokens separated by '/', none starting with a digit")
+    return ns
+
+
+DEFAULT_TIMEOUT_S = 600.0  # a whole graph's run; a part of a cell's graph runs until stopped
 STOP_GRACE_S = 15.0  # > the nodes' own drain limit (common.DRAIN_MAX_S)
 DRAIN_S = 0.5
 RECORDER_DRAIN_S = 0.5
@@ -97,6 +122,8 @@ RECORDER_GRACE_S = 20.0
 MAX_DOMAIN_ID = 101  # the ROS 2 domain ids whose DDS ports are valid on Linux
 LOCKSTEP_WATCHDOG_S = 2.0  # the command watchdog in lock-step: > the camera's lockstep_timeout_s
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
+NAMESPACE_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
+DISCOVERY = {"localhost": "LOCALHOST", "subnet": "SUBNET", "off": "OFF"}
 RT_PRIORITY = 40  # --realtime: SCHED_FIFO priority of the critical path (world: one below)
 
 
@@ -120,8 +147,10 @@ def _nest(flat: dict[str, Any]) -> dict[str, Any]:
     return tree
 
 
-def write_params(config_path: Path | None, extra: dict[str, dict[str, Any]], out: Path) -> Path:
-    """Merge the default config, the user's overlay and this run's settings into one file."""
+def write_params(config_path: Path | None, extra: dict[str, dict[str, Any]], out: Path,
+                 namespace: str = "") -> Path:
+    """Merge the default config, the user's overlay and this run's settings into one file
+    (node sections under ``namespace``, so they still match the nodes' full names)."""
     layers = [read_yaml(default_config_path())]
     if config_path is not None:
         layers.append(read_yaml(config_path))
@@ -130,7 +159,9 @@ def write_params(config_path: Path | None, extra: dict[str, dict[str, Any]], out
     for layer in layers:
         for node, params in layer.items():
             merged.setdefault(node, {}).update(params)
-    doc = {node: {"ros__parameters": _nest(params)} for node, params in merged.items()}
+    def full(node: str) -> str:
+        return node if not namespace or node.startswith("/**") else f"/{namespace}{node}"
+    doc = {full(node): {"ros__parameters": _nest(params)} for node, params in merged.items()}
     out.write_text(yaml.safe_dump(doc, sort_keys=False))
     return out
 
@@ -143,10 +174,25 @@ class Launcher:
         self.children: list[Child] = []
         self.stop_requested = False
         self.failed: str | None = None
-        domain = args.domain_id if args.domain_id is not None else random.randint(1, 100)
+        self.nodes = select_nodes(args.nodes)
+        self.namespace = check_namespace(args.namespace)
+        whole = self.nodes == NODES
+        # The whole graph is self-contained: a domain of its own, on this host only. A part
+        # of a cell's graph joins the cell: its domain and discovery, as ROS 2 defaults them.
+        if args.domain_id is not None:
+            domain = args.domain_id
+        elif whole:
+            domain = random.randint(1, 100)
+        else:
+            domain = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+        discovery = args.discovery or ("localhost" if whole else "subnet")
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
-                        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+                        ROS_AUTOMATIC_DISCOVERY_RANGE=DISCOVERY[discovery],
+                        PYTHONUNBUFFERED="1")
+        if args.static_peers:
+            self.env["ROS_STATIC_PEERS"] = args.static_peers
         self.domain = domain
+        self.discovery = discovery
 
     # ----------------------------------------------------------- process ops
     def start(self, name: str, module: str, params: Path, argv: list[str] = ()) -> Child:
@@ -154,6 +200,8 @@ class Launcher:
         scheduling class (``scheduling``)."""
         cmd = [sys.executable, "-m", module, *argv, "--ros-args", "--params-file",
                str(params)]
+        if self.namespace:
+            cmd += ["-r", f"__ns:=/{self.namespace}"]
         env = dict(self.env, **{SCHED_ENV: scheduling(name, self.args.realtime)})
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True, bufsize=1,
@@ -207,7 +255,8 @@ class Launcher:
         """Run the graph; the exit code of the run."""
         a = self.args
         with tempfile.TemporaryDirectory(prefix="gap_tracking_launch_") as tmp:
-            params = write_params(a.config, self._run_params(), Path(tmp) / "params.yaml")
+            params = write_params(a.config, self._run_params(), Path(tmp) / "params.yaml",
+                                  self.namespace)
             previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT,
                                                                        signal.SIGTERM)}
             try:
@@ -215,6 +264,9 @@ class Launcher:
                     self.start("recorder", "gap_tracking.nodes.recorder", params)
                 camera = None
                 for group in deployment_groups(a.deployment):
+                    group = [n for n in group if n in self.nodes]
+                    if not group:
+                        continue
                     name = "+".join(group)
                     if len(group) == 1:
                         child = self.start(name, f"gap_tracking.nodes.{name}", params)
@@ -222,9 +274,12 @@ class Launcher:
                         child = self.start(name, "gap_tracking.nodes.group", params, group)
                     if "camera_replay" in group:
                         camera = child
-                assert camera is not None
-                print(f"launch: {len(self.children)} processes on ROS_DOMAIN_ID={self.domain}",
-                      flush=True)
+                where = f" in namespace /{self.namespace}" if self.namespace else ""
+                print(f"launch: {len(self.children)} processes on ROS_DOMAIN_ID={self.domain}"
+                      f" ({self.discovery} discovery){where}", flush=True)
+                if camera is None:
+                    print(f"launch: {', '.join(self.nodes)} running until SIGINT / SIGTERM",
+                          flush=True)
                 code = self._watch(camera)
             finally:
                 self.stop_all()
@@ -246,19 +301,28 @@ class Launcher:
     def _on_signal(self, signum: int, frame: object) -> None:
         self.stop_requested = True
 
-    def _watch(self, camera: Child) -> int:
-        deadline = time.monotonic() + self.args.timeout
+    def _watch(self, camera: Child | None) -> int:
+        """Until the replay ends (0), a node dies (1), a signal (130; 0 for a part of a
+        cell's graph, whose normal end it is) or the timeout (1)."""
+        timeout = self.args.timeout if self.args.timeout is not None else \
+            (DEFAULT_TIMEOUT_S if camera is not None else math.inf)
+        deadline = time.monotonic() + timeout
         while True:
             time.sleep(0.05)
             if self.stop_requested:
                 print("launch: interrupted, shutting the graph down", flush=True)
-                return 130
+                return 130 if camera is not None else 0
             for child in self.children:
                 rc = child.proc.poll()
                 if rc is None or child is camera:
                     continue
                 self.failed = child.name
                 return 1
+            if camera is None:
+                if time.monotonic() > deadline:
+                    print(f"launch: timeout after {timeout:.0f} s", file=sys.stderr)
+                    return 1
+                continue
             rc = camera.proc.poll()
             if rc is not None:
                 if rc != 0:
@@ -267,7 +331,7 @@ class Launcher:
                 time.sleep(DRAIN_S)  # let the last frames pass through
                 return 0
             if time.monotonic() > deadline:
-                print(f"launch: timeout after {self.args.timeout:.0f} s", file=sys.stderr)
+                print(f"launch: timeout after {timeout:.0f} s", file=sys.stderr)
                 self.failed = camera.name
                 return 1
 
@@ -283,6 +347,8 @@ class Launcher:
             cam["mode"] = "closed_loop"
         if a.mode is not None:
             cam["mode"] = a.mode.replace("-", "_")
+        elif "camera_replay" not in self.nodes:
+            cam["mode"] = "closed_loop"  # a real camera rides on the head
         closed = cam.get("mode") == "closed_loop"
         cfg = load_config(a.config)
         # The command steers by the gap's path-frame position. Closed loop: the
@@ -344,9 +410,11 @@ class Launcher:
         # Before the first frame every writer must have matched all its readers and
         # every reader its writer, in DDS (common.Readiness): no frame, estimate or
         # command is lost to discovery.
+        started = set(self.nodes) | {"recorder"}
+        readers = {t: [r for r in rs if r in started] for t, rs in readers.items()}
         for topic in set(readers) | set(external):
             writer = WRITERS.get(topic)
-            if writer is None or topic in silent:
+            if writer is None or topic in silent or writer not in started:
                 continue
             n = len(readers.get(topic, [])) + external[topic]
             out.setdefault(f"/{writer}", {}).setdefault("expect_readers", []).append(
@@ -393,7 +461,13 @@ def launch_main(args: Any) -> int:
     """Check the arguments, then run the graph."""
     for item in args.wait_for:
         parse_wait_for(item)
-    if (args.bag is None) == (args.scenario is None):
+    nodes = select_nodes(args.nodes)
+    check_namespace(args.namespace)
+    if "camera_replay" not in nodes:
+        if args.bag is not None or args.scenario is not None or args.lockstep:
+            raise GapTrackingError("--bag, --scenario and --lockstep need camera_replay "
+                                   "in --nodes")
+    elif (args.bag is None) == (args.scenario is None):
         raise GapTrackingError("give exactly one of --bag BAG or --scenario NAME")
     if args.bag is not None:
         from gap_tracking.bagio import BagReader
@@ -416,7 +490,7 @@ def launch_main(args: Any) -> int:
     if args.domain_id is not None and not 0 <= args.domain_id <= MAX_DOMAIN_ID:
         raise GapTrackingError(f"--domain-id must be 0-{MAX_DOMAIN_ID} (ROS 2 on Linux), "
                                f"got {args.domain_id}")
-    if not args.timeout > 0:
+    if args.timeout is not None and not args.timeout > 0:
         raise GapTrackingError(f"--timeout must be > 0 s, got {args.timeout}")
     if args.scenario is not None and not args.lockstep and args.rate != 1.0 and \
             (args.mode or "closed-loop") == "closed-loop":

@@ -1,4 +1,11 @@
-"""Topic names and message types: the contract between the nodes (SPEC section 4)."""
+"""Topic names and message types: the contract between the nodes.
+
+The names are written as a graph in the root namespace sees them (and as run
+bags record them). The nodes create their endpoints with ``relative(name)``,
+so a graph started in a namespace (``launch --namespace cell2``, or
+``--ros-args -r __ns:=/cell2``) talks on ``/cell2/camera/ir/image_raw`` and
+so on; ``/diagnostics`` and ``/clock`` stay global, as ROS 2 tools expect them.
+"""
 
 IMAGE = "/camera/ir/image_raw"
 GROUND_TRUTH = "/gap/ground_truth"
@@ -55,3 +62,12 @@ GRAPH_READY = "/gap_tracking/ready"
 # The replay says (std_msgs/Header, stamp = its last frame's) that its stream has
 # ended cleanly: the command node then stops on purpose, not on a watchdog fault.
 END_OF_STREAM = "/gap_tracking/end_of_stream"
+
+
+GLOBAL = (DIAGNOSTICS, CLOCK)
+
+
+def relative(name: str) -> str:
+    """The name a node creates its endpoint with: relative to the node's namespace
+    (``/gap/estimate`` -> ``gap/estimate``), except the global topics."""
+    return name if name in GLOBAL else name.lstrip("/")

@@ -22,6 +22,31 @@ REPO = Path(__file__).resolve().parent.parent
 CLI = [sys.executable, "-m", "gap_tracking.cli"]
 
 
+_DOMAIN = [10 + os.getpid() % 80]
+
+
+def fresh_domain() -> int:
+    """A fresh ROS_DOMAIN_ID for each graph in this test run."""
+    _DOMAIN[0] = 10 + (_DOMAIN[0] - 9) % 90
+    return _DOMAIN[0]
+
+
+def procs_on(domain: int) -> list[int]:
+    """Pids of our node processes talking on ``domain``."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmd = (entry / "cmdline").read_bytes()
+            env = (entry / "environ").read_bytes()
+        except OSError:
+            continue
+        if b"gap_tracking.nodes" in cmd and f"ROS_DOMAIN_ID={domain}\0".encode() in env:
+            pids.append(int(entry.name))
+    return pids
+
+
 def run_cli(*args: str, check: bool = False, timeout: float = 600) -> subprocess.CompletedProcess:
     """Run ``gap-tracking`` in a subprocess and capture its output."""
     proc = subprocess.run([*CLI, *map(str, args)], capture_output=True, text=True,

@@ -16,6 +16,8 @@ import numpy as np
 import pytest
 
 from conftest import CLI, REPO, BagFactory, real_camera_config, real_recording, run_cli
+from conftest import fresh_domain as _domain
+from conftest import procs_on as _procs_on
 from gap_tracking import topics
 from gap_tracking.bagio import BagReader
 from gap_tracking.config import CommandParams
@@ -25,29 +27,6 @@ from gap_tracking.nodes.offset_command import WATCHDOG_CHECK_HZ
 WATCHDOG_S = CommandParams().watchdog_s
 
 pytestmark = pytest.mark.graph
-_DOMAIN = [10 + os.getpid() % 80]
-
-
-def _domain() -> int:
-    """A fresh ROS_DOMAIN_ID for each graph in this test run."""
-    _DOMAIN[0] = 10 + (_DOMAIN[0] - 9) % 90
-    return _DOMAIN[0]
-
-
-def _procs_on(domain: int) -> list[int]:
-    """Pids of our node processes talking on ``domain``."""
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            cmd = (entry / "cmdline").read_bytes()
-            env = (entry / "environ").read_bytes()
-        except OSError:
-            continue
-        if b"gap_tracking.nodes" in cmd and f"ROS_DOMAIN_ID={domain}\0".encode() in env:
-            pids.append(int(entry.name))
-    return pids
 
 
 def _launch(*args: str, timeout: float = 300) -> tuple[subprocess.CompletedProcess, int]:

@@ -47,5 +47,30 @@ def test_no_ros_package_is_declared_that_nothing_imports() -> None:
     """A declared ROS dependency nothing uses is a stale line (rosdep would install it)."""
     imported = _ros_packages(_imports(REPO / "gap_tracking") | _imports(REPO / "test"))
     ros_declared = {d for d in _declared("depend", "exec_depend", "test_depend")
-                    if not d.startswith("python3-") and not d.startswith("ament_")}
+                    if not d.startswith("python3-") and not d.startswith("ament_")
+                    and d not in ROSDEP_KEYS_FOR_NOBLE}
     assert not ros_declared - imported, sorted(ros_declared - imported)
+
+
+# The non-ROS rosdep keys package.xml may use: each has a rule for Ubuntu noble in
+# ros/rosdistro rosdep/python.yaml (read at commit 000730dc5f91). A key outside this
+# list must be looked up there before it is added; one without a noble rule breaks
+# `rosdep install` for every user.
+ROSDEP_KEYS_FOR_NOBLE = {"python3-numpy", "python3-opencv", "python3-yaml", "python3-tqdm",
+                         "python3-matplotlib", "python3-pytest", "python3-pytest-benchmark",
+                         "python3-pytest-timeout", "mcap-ros2-support"}
+
+
+def test_every_python_rosdep_key_has_a_rule_for_jazzys_platform() -> None:
+    declared = _declared("depend", "exec_depend", "test_depend")
+    python_keys = {d for d in declared if d.startswith("python3-") or d.endswith("-pip")
+                   or d == "mcap-ros2-support"}
+    assert python_keys, "the scan sees no Python keys"
+    assert python_keys <= ROSDEP_KEYS_FOR_NOBLE, sorted(python_keys - ROSDEP_KEYS_FOR_NOBLE)
+
+
+def test_every_library_without_a_rosdep_key_is_an_install_requirement() -> None:
+    """What rosdep cannot install, pip must: the package's own install_requires."""
+    setup = (REPO / "setup.py").read_text()
+    for dist in ("numba", "torch", "rosbags", "mcap"):
+        assert f'"{dist}>=' in setup, dist

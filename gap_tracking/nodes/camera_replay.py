@@ -145,8 +145,8 @@ class CameraReplayNode(Node):
         if self.mode == "closed_loop":
             self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS,
                                     local=False)
-        self.create_subscription(Header, topics.GRAPH_READY, self.on_ready, 10)
-        self.pub_end = self.create_publisher(Header, topics.END_OF_STREAM, END_QOS)
+        self.create_subscription(Header, topics.relative(topics.GRAPH_READY), self.on_ready, 10)
+        self.pub_end = self.create_publisher(Header, topics.relative(topics.END_OF_STREAM), END_QOS)
         self.create_service(SetBool, "~/pause", self.on_pause)
         self.create_service(Trigger, "~/step", self.on_step)
         # Everything runs in executor callbacks (no thread): a start-up timer waits for
@@ -161,7 +161,7 @@ class CameraReplayNode(Node):
     def on_startup(self) -> None:
         """Wait until the graph is matched (wait_topics, wait_ready, own writers), then start."""
         def subscribers(t: str) -> int:  # in the ROS graph, or served in this process
-            return self.count_subscribers(t) + self.ready.local_readers.get(t, 0)
+            return self.count_subscribers(topics.relative(t)) + self.ready.local_readers.get(t, 0)
         missing = [f"{t} subscribers ({subscribers(t)}/{n})"
                    for t, n in self.wait_topics.items() if subscribers(t) < n]
         missing += self.ready.missing()

@@ -114,7 +114,9 @@ class Diagnostics:
     def __init__(self, node: Node, task: str, hardware_id: str, period_s: float = 1.0,
                  stale_s: float = 1.0) -> None:
         self.node = node
-        self.name = f"{node.get_name()}: {task}"
+        # diagnostic_updater's "<node>: <task>", the node with its namespace, so that the
+        # graphs of two cells on one domain do not report under one name.
+        self.name = f"{node.get_fully_qualified_name().lstrip('/')}: {task}"
         self.hardware_id = hardware_id
         self.stale_s = stale_s
         self.pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
@@ -232,7 +234,9 @@ class LocalBus:
     def __init__(self) -> None:
         self.enabled = False
         self.writers: dict[str, list["LocalPublisher"]] = {}
-        self.readers: dict[str, list[tuple["Readiness", Any, Callable[[bytes], None]]]] = {}
+        # By resolved topic name; each reader with the topic's name in the code.
+        self.readers: dict[str, list[tuple["Readiness", Any, Callable[[bytes], None],
+                                           str]]] = {}
         self._active: set[Callable[[bytes], None]] = set()
         self._deferred: deque[tuple[Callable[[bytes], None], bytes]] = deque()
 
@@ -244,13 +248,13 @@ class LocalBus:
             writers = self.writers.get(topic)
             if not writers:
                 continue
-            for readiness, sub, callback in readers:
+            for readiness, sub, callback, name in readers:
                 readiness.node.destroy_subscription(sub)
-                readiness.local_writers[topic] = len(writers)
+                readiness.local_writers[name] = len(writers)
                 for w in writers:
                     w.local.append(callback)
-                    w.readiness.local_readers[topic] = \
-                        w.readiness.local_readers.get(topic, 0) + 1
+                    w.readiness.local_readers[w.topic] = \
+                        w.readiness.local_readers.get(w.topic, 0) + 1
             bound.append(topic)
         self.readers.clear()
         return sorted(bound)
@@ -333,7 +337,7 @@ class Readiness:
         self.matched_writers: dict[str, int] = {}
         self.local_readers: dict[str, int] = {}  # served in the process (LocalBus)
         self.local_writers: dict[str, int] = {}
-        self.pub = node.create_publisher(Header, topics.GRAPH_READY, 10)
+        self.pub = node.create_publisher(Header, topics.relative(topics.GRAPH_READY), 10)
         self._timer = node.create_timer(0.1, self._announce)
 
     def publisher(self, msg_type: type, topic: str, qos: QoSProfile,
@@ -342,11 +346,12 @@ class Readiness:
         the readers of its process (``LocalBus``), after DDS with ``out_first``."""
         events = PublisherEventCallbacks(
             matched=lambda info: self.matched_readers.__setitem__(topic, info.current_count))
-        pub = LocalPublisher(
-            self.node.create_publisher(msg_type, topic, qos, event_callbacks=events,
-                                       qos_overriding_options=QOS_OVERRIDES),
-            topic, self, out_first)
-        LOCAL_BUS.writers.setdefault(topic, []).append(pub)
+        dds = self.node.create_publisher(msg_type, topics.relative(topic), qos,
+                                         event_callbacks=events,
+                                         qos_overriding_options=QOS_OVERRIDES)
+        pub = LocalPublisher(dds, topic, self, out_first)
+        # In-process delivery by the resolved name: namespaces and remaps apply to it too.
+        LOCAL_BUS.writers.setdefault(dds.topic_name, []).append(pub)
         return pub
 
     def subscription(self, msg_type: type, topic: str, callback: Callable[[bytes], None],
@@ -355,11 +360,12 @@ class Readiness:
         ``local``, served in the process when a node of it writes the topic."""
         events = SubscriptionEventCallbacks(
             matched=lambda info: self.matched_writers.__setitem__(topic, info.current_count))
-        sub = self.node.create_subscription(msg_type, topic, callback, qos, raw=True,
-                                            event_callbacks=events,
+        sub = self.node.create_subscription(msg_type, topics.relative(topic), callback, qos,
+                                            raw=True, event_callbacks=events,
                                             qos_overriding_options=QOS_OVERRIDES)
         if local:
-            LOCAL_BUS.readers.setdefault(topic, []).append((self, sub, callback))
+            LOCAL_BUS.readers.setdefault(sub.topic_name, []).append((self, sub, callback,
+                                                                     topic))
         return sub
 
     def missing(self) -> list[str]:

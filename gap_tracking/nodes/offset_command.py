@@ -82,7 +82,7 @@ class OffsetCommandNode(Node):
                                     self.on_estimate, STREAM_QOS)
         if p.source == "deviation" or (p.publish_twist and p.twist_position_gain_per_s > 0):
             self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
-        self.create_subscription(Header, topics.END_OF_STREAM, self.on_end_of_stream, END_QOS)
+        self.create_subscription(Header, topics.relative(topics.END_OF_STREAM), self.on_end_of_stream, END_QOS)
         self.create_service(SetBool, "~/enable", self.on_enable)
         self.create_timer(1.0 / WATCHDOG_CHECK_HZ, self.on_watchdog)
         self._deadline: Timer | None = None  # one check at the watchdog's exact deadline
