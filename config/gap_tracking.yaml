@@ -97,7 +97,8 @@
 
 /offset_command:
   ros__parameters:
-    command:                     # PI law, limits and watchdog (README: offset_command)
+    autostart: false             # a lifecycle node: the launcher sets true (README: offset_command)
+    command:                     # gains and limits are live: ros2 param set works mid-run
       kp_per_s: 60.0
       ki_per_s2: 600.0
       offset_gain: 0.9
@@ -113,6 +114,7 @@
       max_offset_mm: 2.0
       watchdog_s: 0.05           # stop after this long without a valid estimate; never steer by an older frame
       twist_position_gain_per_s: 20.0  # cmd_twist: + this x (setpoint - newest head position)
+      deadline_s: 0.0            # QoS deadline offered on the command topics (0: none)
       publish_twist: true
       publish_offset: true
       command_frame_id: tool0

@@ -27,11 +27,12 @@ DEFAULT_CONFIG_NAME = "gap_tracking.yaml"
 
 
 def param(default: Any, lo: float | None = None, hi: float | None = None,
-          doc: str = "", choices: tuple[str, ...] = ()) -> Any:
+          doc: str = "", choices: tuple[str, ...] = (), live: bool = False) -> Any:
     """Declare a config field with a default, an inclusive range (or, for a string, its
-    choices) and a description."""
+    choices) and a description; ``live``: a node takes a new value while it runs
+    (through the standard parameter services), every other field is read-only there."""
     return field(default=default, metadata={"range": (lo, hi), "doc": doc,
-                                            "choices": choices})
+                                            "choices": choices, "live": live})
 
 
 def _validate(obj: Any) -> None:
@@ -222,33 +223,46 @@ class CompensatorParams(Section):
 class CommandParams(Section):
     """The offset command law (gap_tracking.command.controller)."""
 
-    kp_per_s: float = param(60.0, 0.0, 10000.0, "proportional gain: mm/s per mm of deviation")
-    ki_per_s2: float = param(600.0, 0.0, 1e6, "integral gain: mm/s per mm.s")
+    # Gains and limits are live: set through the node's parameter services while it runs,
+    # checked like a parameter file, effective from the next frame.
+    kp_per_s: float = param(60.0, 0.0, 10000.0, "proportional gain: mm/s per mm of deviation",
+                            live=True)
+    ki_per_s2: float = param(600.0, 0.0, 1e6, "integral gain: mm/s per mm.s", live=True)
     offset_gain: float = param(0.9, 0.0, 1.5,
-                               "goal = head(frame stamp) + this x deviation + predicted motion")
+                               "goal = head(frame stamp) + this x deviation + predicted motion",
+                               live=True)
     lead_dead_time_s: float = param(0.004, 0.0, 1.0,
-                                    "robot interface dead time the goal is predicted over")
+                                    "robot interface dead time the goal is predicted over",
+                                    live=True)
     max_lead_s: float = param(0.05, 0.0, 1.0,
-                              "longest horizon (frame age + dead time) the goal is predicted")
+                              "longest horizon (frame age + dead time) the goal is predicted",
+                              live=True)
     rate_window_frames: int = param(20, 3, 1000, "frames the seam rate is fitted over")
     max_seam_rate_mm_s: float = param(5.0, 0.0, 1000.0,
-                                      "the predicted seam rate is limited to this")
+                                      "the predicted seam rate is limited to this", live=True)
     rate_fit_max_rms_mm: float = param(0.01, 0.0, 10.0,
                                        "no rate when the window's positions scatter more "
-                                       "than this about their line (a step)")
+                                       "than this about their line (a step)", live=True)
     source: str = param("path", doc="path: steer by /gap/path_position (the estimator uses "
                         "head feedback); deviation: by /gap/estimate + /welding_head/position",
                         choices=("path", "deviation"))
-    deadband_mm: float = param(0.005, 0.0, 1.0, "no correction below this deviation")
-    max_velocity_mm_s: float = param(20.0, 0.0, 1000.0, "largest commanded lateral velocity")
-    max_accel_mm_s2: float = param(5000.0, 0.0, 1e6, "largest change of velocity per second")
-    max_offset_mm: float = param(2.0, 0.0, 100.0, "largest commanded offset from the path")
+    deadband_mm: float = param(0.005, 0.0, 1.0, "no correction below this deviation",
+                               live=True)
+    max_velocity_mm_s: float = param(20.0, 0.0, 1000.0, "largest commanded lateral velocity",
+                                     live=True)
+    max_accel_mm_s2: float = param(5000.0, 0.0, 1e6, "largest change of velocity per second",
+                                   live=True)
+    max_offset_mm: float = param(2.0, 0.0, 100.0, "largest commanded offset from the path",
+                                 live=True)
     watchdog_s: float = param(
         0.05, 0.001, 10.0, "stop moving after this long without a valid estimate; never "
-        "steer by a frame older than this")
+        "steer by a frame older than this", live=True)
     twist_position_gain_per_s: float = param(
         20.0, 0.0, 1000.0, "cmd_twist: mm/s added per mm the head (its newest feedback) "
-        "lags the setpoint, so a velocity-driven axis does not drift from it")
+        "lags the setpoint, so a velocity-driven axis does not drift from it", live=True)
+    deadline_s: float = param(0.0, 0.0, 10.0, "QoS deadline offered on the command topics "
+                              "(0: none); a robot side that requests one learns of a silent "
+                              "command node")
     publish_twist: bool = param(True, doc="publish /welding_head/cmd_twist (TwistStamped)")
     publish_offset: bool = param(True, doc="publish /welding_head/cmd_offset (PointStamped)")
     command_frame_id: str = param("tool0", doc="frame_id of the command messages")

@@ -159,6 +159,7 @@ def write_params(config_path: Path | None, extra: dict[str, dict[str, Any]], out
     for layer in layers:
         for node, params in layer.items():
             merged.setdefault(node, {}).update(params)
+
     def full(node: str) -> str:
         return node if not namespace or node.startswith("/**") else f"/{namespace}{node}"
     doc = {full(node): {"ros__parameters": _nest(params)} for node, params in merged.items()}
@@ -359,7 +360,8 @@ class Launcher:
         # The PF / KF estimates only where they are evaluated: lock-step regression runs,
         # or on request (each costs a message a frame on the critical path).
         filters = bool(a.lockstep or a.filter_topics)
-        command: dict[str, Any] = {"command.source": "path"}
+        # The command node is a managed one; this launcher has it activate itself.
+        command: dict[str, Any] = {"command.source": "path", "autostart": True}
         if a.lockstep:
             # Lock-step keeps frames, axis and commands in frame time, and the camera waits
             # up to lockstep_timeout_s for each estimate: a pause on the wall clock (a busy

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -45,6 +46,30 @@ def procs_on(domain: int) -> list[int]:
         if b"gap_tracking.nodes" in cmd and f"ROS_DOMAIN_ID={domain}\0".encode() in env:
             pids.append(int(entry.name))
     return pids
+
+
+def probe_beside_node(module: str, ros_args: list[str], probe: str,
+                      *probe_args: str) -> subprocess.CompletedProcess:
+    """Start one node process on a fresh domain, run a probe script (a plain rclpy process)
+    beside it, end the node by SIGINT (SIGKILL after 10 s); the probe's result, once no
+    process is left on the domain."""
+    domain = fresh_domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    node = subprocess.Popen([sys.executable, "-m", module, "--ros-args", *ros_args], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        result = subprocess.run([sys.executable, "-c", probe, *probe_args], env=env,
+                                capture_output=True, text=True, timeout=60)
+    finally:
+        os.killpg(node.pid, signal.SIGINT)
+        try:
+            node.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(node.pid, signal.SIGKILL)
+            node.wait()
+    assert not procs_on(domain)
+    return result
 
 
 def run_cli(*args: str, check: bool = False, timeout: float = 600) -> subprocess.CompletedProcess:

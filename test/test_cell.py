@@ -17,10 +17,27 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import CLI, REPO, BagFactory, fresh_domain, procs_on, run_cli
+from conftest import (CLI, REPO, BagFactory, fresh_domain, probe_beside_node, procs_on,
+                      run_cli)
+from gap_tracking import topics, wire
+from gap_tracking.bagio import BagReader
 from gap_tracking.evaluation import load_run
 
 pytestmark = pytest.mark.graph
+
+
+def _interrupt(launch: subprocess.Popen) -> str:
+    """SIGINT to a launcher (as a cell's supervisor stops it); its output once ended."""
+    launch.send_signal(signal.SIGINT)
+    return launch.communicate(timeout=60)[0]
+
+
+def _reap(*procs: subprocess.Popen | None) -> None:
+    """Kill whatever is still running (a failed test leaves nothing behind)."""
+    for p in procs:
+        if p is not None and p.poll() is None:
+            p.kill()
+            p.wait()
 
 
 def _wait_gone(domain: int, timeout_s: float = 30.0) -> None:
@@ -45,10 +62,7 @@ def test_two_graphs_on_one_domain_under_two_namespaces_do_not_cross(
     try:
         outputs = {ns: p.communicate(timeout=300)[0] for ns, p in runs.items()}
     finally:
-        for p in runs.values():
-            if p.poll() is None:
-                p.kill()
-                p.wait()
+        _reap(*runs.values())
     _wait_gone(domain)
     for ns, bag in bags.items():
         assert runs[ns].returncode == 0, outputs[ns][-3000:]
@@ -123,12 +137,9 @@ def test_the_cells_part_of_the_graph_runs_beside_a_camera_and_a_robot_until_stop
             timeout=120, env={**os.environ, "ROS_DOMAIN_ID": str(domain),
                               "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
         assert launch.poll() is None, "the launcher stopped before it was told to"
-        launch.send_signal(signal.SIGINT)
-        out = launch.communicate(timeout=60)[0]
+        out = _interrupt(launch)
     finally:
-        if launch.poll() is None:
-            launch.kill()
-            launch.wait()
+        _reap(launch)
     _wait_gone(domain)
     assert env_probe.returncode == 0, env_probe.stderr[-3000:]
     got = json.loads(env_probe.stdout.strip().splitlines()[-1])
@@ -149,3 +160,340 @@ def test_the_cells_part_of_the_graph_runs_beside_a_camera_and_a_robot_until_stop
 def test_bad_cell_arguments_are_one_line_and_exit_2(args: list[str], expected: str) -> None:
     proc = run_cli("launch", *args)
     assert proc.returncode == 2 and expected in proc.stderr, proc.stderr
+
+
+# Prepended to the probes below: wait until the node under test is matched and serves.
+WAIT_FOR_NODE = """
+import time
+import rclpy
+
+def wait_for(node, pub, *clients):
+    end = time.monotonic() + 30.0
+    while (pub.get_subscription_count() < 1 or not all(c.service_is_ready() for c in clients)) \\
+            and time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    time.sleep(0.3)
+"""
+
+
+LIVE_PARAMS_PROBE = WAIT_FOR_NODE + """
+import json, time
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PointStamped
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+
+rclpy.init()
+node = rclpy.create_node("tuning_probe")
+setpoints = []
+node.create_subscription(PointStamped, "/welding_head/cmd_offset", lambda m: setpoints.append(
+    (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.point.y * 1e3)), 5000)
+pub = node.create_publisher(PointStamped, "/gap/path_position", 5000)
+client = node.create_client(SetParameters, "/offset_command/set_parameters")
+wait_for(node, pub, client)
+
+def set_param(name, value):
+    req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+    future = client.call_async(req)
+    rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+    r = future.result().results[0]
+    return {"ok": r.successful, "reason": r.reason}
+
+def feed(first, last):  # the gap runs away at 2 mm/s, one frame a millisecond (frame time)
+    for k in range(first, last):
+        msg = PointStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 1, k * 1_000_000
+        msg.point.y = 2e-3 * k * 1e-3
+        pub.publish(msg)
+        if k % 20 == 0:
+            rclpy.spin_once(node, timeout_sec=0.001)
+
+feed(0, 400)
+answers = {"slow": set_param("command.max_velocity_mm_s", 1.0),
+           "negative": set_param("command.max_velocity_mm_s", -1.0),
+           "read_only": set_param("command.source", "deviation"),
+           "jump": set_param("command.max_offset_mm", 0.0)}
+feed(400, 900)
+end = time.monotonic() + 2.0
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+t, y = np.array(setpoints).T
+def rate(lo, hi):
+    sel = (t >= 1 + lo * 1e-3) & (t < 1 + hi * 1e-3)
+    return float(np.polyfit(t[sel], y[sel], 1)[0]) if sel.sum() > 10 else None
+print(json.dumps({"answers": answers, "before_mm_s": rate(200, 400),
+                  "after_mm_s": rate(500, 900), "n": len(setpoints)}), flush=True)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_a_command_limit_set_mid_run_from_another_process_is_obeyed_from_the_next_frame(
+        ) -> None:
+    """The standard parameter service of offset_command: a live limit is taken and obeyed
+    at once; an out-of-range value, a read-only parameter and a travel limit inside which the
+    setpoint no longer lies are refused with the reason, and change nothing."""
+    probe = probe_beside_node("gap_tracking.nodes.offset_command",
+                              ["-p", "command.publish_twist:=false", "-p", "autostart:=true"],
+                              LIVE_PARAMS_PROBE)
+    assert probe.returncode == 0, probe.stderr[-3000:]
+    got = json.loads(probe.stdout.strip().splitlines()[-1])
+    answers = got["answers"]
+    assert answers["slow"]["ok"], answers
+    assert not answers["negative"]["ok"] and "max_velocity_mm_s" in answers["negative"]["reason"]
+    assert not answers["read_only"]["ok"] and "read-only" in answers["read_only"]["reason"]
+    assert not answers["jump"]["ok"] and "would jump" in answers["jump"]["reason"]
+    assert 1.5 < got["before_mm_s"] < 2.5, got  # tracking the 2 mm/s gap
+    assert 0.5 < got["after_mm_s"] <= 1.0 + 1e-6, got  # the new limit, nothing faster
+
+
+LIFECYCLE_PROBE = WAIT_FOR_NODE + """
+import json, time
+import rclpy
+from geometry_msgs.msg import PointStamped, TwistStamped
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+from std_srvs.srv import SetBool
+
+rclpy.init()
+node = rclpy.create_node("lifecycle_probe")  # a lifecycle manager, as nav2's would be
+twists = []
+node.create_subscription(TwistStamped, "/welding_head/cmd_twist",
+                         lambda m: twists.append(m.twist.linear.y), 5000)
+pub = node.create_publisher(PointStamped, "/gap/path_position", 5000)
+change = node.create_client(ChangeState, "/offset_command/change_state")
+get = node.create_client(GetState, "/offset_command/get_state")
+enable = node.create_client(SetBool, "/offset_command/enable")
+wait_for(node, pub, change, get, enable)
+
+def call(client, request):
+    future = client.call_async(request)
+    rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+    return future.result()
+
+def state():
+    return call(get, GetState.Request()).current_state.label
+
+def transition(tid):
+    return call(change, ChangeState.Request(transition=Transition(id=tid))).success
+
+k = [0]
+def feed(n):  # the gap 0.3 mm away; frames 1 ms apart in frame time
+    for _ in range(n):
+        msg = PointStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(10**9 + k[0] * 10**6, 10**9)
+        msg.point.y = 0.3e-3
+        pub.publish(msg)
+        k[0] += 1
+        rclpy.spin_once(node, timeout_sec=0.0005)
+    end = time.monotonic() + 0.5
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.02)
+
+log = {"start": state()}
+feed(100); log["unconfigured_cmds"] = len(twists)
+log["configure"] = transition(Transition.TRANSITION_CONFIGURE); log["after_configure"] = state()
+feed(100); log["inactive_cmds"] = len(twists)
+log["activate"] = transition(Transition.TRANSITION_ACTIVATE); log["after_activate"] = state()
+feed(200); log["active_cmds"] = len(twists) - log["inactive_cmds"]
+log["max_active_mm_s"] = max(abs(v) for v in twists) * 1e3 if twists else 0.0
+n = len(twists)
+log["deactivate"] = transition(Transition.TRANSITION_DEACTIVATE)
+log["after_deactivate"] = state()
+feed(100); log["deactivation_cmds"] = twists[n:]
+log["enable"] = call(enable, SetBool.Request(data=True)).success; log["after_enable"] = state()
+n = len(twists); feed(100); log["enabled_cmds"] = len(twists) - n
+print(json.dumps(log), flush=True)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_offset_command_is_a_managed_node_that_commands_motion_only_while_active() -> None:
+    """Driven through lifecycle_msgs services from a plain rclpy process: nothing while
+    unconfigured or inactive; motion while active; deactivation sends one zero velocity, then
+    silence; ``~/enable`` true activates again."""
+    probe = probe_beside_node("gap_tracking.nodes.offset_command",
+                              ["-p", "command.publish_offset:=false"], LIFECYCLE_PROBE)
+    assert probe.returncode == 0, probe.stderr[-3000:]
+    log = json.loads(probe.stdout.strip().splitlines()[-1])
+    assert log["start"] == "unconfigured" and log["unconfigured_cmds"] == 0, log
+    assert log["configure"] and log["after_configure"] == "inactive", log
+    assert log["inactive_cmds"] == 0, log
+    assert log["activate"] and log["after_activate"] == "active", log
+    assert log["active_cmds"] >= 150 and log["max_active_mm_s"] > 1.0, log
+    assert log["deactivate"] and log["after_deactivate"] == "inactive", log
+    assert log["deactivation_cmds"] == [0.0], log  # one command: at rest; then nothing
+    assert log["enable"] and log["after_enable"] == "active" and log["enabled_cmds"] > 50, log
+
+
+DEADLINE_PROBE = WAIT_FOR_NODE + """
+import json, time
+import rclpy
+from geometry_msgs.msg import PointStamped
+from rclpy.duration import Duration
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.qos import QoSProfile
+from std_srvs.srv import SetBool
+
+rclpy.init()
+node = rclpy.create_node("robot_interface_probe")
+missed, got = [], []
+qos = QoSProfile(depth=10)
+qos.deadline = Duration(seconds=0.1)  # the robot side wants a setpoint every 100 ms
+node.create_subscription(
+    PointStamped, "/welding_head/cmd_offset", lambda m: got.append(time.monotonic()), qos,
+    event_callbacks=SubscriptionEventCallbacks(
+        deadline=lambda e: missed.append(time.monotonic())))
+pub = node.create_publisher(PointStamped, "/gap/path_position", 5000)
+enable = node.create_client(SetBool, "/offset_command/enable")
+wait_for(node, pub, enable)
+for k in range(300):
+    msg = PointStamped()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1, k * 1_000_000
+    msg.point.y = 0.1e-3
+    pub.publish(msg)
+    rclpy.spin_once(node, timeout_sec=0.001)
+end = time.monotonic() + 0.5
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.01)
+first = got[0] if got else time.monotonic()
+before = len([t for t in missed if t > first + 0.05])  # the watchdog holds, every 5 ms
+future = enable.call_async(SetBool.Request(data=False))  # now the command node falls silent
+rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+silent = time.monotonic()
+while time.monotonic() < silent + 0.6:
+    rclpy.spin_once(node, timeout_sec=0.01)
+print(json.dumps({"commands": len(got), "missed_before": before,
+                  "missed_after": len([t for t in missed if t > silent])}), flush=True)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_a_robot_side_with_a_requested_deadline_learns_that_the_command_node_fell_silent(
+        ) -> None:
+    """command.deadline_s offers a QoS deadline on the commands: a subscriber that requests
+    one matches, hears no miss while setpoints flow (also while the watchdog holds), and gets
+    requested-deadline-missed events once the command node is deactivated."""
+    probe = probe_beside_node("gap_tracking.nodes.offset_command",
+                              ["-p", "autostart:=true", "-p", "command.deadline_s:=0.05"],
+                              DEADLINE_PROBE)
+    assert probe.returncode == 0, probe.stderr[-3000:]
+    got = json.loads(probe.stdout.strip().splitlines()[-1])
+    assert got["commands"] >= 250 and got["missed_before"] == 0, got
+    assert got["missed_after"] >= 3, got  # 0.6 s of silence, a 100 ms deadline
+
+
+class _Netns:
+    """Two network namespaces joined by a veth pair (link-local addresses only), removed
+    on exit; ``ok`` is False (with ``why``) where namespaces cannot be made here."""
+
+    def __init__(self, tag: str) -> None:
+        self.names = (f"{tag}cam", f"{tag}rob")
+        self.addresses = ("169.254.77.1", "169.254.77.2")
+        self.ok, self.why = True, ""
+
+    def _ip(self, *args: str) -> None:
+        subprocess.run(["ip", *args], check=True, capture_output=True, text=True, timeout=10)
+
+    def __enter__(self) -> "_Netns":
+        cam, rob = self.names
+        try:
+            for ns in self.names:
+                self._ip("netns", "add", ns)
+            self._ip("link", "add", f"{cam}0", "type", "veth", "peer", "name", f"{rob}0")
+            for ns, dev, addr in ((cam, f"{cam}0", self.addresses[0]),
+                                  (rob, f"{rob}0", self.addresses[1])):
+                self._ip("link", "set", dev, "netns", ns)
+                self._ip("-n", ns, "addr", "add", f"{addr}/30", "dev", dev)
+                self._ip("-n", ns, "link", "set", dev, "up", "multicast", "on")
+                self._ip("-n", ns, "link", "set", "lo", "up")
+                self._ip("-n", ns, "route", "add", "224.0.0.0/4", "dev", dev)
+        except (OSError, subprocess.SubprocessError) as exc:
+            self.ok = False
+            detail = getattr(exc, "stderr", "") or str(exc)
+            self.why = f"network namespaces cannot be made here: {detail.strip()}"
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for ns in self.names:  # deleting a namespace deletes its end of the veth pair
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
+
+    def rx_bytes(self, which: int) -> int:
+        """Bytes received so far on namespace ``which``'s end of the link."""
+        out = subprocess.run(["ip", "-n", self.names[which], "-j", "-s", "link", "show",
+                              "dev", f"{self.names[which]}0"], check=True, capture_output=True,
+                             text=True, timeout=10).stdout
+        return int(json.loads(out)[0]["stats64"]["rx"]["bytes"])
+
+    def cmd(self, which: int, *argv: str) -> list[str]:
+        """``argv`` run inside namespace ``which`` (0: camera PC, 1: robot PC)."""
+        return ["ip", "netns", "exec", self.names[which], *argv]
+
+
+READY_PROBE = """
+import sys, time, rclpy
+from std_msgs.msg import Header
+rclpy.init()
+node = rclpy.create_node("ready_probe")
+said = set()
+node.create_subscription(Header, "/gap_tracking/ready", lambda m: said.add(m.frame_id), 10)
+end = time.monotonic() + 60.0
+while not set(sys.argv[1:]) <= said and time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+print(" ".join(sorted(said)), flush=True)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
+        scenario_bag: BagFactory, tmp_path: Path) -> None:
+    """A "camera PC" (replay + measurement) and a "robot PC" (estimator + command + servo +
+    recorder) in two network namespaces joined by a veth pair, DDS over UDP between them
+    (subnet discovery, each the other's static peer): the real-time replay of 2000 frames
+    reaches the robot PC complete, every frame estimated and commanded."""
+    bag = scenario_bag("step", 3006)
+    domain = fresh_domain()
+    with _Netns(f"gt{os.getpid() % 10000}") as net:
+        if not net.ok:
+            pytest.skip(net.why)
+        env = {**os.environ, "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}  # no shared memory:
+        common = ["--domain-id", str(domain), "--discovery", "subnet"]  # as between hosts
+        robot = subprocess.Popen(
+            net.cmd(1, *CLI, "launch", "--nodes", "gap_estimator,offset_command,servo_sim",
+                    "--mode", "replay", "--static-peers", net.addresses[0],
+                    "--record", str(tmp_path / "robot_pc"), *common),
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=REPO)
+        camera = None
+        try:
+            # The robot PC's recorder has matched its local writers (it says so on
+            # /gap_tracking/ready) before the camera PC starts the replay.
+            ready = subprocess.run(net.cmd(1, sys.executable, "-c", READY_PROBE, "recorder"),
+                                   capture_output=True, text=True, timeout=90,
+                                   env={**env, "ROS_DOMAIN_ID": str(domain),
+                                        "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"})
+            assert "recorder" in ready.stdout.split(), ready.stdout + ready.stderr[-2000:]
+            camera = subprocess.run(
+                net.cmd(0, *CLI, "launch", "--nodes", "camera_replay,gap_measurement",
+                        "--bag", str(bag), "--static-peers", net.addresses[1],
+                        "--wait-for", "/gap/measurement:2", *common),  # estimator + recorder
+                capture_output=True, text=True, env=env, cwd=REPO, timeout=180)
+            time.sleep(1.0)  # the last estimates and commands cross the link
+            crossed = net.rx_bytes(1)
+            robot_out = _interrupt(robot)
+        finally:
+            _reap(robot)
+        _wait_gone(domain)
+    assert camera is not None and camera.returncode == 0, camera.stdout[-3000:] + \
+        camera.stderr[-2000:]
+    assert robot.returncode == 0, robot_out[-3000:]
+    assert "replay finished: 2000 frames" in camera.stdout
+    assert crossed > 2000 * 100, crossed  # every measurement came over the veth link
+    with BagReader(tmp_path / "robot_pc") as run:
+        stamps = {t: {wire.stamp_of(m.raw) for m in run.messages([t])}
+                  for t in (topics.MEASUREMENT, topics.ESTIMATE, topics.CMD_SENT)}
+    for t, got in stamps.items():
+        assert len(got) == 2000, (t, len(got))

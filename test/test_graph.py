@@ -17,6 +17,7 @@ import pytest
 
 from conftest import CLI, REPO, BagFactory, real_camera_config, real_recording, run_cli
 from conftest import fresh_domain as _domain
+from conftest import probe_beside_node as _probe_beside_node
 from conftest import procs_on as _procs_on
 from gap_tracking import topics
 from gap_tracking.bagio import BagReader
@@ -107,30 +108,6 @@ def test_real_time_1000_fps_for_10_s_drops_no_frame(scenario_bag: BagFactory,
 def _stamp(msg: object) -> int:
     stamp = msg.header.stamp  # type: ignore[attr-defined]
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
-def _probe_beside_node(module: str, ros_args: list[str], probe: str,
-                       *probe_args: str) -> subprocess.CompletedProcess:
-    """Start one node process on a fresh domain, run a probe script (a plain rclpy process)
-    beside it, end the node by SIGINT (SIGKILL after 10 s); the probe's result, once no
-    process is left on the domain."""
-    domain = _domain()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    node = subprocess.Popen([sys.executable, "-m", module, "--ros-args", *ros_args], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    try:
-        result = subprocess.run([sys.executable, "-c", probe, *probe_args], env=env,
-                                capture_output=True, text=True, timeout=60)
-    finally:
-        os.killpg(node.pid, signal.SIGINT)
-        try:
-            node.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(node.pid, signal.SIGKILL)
-            node.wait()
-    assert not _procs_on(domain)
-    return result
 
 
 def _node_pid(domain: int, node: str) -> int | None:
@@ -358,7 +335,7 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
         proc = subprocess.Popen([*CLI, "launch", "--scenario", "sine", "--domain-id",
                                  str(domain), "--record", str(tmp_path / "run"), "--wait-for",
                                  "/welding_head/cmd_offset:1", "--wait-for", "/gap/estimate:1",
-                                 "--deployment", _alone(victim)],
+                                 "--deployment", _alone(victim), "--realtime"],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 cwd=REPO)
         seen = _until_replay_started(proc)
@@ -511,7 +488,8 @@ rclpy.try_shutdown()
 def test_watchdog_stops_motion_when_estimates_stop(tmp_path: Path) -> None:
     """Estimates flow, then stop (as when the measurement node dies): zero velocity, said so."""
     probe = _probe_beside_node("gap_tracking.nodes.offset_command",
-                               ["-p", "command.source:=deviation"], WATCHDOG_PROBE)
+                               ["-p", "command.source:=deviation", "-p", "autostart:=true"],
+                               WATCHDOG_PROBE)
     moving, n_after, max_after, said = probe.stdout.split()
     assert float(moving) > 1e-4          # it was commanding motion toward the gap
     assert int(n_after) > 10             # it keeps publishing after the estimates stop

@@ -48,6 +48,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from gap_tracking.config import CommandParams
+from gap_tracking.errors import ConfigError
 from gap_tracking.servo.feedback import HeadHistory
 
 MAX_STEP_S = 0.1    # a longer gap between two updates is integrated as this long
@@ -125,6 +126,18 @@ class OffsetController:
         self.enabled = True
         self.rate = SeamRate(params.rate_window_frames, params.rate_fit_max_rms_mm)
         self.reset()
+
+    def retune(self, params: CommandParams) -> None:
+        """New gains and limits, from the next update on. ConfigError (nothing changed) for
+        a new window length (the fit's memory) or a travel limit inside which the setpoint
+        does not lie now (it would have to jump)."""
+        if params.rate_window_frames != self.params.rate_window_frames:
+            raise ConfigError("command.rate_window_frames is fixed while the node runs")
+        if abs(self.offset_mm) > params.max_offset_mm:
+            raise ConfigError(f"command.max_offset_mm = {params.max_offset_mm} is inside the "
+                              f"setpoint now ({self.offset_mm:.4f} mm): it would jump")
+        self.params = params
+        self.rate.max_rms_mm = params.rate_fit_max_rms_mm
 
     def reset(self, offset_mm: float = 0.0) -> None:
         """Zero velocity and integral; the offset starts at ``offset_mm``."""

@@ -30,6 +30,7 @@ discovery. ``~/pause`` (SetBool) and
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from array import array
@@ -53,8 +54,8 @@ from gap_tracking.config import CameraGeometry, RendererParams
 from gap_tracking.errors import ConfigError, GapTrackingError
 from gap_tracking.evaluation import CLOSED_LOOP_SETTLE_S, closed_loop_figures
 from gap_tracking.nodes.common import (CAMERA_QOS, END_QOS, STATE_QOS, STREAM_QOS, Diagnostics,
-                                       Readiness, declare_section, request_stop, run_nodes,
-                                       topic_counts)
+                                       Readiness, declare_read_only, declare_section,
+                                       request_stop, run_nodes, topic_counts)
 from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.units import MM, NS
 
@@ -74,7 +75,7 @@ class CameraReplayNode(Node):
         super().__init__("camera_replay")
         self.camera = declare_section(self, "camera", CameraGeometry)
         self.renderer_params = declare_section(self, "renderer", RendererParams)
-        d = self.declare_parameter
+        d = functools.partial(declare_read_only, self)
         self.bag = d("bag", "").value
         self.mode = d("mode", "replay").value
         self.scenario_name = d("scenario", "").value
@@ -146,7 +147,8 @@ class CameraReplayNode(Node):
             self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS,
                                     local=False)
         self.create_subscription(Header, topics.relative(topics.GRAPH_READY), self.on_ready, 10)
-        self.pub_end = self.create_publisher(Header, topics.relative(topics.END_OF_STREAM), END_QOS)
+        self.pub_end = self.create_publisher(Header, topics.relative(topics.END_OF_STREAM),
+                                             END_QOS)
         self.create_service(SetBool, "~/pause", self.on_pause)
         self.create_service(Trigger, "~/step", self.on_step)
         # Everything runs in executor callbacks (no thread): a start-up timer waits for

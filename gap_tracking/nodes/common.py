@@ -7,16 +7,18 @@ import math
 import os
 import time
 from collections import deque
-from dataclasses import MISSING, fields
+from dataclasses import MISSING, fields, replace
 from typing import Any, Callable, Sequence, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from std_msgs.msg import Header
@@ -37,14 +39,32 @@ T = TypeVar("T")
 CAMERA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-# - Measurements, estimates and commands: RELIABLE and 5000 deep (5 s of
-#   frames; a few hundred bytes each), so the recorder and a lagging consumer
-#   see every frame's value even when the 2 cores are busy for a while
-#   (200 deep lost estimates mid-run). VOLATILE, so a robot cell's own
-#   (default-QoS) endpoints stay compatible.
+# - Measurements and estimates: RELIABLE and 5000 deep (5 s of frames; a few
+#   hundred bytes each), so the recorder and a lagging consumer see every
+#   frame's value even when the 2 cores are busy for a while. VOLATILE, so a
+#   robot cell's own (default-QoS) endpoints stay compatible.
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
+# - Commands: RELIABLE, only the latest 10 (10 ms at 1000 frames/s): a robot
+#   interface that falls behind gets the newest setpoints, never a backlog of
+#   old ones. An optional deadline (command.deadline_s) lets the robot side
+#   detect a silent command node (a requested-deadline-missed event).
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+
+
+def command_qos(deadline_s: float) -> QoSProfile:
+    """COMMAND_QOS, with a deadline of ``deadline_s`` (none for 0)."""
+    if deadline_s <= 0:
+        return COMMAND_QOS
+    qos = QoSProfile(history=COMMAND_QOS.history, depth=COMMAND_QOS.depth,
+                     reliability=COMMAND_QOS.reliability, durability=COMMAND_QOS.durability)
+    qos.deadline = Duration(seconds=deadline_s)
+    return qos
+
+
 # - The head position: only the latest matters.
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
@@ -69,7 +89,8 @@ def wire_stamp_ns(stamp: Any) -> int:
 
 def _descriptor(f: Any) -> ParameterDescriptor:
     lo, hi = f.metadata.get("range", (None, None))
-    d = ParameterDescriptor(description=f.metadata.get("doc", ""))
+    d = ParameterDescriptor(description=f.metadata.get("doc", ""),
+                            read_only=not f.metadata.get("live", False))
     default = f.default
     if lo is not None and hi is not None and not isinstance(default, bool):
         if isinstance(default, int):
@@ -80,13 +101,20 @@ def _descriptor(f: Any) -> ParameterDescriptor:
     return d
 
 
+def declare_read_only(node: Node, name: str, default: Any, description: str = "") -> Any:
+    """Declare a parameter that is read once, at start (read-only while the node runs)."""
+    return node.declare_parameter(name, default, ParameterDescriptor(
+        description=description, read_only=True))
+
+
 def declare_section(node: Node, prefix: str, cls: type[T]) -> T:
     """Declare every field of a config section as ``prefix.field`` and build the section.
 
     Defaults and ranges come from the section's dataclass (the same source
     as config/gap_tracking.yaml); out-of-range values from a parameter file
     are refused by rclpy with the parameter's name, and the section's own
-    checks raise ConfigError.
+    checks raise ConfigError. Fields marked live can be set while the node
+    runs (``take_live_parameters``); the others are read-only.
     """
     values: dict[str, Any] = {}
     for f in fields(cls):  # type: ignore[arg-type]
@@ -99,6 +127,30 @@ def declare_section(node: Node, prefix: str, cls: type[T]) -> T:
             value = float(value)
         values[f.name] = value
     return cls(**values)
+
+
+def take_live_parameters(node: Node, prefix: str, current: Callable[[], T],
+                         apply: Callable[[T], None]) -> None:
+    """Accept set-parameter requests (the standard ``~/set_parameters`` services) for the
+    live fields of the section under ``prefix``: the new values are checked by the
+    section's dataclass and by ``apply`` (which raises ConfigError to refuse them, with the
+    reason) and take effect from the node's next callback."""
+    def on_set(params: list[Parameter]) -> SetParametersResult:
+        mine = {p.name[len(prefix) + 1:]: p.value for p in params
+                if p.name.startswith(prefix + ".")}
+        if not mine:
+            return SetParametersResult(successful=True)
+        old = current()
+        try:
+            values = {k: float(v) if isinstance(getattr(old, k), float) and
+                      isinstance(v, int) else v for k, v in mine.items()}
+            apply(replace(old, **values))
+        except (ConfigError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        node.get_logger().info("parameters set: " + ", ".join(
+            f"{prefix}.{k} = {v}" for k, v in values.items()))
+        return SetParametersResult(successful=True)
+    node.add_on_set_parameters_callback(on_set)
 
 
 class Diagnostics:
@@ -331,21 +383,25 @@ class Readiness:
 
     def __init__(self, node: Node) -> None:
         self.node = node
-        self.readers = topic_counts(node.declare_parameter("expect_readers", [""]).value)
-        self.writers = topic_counts(node.declare_parameter("expect_writers", [""]).value)
+        self.readers = topic_counts(declare_read_only(node, "expect_readers", [""]).value)
+        self.writers = topic_counts(declare_read_only(node, "expect_writers", [""]).value)
         self.matched_readers: dict[str, int] = {}
         self.matched_writers: dict[str, int] = {}
         self.local_readers: dict[str, int] = {}  # served in the process (LocalBus)
         self.local_writers: dict[str, int] = {}
         self.pub = node.create_publisher(Header, topics.relative(topics.GRAPH_READY), 10)
+        self.gate: Callable[[], bool] | None = None  # a further condition of the node's own
         self._timer = node.create_timer(0.1, self._announce)
 
     def publisher(self, msg_type: type, topic: str, qos: QoSProfile,
-                  out_first: bool = False) -> LocalPublisher:
+                  out_first: bool = False,
+                  deadline_missed: Callable[[Any], None] | None = None) -> LocalPublisher:
         """A publisher of CDR bytes whose matched readers are counted; it also serves
-        the readers of its process (``LocalBus``), after DDS with ``out_first``."""
+        the readers of its process (``LocalBus``), after DDS with ``out_first``;
+        ``deadline_missed`` is called when a deadline of ``qos`` passed without a message."""
         events = PublisherEventCallbacks(
-            matched=lambda info: self.matched_readers.__setitem__(topic, info.current_count))
+            matched=lambda info: self.matched_readers.__setitem__(topic, info.current_count),
+            deadline=deadline_missed)
         dds = self.node.create_publisher(msg_type, topics.relative(topic), qos,
                                          event_callbacks=events,
                                          qos_overriding_options=QOS_OVERRIDES)
@@ -381,7 +437,7 @@ class Readiness:
                       if have(self.matched_writers, self.local_writers, t) < n]
 
     def _announce(self) -> None:
-        if not self.missing():
+        if not self.missing() and (self.gate is None or self.gate()):
             self.pub.publish(Header(frame_id=self.node.get_name()))
 
 

@@ -22,7 +22,6 @@ from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
@@ -32,7 +31,7 @@ from gap_tracking.config import (CameraGeometry, CompensatorParams, FilterParams
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.estimation.estimator import GapEstimator, load_compensator_file
 from gap_tracking.nodes.common import (STATE_QOS, STREAM_QOS, Diagnostics, Readiness,
-                                       declare_section, run_nodes)
+                                       declare_read_only, declare_section, run_nodes)
 from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.units import MM
 
@@ -66,10 +65,10 @@ class GapEstimatorNode(Node):
             self.diag.values["compensator"] = str(path) if compensator else "disabled"
         # The PF alone and the KF baseline are for evaluation, not for the cell: two
         # messages a frame on the critical path, so they are opt-in.
-        self.publish_filters = self.declare_parameter(
-            "publish_filters", False,
-            ParameterDescriptor(description="also publish /gap/estimate_pf and "
-                                "/gap/estimate_kf (evaluation; costs latency)")).value
+        self.publish_filters = declare_read_only(
+            self, "publish_filters", False,
+            "also publish /gap/estimate_pf and /gap/estimate_kf (evaluation; costs latency)"
+        ).value
         params = replace(params, run_kf=params.run_kf and self.publish_filters)
         # Every code path once before the first frame (kernels load on first use):
         # tracking, a jump, frames without a measurement, a track loss and its recovery.
@@ -80,15 +79,13 @@ class GapEstimatorNode(Node):
         self.estimator = GapEstimator(params, camera.period_s, compensator)
         # Open-loop replay: the head's motion does not change the recorded frames,
         # so it must not enter the model (the launcher sets this false there).
-        self.use_head = self.declare_parameter(
-            "use_head_position", True,
-            ParameterDescriptor(description="use /welding_head/position as the known input")
-        ).value
+        self.use_head = declare_read_only(
+            self, "use_head_position", True,
+            "use /welding_head/position as the known input").value
         self.head = HeadHistory()
         self.head_mm = 0.0  # the last head position used (the fallback before any feedback)
-        self.path_frame_id = self.declare_parameter(
-            "path_frame_id", "path",
-            ParameterDescriptor(description="frame_id of /gap/path_position")).value
+        self.path_frame_id = declare_read_only(
+            self, "path_frame_id", "path", "frame_id of /gap/path_position").value
         # Without head feedback the path position is the estimate itself: the head held
         # where it was when the frames were recorded.
         self.pub_path = self.ready.publisher(PointStamped, topics.PATH_POSITION, STREAM_QOS)

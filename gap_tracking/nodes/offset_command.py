@@ -11,7 +11,15 @@ replayed bag or lock-step) plus ``command.lead_dead_time_s``.
 
 Commands carry the frame's stamp; after each, /welding_head/cmd_sent
 (TimeReference) says when it left, for the frame-to-command latency.
-``~/enable`` (std_srvs/SetBool) switches tracking on/off. A frame older
+
+A managed (lifecycle) node: unconfigured -> inactive -> active through the
+standard lifecycle_msgs services (``~/change_state``, ``~/get_state``); only
+an active node commands motion. Deactivation sends one zero-velocity
+command at the held setpoint, then nothing until it is active again.
+With ``autostart`` (the launcher sets it) it configures and activates
+itself at start; ``~/enable`` (std_srvs/SetBool) activates (true) or
+deactivates (false) it. The node says it is ready (for the replay to
+start) only while active. A frame older
 than ``command.watchdog_s`` when its command would leave (frames stamped on
 the system clock) is not steered by: the node has fallen behind the camera.
 A watchdog (wall clock) stops motion when estimates stop, stay invalid or
@@ -33,7 +41,7 @@ import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped, TwistStamped
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from rclpy.timer import Timer
 from sensor_msgs.msg import TimeReference
 from std_msgs.msg import Header
@@ -43,18 +51,20 @@ from gap_tracking import topics, wire
 from gap_tracking.command.controller import Command, OffsetController, frame_age_s
 from gap_tracking.config import CommandParams
 from gap_tracking.nodes.common import (END_QOS, STATE_QOS, STREAM_QOS, Diagnostics, Readiness,
-                                       declare_section, run_nodes, wire_stamp_ns)
+                                       command_qos, declare_read_only, declare_section,
+                                       run_nodes, take_live_parameters, wire_stamp_ns)
 from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.units import MM, NS
 
 WATCHDOG_CHECK_HZ = 200.0
 
 
-class OffsetCommandNode(Node):
-    """Turns estimates into robot correction commands."""
+class OffsetCommandNode(LifecycleNode):
+    """Turns estimates into robot correction commands, while active."""
 
     def __init__(self) -> None:
         super().__init__("offset_command")
+        self.lifecycle_state = "unconfigured"
         self.params = declare_section(self, "command", CommandParams)
         self.controller = OffsetController(self.params)
         self.diag = Diagnostics(self, "offset command", self.params.command_frame_id)
@@ -69,10 +79,14 @@ class OffsetCommandNode(Node):
         self.age_stamps = array("q")  # ... and that frame's stamp (ns)
         p = self.params
         # Commands leave for the robot before anything else of the frame is done.
-        self.pub_twist = self.ready.publisher(TwistStamped, topics.CMD_TWIST, STREAM_QOS,
-                                              out_first=True) if p.publish_twist else None
-        self.pub_offset = self.ready.publisher(PointStamped, topics.CMD_OFFSET, STREAM_QOS,
-                                               out_first=True) if p.publish_offset else None
+        qos = command_qos(p.deadline_s)
+        missed = (lambda _: self.diag.count("deadline_missed")) if p.deadline_s > 0 else None
+        self.pub_twist = self.ready.publisher(TwistStamped, topics.CMD_TWIST, qos,
+                                              out_first=True, deadline_missed=missed) \
+            if p.publish_twist else None
+        self.pub_offset = self.ready.publisher(PointStamped, topics.CMD_OFFSET, qos,
+                                               out_first=True, deadline_missed=missed) \
+            if p.publish_offset else None
         self.pub_sent = self.ready.publisher(TimeReference, topics.CMD_SENT, STREAM_QOS)
         if p.source == "path":
             self.ready.subscription(PointStamped, topics.PATH_POSITION, self.on_path,
@@ -82,10 +96,58 @@ class OffsetCommandNode(Node):
                                     self.on_estimate, STREAM_QOS)
         if p.source == "deviation" or (p.publish_twist and p.twist_position_gain_per_s > 0):
             self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
-        self.create_subscription(Header, topics.relative(topics.END_OF_STREAM), self.on_end_of_stream, END_QOS)
+        self.create_subscription(Header, topics.relative(topics.END_OF_STREAM),
+                                 self.on_end_of_stream, END_QOS)
         self.create_service(SetBool, "~/enable", self.on_enable)
+        take_live_parameters(self, "command", lambda: self.params, self._retune)
         self.create_timer(1.0 / WATCHDOG_CHECK_HZ, self.on_watchdog)
         self._deadline: Timer | None = None  # one check at the watchdog's exact deadline
+        self.ready.gate = lambda: self.lifecycle_state == "active"
+        if declare_read_only(self, "autostart", False, "configure and activate at start "
+                             "(else a lifecycle manager does)").value:
+            self.trigger_configure()
+            self.trigger_activate()
+
+    # ------------------------------------------------------------ lifecycle
+    def on_configure(self, state: State) -> TransitionCallbackReturn:
+        """Parameters and endpoints are in place from construction: nothing to load."""
+        self.lifecycle_state = "inactive"
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: State) -> TransitionCallbackReturn:
+        """Command motion from the next estimate on, from the held setpoint."""
+        self.controller.reset(self.controller.offset_mm)
+        self.lifecycle_state = "active"
+        self.get_logger().info("active: commanding motion")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: State) -> TransitionCallbackReturn:
+        """Leave the robot at rest: one zero-velocity command at the held setpoint."""
+        self._rest("inactive")
+        self.lifecycle_state = "inactive"
+        self.get_logger().info("inactive: no motion commanded")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: State) -> TransitionCallbackReturn:
+        """Back to unconfigured; the setpoint stays where it was held."""
+        self.lifecycle_state = "unconfigured"
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: State) -> TransitionCallbackReturn:
+        """Finalized: at rest if it was moving."""
+        if self.lifecycle_state == "active":
+            self._rest("stopped")
+        self.lifecycle_state = "finalized"
+        return TransitionCallbackReturn.SUCCESS
+
+    def _rest(self, why: str) -> None:
+        if self.last_good_wall is not None:
+            self._publish(Command(0.0, self.controller.offset_mm, why), self.last_stamp)
+
+    def _retune(self, params: CommandParams) -> None:
+        """New gains and limits (set through the parameter services), from the next frame."""
+        self.controller.retune(params)
+        self.params = params
 
     def on_head(self, raw: bytes) -> None:
         """Stamped position feedback (m)."""
@@ -106,6 +168,9 @@ class OffsetCommandNode(Node):
         """Read one frame's value (m), run the law on it (mm), publish the command."""
         msg = self.diag.read(reader, raw)
         if msg is None:
+            return
+        if self.lifecycle_state != "active":
+            self.diag.count("inactive_frames")  # not commanded: the node is not active
             return
         stamp, _, value = msg
         age_s = frame_age_s(stamp, time.time_ns())
@@ -149,8 +214,8 @@ class OffsetCommandNode(Node):
     def on_stop(self) -> None:
         """Stopped: leave the robot at rest (a last command of zero velocity at the held
         setpoint), and say how old the frames were when their commands left."""
-        if self.last_good_wall is not None:
-            self._publish(Command(0.0, self.controller.offset_mm, "stopped"), self.last_stamp)
+        if self.lifecycle_state == "active":
+            self._rest("stopped")
         self.get_logger().info(self.latency_line())
 
     def on_end_of_stream(self, msg: Header) -> None:
@@ -167,6 +232,10 @@ class OffsetCommandNode(Node):
         the periodic check, or, once the deadline is nearer than one check period, from a
         one-off timer set to it (so the stop comes at watchdog_s, not up to a period later;
         a timer re-armed by every estimate instead had left the watchdog silent)."""
+        if self.lifecycle_state != "active":
+            self.diag.values["state"] = self.lifecycle_state
+            self.diag.level, self.diag.message = DiagnosticStatus.OK, self.lifecycle_state
+            return
         if self.last_good_wall is None:
             return
         quiet = time.monotonic() - self.last_good_wall
@@ -223,10 +292,17 @@ class OffsetCommandNode(Node):
 
     def on_enable(self, request: SetBool.Request, response: SetBool.Response
                   ) -> SetBool.Response:
-        """Enable (true) or disable (false) tracking."""
-        self.controller.enabled = bool(request.data)
-        response.success = True
-        response.message = "tracking enabled" if request.data else "tracking disabled"
+        """Activate (true) or deactivate (false): the lifecycle transitions, by one call."""
+        if request.data:
+            if self.lifecycle_state == "unconfigured":
+                self.trigger_configure()
+            if self.lifecycle_state == "inactive":
+                self.trigger_activate()
+        elif self.lifecycle_state == "active":
+            self.trigger_deactivate()
+        response.success = self.lifecycle_state == ("active" if request.data else "inactive") \
+            or (not request.data and self.lifecycle_state == "unconfigured")
+        response.message = f"offset_command is {self.lifecycle_state}"
         return response
 
 

@@ -18,7 +18,8 @@ from rclpy.node import Node
 from gap_tracking import topics
 from gap_tracking.bagio import BagWriter
 from gap_tracking.errors import ConfigError
-from gap_tracking.nodes.common import CAMERA_QOS, STREAM_QOS, Diagnostics, Readiness, run_nodes
+from gap_tracking.nodes.common import (CAMERA_QOS, STREAM_QOS, Diagnostics, Readiness,
+                                       declare_read_only, run_nodes)
 
 DEFAULT_TOPICS = [topics.GROUND_TRUTH, topics.MEASUREMENT, topics.ESTIMATE, topics.ESTIMATE_PF,
                   topics.ESTIMATE_KF, topics.PATH_POSITION, topics.CMD_TWIST, topics.CMD_OFFSET,
@@ -36,8 +37,8 @@ class RecorderNode(Node):
 
     def __init__(self) -> None:
         super().__init__("recorder")
-        output = self.declare_parameter("output", "").value
-        wanted = list(self.declare_parameter("topics", DEFAULT_TOPICS).value)
+        output = declare_read_only(self, "output", "").value
+        wanted = list(declare_read_only(self, "topics", DEFAULT_TOPICS).value)
         if not output:
             raise ConfigError("recorder needs the parameter output (a new bag folder)")
         unknown = [t for t in wanted if t not in topics.TYPES]

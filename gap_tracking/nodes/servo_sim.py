@@ -24,7 +24,7 @@ from rclpy.node import Node
 
 from gap_tracking import topics, wire
 from gap_tracking.config import ServoParams
-from gap_tracking.nodes.common import (STATE_QOS, STREAM_QOS, Diagnostics, Readiness,
+from gap_tracking.nodes.common import (COMMAND_QOS, STATE_QOS, Diagnostics, Readiness,
                                        declare_section, run_nodes)
 from gap_tracking.servo.model import ServoAxis
 from gap_tracking.units import MM, NS
@@ -56,7 +56,7 @@ class ServoSimNode(Node):
         else:  # a lateral velocity (m/s)
             kind = (TwistStamped, topics.CMD_TWIST, wire.read_twist_y, self.axis.command_velocity)
         msg_type, topic, self._decode, self._command = kind
-        self.ready.subscription(msg_type, topic, self.on_command, STREAM_QOS)
+        self.ready.subscription(msg_type, topic, self.on_command, COMMAND_QOS)
         self.system_clock = p.clock == "system"
         self.origin_ns = time.time_ns()  # system clock: axis time is seconds since this
         if self.system_clock:
