@@ -129,6 +129,35 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_view(args: argparse.Namespace) -> int:
+    """Annotated frames of a run: a video (or PNG sequence) and a contact sheet."""
+    from gap_tracking.view import view_frames, write_sheet, write_video
+    config = load_config(args.config)
+    image_bag = args.bag or args.run_bag
+    if args.out is None and args.sheet is None:
+        raise GapTrackingError("give --out VIDEO.mp4|FOLDER, --sheet SHEET.png or both")
+    for path in (args.out, args.sheet):
+        if path is not None and path.exists():
+            raise GapTrackingError(f"{path}: already exists")
+    if args.sheet is not None and args.sheet.suffix.lower() != ".png":
+        raise GapTrackingError(f"--sheet {args.sheet}: a .png file")
+    if args.out is not None and args.out.suffix and args.out.suffix.lower() != ".mp4":
+        raise GapTrackingError(f"--out {args.out}: a .mp4 file or a folder (PNG sequence)")
+    frames, differ = view_frames(args.run_bag, image_bag, config, args.from_, args.to)
+    first, last = frames[0].index + 1, frames[-1].index + 1
+    if differ:
+        print(f"gap-tracking view: warning: {differ} of {len(frames)} frames measure "
+              "differently now than in the run (another config?)", file=sys.stderr)
+    if args.out is not None:
+        n = write_video(frames, config.camera, args.out, args.fps, progress=not args.quiet)
+        print(f"view: {n} frames ({first}-{last}) -> {args.out}")
+    if args.sheet is not None:
+        shown = write_sheet(frames, config.camera, args.sheet,
+                            title=f"{args.run_bag.name}: frames {first}-{last}")
+        print(f"view: sheet of frames {', '.join(map(str, shown))} -> {args.sheet}")
+    return 0
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     """Train the BP compensator on bags that carry ground truth."""
     from gap_tracking.estimation.compensator import train_compensator
@@ -257,6 +286,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.add_argument("--plot", type=Path, default=None, help="PNG of deviation and error curves")
     p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("view", help="a run's frames with what the measurement found on them")
+    p.add_argument("run_bag", type=Path, help="run bag (offline, or a recorded launch)")
+    p.add_argument("--bag", type=Path, default=None,
+                   help="the bag of the run's images (default: the run bag itself)")
+    p.add_argument("--out", type=Path, default=None, help="VIDEO.mp4, or a folder of PNGs")
+    p.add_argument("--sheet", type=Path, default=None, help="contact sheet PNG")
+    p.add_argument("--from", dest="from_", type=int, default=None, help="first frame (1-based)")
+    p.add_argument("--to", type=int, default=None, help="last frame (inclusive)")
+    p.add_argument("--fps", type=float, default=30.0, help="video frame rate (default 30)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_config(p)
+    p.set_defaults(func=cmd_view)
 
     p = sub.add_parser("train", help="train the BP compensator")
     p.add_argument("bags", type=Path, nargs="+")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 
@@ -157,22 +157,30 @@ def has_truth(run_bag: str | Path) -> bool:
             bag.count(topics.GROUND_TRUTH) > 0
 
 
+def run_values(run_bag: str | Path, wanted: Sequence[str]) -> Iterator[tuple[str, int, float]]:
+    """(topic, header stamp, value) of every message of the ``wanted`` topics a run bag
+    holds, in log order: deviations and positions in mm, velocities in mm/s. BagError
+    for a bag with neither measurements nor estimates (not a run bag)."""
+    with BagReader(run_bag) as bag:
+        present = [t for t in wanted if bag.count(t)]
+        if not bag.count(topics.MEASUREMENT) and not bag.count(topics.ESTIMATE):
+            raise BagError(f"{bag.path}: holds neither {topics.MEASUREMENT} nor "
+                           f"{topics.ESTIMATE}: not a run bag")
+        for m in bag.messages(present):
+            msg = m.decode()
+            if m.topic == topics.CMD_TWIST:
+                yield m.topic, stamp_ns_of(msg), float(msg.twist.linear.y) * 1e3  # type: ignore
+            else:
+                yield m.topic, stamp_ns_of(msg), _value_mm(msg, m.msgtype)
+
+
 def run_overview(run_bag: str | Path) -> dict[str, object]:
     """What a run without ground truth can tell: frames, the fraction with a valid
     measurement and a valid estimate, and the range of the commands (mm, mm/s)."""
     values: dict[str, list[float]] = {t: [] for t in (topics.MEASUREMENT, topics.ESTIMATE,
                                                       topics.CMD_OFFSET, topics.CMD_TWIST)}
-    with BagReader(run_bag) as bag:
-        wanted = [t for t in values if bag.count(t)]
-        if topics.MEASUREMENT not in wanted and topics.ESTIMATE not in wanted:
-            raise BagError(f"{bag.path}: holds neither {topics.MEASUREMENT} nor "
-                           f"{topics.ESTIMATE}")
-        for m in bag.messages(wanted):
-            msg = m.decode()
-            if m.topic == topics.CMD_TWIST:
-                values[m.topic].append(float(msg.twist.linear.y) * 1e3)  # type: ignore
-            else:
-                values[m.topic].append(_value_mm(msg, m.msgtype))
+    for topic, _, value in run_values(run_bag, list(values)):
+        values[topic].append(value)
 
     def fraction(t: str) -> float:
         v = np.array(values[t])

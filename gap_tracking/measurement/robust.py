@@ -50,6 +50,12 @@ class Measurement:
     p2_mm: float
     p1_snr: float
     reason: str  # "" when valid
+    # Where it was found, in pixels (NaN: not found): the ridge's column on the P1 row
+    # (also when too weak to count: p1_mm NaN), the keyhole's front point and its area.
+    p1_col_px: float = math.nan
+    front_row_px: float = math.nan
+    front_col_px: float = math.nan
+    keyhole_area_px: int = 0
 
     @property
     def valid(self) -> bool:
@@ -101,24 +107,26 @@ class GapMeasurer:
         if full is None:
             raise FrameError(f"frame dtype {frame.dtype} is not supported (uint8 or uint16)")
         p1_col, snr = self._p1(frame, full)
-        p2_col, why_no_p2 = self._p2(frame, full)
+        p2_col, front_row, area, why_no_p2 = self._p2(frame, full)
         p = self.params
         p1 = cam.col_to_deviation_mm(p1_col) if snr >= p.min_ridge_snr else math.nan
         p2 = cam.col_to_deviation_mm(p2_col) if not why_no_p2 else math.nan
         v1, v2 = p.p1_std_mm ** 2, p.p2_std_mm ** 2
+        found = (p1_col, front_row, p2_col, area)
         if math.isfinite(p1) and math.isfinite(p2):
             if abs(p1 - p2) > p.gate_mm:
-                return Measurement(math.nan, math.nan, p1, p2, snr, "P1 and P2 disagree")
+                return Measurement(math.nan, math.nan, p1, p2, snr, "P1 and P2 disagree", *found)
             w1 = v2 / (v1 + v2)
-            return Measurement(w1 * p1 + (1 - w1) * p2, v1 * v2 / (v1 + v2), p1, p2, snr, "")
+            return Measurement(w1 * p1 + (1 - w1) * p2, v1 * v2 / (v1 + v2), p1, p2, snr, "",
+                               *found)
         if math.isfinite(p1) and p.allow_p1_only and not why_no_p2.startswith("no keyhole"):
-            return Measurement(p1, v1, p1, p2, snr, "")
+            return Measurement(p1, v1, p1, p2, snr, "", *found)
         if math.isfinite(p2) and p.allow_p2_only:
-            return Measurement(p2, v2, p1, p2, snr, "")
+            return Measurement(p2, v2, p1, p2, snr, "", *found)
         reason = why_no_p2 or "no ridge on the P1 row"
         if not math.isfinite(p1) and why_no_p2:
             reason = f"{why_no_p2}; no ridge on the P1 row"
-        return Measurement(math.nan, math.nan, p1, p2, snr, reason)
+        return Measurement(math.nan, math.nan, p1, p2, snr, reason, *found)
 
     def _p1(self, frame: np.ndarray, full: float) -> tuple[float, float]:
         """Sub-pixel column of the ridge on the P1 band and its SNR (0 when ambiguous)."""
@@ -132,17 +140,20 @@ class GapMeasurer:
             snr = 0.0  # a second peak almost as strong elsewhere: spatter on the row
         return self._c0 + col, snr
 
-    def _p2(self, frame: np.ndarray, full: float) -> tuple[float, str]:
-        """Sub-pixel column of the keyhole's front point, or a reason why there is none."""
+    def _p2(self, frame: np.ndarray, full: float) -> tuple[float, float, int, str]:
+        """Sub-pixel column and row of the keyhole's front point and the keyhole's area
+        (px), or a reason why there is none."""
         p, cam = self.params, self.camera
         patch = frame[self._kr0:self._kr1, self._kc0:self._kc1]
         area, bottom, col = kernels.keyhole_front(
             patch, p.keyhole_level * full, cam.beam_row_px - self._kr0,
             cam.beam_col_px - self._kc0, p.tip_rows)
+        row = float(self._kr0 + bottom - 1) if area else math.nan
+        at = self._kc0 + col
         if area == 0:
-            return math.nan, "no keyhole at the beam pixel"
+            return math.nan, math.nan, 0, "no keyhole at the beam pixel"
         if area < p.keyhole_min_px:
-            return math.nan, "no keyhole (saturated region too small)"
+            return math.nan, row, area, "no keyhole (saturated region too small)"
         if bottom >= patch.shape[0]:
-            return math.nan, "keyhole region runs out of the patch (plume or spatter)"
-        return self._kc0 + col, ""
+            return math.nan, row, area, "keyhole region runs out of the patch (plume or spatter)"
+        return at, row, area, ""
