@@ -134,9 +134,12 @@ def cmd_view(args: argparse.Namespace) -> int:
     from gap_tracking.view import view_frames, write_sheet, write_video
     config = load_config(args.config)
     image_bag = args.bag or args.run_bag
-    if args.out is None and args.sheet is None:
-        raise GapTrackingError("give --out VIDEO.mp4|FOLDER, --sheet SHEET.png or both")
-    for path in (args.out, args.sheet):
+    if args.out is None and args.sheet is None and args.mcap is None:
+        raise GapTrackingError("give --out VIDEO.mp4|FOLDER, --sheet SHEET.png and/or "
+                               "--mcap FOXGLOVE.mcap")
+    if args.mcap is not None and args.mcap.suffix.lower() != ".mcap":
+        raise GapTrackingError(f"--mcap {args.mcap}: a .mcap file")
+    for path in (args.out, args.sheet, args.mcap):
         if path is not None and path.exists():
             raise GapTrackingError(f"{path}: already exists")
     if args.sheet is not None and args.sheet.suffix.lower() != ".png":
@@ -155,6 +158,10 @@ def cmd_view(args: argparse.Namespace) -> int:
         shown = write_sheet(frames, config.camera, args.sheet,
                             title=f"{args.run_bag.name}: frames {first}-{last}")
         print(f"view: sheet of frames {', '.join(map(str, shown))} -> {args.sheet}")
+    if args.mcap is not None:
+        from gap_tracking.view import write_foxglove_mcap
+        n = write_foxglove_mcap(frames, config.camera, args.mcap)
+        print(f"view: {n} Foxglove messages (image, annotations, deviation) -> {args.mcap}")
     return 0
 
 
@@ -293,6 +300,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the bag of the run's images (default: the run bag itself)")
     p.add_argument("--out", type=Path, default=None, help="VIDEO.mp4, or a folder of PNGs")
     p.add_argument("--sheet", type=Path, default=None, help="contact sheet PNG")
+    p.add_argument("--mcap", type=Path, default=None,
+                   help="an MCAP for the Foxglove app: images, overlays, deviations")
     p.add_argument("--from", dest="from_", type=int, default=None, help="first frame (1-based)")
     p.add_argument("--to", type=int, default=None, help="last frame (inclusive)")
     p.add_argument("--fps", type=float, default=30.0, help="video frame rate (default 30)")
@@ -328,6 +337,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--weights", type=Path, default=None, help="BP weights (default: config)")
     p.add_argument("--no-bp", action="store_true", help="PF only")
     p.add_argument("--record", type=Path, default=None, help="record a run bag (MCAP)")
+    p.add_argument("--view", nargs="?", const="8765", default=None, metavar="[HOST:]PORT",
+                   help="serve a live view to the Foxglove app (WebSocket, default "
+                        "127.0.0.1:8765)")
     p.add_argument("--deployment", default="cell", metavar="MODE|LAYOUT",
                    help="processes of the run. cell (default): measurement, estimator and "
                         "command in one, the simulated camera and servo in another; single: "

@@ -218,6 +218,7 @@ class Launcher:
             line = line.rstrip()
             child.tail.append(line)
             if self.args.verbose or ("progress " in line or "replay " in line
+                                     or "live view on" in line
                                      or "latency" in line
                                      or "error" in line.lower() or "warn" in line.lower()):
                 print(f"[{child.name}] {line}", flush=True)
@@ -241,9 +242,10 @@ class Launcher:
 
     def stop_all(self) -> None:
         """Upstream first (the camera), the recorder last."""
-        order = sorted(self.children, key=lambda c: (
-            c.name == "recorder", -max(NODES.index(n) for n in c.name.split("+"))
-            if c.name != "recorder" else 0))
+        def upstream_first(c: Child) -> tuple[bool, int]:
+            nodes = [n for n in c.name.split("+") if n in NODES]
+            return c.name == "recorder", -max(map(NODES.index, nodes), default=len(NODES))
+        order = sorted(self.children, key=upstream_first)
         for child in order:
             if child.name == "recorder":
                 time.sleep(RECORDER_DRAIN_S)  # messages still in flight reach the bag
@@ -263,6 +265,8 @@ class Launcher:
             try:
                 if a.record:
                     self.start("recorder", "gap_tracking.nodes.recorder", params)
+                if a.view is not None:
+                    self.start("live_view", "gap_tracking.nodes.live_view", params)
                 camera = None
                 for group in deployment_groups(a.deployment):
                     group = [n for n in group if n in self.nodes]
@@ -405,6 +409,9 @@ class Launcher:
             out["/recorder"] = {"output": str(Path(a.record).resolve()), "topics": wanted}
             for t in wanted:
                 readers.setdefault(t, []).append("recorder")
+        if a.view is not None:
+            host, port = parse_view(a.view)
+            out["/live_view"] = {"host": host, "port": port}
         external = collections.Counter()
         for item in a.wait_for:  # e.g. a robot cell's subscribers
             topic, n = parse_wait_for(item)
@@ -412,7 +419,9 @@ class Launcher:
         # Before the first frame every writer must have matched all its readers and
         # every reader its writer, in DDS (common.Readiness): no frame, estimate or
         # command is lost to discovery.
-        started = set(self.nodes) | {"recorder"}
+        if a.view is not None:
+            readers[topics.IMAGE].append("live_view")
+        started = set(self.nodes) | {"recorder", "live_view"}
         readers = {t: [r for r in rs if r in started] for t, rs in readers.items()}
         for topic in set(readers) | set(external):
             writer = WRITERS.get(topic)
@@ -422,11 +431,14 @@ class Launcher:
             out.setdefault(f"/{writer}", {}).setdefault("expect_readers", []).append(
                 f"{topic}:{n}")
             for reader in readers.get(topic, []):
+                if reader == "live_view":  # it says it is ready once it sees the camera
+                    continue
                 out.setdefault(f"/{reader}", {}).setdefault("expect_writers", []).append(
                     f"{topic}:1")
-        cam["wait_ready"] = sorted(name.strip("/") for name, p in out.items()
-                                   if name != "/camera_replay" and
-                                   ("expect_readers" in p or "expect_writers" in p))
+        cam["wait_ready"] = sorted({name.strip("/") for name, p in out.items()
+                                    if name != "/camera_replay" and
+                                    ("expect_readers" in p or "expect_writers" in p)}
+                                   | ({"live_view"} if a.view is not None else set()))
         cam["wait_topics"] = [f"{topics.IMAGE}:{len(readers[topics.IMAGE])}"]
         return out
 
@@ -434,19 +446,28 @@ class Launcher:
 def scheduling(process: str, realtime: bool) -> str:
     """The scheduling class of one of the run's processes (``common.apply_scheduling``).
 
-    The recorder always runs at nice 19: it has deep reliable queues and catches up,
-    while the loop has no time to give. With ``--realtime`` the processes of the
+    The recorder and the live view always run at nice 19: the recorder has deep
+    reliable queues and catches up, the view shows the newest frame only, while the
+    loop has no time to give. With ``--realtime`` the processes of the
     critical path (measurement, estimator, command; all five nodes in the one-process
     mode) run SCHED_FIFO with their memory locked; the camera replay and the servo
     simulation, the world around the tracker, run SCHED_FIFO one step below, so the
     recorder and everything else on the machine come after them.
     """
-    if process == "recorder":
+    if process in ("recorder", "live_view"):  # off the critical path, whatever the mode
         return "nice:19"
     if not realtime:
         return ""
     world = set(process.split("+")) <= {"camera_replay", "servo_sim"}  # the simulated world
     return f"fifo:{RT_PRIORITY - 1 if world else RT_PRIORITY}"
+
+
+def parse_view(item: str) -> tuple[str, int]:
+    """'[HOST:]PORT' of --view; GapTrackingError if malformed."""
+    host, _, port = item.rpartition(":")
+    if not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise GapTrackingError(f"--view {item!r}: [HOST:]PORT, e.g. 8765 or 0.0.0.0:8765")
+    return host or "127.0.0.1", int(port)
 
 
 def parse_wait_for(item: str) -> tuple[str, int]:
@@ -484,6 +505,8 @@ def launch_main(args: Any) -> int:
         raise GapTrackingError(f"--rate must be >= 0, got {args.rate}")
     if args.loop < 1:
         raise GapTrackingError(f"--loop must be >= 1, got {args.loop}")
+    if args.view is not None:
+        parse_view(args.view)
     if args.weights is not None:
         if args.no_bp:
             raise GapTrackingError("give --weights or --no-bp, not both")

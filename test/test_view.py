@@ -2,17 +2,25 @@
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import shutil
+import subprocess
+import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
-from conftest import BagFactory, real_camera_config, real_recording, run_cli
+from conftest import (CLI, REPO, BagFactory, fresh_domain, procs_on, real_camera_config,
+                      real_recording, run_cli)
 from gap_tracking.config import Config, load_config
 from gap_tracking.view import (FRONT, MEASURED, P1_ROW, RIDGE, annotate, sheet_choice,
                                view_frames)
+
+JS_READER = Path(__file__).parent / "data" / "js" / "mcap_core_read.js"
 
 
 @pytest.fixture(scope="module")
@@ -114,3 +122,157 @@ def test_a_real_recording_is_drawn_with_why_no_gap_was_found(tmp_path: Path) -> 
     proc = run_cli("view", tmp_path / "run", "--bag", bag, "--config", overlay, "--out",
                    tmp_path / "real.mp4", "--sheet", tmp_path / "real.png", "--quiet")
     assert proc.returncode == 0, proc.stderr
+
+
+def _npm_mcap_core(root: Path) -> Path | None:
+    """node_modules with @mcap/core (npm install into ``root``), None where npm cannot."""
+    modules = root / "node_modules"
+    if (modules / "@mcap" / "core").is_dir():
+        return modules
+    if shutil.which("npm") is None or shutil.which("node") is None:
+        return None
+    root.mkdir(parents=True, exist_ok=True)
+    proc = subprocess.run(["npm", "install", "--silent", "--prefix", str(root), "@mcap/core@2"],
+                          capture_output=True, text=True, timeout=300)
+    return modules if proc.returncode == 0 and (modules / "@mcap" / "core").is_dir() else None
+
+
+def _decode(schema: object, data: bytes) -> object:
+    """A protobuf message from an MCAP schema record (a FileDescriptorSet)."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)  # type: ignore[attr-defined]
+    pool = descriptor_pool.DescriptorPool()
+    for fd in fds.file:
+        pool.Add(fd)
+    cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))  # type: ignore
+    return cls.FromString(data)
+
+
+def test_a_foxglove_mcap_of_a_run_carries_the_overlays_and_opens_in_mcap_core(
+        dropout_run: tuple[Path, Path], tmp_path: Path, config: Config) -> None:
+    """``view --mcap``: Foxglove's own schemas (RawImage, ImageAnnotations, a JSON deviation
+    series); the annotations decode to the measurement's own positions; @mcap/core, the
+    reader the Foxglove app uses, opens the file."""
+    from mcap.reader import make_reader
+    bag, run = dropout_run
+    out = tmp_path / "run_foxglove.mcap"
+    proc = run_cli("view", run, "--bag", bag, "--from", "401", "--to", "430", "--mcap", out,
+                   "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    frames, _ = view_frames(run, bag, config, 401, 430)
+    by_stamp = {f.stamp_ns: f for f in frames}
+    seen = {}
+    with out.open("rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            seen[channel.topic] = seen.get(channel.topic, 0) + 1
+            if channel.topic == "/gap_tracking/view/annotations":
+                ann = _decode(schema, message.data)
+                frame = by_stamp[message.log_time]
+                if math.isfinite(frame.measurement.p1_col_px):
+                    ring = ann.circles[0].position  # type: ignore[attr-defined]
+                    assert ring.x == pytest.approx(frame.measurement.p1_col_px + 0.5)
+                    assert ring.y == pytest.approx(config.camera.p1_row_px + 0.5)
+            elif channel.topic == "/gap_tracking/view/image":
+                img = _decode(schema, message.data)
+                assert (img.width, img.height, img.encoding) == (  # type: ignore[attr-defined]
+                    config.camera.width_px, config.camera.height_px, "mono8")
+    assert seen == {"/gap_tracking/view/image": 30, "/gap_tracking/view/annotations": 30,
+                    "/gap_tracking/view/deviation": 30}
+    modules = _npm_mcap_core(Path.home() / ".cache" / "gap_tracking" / "npm")
+    if modules is None:
+        pytest.skip("npm could not install @mcap/core here (no registry)")
+    node = subprocess.run(["node", str(JS_READER), str(out)], capture_output=True, text=True,
+                          timeout=60, env={**os.environ, "NODE_PATH": str(modules)})
+    assert node.returncode == 0, node.stderr
+    doc = json.loads(node.stdout)
+    assert doc["messages"] == 90
+    assert doc["channels"]["/gap_tracking/view/annotations"]["schema"] == \
+        "foxglove.ImageAnnotations"
+
+
+async def _foxglove_client(url: str, topics: list[str], timeout_s: float = 30.0
+                           ) -> dict[str, object]:
+    """Connect to a Foxglove WebSocket server, subscribe to ``topics`` and return the
+    first message of each, decoded (protobuf by the advertised schema, or JSON)."""
+    import asyncio
+    import base64
+    import struct
+
+    import websockets
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    got: dict[str, object] = {}
+    channels: dict[int, dict] = {}
+    subscribed: dict[int, int] = {}
+    async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
+        while len(got) < len(topics):
+            msg = await asyncio.wait_for(ws.recv(), timeout_s)
+            if isinstance(msg, str):
+                doc = json.loads(msg)
+                for ch in doc.get("channels", []) if doc.get("op") == "advertise" else []:
+                    channels[ch["id"]] = ch
+                    if ch["topic"] in topics:
+                        sid = len(subscribed) + 1
+                        subscribed[sid] = ch["id"]
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                            {"id": sid, "channelId": ch["id"]}]}))
+                continue
+            if msg[0] != 1:  # 1: message data
+                continue
+            sid, _ = struct.unpack_from("<IQ", msg, 1)
+            ch = channels[subscribed[sid]]
+            payload = msg[13:]
+            if ch["encoding"] == "json":
+                got[ch["topic"]] = json.loads(payload)
+                continue
+            fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(ch["schema"]))
+            pool = descriptor_pool.DescriptorPool()
+            for fd in fds.file:
+                pool.Add(fd)
+            cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(ch["schemaName"]))
+            got[ch["topic"]] = cls.FromString(payload)
+    return got
+
+
+@pytest.mark.graph
+def test_the_live_view_serves_frames_overlays_and_deviations_to_a_foxglove_client(
+        config: Config) -> None:
+    """``launch --view``: a WebSocket client speaking the Foxglove protocol decodes a frame,
+    its annotations and a deviation sample (measured, estimate, truth) of the running closed
+    loop; the run itself ends normally."""
+    import asyncio
+    import socket
+    with socket.socket() as s:  # a free port
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    domain = fresh_domain()
+    launch = subprocess.Popen([*CLI, "launch", "--scenario", "sine", "--view", str(port),
+                               "--domain-id", str(domain)], stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True, cwd=REPO)
+    try:
+        assert launch.stdout is not None
+        for line in launch.stdout:  # the server is up before the replay starts
+            if "live view on ws://" in line or "replay started" in line:
+                break
+        got = asyncio.run(_foxglove_client(f"ws://127.0.0.1:{port}", [
+            "/gap_tracking/view/image", "/gap_tracking/view/annotations",
+            "/gap_tracking/view/deviation"]))
+        out = launch.communicate(timeout=120)[0]
+    finally:
+        if launch.poll() is None:
+            launch.kill()
+            launch.wait()
+    assert launch.returncode == 0, out[-3000:]
+    image = got["/gap_tracking/view/image"]
+    assert (image.width, image.height, image.encoding) == (  # type: ignore[attr-defined]
+        config.camera.width_px, config.camera.height_px, "mono8")
+    assert len(image.data) == config.camera.width_px * config.camera.height_px  # type: ignore
+    ann = got["/gap_tracking/view/annotations"]
+    p1_row = ann.points[0].points  # type: ignore[attr-defined]
+    assert p1_row[0].y == pytest.approx(config.camera.p1_row_px + 0.5)
+    sample = got["/gap_tracking/view/deviation"]
+    assert {"measured_mm", "estimate_mm", "truth_mm", "error_mm"} <= set(sample), sample
+    assert abs(sample["error_mm"]) < 0.05  # type: ignore[index]
+    deadline = time.monotonic() + 20.0
+    while procs_on(domain) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not procs_on(domain)

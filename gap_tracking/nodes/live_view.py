@@ -1,0 +1,158 @@
+"""live_view: the running graph in the Foxglove app, over the Foxglove WebSocket protocol.
+
+Takes, when it serves, the newest camera image and the newest measurements,
+estimates and ground truth (BEST_EFFORT, shallow, on a helper node that no
+executor spins: it never holds the graph back, and what it does not show
+costs no callback), and
+``rate_hz`` times a second (30) serves the newest frame, measured again by
+the same core and config as ``gap_measurement`` (so the overlay is that
+node's result), with its overlays and deviations (``foxglove_view``) on a
+foxglove-sdk WebSocket server at ``host``:``port`` (127.0.0.1:8765). In the
+Foxglove app: Open connection -> Foxglove WebSocket -> ws://HOST:PORT; an
+Image panel on /gap_tracking/view/image with /gap_tracking/view/annotations,
+a Plot panel on /gap_tracking/view/deviation.measured_mm, .estimate_mm, ...
+
+It runs in a process of its own at nice 19; the critical path pays one more
+reader of each topic (README, "Seeing what the tracker sees", measures it).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import OrderedDict
+
+import numpy as np
+from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Image
+
+from gap_tracking import topics, wire
+from gap_tracking.config import CameraGeometry, MeasurementParams
+from gap_tracking.errors import GapTrackingError
+from gap_tracking.foxglove_view import FoxgloveChannels, FrameMessages
+from gap_tracking.measurement.frames import image_to_array
+from gap_tracking.measurement.robust import GapMeasurer
+from gap_tracking.nodes.common import (Diagnostics, Readiness, declare_read_only,
+                                       declare_section, run_nodes)
+from gap_tracking.units import MM
+
+# The newest frame only, and never a reason for the camera to wait.
+VIEW_IMAGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                            reliability=ReliabilityPolicy.BEST_EFFORT)
+# The newest values of each topic; a shown frame's own value is among them.
+VIEW_VALUES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64,
+                             reliability=ReliabilityPolicy.BEST_EFFORT)
+KEEP_STAMPS = 256  # values kept per topic between serves
+
+
+class LiveViewNode(Node):
+    """Serves the newest frame, its overlays and the deviations to Foxglove."""
+
+    def __init__(self) -> None:
+        super().__init__("live_view")
+        import foxglove
+        self.camera = declare_section(self, "camera", CameraGeometry)
+        self.measurer = GapMeasurer(self.camera, declare_section(self, "measurement",
+                                                                 MeasurementParams))
+        host = declare_read_only(self, "host", "127.0.0.1", "WebSocket address").value
+        port = declare_read_only(self, "port", 8765, "WebSocket port (0: any free)").value
+        rate_hz = declare_read_only(self, "rate_hz", 30.0, "frames served per second").value
+        self.diag = Diagnostics(self, "live view", self.camera.frame_id)
+        # Compile the measurement's kernels now, not in the middle of a run.
+        self.measurer.measure(np.zeros((self.camera.height_px, self.camera.width_px),
+                                       np.uint8))
+        self.server = foxglove.start_server(name="gap_tracking", host=host, port=port)
+        self.channels = FoxgloveChannels()
+        self.build = FrameMessages(self.camera)
+        # Everything arrives on a helper node that no executor spins: DDS keeps the newest
+        # frame (one deep) and the last VALUES_DEPTH values of each topic, and the timer
+        # takes them when it serves; the frames it does not show cost no callback. The
+        # replay waits until this node is ready (the camera's publisher seen).
+        import rclpy
+        self.frames_node = rclpy.create_node("live_view_frames",
+                                             namespace=self.get_namespace())
+        sub = self.frames_node.create_subscription
+        self.frame_sub = sub(Image, topics.relative(topics.IMAGE), lambda _: None,
+                             VIEW_IMAGE_QOS, raw=True)
+        self.value_subs = {t: sub(kind, topics.relative(t), lambda _: None, VIEW_VALUES_QOS,
+                                  raw=True)
+                           for t, kind in ((topics.MEASUREMENT, PointStamped),
+                                           (topics.ESTIMATE, PoseWithCovarianceStamped),
+                                           (topics.GROUND_TRUTH, PointStamped))}
+        self.values: dict[str, OrderedDict[int, float]] = {t: OrderedDict()
+                                                           for t in self.value_subs}
+        self.frames = 0
+        self.pending: bytes | None = None
+        self.ready = Readiness(self)
+        self.ready.gate = lambda: self.frame_sub.get_publisher_count() > 0
+        self.create_timer(1.0 / rate_hz, self.serve)
+        self.get_logger().info(f"live view on ws://{host}:{self.server.port}")
+        self.diag.values["url"] = f"ws://{host}:{self.server.port}"
+
+    def _take_values(self) -> None:
+        """Every value DDS holds for us since the last serve (mm, by frame stamp)."""
+        for topic, sub in self.value_subs.items():
+            read = wire.read_pose_y if topic == topics.ESTIMATE else wire.read_point_stamped
+            kept = self.values[topic]
+            while True:
+                with sub.handle:
+                    taken = sub.handle.take_message(sub.msg_type, True)
+                if taken is None:
+                    break
+                try:
+                    stamp, _, y = read(taken[0])
+                except GapTrackingError:
+                    self.diag.count("malformed")
+                    continue
+                kept[stamp] = y / MM
+            while len(kept) > KEEP_STAMPS:
+                kept.popitem(last=False)
+
+    def _take_newest(self) -> bytes | None:
+        """The newest frame DDS holds for us (CDR), if one came since the last take."""
+        sub = self.frame_sub
+        with sub.handle:
+            taken = sub.handle.take_message(sub.msg_type, True)
+        return None if taken is None else taken[0]
+
+    def serve(self) -> None:
+        """Measure the newest frame and send it with its overlays and deviations."""
+        # The frame taken at the last serve is shown now: its measurement and estimate,
+        # sent a millisecond after the frame, have arrived since.
+        raw, self.pending = self.pending, self._take_newest()
+        self._take_values()
+        if raw is None:
+            return
+        self.diag.received()
+        t0 = time.perf_counter()
+        try:
+            image = wire.read_image(raw)
+            frame = image_to_array(image, self.camera)
+            m = self.measurer.measure(frame)
+        except GapTrackingError as exc:
+            self.diag.count("bad_frames")
+            self.diag.values["last_error"] = str(exc)
+            return
+        stamp = image.stamp_ns
+        get = {t: kept.get(stamp, math.nan) for t, kept in self.values.items()}
+        self.channels.log(self.build, self.frames, stamp, frame, m, get[topics.MEASUREMENT],
+                          get[topics.ESTIMATE], get[topics.GROUND_TRUTH])
+        self.frames += 1
+        self.diag.count("frames_served")
+        self.diag.latency(time.perf_counter() - t0)
+
+    def on_stop(self) -> None:
+        """Close the WebSocket server."""
+        self.server.stop()
+        self.frames_node.destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the node."""
+    return run_nodes([LiveViewNode], args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
