@@ -1,4 +1,4 @@
-"""``gap-tracking bench``: the performance suite (SPEC section 6), figures and ratios.
+"""``gap-tracking bench``: the performance suite, figures and ratios.
 
 Everything here times the ROS-free cores on this machine; the graph's
 latency is measured by ``gap-tracking launch`` and reported in its summary.

@@ -1,4 +1,4 @@
-"""``gap-tracking``: the command-line front end (SPEC section 5).
+"""``gap-tracking``: the command-line front end.
 
 Every subcommand turns a GapTrackingError (bad bag, bad config, bad
 argument) into one line on stderr and exit code 2.
@@ -422,7 +422,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     func: Callable[[argparse.Namespace], int] = args.func
     try:
         return func(args)
-    except (GapTrackingError, ValueError) as exc:
+    except GapTrackingError as exc:
         print(f"gap-tracking {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

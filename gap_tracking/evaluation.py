@@ -211,7 +211,8 @@ def format_overview(overview: dict[str, object]) -> str:
 
 def evaluate_run(run: RunSeries, first: int | None = None, last: int | None = None
                  ) -> dict[str, object]:
-    """The ``evaluate --json`` object (SPEC section 5) for frames [first, last] (1-based)."""
+    """The ``evaluate --json`` object (README: Command line) for frames [first, last]
+    (1-based)."""
     first, last = segment_slice(len(run.stamps_ns), first, last)
     sl = slice(first - 1, last)
     methods = {}

@@ -1,4 +1,4 @@
-"""Tracking accuracy: the paper's protocol and every scenario (SPEC section 6)."""
+"""Tracking accuracy: the paper's protocol and every scenario."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The synthetic near-infrared camera: keyhole, molten pool and gap ridge.
 
-Physics, not noise on the answer (SPEC section 3, paper Figs. 3, 6, 7):
+Physics, not noise on the answer (paper Figs. 3, 6, 7):
 
 * The molten pool is a teardrop around the keyhole: short and bright ahead
   of it, long and dim behind it. The camera is fixed to the head, so the pool

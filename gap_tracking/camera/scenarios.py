@@ -1,4 +1,4 @@
-"""The scenario suite (SPEC section 3): seam paths, robot path error, occlusions.
+"""The scenario suite: seam paths, robot path error, occlusions.
 
 A scenario gives, per frame k, the seam's lateral position (mm, in the
 nominal path's frame) and the robot's own path error. The true deviation

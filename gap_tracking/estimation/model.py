@@ -11,7 +11,7 @@ W is the seam's acceleration noise (mm/s^2). ``dh`` is the lateral move of
 the head since the previous frame (mm, known from position feedback or the
 commands sent): the deviation is gap - beam, so when the head moves toward
 the gap the deviation shrinks by exactly that much, and the filter must not
-read it as seam motion (SPEC section 2, closed loop). The rate x2 is the
+read it as seam motion (the closed loop). The rate x2 is the
 seam's own rate, head motion excluded.
 
 Measurement (Eq. 15): Y(k) = H X(k) + M(k), H = [1, 0, 0].

@@ -5,6 +5,7 @@ from __future__ import annotations
 import gc
 import math
 import os
+import sys
 import time
 from collections import deque
 from dataclasses import MISSING, fields, replace
@@ -16,6 +17,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -33,9 +35,10 @@ T = TypeVar("T")
 
 # QoS, chosen on purpose:
 # - The camera stream is RELIABLE with a 1000-deep queue (1 s of frames): replays
-#   and regression runs must not lose frames to a momentary stall (best-effort
-#   would drop; the launch summary's worst latency at 1000 frames/s was 85 ms), and on
-#   one host reliability costs no retransmissions.
+#   and regression runs must not lose frames to a stall of tens of milliseconds
+#   (best-effort would drop them), and on one host reliability costs no
+#   retransmissions. A camera driver that publishes BEST_EFFORT is met through the
+#   QoS override parameters.
 CAMERA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
@@ -498,8 +501,9 @@ def drained(node: Node) -> bool:
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None) -> int:
     """Create nodes, spin them on one executor until stopped; the Jazzy main() pattern.
 
-    A ConfigError while constructing (a refused parameter) logs one line and
-    exits with code 2. SIGINT, SIGTERM or ``request_stop()`` end the spin
+    A parameter rclpy refuses, or one of the package's own errors while
+    constructing (a parameter out of range, a bad bag), logs one line and exits
+    with code 2. SIGINT, SIGTERM or ``request_stop()`` end the spin
     gracefully: each node's ``on_stop()`` (if any) runs, then the executor
     goes on until every node is ``drained`` (at most ``DRAIN_MAX_S``), so
     what upstream had already sent is still measured, filtered, commanded
@@ -543,17 +547,12 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
                 pub.wait_for_all_acked(Duration(seconds=max(deadline - time.monotonic(), 1.0)))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ConfigError, ValueError) as exc:
-        import sys
+    except ParameterException as exc:  # rclpy refused a parameter (type, range, name)
         print(f"gap_tracking: refused parameter: {exc}", file=sys.stderr, flush=True)
         code = 2
-    except Exception as exc:  # noqa: BLE001 - e.g. rclpy's InvalidParameterValueException
-        import sys
-        if type(exc).__name__.startswith("InvalidParameter") or "Parameter" in type(exc).__name__:
-            print(f"gap_tracking: refused parameter: {exc}", file=sys.stderr, flush=True)
-            code = 2
-        else:
-            raise
+    except GapTrackingError as exc:  # our own checks: a bad parameter value, bag, weights
+        print(f"gap_tracking: cannot start: {exc}", file=sys.stderr, flush=True)
+        code = 2
     finally:
         for n in nodes:
             n.destroy_node()
