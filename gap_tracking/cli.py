@@ -340,6 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--view", nargs="?", const="8765", default=None, metavar="[HOST:]PORT",
                    help="serve a live view to the Foxglove app (WebSocket, default "
                         "127.0.0.1:8765)")
+    p.add_argument("--view-mcap", type=Path, default=None, metavar="FILE.mcap",
+                   help="also record the live view (frames, overlays, deviations at 30 Hz) "
+                        "to a Foxglove MCAP; implies --view")
     p.add_argument("--deployment", default="cell", metavar="MODE|LAYOUT",
                    help="processes of the run. cell (default): measurement, estimator and "
                         "command in one, the simulated camera and servo in another; single: "

@@ -411,7 +411,8 @@ class Launcher:
                 readers.setdefault(t, []).append("recorder")
         if a.view is not None:
             host, port = parse_view(a.view)
-            out["/live_view"] = {"host": host, "port": port}
+            out["/live_view"] = {"host": host, "port": port,
+                                 "mcap": str(Path(a.view_mcap).resolve()) if a.view_mcap else ""}
         external = collections.Counter()
         for item in a.wait_for:  # e.g. a robot cell's subscribers
             topic, n = parse_wait_for(item)
@@ -505,6 +506,11 @@ def launch_main(args: Any) -> int:
         raise GapTrackingError(f"--rate must be >= 0, got {args.rate}")
     if args.loop < 1:
         raise GapTrackingError(f"--loop must be >= 1, got {args.loop}")
+    if args.view_mcap is not None:
+        if args.view is None:
+            args.view = "8765"
+        if Path(args.view_mcap).suffix.lower() != ".mcap" or Path(args.view_mcap).exists():
+            raise GapTrackingError(f"--view-mcap {args.view_mcap}: a new .mcap file")
     if args.view is not None:
         parse_view(args.view)
     if args.weights is not None:

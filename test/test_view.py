@@ -235,18 +235,21 @@ async def _foxglove_client(url: str, topics: list[str], timeout_s: float = 30.0
 
 @pytest.mark.graph
 def test_the_live_view_serves_frames_overlays_and_deviations_to_a_foxglove_client(
-        config: Config) -> None:
-    """``launch --view``: a WebSocket client speaking the Foxglove protocol decodes a frame,
-    its annotations and a deviation sample (measured, estimate, truth) of the running closed
-    loop; the run itself ends normally."""
+        config: Config, tmp_path: Path) -> None:
+    """``launch --view --view-mcap``: a WebSocket client speaking the Foxglove protocol
+    decodes a frame, its annotations and a deviation sample (measured, estimate, truth) of
+    the running closed loop; the run ends normally and the MCAP holds what was served."""
+    from mcap.reader import make_reader
     import asyncio
     import socket
     with socket.socket() as s:  # a free port
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     domain = fresh_domain()
+    mcap = tmp_path / "live.mcap"
     launch = subprocess.Popen([*CLI, "launch", "--scenario", "sine", "--view", str(port),
-                               "--domain-id", str(domain)], stdout=subprocess.PIPE,
+                               "--view-mcap", str(mcap), "--domain-id", str(domain)],
+                              stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True, cwd=REPO)
     try:
         assert launch.stdout is not None
@@ -276,3 +279,7 @@ def test_the_live_view_serves_frames_overlays_and_deviations_to_a_foxglove_clien
     while procs_on(domain) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not procs_on(domain)
+    with mcap.open("rb") as f:
+        stats = make_reader(f).get_summary().statistics  # type: ignore[union-attr]
+        counts = set(stats.channel_message_counts.values())
+    assert len(counts) == 1 and counts.pop() >= 60  # 3 s at 30 frames/s, all three topics

@@ -11,6 +11,8 @@ foxglove-sdk WebSocket server at ``host``:``port`` (127.0.0.1:8765). In the
 Foxglove app: Open connection -> Foxglove WebSocket -> ws://HOST:PORT; an
 Image panel on /gap_tracking/view/image with /gap_tracking/view/annotations,
 a Plot panel on /gap_tracking/view/deviation.measured_mm, .estimate_mm, ...
+With ``mcap`` it also writes what it serves to a Foxglove MCAP (the overlays
+of a recorded run at 30 frames a second, beside the recorder's ROS 2 bag).
 
 It runs in a process of its own at nice 19; the critical path pays one more
 reader of each topic (README, "Seeing what the tracker sees", measures it).
@@ -63,7 +65,16 @@ class LiveViewNode(Node):
         # Compile the measurement's kernels now, not in the middle of a run.
         self.measurer.measure(np.zeros((self.camera.height_px, self.camera.width_px),
                                        np.uint8))
+        mcap = declare_read_only(self, "mcap", "", "also write what is served to this "
+                                 "Foxglove MCAP (empty: none)").value
         self.server = foxglove.start_server(name="gap_tracking", host=host, port=port)
+        # The server and the file are sinks of one context: a message logged once reaches
+        # both; the file is complete once the node stops.
+        self.mcap = None
+        if mcap:
+            from foxglove.mcap import MCAPWriteOptions
+            self.mcap = foxglove.open_mcap(mcap, writer_options=MCAPWriteOptions(
+                compression=None))
         self.channels = FoxgloveChannels()
         self.build = FrameMessages(self.camera)
         # Everything arrives on a helper node that no executor spins: DDS keeps the newest
@@ -144,8 +155,10 @@ class LiveViewNode(Node):
         self.diag.latency(time.perf_counter() - t0)
 
     def on_stop(self) -> None:
-        """Close the WebSocket server."""
+        """Close the WebSocket server and the MCAP."""
         self.server.stop()
+        if self.mcap is not None:
+            self.mcap.close()
         self.frames_node.destroy_node()
 
 
