@@ -132,8 +132,11 @@ def _npm_mcap_core(root: Path) -> Path | None:
     if shutil.which("npm") is None or shutil.which("node") is None:
         return None
     root.mkdir(parents=True, exist_ok=True)
-    proc = subprocess.run(["npm", "install", "--silent", "--prefix", str(root), "@mcap/core@2"],
-                          capture_output=True, text=True, timeout=300)
+    try:
+        proc = subprocess.run(["npm", "install", "--silent", "--prefix", str(root),
+                               "@mcap/core@2"], capture_output=True, text=True, timeout=180)
+    except subprocess.TimeoutExpired:
+        return None
     return modules if proc.returncode == 0 and (modules / "@mcap" / "core").is_dir() else None
 
 
