@@ -54,8 +54,8 @@ from gap_tracking.config import CameraGeometry, RendererParams
 from gap_tracking.errors import ConfigError, GapTrackingError
 from gap_tracking.evaluation import CLOSED_LOOP_SETTLE_S, closed_loop_figures
 from gap_tracking.nodes.common import (CAMERA_QOS, END_QOS, STATE_QOS, STREAM_QOS, Diagnostics,
-                                       Readiness, declare_read_only, declare_section,
-                                       request_stop, run_nodes, topic_counts)
+                                       GapTrackingNode, Readiness, declare_read_only,
+                                       declare_section, request_stop, run_nodes, topic_counts)
 from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.units import MM, NS
 
@@ -68,7 +68,7 @@ HEAD_FRESH_NS = 2_000_000  # ... unless the newest head position is at most this
 LATE_NS = 2 * HEAD_FRESH_NS  # a frame sent later than this after its exposure is late
 
 
-class CameraReplayNode(Node):
+class CameraReplayNode(GapTrackingNode, Node):
     """Feeds frames into the graph."""
 
     def __init__(self) -> None:
@@ -522,13 +522,7 @@ class CameraReplayNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the node; exits when the replay is done."""
-    holder: list[CameraReplayNode] = []
-
-    def make() -> CameraReplayNode:
-        holder.append(CameraReplayNode())
-        return holder[0]
-    code = run_nodes([make], args)
-    return code or (getattr(holder[0], "exit_code", 0) if holder else 0)
+    return run_nodes([CameraReplayNode], args)
 
 
 if __name__ == "__main__":

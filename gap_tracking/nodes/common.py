@@ -492,13 +492,28 @@ def request_stop() -> None:
     _STOP[0] = True
 
 
-def drained(node: Node) -> bool:
-    """A node has nothing left to do: no input message for QUIET_S (``Diagnostics.quiet``)."""
-    diag = getattr(node, "diag", None)
-    return diag is None or diag.quiet(QUIET_S)
+class GapTrackingNode:
+    """The contract between a node of this package and ``run_nodes``: a mixin, listed
+    before rclpy's ``Node`` (or ``LifecycleNode``) among a node class's bases.
+
+    ``diag`` (Diagnostics) tells when the node's input has gone quiet; ``on_stop()``
+    runs once when the spin ends, before the drain; ``exit_code`` is what the process
+    exits with (0 unless a node sets another, e.g. a replay that failed).
+    """
+
+    diag: "Diagnostics"
+    exit_code: int = 0
+
+    def on_stop(self) -> None:
+        """Called once when the spin ends (nothing by default)."""
+
+    def drained(self) -> bool:
+        """Nothing left to do: no input message for QUIET_S."""
+        return self.diag.quiet(QUIET_S)
 
 
-def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None) -> int:
+def run_nodes(factories: Sequence[Callable[[], GapTrackingNode]],
+              args: list[str] | None = None) -> int:
     """Create nodes, spin them on one executor until stopped; the Jazzy main() pattern.
 
     A parameter rclpy refuses, or one of the package's own errors while
@@ -515,7 +530,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *_: request_stop())
-    nodes: list[Node] = []
+    nodes: list[Any] = []  # GapTrackingNode and rclpy Node both
     code = 0
     try:
         for make in factories:
@@ -533,10 +548,9 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         gc.freeze()
         spin(executor, lambda: _STOP[0])
         for n in nodes:
-            if hasattr(n, "on_stop"):
-                n.on_stop()
+            n.on_stop()
         deadline = time.monotonic() + DRAIN_MAX_S
-        while rclpy.ok() and not all(drained(n) for n in nodes) and \
+        while rclpy.ok() and not all(n.drained() for n in nodes) and \
                 time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         # A reliable writer that goes away takes what its readers have not yet
@@ -557,4 +571,4 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown()
-    return code
+    return code or max((n.exit_code for n in nodes), default=0)

@@ -30,8 +30,8 @@ from gap_tracking.config import (CameraGeometry, CompensatorParams, FilterParams
                                  default_config_path)
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.estimation.estimator import GapEstimator, load_compensator_file
-from gap_tracking.nodes.common import (STATE_QOS, STREAM_QOS, Diagnostics, Readiness,
-                                       declare_read_only, declare_section, run_nodes)
+from gap_tracking.nodes.common import (STATE_QOS, STREAM_QOS, Diagnostics, GapTrackingNode,
+                                       Readiness, declare_read_only, declare_section, run_nodes)
 from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.units import MM
 
@@ -42,7 +42,7 @@ def _pose(stamp: int, frame_id: str, y_mm: float, var_mm2: float) -> bytes:
     return wire.pose_with_covariance_stamped(stamp, frame_id, y_mm * MM, var_mm2 * MM * MM)
 
 
-class GapEstimatorNode(Node):
+class GapEstimatorNode(GapTrackingNode, Node):
     """Filters the measurements."""
 
     def __init__(self) -> None:

@@ -23,8 +23,8 @@ from gap_tracking.config import CameraGeometry, MeasurementParams, RendererParam
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.measurement.frames import image_to_array
 from gap_tracking.measurement.robust import GapMeasurer
-from gap_tracking.nodes.common import (CAMERA_QOS, STREAM_QOS, Diagnostics, Readiness,
-                                       declare_section, run_nodes)
+from gap_tracking.nodes.common import (CAMERA_QOS, STREAM_QOS, Diagnostics, GapTrackingNode,
+                                       Readiness, declare_section, run_nodes)
 from gap_tracking.units import MM
 
 
@@ -46,7 +46,7 @@ def warm_up(measurer: GapMeasurer, camera: CameraGeometry) -> None:
             measurer.measure(image_to_array(wire.read_image(raw), camera))
 
 
-class GapMeasurementNode(Node):
+class GapMeasurementNode(GapTrackingNode, Node):
     """Measures the gap in every frame."""
 
     def __init__(self) -> None:

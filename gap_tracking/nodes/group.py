@@ -35,16 +35,7 @@ def run_group(names: list[str], args: list[str] | None = None) -> int:
     unknown = [n for n in names if n not in NODE_CLASSES]
     if unknown or not names:
         raise ConfigError(f"unknown node(s) {unknown}; known: {', '.join(NODE_CLASSES)}")
-    made: list[Node] = []
-
-    def factory(name: str) -> Callable[[], Node]:
-        def make() -> Node:
-            made.append(NODE_CLASSES[name]())
-            return made[-1]
-        return make
-    code = run_nodes([factory(n) for n in names], args)
-    camera = next((n for n in made if isinstance(n, CameraReplayNode)), None)
-    return code or (camera.exit_code if camera is not None else 0)
+    return run_nodes([NODE_CLASSES[n] for n in names], args)
 
 
 def main(args: list[str] | None = None) -> int:

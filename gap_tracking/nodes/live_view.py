@@ -36,7 +36,7 @@ from gap_tracking.errors import GapTrackingError
 from gap_tracking.foxglove_view import FoxgloveChannels, FrameMessages
 from gap_tracking.measurement.frames import image_to_array
 from gap_tracking.measurement.robust import GapMeasurer
-from gap_tracking.nodes.common import (Diagnostics, Readiness, declare_read_only,
+from gap_tracking.nodes.common import (Diagnostics, GapTrackingNode, Readiness, declare_read_only,
                                        declare_section, run_nodes)
 from gap_tracking.units import MM
 
@@ -49,7 +49,7 @@ VIEW_VALUES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64,
 KEEP_STAMPS = 256  # values kept per topic between serves
 
 
-class LiveViewNode(Node):
+class LiveViewNode(GapTrackingNode, Node):
     """Serves the newest frame, its overlays and the deviations to Foxglove."""
 
     def __init__(self) -> None:

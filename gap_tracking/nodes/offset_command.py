@@ -50,16 +50,17 @@ from std_srvs.srv import SetBool
 from gap_tracking import topics, wire
 from gap_tracking.command.controller import Command, OffsetController, frame_age_s
 from gap_tracking.config import CommandParams
-from gap_tracking.nodes.common import (END_QOS, STATE_QOS, STREAM_QOS, Diagnostics, Readiness,
-                                       command_qos, declare_read_only, declare_section,
-                                       run_nodes, take_live_parameters, wire_stamp_ns)
+from gap_tracking.nodes.common import (END_QOS, STATE_QOS, STREAM_QOS, Diagnostics,
+                                       GapTrackingNode, Readiness, command_qos, declare_read_only,
+                                       declare_section, run_nodes, take_live_parameters,
+                                       wire_stamp_ns)
 from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.units import MM, NS
 
 WATCHDOG_CHECK_HZ = 200.0
 
 
-class OffsetCommandNode(LifecycleNode):
+class OffsetCommandNode(GapTrackingNode, LifecycleNode):
     """Turns estimates into robot correction commands, while active."""
 
     def __init__(self) -> None:

@@ -18,8 +18,8 @@ from rclpy.node import Node
 from gap_tracking import topics
 from gap_tracking.bagio import BagWriter
 from gap_tracking.errors import ConfigError
-from gap_tracking.nodes.common import (CAMERA_QOS, STREAM_QOS, Diagnostics, Readiness,
-                                       declare_read_only, run_nodes)
+from gap_tracking.nodes.common import (CAMERA_QOS, STREAM_QOS, Diagnostics, GapTrackingNode,
+                                       Readiness, declare_read_only, run_nodes)
 
 DEFAULT_TOPICS = [topics.GROUND_TRUTH, topics.MEASUREMENT, topics.ESTIMATE, topics.ESTIMATE_PF,
                   topics.ESTIMATE_KF, topics.PATH_POSITION, topics.CMD_TWIST, topics.CMD_OFFSET,
@@ -32,7 +32,7 @@ def message_class(type_name: str) -> type:
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
-class RecorderNode(Node):
+class RecorderNode(GapTrackingNode, Node):
     """Records topics to MCAP."""
 
     def __init__(self) -> None:

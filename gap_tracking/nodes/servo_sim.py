@@ -24,8 +24,8 @@ from rclpy.node import Node
 
 from gap_tracking import topics, wire
 from gap_tracking.config import ServoParams
-from gap_tracking.nodes.common import (COMMAND_QOS, STATE_QOS, Diagnostics, Readiness,
-                                       declare_section, run_nodes)
+from gap_tracking.nodes.common import (COMMAND_QOS, STATE_QOS, Diagnostics, GapTrackingNode,
+                                       Readiness, declare_section, run_nodes)
 from gap_tracking.servo.model import ServoAxis
 from gap_tracking.units import MM, NS
 
@@ -33,7 +33,7 @@ KEEPALIVE_S = 0.1
 SERVO_FRAME_ID = "tool0"  # the frame of the reported head position
 
 
-class ServoSimNode(Node):
+class ServoSimNode(GapTrackingNode, Node):
     """Simulates the head's lateral axis."""
 
     def __init__(self) -> None:
