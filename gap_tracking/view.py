@@ -336,8 +336,6 @@ def write_foxglove_mcap(frames: list[ViewFrame], camera: CameraGeometry, out: Pa
     import foxglove
 
     from gap_tracking.foxglove_view import FoxgloveChannels, FrameMessages
-    if out.suffix.lower() != ".mcap":
-        raise GapTrackingError(f"--mcap {out}: a .mcap file")
     from foxglove.mcap import MCAPWriteOptions
     context = foxglove.Context()
     # Uncompressed chunks: any MCAP reader opens it without a zstd codec (the frames'

@@ -27,7 +27,7 @@ from typing import Any, Callable, Iterator
 
 from gap_tracking import __version__
 from gap_tracking.errors import GapTrackingError, SuiteError
-from gap_tracking.regress.suite import Case, Check, check
+from gap_tracking.regress.suite import HIGHER_IS_BETTER, NEUTRAL, Case, Check, check
 
 PACKAGE_DIR = Path(__file__).resolve().parent.parent
 LOCKSTEP_TIMEOUT_S = 3600.0
@@ -323,7 +323,6 @@ def run_suite(cases: tuple[Case, ...], cache_dir: Path | None, workers: int = 1,
 def worse_than_baseline(result: CaseResult, old: CaseResult, tolerance: float) -> list[str]:
     """The checked metrics of ``result`` that got worse than in ``old`` by more than the
     relative ``tolerance`` (|value| up, or a valid fraction down)."""
-    from gap_tracking.regress.suite import HIGHER_IS_BETTER, NEUTRAL
     worse = []
     for c in result.checks:
         before = old.metrics.get(c.metric)

@@ -100,7 +100,7 @@ def check(bound: Bound, metrics: Mapping[str, float]) -> Check:
     """Whether a run's metrics meet ``bound``; NaN (no such figure in the run) fails."""
     value = metrics.get(bound.metric, math.nan)
     lo, hi = bound.limits(metrics)
-    if not math.isfinite(value) and value not in (math.inf, -math.inf):
+    if math.isnan(value):
         return Check(bound.metric, value, bound.text(), False, "not measured in this run")
     if lo is not None and not value >= lo:
         return Check(bound.metric, value, bound.text(), False, f"{value:.6g} < {lo:.6g}")
