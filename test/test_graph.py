@@ -358,9 +358,12 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
     assert held == "1"                               # the robot was left at rest
     # No motion commanded later than the watchdog time after the last estimate was
     # written, + the braking (at most max_velocity / max_accel, in steps of the watchdog's
-    # check period) + 20 ms for the estimate's delivery to the command node, whose
-    # watchdog counts from when it took it (51-64 ms here by the write times; once 99 ms
-    # by this robot side's own receipt times on a loaded machine).
+    # check period) + 20 ms for the command node's timer to run on a loaded machine. The
+    # watchdog counts from the newest valid frame's exposure, which comes before the
+    # estimate's write, so the estimate's delivery adds nothing (it had, when the watchdog
+    # counted from the estimate's receipt: 80 ms once on a loaded CI machine). Braking
+    # from the sine's speeds takes less than one integration step: the last move is the
+    # last tracking command, or the watchdog's first.
     p = CommandParams()
     braking_s = math.ceil(p.max_velocity_mm_s / p.max_accel_mm_s2 * WATCHDOG_CHECK_HZ) \
         / WATCHDOG_CHECK_HZ
@@ -495,6 +498,54 @@ def test_watchdog_stops_motion_when_estimates_stop(tmp_path: Path) -> None:
     assert int(n_after) > 10             # it keeps publishing after the estimates stop
     assert float(max_after) == 0.0       # ... zero velocity
     assert said == "True"                # and /diagnostics says why, at level ERROR
+
+
+OLD_FRAMES_PROBE = """
+import sys, time, rclpy
+from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
+rclpy.init()
+node = rclpy.create_node("probe")
+twists = []
+node.create_subscription(TwistStamped, "/welding_head/cmd_twist",
+                         lambda m: twists.append((time.monotonic(), m.twist.linear.y)), 100)
+pub = node.create_publisher(PoseWithCovarianceStamped, "/gap/estimate", 100)
+end = time.monotonic() + 15.0
+while node.count_subscribers("/gap/estimate") < 1 and time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+time.sleep(1.0)
+age_ns = int(float(sys.argv[1]) * 1e9)
+t_stop = time.monotonic() + 0.5
+while time.monotonic() < t_stop:  # 0.5 s of estimates (the setpoint stays off the travel
+    # limit), each frame exposed age_ns ago, the gap 0.01 mm to the side
+    msg = PoseWithCovarianceStamped()
+    ns = time.time_ns() - age_ns
+    msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10**9, ns % 10**9
+    msg.pose.pose.position.y = 0.01e-3
+    pub.publish(msg)
+    rclpy.spin_once(node, timeout_sec=0.001)
+stopped = time.monotonic()
+while time.monotonic() < stopped + 1.5:
+    rclpy.spin_once(node, timeout_sec=0.01)
+moving = [v for t, v in twists if stopped - 0.05 < t < stopped]
+at_rest = next((t for t, v in twists if t > stopped and v == 0.0), None)
+print(max(abs(v) for v in moving) if moving else 0.0,
+      -1.0 if at_rest is None else at_rest - stopped)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_the_watchdog_counts_from_the_frames_exposure() -> None:
+    """Frames stamped on the system clock and already 0.4 s old when their estimates come
+    (watchdog_s 0.5 s): when they stop, motion stops about 0.1 s later, when the newest
+    frame turns 0.5 s old, not 0.5 s after the last estimate came."""
+    probe = _probe_beside_node("gap_tracking.nodes.offset_command",
+                               ["-p", "command.source:=deviation", "-p", "autostart:=true",
+                                "-p", "command.watchdog_s:=0.5"],
+                               OLD_FRAMES_PROBE, "0.4")
+    moving, at_rest_after_s = map(float, probe.stdout.split())
+    assert moving > 1e-4                 # moving when they stopped (not stale, not at a limit)
+    assert 0.0 < at_rest_after_s < 0.3   # 0.1 s + delivery; counting from receipt gives 0.5
 
 
 SENSOR_DATA_CAMERA = """

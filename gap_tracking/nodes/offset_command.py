@@ -23,7 +23,9 @@ start) only while active. A frame older
 than ``command.watchdog_s`` when its command would leave (frames stamped on
 the system clock) is not steered by: the node has fallen behind the camera.
 A watchdog (wall clock) stops motion when estimates stop, stay invalid or
-stay stale longer than ``command.watchdog_s``: the setpoint brakes inside
+stay stale longer than ``command.watchdog_s``, counted from the exposure of
+the newest valid frame (from its receipt when the frame is stamped on
+another clock): the setpoint brakes inside
 the acceleration limit and holds; diagnostics say "watchdog"; tracking
 resumes with the next valid estimate. When the camera says its stream has ended
 (/gap_tracking/end_of_stream) and the last frame is commanded, the node
@@ -72,6 +74,8 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         self.ready = Readiness(self)
         self.head = HeadHistory()
         self.last_stamp = 0
+        # When the newest valid estimate's frame was exposed (monotonic s): its receipt
+        # time less its age, so delivery delays never lengthen the watchdog's time.
         self.last_good_wall: float | None = None
         self.watchdog_active = False
         self.stale = False  # the last frame was older than watchdog_s
@@ -185,7 +189,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
                     throttle_duration_sec=1.0)
             self.stale = True
         elif math.isfinite(value):
-            self.last_good_wall = time.monotonic()
+            self.last_good_wall = time.monotonic() - age_s
             self.stale = False
             if self.watchdog_active:
                 self.watchdog_active = False
