@@ -14,6 +14,7 @@
       beam_col_px: 160           # L_center
       p1_row_px: 245             # the paper's row 245, ahead of the keyhole
       frame_id: ir_camera_optical_frame
+      bit_depth: 0               # bits a mono16 camera fills (10, 12: low bits); 0 = the encoding's (8 / 16)
 
 /camera_replay:
   ros__parameters:

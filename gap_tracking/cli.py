@@ -33,9 +33,10 @@ def cmd_synth(args: argparse.Namespace) -> int:
     scenario = get_scenario(args.scenario)
     config = load_config(args.config)
     n = write_scenario_bag(scenario, config, args.out, seed=args.seed,
-                           progress=not args.quiet)
+                           progress=not args.quiet, bit_depth=args.bit_depth)
+    depth = "mono8" if args.bit_depth == 8 else f"{args.bit_depth}-bit data in mono16"
     print(f"wrote {n} frames of {scenario.name} (seed "
-          f"{scenario.seed if args.seed is None else args.seed}) to {args.out}")
+          f"{scenario.seed if args.seed is None else args.seed}, {depth}) to {args.out}")
     return 0
 
 
@@ -48,7 +49,8 @@ def cmd_reference(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     measured, truth = [], []
     for f in iter_bag_frames(args.bag, config.camera):
-        r = measure_reference(to_mono8(f.image), config.camera, config.reference)
+        gray = to_mono8(f.image, config.camera.bit_depth)
+        r = measure_reference(gray, config.camera, config.reference)
         measured.append(r.deviation_mm)
         truth.append(f.truth_mm)
     if not np.isfinite(truth).any():
@@ -264,6 +266,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", required=True, help="paper_ramp, sine, step, vibration, dropout")
     p.add_argument("--out", required=True, type=Path, help="output bag folder (must not exist)")
     p.add_argument("--seed", type=int, default=None, help="weld seed (default: the scenario's)")
+    p.add_argument("--bit-depth", type=int, default=8, choices=range(8, 17), metavar="8-16",
+                   help="8: mono8 frames (default); 10, 12, ...: a camera of that many bits, "
+                        "in mono16 (read it with camera.bit_depth set to the same)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_config(p)
     p.set_defaults(func=cmd_synth)

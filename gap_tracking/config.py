@@ -78,9 +78,14 @@ class CameraGeometry(Section):
     beam_col_px: int = param(160, 0, 4095, "column of the beam, L_center")
     p1_row_px: int = param(245, 0, 4095, "row of the P1 gray-value profile (ahead of the keyhole)")
     frame_id: str = param("ir_camera_optical_frame", doc="header.frame_id of the images")
+    bit_depth: int = param(0, 0, 16, "bits the camera fills in a 16-bit frame (10, 12: the low "
+                           "bits of mono16); 0: the encoding's own, 8 or 16")
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.bit_depth and self.bit_depth < 8:
+            raise ConfigError(f"CameraGeometry.bit_depth must be 0 (the encoding's) or 8-16, "
+                              f"got {self.bit_depth}")
         for name, limit in (("beam_row_px", self.height_px), ("p1_row_px", self.height_px),
                             ("beam_col_px", self.width_px)):
             if getattr(self, name) >= limit:

@@ -58,8 +58,8 @@ class FrameTracker:
         cam, ref_params = self.config.camera, self.config.reference
         for f in frames:
             m = self.measurer.measure(f.image)
-            ref = measure_reference(to_mono8(f.image), cam, ref_params).deviation_mm \
-                if self.reference else math.nan
+            ref = measure_reference(to_mono8(f.image, cam.bit_depth), cam,
+                                    ref_params).deviation_mm if self.reference else math.nan
             # Through metres and back, exactly the value the estimator node receives.
             wire_m = m.deviation_mm * MM
             yield TrackedFrame(f, m, ref, self.estimator.update(f.stamp_ns, wire_m / MM))

@@ -85,8 +85,8 @@ class ViewFrame:
     truth_mm: float
 
 
-def _gray_bgr(image: np.ndarray) -> np.ndarray:
-    return cv2.cvtColor(to_mono8(image), cv2.COLOR_GRAY2BGR)
+def _gray_bgr(image: np.ndarray, bit_depth: int) -> np.ndarray:
+    return cv2.cvtColor(to_mono8(image, bit_depth), cv2.COLOR_GRAY2BGR)
 
 
 def _column_tick(img: np.ndarray, col: float, top: int, bottom: int, colour: tuple,
@@ -113,7 +113,7 @@ def annotate(f: ViewFrame, camera: CameraGeometry, scale: int = 2,
              caption: str = "") -> np.ndarray:
     """The frame, ``scale`` times enlarged (BGR), with the measurement drawn on it and
     ``caption`` under its text."""
-    img = cv2.resize(_gray_bgr(f.image), None, fx=scale, fy=scale,
+    img = cv2.resize(_gray_bgr(f.image, camera.bit_depth), None, fx=scale, fy=scale,
                      interpolation=cv2.INTER_NEAREST)
     h = img.shape[0]
     m = f.measurement

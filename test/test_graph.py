@@ -816,3 +816,25 @@ def test_malformed_messages_are_counted_and_the_next_good_frame_is_measured() ->
     assert int(bad_frames) == 5  # every malformed image counted in /diagnostics
     assert int(rejected) >= 1    # the backwards stamp
     assert not _procs_on(domain)
+
+
+def test_a_12_bit_camera_runs_through_the_graph_with_its_bit_depth(tmp_path: Path) -> None:
+    """A 12-bit camera's bag (synth --bit-depth 12, mono16) replayed in lock-step with
+    camera.bit_depth 12 in the config: every node reads the setting from the one config,
+    and the measurement is that of the same scene in mono8."""
+    bag8, bag12 = tmp_path / "bag8", tmp_path / "bag12"
+    run_cli("synth", "--scenario", "step", "--seed", "3002", "--out", bag8, "--quiet",
+            check=True)
+    run_cli("synth", "--scenario", "step", "--seed", "3002", "--bit-depth", "12", "--out",
+            bag12, "--quiet", check=True)
+    overlay = tmp_path / "camera12.yaml"
+    overlay.write_text("/**:\n  ros__parameters:\n    camera:\n      bit_depth: 12\n")
+    proc, _ = _launch("--bag", str(bag12), "--lockstep", "--config", str(overlay),
+                      "--record", str(tmp_path / "run"))
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    run_cli("offline", bag8, "--out", tmp_path / "offline8", "--quiet", check=True)
+    deep, mono8 = load_run(tmp_path / "run"), load_run(tmp_path / "offline8")
+    ok = np.isfinite(deep.methods["measured"])
+    assert ok.mean() > 0.95
+    assert np.array_equal(ok, np.isfinite(mono8.methods["measured"]))
+    assert np.allclose(deep.methods["measured"][ok], mono8.methods["measured"][ok], atol=0.003)

@@ -116,3 +116,39 @@ def test_bad_frames_raise_frame_error(config: Config) -> None:
         m.measure(np.zeros((10, 10), np.uint8))
     with pytest.raises(FrameError, match="float32"):
         m.measure(np.zeros((config.camera.height_px, config.camera.width_px), np.float32))
+
+
+@pytest.mark.parametrize("bits", [10, 12])
+def test_a_10_or_12_bit_camera_in_mono16_measures_with_its_bit_depth(config: Config,
+                                                                     bits: int) -> None:
+    """Frames of a 10/12-bit camera (data in the low bits of mono16): with camera.bit_depth
+    set, every frame measures as its 8-bit original does; read as full 16-bit data (the
+    keyhole never reaches the saturation level) none gives a gap; the view's gray image
+    is the 8-bit original."""
+    from dataclasses import replace
+    from gap_tracking.camera.synth import widen
+    from gap_tracking.measurement.frames import to_mono8
+    r = IrCameraRenderer(config.camera, config.renderer, 13)
+    rng = np.random.default_rng(0)
+    deep = GapMeasurer(replace(config.camera, bit_depth=bits), config.measurement)
+    as_16 = GapMeasurer(config.camera, config.measurement)
+    for d in (-0.2, 0.0, 0.15):
+        frame8 = r.render(d)
+        frame = widen(frame8, bits, rng)
+        assert frame.dtype == np.uint16 and int(frame.max()) < 1 << bits
+        base = _measurer(config).measure(frame8).deviation_mm
+        assert deep.measure(frame).deviation_mm == pytest.approx(base, abs=0.003)
+        assert np.isnan(as_16.measure(frame).deviation_mm)
+        assert np.array_equal(to_mono8(frame, bits), frame8)
+
+
+def test_a_bit_depth_the_frame_cannot_hold(config: Config) -> None:
+    """camera.bit_depth 12 with mono8 frames is a FrameError naming the setting; a bit depth
+    below 8 is a ConfigError."""
+    from dataclasses import replace
+    from gap_tracking.errors import ConfigError
+    m = GapMeasurer(replace(config.camera, bit_depth=12), config.measurement)
+    with pytest.raises(FrameError, match="camera.bit_depth = 12"):
+        m.measure(np.zeros((config.camera.height_px, config.camera.width_px), np.uint8))
+    with pytest.raises(ConfigError, match="bit_depth"):
+        replace(config.camera, bit_depth=4)

@@ -54,16 +54,31 @@ def synthesize(scenario: Scenario, config: Config, seed: int | None = None
         yield SynthFrame(k, frame_stamp_ns(k, rate), image, float(truth[k]))
 
 
+def widen(image: np.ndarray, bit_depth: int, rng: np.random.Generator) -> np.ndarray:
+    """An 8-bit frame as a ``bit_depth``-bit camera (9-16) gives it in mono16: each level
+    scaled to the wider range, the new low bits uniform (the finer quantisation of the
+    same light), in the low ``bit_depth`` bits of a uint16."""
+    shift = bit_depth - 8
+    low = rng.integers(0, 1 << shift, image.shape, dtype=np.uint16) if shift else 0
+    return (image.astype(np.uint16) << shift) | low
+
+
 def write_scenario_bag(scenario: Scenario, config: Config, out: str | Path,
-                       seed: int | None = None, progress: bool = True) -> int:
-    """Render ``scenario`` into a rosbag2 MCAP bag (images + ground truth); returns frames."""
+                       seed: int | None = None, progress: bool = True,
+                       bit_depth: int = 8) -> int:
+    """Render ``scenario`` into a rosbag2 MCAP bag (images + ground truth); returns frames.
+    ``bit_depth`` 8 writes mono8; 9-16 writes mono16 frames of that many bits (``widen``)."""
+    if not 8 <= bit_depth <= 16:
+        raise ValueError(f"bit_depth must be 8-16, got {bit_depth}")
     frame_id = config.camera.frame_id
     types = {topics.IMAGE: topics.IMAGE_TYPE, topics.GROUND_TRUTH: topics.POINT_TYPE}
     frames = synthesize(scenario, config, seed)
+    rng = np.random.default_rng(scenario.seed if seed is None else seed)
     with BagWriter(out, types) as bag:
         for f in tqdm(frames, total=scenario.n_frames, desc=f"render {scenario.name}",
                       unit="frame", disable=not progress, file=sys.stderr):
-            bag.write(topics.IMAGE, f.stamp_ns, image_msg(f.stamp_ns, f.image, frame_id))
+            image = f.image if bit_depth == 8 else widen(f.image, bit_depth, rng)
+            bag.write(topics.IMAGE, f.stamp_ns, image_msg(f.stamp_ns, image, frame_id))
             bag.write(topics.GROUND_TRUTH, f.stamp_ns,
                       point_msg(f.stamp_ns, f.truth_mm * 1e-3, frame_id))
     return scenario.n_frames

@@ -57,10 +57,31 @@ def image_to_array(msg: Any, camera: CameraGeometry | None = None) -> np.ndarray
     return frame.reshape(height, width)
 
 
-def to_mono8(frame: np.ndarray) -> np.ndarray:
-    """(H, W) uint8 from uint8 (as is) or uint16 (top 8 bits)."""
+def bits_of(dtype: np.dtype, bit_depth: int = 0) -> int:
+    """The bits a frame of ``dtype`` carries: ``bit_depth`` (a 10- or 12-bit camera fills
+    the low bits of mono16), or the dtype's own when it is 0.
+
+    Raises FrameError for a dtype other than uint8/uint16, and for a bit depth the
+    frame cannot hold (more than 8 bits in a mono8 frame).
+    """
+    own = {np.dtype(np.uint8): 8, np.dtype(np.uint16): 16}.get(np.dtype(dtype))
+    if own is None:
+        raise FrameError(f"frame dtype {dtype} is not supported (uint8 or uint16)")
+    if bit_depth > own:
+        raise FrameError(f"a {own}-bit frame cannot carry camera.bit_depth = {bit_depth} bits "
+                         f"(set camera.bit_depth to {own} or 0 for this camera)")
+    return bit_depth or own
+
+
+def full_scale(dtype: np.dtype, bit_depth: int = 0) -> float:
+    """The gray level of a saturated pixel: 2^bits - 1 (``bits_of``)."""
+    return float((1 << bits_of(dtype, bit_depth)) - 1)
+
+
+def to_mono8(frame: np.ndarray, bit_depth: int = 0) -> np.ndarray:
+    """(H, W) uint8: a uint8 frame as is, a uint16 frame's top 8 of its ``bit_depth`` bits
+    (``bits_of``; levels above full scale saturate)."""
+    shift = bits_of(frame.dtype, bit_depth) - 8
     if frame.dtype == np.uint8:
         return frame
-    if frame.dtype == np.uint16:
-        return (frame >> 8).astype(np.uint8)
-    raise FrameError(f"frame dtype {frame.dtype} is not supported (uint8 or uint16)")
+    return np.minimum(frame >> shift, 255).astype(np.uint8)

@@ -35,9 +35,9 @@ import numpy as np
 from gap_tracking.config import CameraGeometry, MeasurementParams
 from gap_tracking.errors import FrameError
 from gap_tracking.measurement import kernels
+from gap_tracking.measurement.frames import full_scale
 
 NOISE_FLOOR = 0.5 / 255.0  # the smallest noise assumed: half an 8-bit gray level
-FULL_SCALE = {np.dtype(np.uint8): 255.0, np.dtype(np.uint16): 65535.0}
 
 
 @dataclass(frozen=True)
@@ -103,9 +103,7 @@ class GapMeasurer:
         if frame.ndim != 2 or frame.shape != (cam.height_px, cam.width_px):
             raise FrameError(f"frame is {'x'.join(map(str, frame.shape))}, the config expects "
                              f"{cam.height_px}x{cam.width_px}")
-        full = FULL_SCALE.get(frame.dtype)
-        if full is None:
-            raise FrameError(f"frame dtype {frame.dtype} is not supported (uint8 or uint16)")
+        full = full_scale(frame.dtype, cam.bit_depth)
         p1_col, snr = self._p1(frame, full)
         p2_col, front_row, area, why_no_p2 = self._p2(frame, full)
         p = self.params

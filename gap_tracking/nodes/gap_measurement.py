@@ -35,13 +35,18 @@ def warm_up(measurer: GapMeasurer, camera: CameraGeometry) -> None:
     once more for each kind of array they meet: a frame read in place from a
     message is a read-only array, another kind than a rendered one. So frames
     of the synthetic camera (valid gaps, both sides) and a dark one go through
-    the node's own path, as messages, in both gray encodings.
+    the node's own path, as messages, in each gray encoding the camera's bit
+    depth allows (mono16 scaled to it).
     """
     renderer = IrCameraRenderer(camera, RendererParams(), seed=0)
     frames = [renderer.render(d) for d in (0.0, 0.1, -0.1, 0.3)]
     frames.append(np.zeros((camera.height_px, camera.width_px), np.uint8))
+    bits = camera.bit_depth or 16
     for frame in frames:
-        for encoding, pixels in (("mono8", frame), ("mono16", frame.astype(np.uint16) * 257)):
+        encodings = [("mono16", frame.astype(np.uint16) << (bits - 8))]
+        if camera.bit_depth <= 8:
+            encodings.append(("mono8", frame))
+        for encoding, pixels in encodings:
             raw = wire.image(0, camera.frame_id, encoding, pixels)
             measurer.measure(image_to_array(wire.read_image(raw), camera))
 
