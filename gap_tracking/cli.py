@@ -16,6 +16,7 @@ import numpy as np
 
 from gap_tracking.config import load_config
 from gap_tracking.errors import GapTrackingError
+from gap_tracking.measurement import MEASUREMENTS
 
 EXIT_BAD_INPUT = 2
 DEFAULT_FEATURES = "pf_estimate,innovation_mean8"
@@ -92,7 +93,8 @@ def cmd_offline(args: argparse.Namespace) -> int:
     from gap_tracking.pipeline import run_offline
     config = load_config(args.config)
     comp = _compensator(config, args.weights, args.no_bp)
-    summary = run_offline(args.bag, args.out, config, comp, progress=not args.quiet)
+    summary = run_offline(args.bag, args.out, config, comp, progress=not args.quiet,
+                          measurement=args.measurement)
     print(f"offline: {summary['frames']} frames ({summary['invalid_measurements']} without a "
           f"valid gap) in {summary['seconds']:.2f} s = {summary['frames_per_s']:.0f} frames/s "
           f"-> {args.out}")
@@ -173,7 +175,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     from gap_tracking.pipeline import training_rows
     config = load_config(args.config)
     features = args.features.split(",")
-    x, y = training_rows(args.bags, config, features, args.from_, args.to)
+    x, y = training_rows(args.bags, config, features, args.from_, args.to,
+                         measurement=args.measurement)
     record = {"training_bags": [str(b) for b in args.bags],
               "frames": [args.from_ or 1, args.to or "end"],
               "command": "gap-tracking " + " ".join(sys.argv[1:])}
@@ -286,6 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, type=Path, help="run bag to write (MCAP)")
     p.add_argument("--weights", type=Path, default=None, help="BP weights (default: config)")
     p.add_argument("--no-bp", action="store_true", help="PF only")
+    p.add_argument("--measurement", choices=MEASUREMENTS, default="robust",
+                   help="what the filter is fed: robust (the production measurement, as "
+                        "the nodes) or reference (the paper's method, its noise)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_config(p)
     p.set_defaults(func=cmd_offline)
@@ -329,6 +335,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--not-odd", action="store_true",
                    help="do not impose mirror symmetry (odd network)")
     p.add_argument("--bound-mm", type=float, default=0.05, help="clip of the correction")
+    p.add_argument("--measurement", choices=MEASUREMENTS, default="robust",
+                   help="what the filter is fed while training (as offline --measurement)")
     _add_config(p)
     p.set_defaults(func=cmd_train)
 

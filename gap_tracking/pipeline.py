@@ -27,6 +27,7 @@ from gap_tracking.command.controller import OffsetController
 from gap_tracking.config import Config
 from gap_tracking.estimation.compensator import BpCompensator, FeatureTracker
 from gap_tracking.estimation.estimator import Estimate, GapEstimator
+from gap_tracking.measurement import MEASUREMENTS
 from gap_tracking.measurement.frames import to_mono8
 from gap_tracking.measurement.reference import measure_reference
 from gap_tracking.measurement.robust import GapMeasurer, Measurement
@@ -43,23 +44,47 @@ class TrackedFrame:
     estimate: Estimate
 
 
+def reference_measurement(frame: np.ndarray, config: Config) -> Measurement:
+    """The paper's measurement of one frame as a ``Measurement`` (integer pixels; no
+    variance, no SNR), for running the chain on it."""
+    cam = config.camera
+    r = measure_reference(to_mono8(frame, cam.bit_depth), cam, config.reference)
+    found = math.isfinite(r.deviation_mm)
+    return Measurement(r.deviation_mm, math.nan, cam.col_to_deviation_mm(r.p1_col),
+                       cam.col_to_deviation_mm(r.p2_col), math.nan,
+                       "" if found else "no keyhole at the beam (reference method)",
+                       r.p1_col, math.nan, r.p2_col)
+
+
 class FrameTracker:
-    """Measurement + estimation of one stream of frames (open loop: head at 0)."""
+    """Measurement + estimation of one stream of frames (open loop: head at 0).
+
+    ``measurement`` names what the filter is fed: ``robust`` (the production
+    measurement, as the nodes run) or ``reference`` (the paper's method: its
+    noise, to compare filters at the paper's input). ``reference`` True also
+    computes the paper's measurement beside a robust one, for the record.
+    """
 
     def __init__(self, config: Config, compensator: BpCompensator | None,
-                 reference: bool = False) -> None:
+                 reference: bool = False, measurement: str = "robust") -> None:
+        if measurement not in MEASUREMENTS:
+            raise ValueError(f"measurement must be one of {MEASUREMENTS}, got {measurement!r}")
         self.config = config
         self.measurer = GapMeasurer(config.camera, config.measurement)
         self.estimator = GapEstimator(config.filter, config.camera.period_s, compensator)
         self.reference = reference
+        self.measurement = measurement
 
     def track(self, frames: Iterable[BagFrame]) -> Iterator[TrackedFrame]:
         """Measure and filter each frame in turn."""
-        cam, ref_params = self.config.camera, self.config.reference
         for f in frames:
-            m = self.measurer.measure(f.image)
-            ref = measure_reference(to_mono8(f.image, cam.bit_depth), cam,
-                                    ref_params).deviation_mm if self.reference else math.nan
+            if self.measurement == "reference":
+                m = reference_measurement(f.image, self.config)
+                ref = m.deviation_mm
+            else:
+                m = self.measurer.measure(f.image)
+                ref = reference_measurement(f.image, self.config).deviation_mm \
+                    if self.reference else math.nan
             # Through metres and back, exactly the value the estimator node receives.
             wire_m = m.deviation_mm * MM
             yield TrackedFrame(f, m, ref, self.estimator.update(f.stamp_ns, wire_m / MM))
@@ -72,8 +97,10 @@ def _frame_count(bag: str | Path) -> int:
 
 def run_offline(bag: str | Path, out: str | Path, config: Config,
                 compensator: BpCompensator | None, progress: bool = True,
-                reference: bool = True) -> dict[str, float]:
-    """Run the pipeline over ``bag`` and record its topics to the MCAP bag ``out``."""
+                reference: bool = True, measurement: str = "robust") -> dict[str, float]:
+    """Run the pipeline over ``bag`` and record its topics to the MCAP bag ``out``;
+    ``measurement`` (``FrameTracker``) is what /gap/measurement carries and the filter
+    is fed."""
     total = _frame_count(bag)
     frame_id = config.camera.frame_id
     types = {t: topics.TYPES[t] for t in (topics.MEASUREMENT, topics.ESTIMATE_PF,
@@ -83,7 +110,7 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
         types[topics.ESTIMATE_KF] = topics.POSE_COV_TYPE
     if reference:
         types[topics.MEASUREMENT_REFERENCE] = topics.POINT_TYPE
-    tracker = FrameTracker(config, compensator, reference=reference)
+    tracker = FrameTracker(config, compensator, reference=reference, measurement=measurement)
     command = OffsetController(config.command)
     tool_id = config.command.command_frame_id
     frames = iter_bag_frames(bag, config.camera)
@@ -117,16 +144,17 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
 
 
 def training_rows(bags: Sequence[str | Path], config: Config, features: Sequence[str],
-                  first: int | None = None, last: int | None = None
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Features (M, p) and targets truth - PF (M,) mm from bags with ground truth.
+                  first: int | None = None, last: int | None = None,
+                  measurement: str = "robust") -> tuple[np.ndarray, np.ndarray]:
+    """Features (M, p) and targets truth - PF (M,) mm from bags with ground truth, the
+    filter fed ``measurement`` (``FrameTracker``).
 
     ``first``/``last`` (1-based, inclusive) select frames of every bag; the PF
     still runs from each bag's first frame, exactly as at run time.
     """
     xs, ys = [], []
     for bag in bags:
-        tracker = FrameTracker(config, None)
+        tracker = FrameTracker(config, None, measurement=measurement)
         feats = FeatureTracker(features)
         for t in tracker.track(iter_bag_frames(bag, config.camera)):
             x = feats(t.estimate.view)

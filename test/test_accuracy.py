@@ -77,3 +77,33 @@ def test_every_scenario_halves_the_measurement_error(scenario_bag: BagFactory, n
     assert stats["pf_bp"]["rmse_mm"] <= 0.5 * stats["measured"]["rmse_mm"]
     assert stats["pf_bp"]["rmse_mm"] <= stats["pf"]["rmse_mm"]
     assert np.isfinite(stats["pf_bp"]["rmse_mm"])
+
+
+PAPER_MEASUREMENT = REPO / "config" / "paper_measurement.yaml"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [3001, 3002])
+def test_the_chain_on_the_papers_measurement_beats_the_papers_pf_bp(
+        scenario_bag: BagFactory, tmp_path: Path, seed: int) -> None:
+    """The paper's comparison at the paper's input noise, as a user runs it: train on frames
+    1-500 and run the chain on the paper's measurement (--measurement reference, the
+    config/paper_measurement.yaml overlay, chosen on seeds 11, 21, 31); on frames 501-1000
+    of seeds never used in tuning PF + BP beats the paper's PF + BP row on all four of its
+    statistics, and /gap/measurement is the paper's measurement."""
+    import json
+
+    from conftest import run_cli
+    bag = scenario_bag("paper_ramp", seed)
+    weights, run = tmp_path / "w.json", tmp_path / "run"
+    common = ["--measurement", "reference", "--config", str(PAPER_MEASUREMENT)]
+    run_cli("train", bag, "--to", "500", "--out", weights, *common, check=True)
+    run_cli("offline", bag, "--out", run, "--weights", weights, "--quiet", *common, check=True)
+    result = json.loads(run_cli("evaluate", run, "--from", "501", "--to", "1000", "--json",
+                                check=True).stdout)
+    methods = result["methods"]
+    assert methods["measured"] == methods["reference"]  # the filter was fed the paper's
+    ours, paper = methods["pf_bp"], PAPER_TABLE3["pf_bp"]
+    assert ours["min_mm"] >= paper["min_mm"] and ours["max_mm"] <= paper["max_mm"]
+    assert ours["mean_abs_mm"] <= paper["mean_mm"]
+    assert ours["variance_mm2"] <= paper["variance_mm2"]
