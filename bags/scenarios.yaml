@@ -7,20 +7,20 @@
 # rendered by the suite itself, so the suite needs no bag files.
 #
 # Bounds are our accuracy targets: the PF + BP estimate at most half the raw
-# measurement's RMSE, the PF no worse than the measurement, and on the paper's
-# ramp (frames 501-1000) the paper's Table 3 PF + BP row. Where today's tracker
-# misses a target the case says so and holds today's figure instead, so the
-# suite still catches any worsening there:
-#   - sine, dropout: the committed BP weights (trained on paper_ramp) add a
-#     little error on a curved seam: PF + BP 0.50-0.54 x the measurement
-#     (the PF alone 0.48-0.51 x);
+# measurement's RMSE and never more than 1.02 x the PF's (the compensator never
+# hurts), the PF no worse than the measurement, and on the paper's ramp (frames
+# 501-1000) the paper's Table 3 PF + BP row. Where today's tracker misses a
+# target the case says so and holds today's figure instead, so the suite still
+# catches any worsening there:
+#   - dropout, seed 3001: the PF alone is 0.51 x the measurement (the
+#     compensator is gated off on the curved seam, so PF + BP is the same);
 #   - vibration with the default config: the 25 Hz robot mode is not in the
-#     model, PF + BP 1.19-1.25 x the measurement; with the mode in the config
-#     (config/robot_25hz_mode.yaml) it meets the target (0.47-0.48 x).
+#     model, PF and PF + BP 1.07-1.12 x the measurement; with the mode in the
+#     config (config/robot_25hz_mode.yaml) it meets the target (0.49-0.50 x).
 defaults:
   mode: offline
   expect:
-    pf_bp.rmse_mm: {max: 0.5, of: measured.rmse_mm}
+    pf_bp.rmse_mm: [{max: 0.5, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
     pf.rmse_mm: {max: 1.0, of: measured.rmse_mm}
     measured.valid_fraction: {min: 0.95}
     pf_bp.valid_fraction: {min: 0.95}
@@ -40,10 +40,8 @@ cases:
       pf_bp.variance_mm2: {max: 2.729e-4}
   - {scenario: paper_ramp, seed: 3002, name: paper_ramp-3002-table3, from: 501, to: 1000,
      expect: *table3}
-  - scenario: sine
-    seed: 3001
-    expect: &curved {pf_bp.rmse_mm: {max: 0.56, of: measured.rmse_mm}}  # target 0.5 x: see above
-  - {scenario: sine, seed: 3002, expect: *curved}
+  - {scenario: sine, seed: 3001}
+  - {scenario: sine, seed: 3002}
   - {scenario: step, seed: 3001}
   - {scenario: step, seed: 3002}
   # Through the node graph, frame k+1 after estimate k: equals the offline case, drops nothing.
@@ -55,12 +53,16 @@ cases:
   - scenario: vibration
     seed: 3001
     expect: &unmodelled          # target 0.5 x: see above
-      pf_bp.rmse_mm: {max: 1.35, of: measured.rmse_mm}
-      pf.rmse_mm: {max: 1.2, of: measured.rmse_mm}
+      pf_bp.rmse_mm: [{max: 1.15, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
+      pf.rmse_mm: {max: 1.15, of: measured.rmse_mm}
   - {scenario: vibration, seed: 3002, expect: *unmodelled}
   - {scenario: vibration, seed: 3001, name: vibration-3001-25hz-mode,
      config: ../config/robot_25hz_mode.yaml}
   - {scenario: vibration, seed: 3002, name: vibration-3002-25hz-mode,
      config: ../config/robot_25hz_mode.yaml}
-  - {scenario: dropout, seed: 3001, expect: *curved}
-  - {scenario: dropout, seed: 3002, expect: *curved}
+  - scenario: dropout
+    seed: 3001
+    expect:                      # target 0.5 x: see above
+      pf_bp.rmse_mm: [{max: 0.52, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
+      pf.rmse_mm: {max: 0.52, of: measured.rmse_mm}
+  - {scenario: dropout, seed: 3002}

@@ -95,6 +95,11 @@
       enabled: true
       weights: bp_compensator.json
       fallback_to_pf: true
+      gate: true                 # fade the correction out while the innovations are unlike training
+      gate_on_ratio: 1.3         # full correction up to 1.3x the training frames' slow innovation RMS
+      gate_off_ratio: 1.6        # none from 1.6x (a curved seam, an unmodelled vibration)
+      gate_tau_frames: 300.0
+      gate_spike_ratio: 4.0      # a transient (a step, a re-acquisition) stops it at once
 
 /offset_command:
   ros__parameters:

@@ -188,7 +188,8 @@ def bench_offline(config: Config, frames: int) -> dict[str, float]:
     m = GapMeasurer(config.camera, config.measurement)
     params = config.filter
     from dataclasses import replace
-    est = GapEstimator(replace(params, run_kf=False), config.camera.period_s, comp)
+    est = GapEstimator(replace(params, run_kf=False), config.camera.period_s, comp,
+                       config.compensator)
     m.measure(images[0])
     est.update(1, 0.0)
     start = time.perf_counter()

@@ -19,7 +19,7 @@ from gap_tracking.errors import GapTrackingError
 from gap_tracking.measurement import MEASUREMENTS
 
 EXIT_BAD_INPUT = 2
-DEFAULT_FEATURES = "pf_estimate,innovation_mean8"
+DEFAULT_FEATURES = "pf_estimate"
 
 
 def _add_config(p: argparse.ArgumentParser) -> None:
@@ -171,26 +171,24 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     """Train the BP compensator on bags that carry ground truth."""
-    from gap_tracking.estimation.compensator import train_compensator
     from gap_tracking.pipeline import training_rows
     config = load_config(args.config)
     features = args.features.split(",")
-    x, y = training_rows(args.bags, config, features, args.from_, args.to,
+    data = training_rows(args.bags, config, features, args.from_, args.to,
                          measurement=args.measurement)
     record = {"training_bags": [str(b) for b in args.bags],
               "frames": [args.from_ or 1, args.to or "end"],
               "command": "gap-tracking " + " ".join(sys.argv[1:])}
-    comp = train_compensator(x, y, features, hidden=args.hidden, seed=args.seed,
-                             max_iter=args.max_iter, mse_goal=args.mse_goal,
-                             weight_decay=args.weight_decay, odd=not args.not_odd,
-                             bound_mm=args.bound_mm, record=record)
+    comp = data.train(hidden=args.hidden, seed=args.seed, max_iter=args.max_iter,
+                      mse_goal=args.mse_goal, weight_decay=args.weight_decay,
+                      odd=not args.not_odd, bound_mm=args.bound_mm, record=record)
     comp.save(args.out)
     r = comp.record
     print(f"trained {len(features)}-{comp.hidden}-1 on {r['rows_train']} rows "
           f"({r['iterations']} iterations): PF rmse {r['pf_rmse_train_mm']:.4f} -> "
           f"PF+BP {r['pf_bp_rmse_train_mm']:.4f} mm (train); validation "
-          f"{r['pf_rmse_validation_mm']:.4f} -> {r['pf_bp_rmse_validation_mm']:.4f} mm "
-          f"-> {args.out}")
+          f"{r['pf_rmse_validation_mm']:.4f} -> {r['pf_bp_rmse_validation_mm']:.4f} mm; "
+          f"innovation gate reference {comp.innovation_reference_mm:.5f} mm -> {args.out}")
     return 0
 
 

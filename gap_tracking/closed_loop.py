@@ -69,7 +69,7 @@ def run_closed_loop(scenario: Scenario, config: Config, compensator: BpCompensat
     rate = cam.frame_rate_hz
     renderer = IrCameraRenderer(cam, config.renderer, seed)
     measurer = GapMeasurer(cam, config.measurement)
-    estimator = GapEstimator(config.filter, cam.period_s, compensator)
+    estimator = GapEstimator(config.filter, cam.period_s, compensator, config.compensator)
     controller = OffsetController(config.command)
     servo = ServoAxis(config.servo)
     history = HeadHistory()

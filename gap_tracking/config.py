@@ -222,6 +222,22 @@ class CompensatorParams(Section):
     weights: str = param("bp_compensator.json",
                          doc="weights file (relative paths: next to the config file)")
     fallback_to_pf: bool = param(True, doc="missing/corrupt weights: warn and run PF only")
+    gate: bool = param(True, doc="apply the correction only while the filter's innovations "
+                                 "look as on the training frames (weights that record them)")
+    gate_on_ratio: float = param(1.3, 1.0, 100.0, "full correction up to this x the training "
+                                                  "frames' slow innovation RMS")
+    gate_off_ratio: float = param(1.6, 1.0, 100.0, "no correction from this x it (a fade "
+                                                   "between)")
+    gate_tau_frames: float = param(300.0, 1.0, 1e6, "smoothing of the gate's statistic (frames)")
+    gate_spike_ratio: float = param(4.0, 1.0, 1000.0, "a transient (slow innovation beyond this "
+                                                      "x it) stops the correction at once")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.gate_on_ratio < self.gate_off_ratio < self.gate_spike_ratio:
+            raise ConfigError(f"CompensatorParams: gate_on_ratio ({self.gate_on_ratio}) < "
+                              f"gate_off_ratio ({self.gate_off_ratio}) < gate_spike_ratio "
+                              f"({self.gate_spike_ratio}) must hold")
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Iterator, Sequence
+from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
 from tqdm import tqdm
@@ -25,7 +25,8 @@ from gap_tracking.bagio import BagWriter, point_msg, pose_cov_msg
 from gap_tracking.camera.replay import BagFrame, iter_bag_frames, open_image_bag
 from gap_tracking.command.controller import OffsetController
 from gap_tracking.config import Config
-from gap_tracking.estimation.compensator import BpCompensator, FeatureTracker
+from gap_tracking.estimation.compensator import (BpCompensator, FeatureTracker,
+                                                 slow_innovation_rms, train_compensator)
 from gap_tracking.estimation.estimator import Estimate, GapEstimator
 from gap_tracking.measurement import MEASUREMENTS
 from gap_tracking.measurement.frames import to_mono8
@@ -71,7 +72,8 @@ class FrameTracker:
             raise ValueError(f"measurement must be one of {MEASUREMENTS}, got {measurement!r}")
         self.config = config
         self.measurer = GapMeasurer(config.camera, config.measurement)
-        self.estimator = GapEstimator(config.filter, config.camera.period_s, compensator)
+        self.estimator = GapEstimator(config.filter, config.camera.period_s, compensator,
+                                      config.compensator)
         self.reference = reference
         self.measurement = measurement
 
@@ -143,24 +145,53 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
             "frames_per_s": n / elapsed if elapsed > 0 else math.inf}
 
 
+GATE_WINDOW_FRAMES = 32  # the innovation gate's window (SlowInnovation)
+
+
+@dataclass(frozen=True)
+class TrainingSet:
+    """What the compensator learns from: the features' names, their rows (M, p), the
+    targets truth - PF (M,) mm, and every frame's innovation (mm, NaN: no measurement)
+    of each bag with the frames the rows come from (1-based, inclusive; None: all)."""
+
+    features: list[str]
+    x: np.ndarray
+    y_mm: np.ndarray
+    innovations: list[list[float]]
+    first: int | None = None
+    last: int | None = None
+
+    def train(self, gate_window: int = GATE_WINDOW_FRAMES, **kwargs: Any) -> BpCompensator:
+        """``train_compensator`` on the rows (``kwargs`` are its own), the weights carrying
+        the innovation gate's reference: the slow innovation RMS over the same frames."""
+        comp = train_compensator(self.x, self.y_mm, self.features, **kwargs)
+        comp.innovation_reference_mm = slow_innovation_rms(self.innovations, gate_window,
+                                                           self.first, self.last)
+        comp.gate_window_frames = gate_window
+        return comp
+
+
 def training_rows(bags: Sequence[str | Path], config: Config, features: Sequence[str],
                   first: int | None = None, last: int | None = None,
-                  measurement: str = "robust") -> tuple[np.ndarray, np.ndarray]:
-    """Features (M, p) and targets truth - PF (M,) mm from bags with ground truth, the
-    filter fed ``measurement`` (``FrameTracker``).
+                  measurement: str = "robust") -> TrainingSet:
+    """The training set of bags with ground truth, the filter fed ``measurement``
+    (``FrameTracker``).
 
     ``first``/``last`` (1-based, inclusive) select frames of every bag; the PF
     still runs from each bag's first frame, exactly as at run time.
     """
-    xs, ys = [], []
+    xs, ys, innovations = [], [], []
     for bag in bags:
         tracker = FrameTracker(config, None, measurement=measurement)
         feats = FeatureTracker(features)
+        innovations.append([])
         for t in tracker.track(iter_bag_frames(bag, config.camera)):
             x = feats(t.estimate.view)
+            innovations[-1].append(t.estimate.view.measured_mm - t.estimate.view.pf_prior_mm)
             k = t.frame.index + 1
             if (first is None or k >= first) and (last is None or k <= last) \
                     and math.isfinite(t.frame.truth_mm):
                 xs.append(x)
                 ys.append(t.frame.truth_mm - t.estimate.pf_mm)
-    return np.array(xs).reshape(len(xs), len(features)), np.array(ys)
+    return TrainingSet(list(features), np.array(xs).reshape(len(xs), len(features)),
+                       np.array(ys), innovations, first, last)

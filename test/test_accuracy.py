@@ -11,11 +11,11 @@ from conftest import REPO, BagFactory
 from gap_tracking.camera.replay import iter_bag_frames
 from gap_tracking.camera.scenarios import get_scenario
 from gap_tracking.config import Config, load_config
-from gap_tracking.estimation.compensator import BpCompensator, train_compensator
+from gap_tracking.estimation.compensator import BpCompensator
 from gap_tracking.evaluation import PAPER_TABLE3, error_stats
 from gap_tracking.pipeline import FrameTracker, training_rows
 
-FEATURES = ["pf_estimate", "innovation_mean8"]  # the CLI's default
+FEATURES = ["pf_estimate"]  # the CLI's default
 VIBRATION_CELL = REPO / "config" / "robot_25hz_mode.yaml"
 
 
@@ -51,8 +51,7 @@ def test_paper_protocol_with_the_committed_weights(scenario_bag: BagFactory,
 def test_paper_protocol_retrained_here(scenario_bag: BagFactory, config: Config) -> None:
     """Training from scratch on frames 1-500 reproduces the result (not just the file)."""
     bag = scenario_bag("paper_ramp")
-    x, y = training_rows([bag], config, FEATURES, 1, 500)
-    comp = train_compensator(x, y, FEATURES, mse_goal=1e-3, weight_decay=0.01)
+    comp = training_rows([bag], config, FEATURES, 1, 500).train(mse_goal=1e-3, weight_decay=0.01)
     _check_paper_protocol(_errors(bag, config, comp, first=501))
 
 
@@ -71,8 +70,7 @@ def test_every_scenario_halves_the_measurement_error(scenario_bag: BagFactory, n
     """Compensator trained on another seed of the scenario, never on the evaluated bag."""
     config = load_config(VIBRATION_CELL if name == "vibration" else None)
     train_bag = scenario_bag(name, get_scenario(name).seed + 100)
-    x, y = training_rows([train_bag], config, FEATURES)
-    comp = train_compensator(x, y, FEATURES, mse_goal=1e-3, weight_decay=0.01)
+    comp = training_rows([train_bag], config, FEATURES).train(mse_goal=1e-3, weight_decay=0.01)
     stats = _errors(scenario_bag(name), config, comp)
     assert stats["pf_bp"]["rmse_mm"] <= 0.5 * stats["measured"]["rmse_mm"]
     assert stats["pf_bp"]["rmse_mm"] <= stats["pf"]["rmse_mm"]
@@ -107,3 +105,21 @@ def test_the_chain_on_the_papers_measurement_beats_the_papers_pf_bp(
     assert ours["min_mm"] >= paper["min_mm"] and ours["max_mm"] <= paper["max_mm"]
     assert ours["mean_abs_mm"] <= paper["mean_mm"]
     assert ours["variance_mm2"] <= paper["variance_mm2"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["sine", "step"])
+def test_the_compensator_never_hurts_in_closed_loop(tmp_path: Path, scenario: str) -> None:
+    """Closed loop through the node graph (lock-step: the head moves as the commands say),
+    committed weights learnt open loop on the paper's ramp: PF + BP is at most 1.02 x the
+    PF, whose errors it was not trained on here (the innovation gate)."""
+    from conftest import fresh_domain, procs_on, run_cli
+    from gap_tracking.evaluation import evaluate_run, load_run
+    domain = fresh_domain()
+    proc = run_cli("launch", "--scenario", scenario, "--lockstep", "--domain-id", str(domain),
+                   "--record", tmp_path / "run")
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert not procs_on(domain)
+    methods = evaluate_run(load_run(tmp_path / "run"))["methods"]
+    assert methods["pf_bp"]["rmse_mm"] <= 1.02 * methods["pf"]["rmse_mm"]
+    assert methods["pf_bp"]["rmse_mm"] < 0.6 * methods["measured"]["rmse_mm"]

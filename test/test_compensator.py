@@ -112,3 +112,65 @@ def test_feature_history_uses_only_the_past() -> None:
     assert rows[3][2] == pytest.approx(0.0)  # the previous valid innovation
     with pytest.raises(WeightsError, match="bogus"):
         FeatureTracker(["bogus"])
+
+
+def _gate(ref: float = 0.002):
+    from gap_tracking.estimation.compensator import InnovationGate
+    return InnovationGate(ref, 32, 300.0, 1.3, 1.6, 4.0)
+
+
+def test_the_gate_opens_on_innovations_like_the_training_frames_and_closes_on_others() -> None:
+    """White innovations whose slow part is the reference's: the full correction, after the
+    gate has seen them (it starts closed); a slow wave added (a filter lagging a curved
+    seam): none; back to white: full again. Never outside [0, 1]."""
+    from gap_tracking.estimation.compensator import slow_innovation_rms
+    rng = np.random.default_rng(5)
+    white = rng.normal(0.0, 0.002 * np.sqrt(32), 3000)  # slow mean (of 32) RMS = 0.002
+    assert slow_innovation_rms([white], 32) == pytest.approx(0.002, rel=0.2)
+    gate = _gate(slow_innovation_rms([white], 32))
+    shares = np.array([gate(v) for v in white])
+    assert shares[0] == 0.0 and shares[-1000:].mean() > 0.99
+    wave = white + 0.01 * np.sin(np.arange(3000) / 100)
+    shares = np.array([gate(v) for v in wave])
+    assert shares[-1000:].max() == 0.0
+    shares = np.array([gate(v) for v in white])
+    assert shares[-500:].mean() > 0.99
+    assert ((shares >= 0) & (shares <= 1)).all()
+
+
+def test_a_transient_closes_the_gate_at_once() -> None:
+    """A step in the innovations (the filter catching up with a step in the seam) stops the
+    correction within a few frames, not one smoothing time later; NaN (no measurement)
+    holds the gate where it was."""
+    rng = np.random.default_rng(6)
+    white = rng.normal(0.0, 0.002 * np.sqrt(32), 2000)
+    gate = _gate()
+    for v in white:
+        gate(v)
+    assert gate(float("nan")) == 1.0
+    shares = [gate(0.1) for _ in range(5)]
+    assert shares[-1] == 0.0
+
+
+def test_the_gate_reference_round_trips_and_weights_without_it_are_ungated(
+        tmp_path: Path) -> None:
+    from gap_tracking.config import CompensatorParams, FilterParams
+    from gap_tracking.estimation.estimator import GapEstimator
+    x, y = _data()
+    comp = train_compensator(x, y, ["pf_estimate", "innovation"], max_iter=50)
+    comp.save(tmp_path / "plain.json")
+    assert "gate" not in json.loads((tmp_path / "plain.json").read_text())
+    plain = BpCompensator.load(tmp_path / "plain.json")
+    assert GapEstimator(FilterParams(), 1e-3, plain, CompensatorParams()).gate is None
+    comp.innovation_reference_mm, comp.gate_window_frames = 0.0021, 16
+    comp.save(tmp_path / "gated.json")
+    gated = BpCompensator.load(tmp_path / "gated.json")
+    assert (gated.innovation_reference_mm, gated.gate_window_frames) == (0.0021, 16)
+    est = GapEstimator(FilterParams(), 1e-3, gated, CompensatorParams())
+    assert est.gate is not None and est.gate.window == 16
+    assert GapEstimator(FilterParams(), 1e-3, gated, CompensatorParams(gate=False)).gate is None
+    doc = json.loads((tmp_path / "gated.json").read_text())
+    doc["gate"]["innovation_slow_rms_mm"] = -1.0
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(WeightsError):
+        BpCompensator.load(tmp_path / "bad.json")

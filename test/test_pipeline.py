@@ -101,9 +101,10 @@ def test_train_cli_writes_a_loadable_record(scenario_bag: BagFactory, tmp_path: 
     out = tmp_path / "w.json"
     proc = run_cli("train", scenario_bag("paper_ramp"), "--to", "500", "--out", out,
                    "--max-iter", "300", check=True)
-    assert "trained 2-5-1" in proc.stdout
+    assert "trained 1-3-1" in proc.stdout and "innovation gate reference" in proc.stdout
     doc = json.loads(out.read_text())
-    assert doc["features"] == ["pf_estimate", "innovation_mean8"]
+    assert doc["features"] == ["pf_estimate"]
+    assert doc["gate"]["window_frames"] == 32 and doc["gate"]["innovation_slow_rms_mm"] > 0
     assert doc["record"]["frames"] == [1, 500]
     assert str(scenario_bag("paper_ramp")) in doc["record"]["training_bags"][0]
     assert doc["record"]["pf_bp_rmse_train_mm"] < doc["record"]["pf_rmse_train_mm"]

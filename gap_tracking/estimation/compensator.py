@@ -30,7 +30,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from numba import njit
 
-from gap_tracking.errors import WeightsError
+from gap_tracking.errors import ConfigError, WeightsError
 
 FORMAT = "gap_tracking.bp_compensator/1"
 
@@ -145,6 +145,10 @@ class BpCompensator:
     bound_mm: float = 0.05
     odd: bool = True
     record: dict[str, Any] = field(default_factory=dict)
+    # The filter's innovations on the training frames (``SlowInnovation``): their slow
+    # part's RMS (mm) over windows of ``gate_window_frames``; None: not recorded, no gate.
+    innovation_reference_mm: float | None = None
+    gate_window_frames: int = 32
 
     @property
     def hidden(self) -> int:
@@ -187,6 +191,9 @@ class BpCompensator:
             "odd": self.odd,
             "record": self.record,
         }
+        if self.innovation_reference_mm is not None:
+            doc["gate"] = {"window_frames": self.gate_window_frames,
+                           "innovation_slow_rms_mm": self.innovation_reference_mm}
         Path(path).write_text(json.dumps(doc, indent=1) + "\n")
 
     @classmethod
@@ -214,6 +221,9 @@ class BpCompensator:
                        y_std_mm=float(norm["y_std_mm"]), bound_mm=float(doc["bound_mm"]),
                        odd=bool(doc.get("odd", False)),
                        record=dict(doc.get("record", {})))
+            if "gate" in doc:
+                comp.innovation_reference_mm = float(doc["gate"]["innovation_slow_rms_mm"])
+                comp.gate_window_frames = int(doc["gate"]["window_frames"])
         except (KeyError, TypeError, ValueError) as exc:
             raise WeightsError(f"{path}: BP weights file is incomplete or malformed "
                                f"({type(exc).__name__}: {exc})") from None
@@ -222,9 +232,100 @@ class BpCompensator:
                      and comp.x_mean.shape == (p,) and comp.x_std.shape == (p,))
         arrays = (comp.w1, comp.b1, comp.w2, comp.x_mean, comp.x_std)
         if not shapes_ok or not all(np.isfinite(a).all() for a in arrays) \
-                or not np.all(comp.x_std > 0) or not comp.y_std_mm > 0:
+                or not np.all(comp.x_std > 0) or not comp.y_std_mm > 0 \
+                or not (comp.innovation_reference_mm is None
+                        or comp.innovation_reference_mm > 0 and comp.gate_window_frames >= 1):
             raise WeightsError(f"{path}: BP weights have wrong shapes or non-finite values")
         return comp
+
+
+class SlowInnovation:
+    """The slow part of the filter's innovations (measurement - PF prediction): the mean
+    of the last ``window`` valid ones (their sum / window), per frame.
+
+    A filter whose model fits the seam has nearly white innovations, and their
+    mean over a few tens of frames is small. When it does not fit (a curved
+    seam it lags on, a vibration it does not model) the innovations are
+    correlated and this mean grows: the PF's errors are then of another kind
+    than on the frames the compensator learnt from.
+    """
+
+    def __init__(self, window: int) -> None:
+        self._last: deque[float] = deque(maxlen=window)
+        self._window = window
+
+    def __call__(self, innovation: float) -> float:
+        """Take one frame's innovation (NaN: none this frame); the current slow mean."""
+        if math.isfinite(innovation):
+            self._last.append(innovation)
+        return sum(self._last) / self._window
+
+
+def slow_innovation_rms(innovations: Sequence[Sequence[float]], window: int,
+                        first: int | None = None, last: int | None = None) -> float:
+    """RMS (mm) of ``SlowInnovation`` over frames ``first``..``last`` (1-based,
+    inclusive) of each run's innovations (the window fills from each run's start)."""
+    values = []
+    for run in innovations:
+        slow = SlowInnovation(window)
+        for k, v in enumerate(run, start=1):
+            s = slow(v)
+            if k > window and (first is None or k >= first) and (last is None or k <= last):
+                values.append(s)
+    if not values:
+        raise WeightsError(f"no frames past the first {window} to take the innovation "
+                           "reference from")
+    return float(np.sqrt(np.mean(np.square(values))))
+
+
+class InnovationGate:
+    """How much of the BP correction to apply (0..1), from the filter's innovations.
+
+    The compensator learnt the PF's errors on its training frames; it holds
+    while the filter errs in the same way. The gate compares the slow part of
+    the innovations (``SlowInnovation``, its mean square smoothed over
+    ``tau_frames``) with the same figure on the training frames: at most
+    ``on_ratio`` times it, the full correction; from ``off_ratio`` times, none
+    (the PF alone); in between, a linear fade, so the estimate never jumps.
+    It starts at ``off_ratio``: the correction comes in once the innovations
+    have shown, over some ``tau_frames``, that they look as in training. A
+    transient (a step in the seam, a re-acquisition) puts it back there at
+    once: a slow mean beyond ``spike_ratio`` times the reference, which white
+    innovations like the training frames' reach about once in 10^4 frames.
+    """
+
+    def __init__(self, reference_mm: float, window: int, tau_frames: float,
+                 on_ratio: float, off_ratio: float, spike_ratio: float) -> None:
+        if not 0 < on_ratio < off_ratio < spike_ratio:
+            raise ConfigError(f"gate ratios must satisfy 0 < on ({on_ratio}) < off "
+                              f"({off_ratio}) < spike ({spike_ratio})")
+        self.reference_mm = reference_mm
+        self.window = window
+        self.alpha = 1.0 / tau_frames
+        self.on_ratio, self.off_ratio, self.spike_ratio = on_ratio, off_ratio, spike_ratio
+        self.reset()
+
+    def reset(self) -> None:
+        """Start over: no correction until the innovations have been seen."""
+        self._slow = SlowInnovation(self.window)
+        self._mean_square = (self.off_ratio * self.reference_mm) ** 2
+        self._started = False
+
+    @property
+    def ratio(self) -> float:
+        """The innovations' slow RMS now, over the training frames'."""
+        return math.sqrt(self._mean_square) / self.reference_mm
+
+    def __call__(self, innovation: float) -> float:
+        """Take one frame's innovation (NaN: none); the share of the correction to apply."""
+        s = self._slow(innovation)
+        if abs(s) > self.spike_ratio * self.reference_mm:
+            self._mean_square = max(self._mean_square, (self.off_ratio * self.reference_mm) ** 2)
+        elif self._started:
+            self._mean_square += self.alpha * (s * s - self._mean_square)
+        self._started = True
+        return min(max((self.off_ratio - self.ratio) / (self.off_ratio - self.on_ratio), 0.0),
+                   1.0)
 
 
 def train_compensator(x: np.ndarray, y_mm: np.ndarray, features: Sequence[str], *,

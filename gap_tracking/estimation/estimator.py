@@ -18,7 +18,8 @@ import numpy as np
 
 from gap_tracking.config import CompensatorParams, Config, FilterParams, resolve_beside
 from gap_tracking.errors import ConfigError, WeightsError
-from gap_tracking.estimation.compensator import BpCompensator, FeatureTracker, FilterView
+from gap_tracking.estimation.compensator import (BpCompensator, FeatureTracker, FilterView,
+                                                 InnovationGate)
 from gap_tracking.estimation.kalman import KalmanFilter
 from gap_tracking.estimation.model import GapStateModel
 from gap_tracking.estimation.particle_filter import ParticleFilter
@@ -39,6 +40,7 @@ class Estimate:
     kf_var_mm2: float
     view: FilterView
     head_mm: float = 0.0  # the head position the frame was filtered at
+    bp_share: float = 1.0  # the share of the BP correction applied (the innovation gate)
 
     @property
     def path_mm(self) -> float:
@@ -83,10 +85,13 @@ class GapEstimator:
         params: filter parameters (model, N, resampling, seed).
         period_s: nominal frame period, the time step of the first frame.
         compensator: trained BP network, or None for PF only.
+        gate: how the correction is gated (``InnovationGate``); None or ``gate`` off, or
+            weights without an innovation reference: the correction is always applied.
     """
 
     def __init__(self, params: FilterParams, period_s: float,
-                 compensator: BpCompensator | None = None) -> None:
+                 compensator: BpCompensator | None = None,
+                 gate: CompensatorParams | None = None) -> None:
         if not (math.isfinite(period_s) and period_s > 0):
             raise ConfigError(f"period_s must be > 0, got {period_s!r}")
         self.params = params
@@ -94,6 +99,13 @@ class GapEstimator:
         self.model = model_from(params, period_s)
         self.compensator = compensator
         self.features = FeatureTracker(compensator.features if compensator else [])
+        self.gate: InnovationGate | None = None
+        if compensator is not None and compensator.innovation_reference_mm is not None \
+                and gate is not None and gate.gate:
+            self.gate = InnovationGate(compensator.innovation_reference_mm,
+                                       compensator.gate_window_frames, gate.gate_tau_frames,
+                                       gate.gate_on_ratio, gate.gate_off_ratio,
+                                       gate.gate_spike_ratio)
         self.reset()
 
     def reset(self) -> None:
@@ -105,6 +117,8 @@ class GapEstimator:
                                  recover_sigma=p.recover_sigma, recover_frames=p.recover_frames)
         self.kf = KalmanFilter(self.model, init_std_mm=p.init_range_mm) if p.run_kf else None
         self.features.reset()
+        if self.gate is not None:
+            self.gate.reset()
         self._last_stamp_ns: int | None = None
         self._last_head_mm: float | None = None
         self._last_valid_ns: int | None = None  # stamp of the last valid measurement
@@ -137,15 +151,18 @@ class GapEstimator:
         pf = self.pf.step(measured_mm, dt, move)
         view = FilterView(pf.mean_mm, math.sqrt(pf.var_mm2), pf.rate_mm_s, pf.prior_mean_mm,
                           measured_mm)
-        correction = 0.0
+        correction, share = 0.0, 1.0
         if self.compensator is not None:
             correction = self.compensator.correction(self.features(view))
+            if self.gate is not None:
+                share = self.gate(measured_mm - pf.prior_mean_mm)
+                correction *= share
         kf_mm = kf_var = math.nan
         if self.kf is not None:
             kf = self.kf.step(measured_mm, dt, move)
             kf_mm, kf_var = kf.mean_mm, kf.var_mm2
         if not self.observed(stamp_ns):  # nothing seen for too long: no estimate to act on
             return Estimate(stamp_ns, measured_mm, math.nan, math.inf, math.nan, math.inf,
-                            math.nan, math.nan, math.inf, view, head_mm)
+                            math.nan, math.nan, math.inf, view, head_mm, share)
         return Estimate(stamp_ns, measured_mm, pf.mean_mm, pf.var_mm2, pf.mean_mm + correction,
-                        pf.var_mm2, correction, kf_mm, kf_var, view, head_mm)
+                        pf.var_mm2, correction, kf_mm, kf_var, view, head_mm, share)

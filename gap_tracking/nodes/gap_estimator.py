@@ -72,11 +72,11 @@ class GapEstimatorNode(GapTrackingNode, Node):
         params = replace(params, run_kf=params.run_kf and self.publish_filters)
         # Every code path once before the first frame (kernels load on first use):
         # tracking, a jump, frames without a measurement, a track loss and its recovery.
-        warm = GapEstimator(params, camera.period_s, compensator)
+        warm = GapEstimator(params, camera.period_s, compensator, comp_params)
         for k in range(200):
             y = math.nan if 40 <= k < 60 else (0.05 * math.sin(k / 20) if k < 120 else 0.4)
             warm.update(1 + k * 1_000_000, y, 0.001 * k)
-        self.estimator = GapEstimator(params, camera.period_s, compensator)
+        self.estimator = GapEstimator(params, camera.period_s, compensator, comp_params)
         # Open-loop replay: the head's motion does not change the recorded frames,
         # so it must not enter the model (the launcher sets this false there).
         self.use_head = declare_read_only(
@@ -134,6 +134,8 @@ class GapEstimatorNode(GapTrackingNode, Node):
         if not math.isfinite(e.estimate_mm):
             self.diag.count("unobserved")
         self.diag.values["pf_recoveries"] = self.estimator.pf.recoveries
+        if self.estimator.gate is not None:
+            self.diag.values["bp_share"] = f"{e.bp_share:.2f}"
         self.diag.latency(time.perf_counter() - t0)
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response

@@ -9,6 +9,7 @@
       expect:
         pf_bp.rmse_mm: {max: 0.010}
         pf.rmse_mm: {max: 0.5, of: measured.rmse_mm}   # a bound relative to another metric
+        pf_bp.p99_abs_mm: [{max: 0.03}, {max: 1.0, of: pf.p99_abs_mm}]  # a list: each holds
         measured.valid_fraction: {min: 0.95}
     cases:
       - bag: welds/weld_017
@@ -157,7 +158,7 @@ def _bound(where: str, metric: str, spec: Any) -> Bound:
     if not isinstance(spec, dict) or not spec or set(spec) - BOUND_KEYS \
             or not {"min", "max"} & set(spec):
         raise SuiteError(f"{where}: {metric}: a bound is {{min: X}}, {{max: X}} or both, "
-                         f"optionally with of: METRIC; got {spec!r}")
+                         f"optionally with of: METRIC (or a list of such); got {spec!r}")
     limits = []
     for key in ("min", "max"):
         value = spec.get(key)
@@ -237,7 +238,8 @@ def _case(base: Path, index: int, raw: Any, defaults: Mapping[str, Any]) -> Case
     if not isinstance(case_expect, dict):
         raise SuiteError(f"{where}: expect must map metrics to bounds")
     expect_raw.update(case_expect)
-    bounds = tuple(_bound(where, m, s) for m, s in expect_raw.items() if s is not None)
+    bounds = tuple(_bound(where, m, one) for m, s in expect_raw.items() if s is not None
+                   for one in (s if isinstance(s, list) and s else [s]))
     if not bounds:
         raise SuiteError(f"{where}: expects nothing (give expect: in the case or defaults)")
     case = Case(name, mode, bag, scenario, seed, config, weights, bp, first, last, bounds)
