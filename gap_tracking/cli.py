@@ -98,6 +98,9 @@ def cmd_offline(args: argparse.Namespace) -> int:
     print(f"offline: {summary['frames']} frames ({summary['invalid_measurements']} without a "
           f"valid gap) in {summary['seconds']:.2f} s = {summary['frames_per_s']:.0f} frames/s "
           f"-> {args.out}")
+    if np.isfinite(summary["vibration_hz"]):
+        print(f"offline: vibration mode found and modelled: {summary['vibration_hz']:.2f} Hz, "
+              f"amplitude {summary['vibration_amplitude_mm']:.4f} mm")
     return 0
 
 

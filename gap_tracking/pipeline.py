@@ -141,8 +141,11 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
             n += 1
             invalid += not t.measurement.valid
     elapsed = time.perf_counter() - started
+    found = tracker.estimator.vibration
     return {"frames": n, "invalid_measurements": invalid, "seconds": elapsed,
-            "frames_per_s": n / elapsed if elapsed > 0 else math.inf}
+            "frames_per_s": n / elapsed if elapsed > 0 else math.inf,
+            "vibration_hz": found.hz if found else math.nan,
+            "vibration_amplitude_mm": found.amplitude_mm if found else math.nan}
 
 
 GATE_WINDOW_FRAMES = 32  # the innovation gate's window (SlowInnovation)

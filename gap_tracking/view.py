@@ -123,14 +123,7 @@ def annotate(f: ViewFrame, camera: CameraGeometry, scale: int = 2,
     for y in range(0, h, 8):  # the beam column, dashed
         bx = int(round((camera.beam_col_px + 0.5) * scale))
         cv2.line(img, (bx, y), (bx, min(y + 3, h - 1)), BEAM, 1)
-    if math.isfinite(m.p1_col_px):
-        centre = (int(round((m.p1_col_px + 0.5) * scale)), p1_y)
-        colour = RIDGE if math.isfinite(m.p1_mm) else BEAM  # grey: too weak to count
-        cv2.circle(img, centre, 3 * scale, colour, 2, cv2.LINE_AA)
-    if math.isfinite(m.front_col_px):
-        c = (int(round((m.front_col_px + 0.5) * scale)),
-             int(round((m.front_row_px + 0.5) * scale)))
-        cv2.drawMarker(img, c, FRONT, cv2.MARKER_CROSS, 6 * scale, 2, cv2.LINE_AA)
+    # The columns first: the points the measurement found are drawn over them.
     gap_top, gap_bottom = beam_y + 4 * scale, p1_y - 4 * scale
     third = max((gap_bottom - gap_top) // 3, 1)
     _column_tick(img, camera.deviation_to_col(f.measured_mm), gap_top, gap_top + third,
@@ -139,6 +132,14 @@ def annotate(f: ViewFrame, camera: CameraGeometry, scale: int = 2,
                  gap_top + 2 * third, ESTIMATE, scale)
     _column_tick(img, camera.deviation_to_col(f.truth_mm), gap_top + 2 * third, gap_bottom,
                  TRUTH, scale)
+    if math.isfinite(m.p1_col_px):
+        centre = (int(round((m.p1_col_px + 0.5) * scale)), p1_y)
+        colour = RIDGE if math.isfinite(m.p1_mm) else BEAM  # grey: too weak to count
+        cv2.circle(img, centre, 3 * scale, colour, 2, cv2.LINE_AA)
+    if math.isfinite(m.front_col_px):
+        c = (int(round((m.front_col_px + 0.5) * scale)),
+             int(round((m.front_row_px + 0.5) * scale)))
+        cv2.drawMarker(img, c, FRONT, cv2.MARKER_CROSS, 6 * scale, 2, cv2.LINE_AA)
     lines = [f"frame {f.index + 1}"]
     lines += _wrap("valid" if m.valid else f"invalid: {m.reason}", img.shape[1] - 12)
     if math.isfinite(m.p1_snr):

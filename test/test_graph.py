@@ -354,7 +354,7 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
     assert proc.returncode == 1 and died and victim in died.group(1).split("+"), err[-2000:]
     n_est, n_cmd, held, moved_for_s, moving = out.split()
     assert int(n_est) > 500 and int(n_cmd) > 500
-    assert int(moving) > 50                          # the head was tracking
+    assert int(moving) > 50, err[-3000:]             # the head was tracking
     assert held == "1"                               # the robot was left at rest
     # No motion commanded later than the watchdog time after the last estimate was
     # written, + the braking (at most max_velocity / max_accel, in steps of the watchdog's

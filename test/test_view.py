@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import time
 from pathlib import Path
+from typing import Any, Callable
 
 import cv2
 import numpy as np
@@ -193,10 +194,12 @@ def test_a_foxglove_mcap_of_a_run_carries_the_overlays_and_opens_in_mcap_core(
         "foxglove.ImageAnnotations"
 
 
-async def _foxglove_client(url: str, topics: list[str], timeout_s: float = 30.0
+async def _foxglove_client(url: str, topics: list[str], timeout_s: float = 30.0,
+                           wanted: Callable[[str, Any], bool] = lambda topic, msg: True
                            ) -> dict[str, object]:
     """Connect to a Foxglove WebSocket server, subscribe to ``topics`` and return the
-    first message of each, decoded (protobuf by the advertised schema, or JSON)."""
+    first message of each that is ``wanted``, decoded (protobuf by the advertised schema,
+    or JSON)."""
     import asyncio
     import base64
     import struct
@@ -225,7 +228,9 @@ async def _foxglove_client(url: str, topics: list[str], timeout_s: float = 30.0
             ch = channels[subscribed[sid]]
             payload = msg[13:]
             if ch["encoding"] == "json":
-                got[ch["topic"]] = json.loads(payload)
+                doc = json.loads(payload)
+                if wanted(ch["topic"], doc):
+                    got[ch["topic"]] = doc
                 continue
             fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(ch["schema"]))
             pool = descriptor_pool.DescriptorPool()
@@ -259,9 +264,13 @@ def test_the_live_view_serves_frames_overlays_and_deviations_to_a_foxglove_clien
         for line in launch.stdout:  # the server is up before the replay starts
             if "live view on ws://" in line or "replay started" in line:
                 break
+        # The first frames may be served before the measurement and estimate subscriptions
+        # have matched (DDS discovery): a deviation sample that has them.
+        complete = {"measured_mm", "estimate_mm", "truth_mm", "error_mm"}
         got = asyncio.run(_foxglove_client(f"ws://127.0.0.1:{port}", [
             "/gap_tracking/view/image", "/gap_tracking/view/annotations",
-            "/gap_tracking/view/deviation"]))
+            "/gap_tracking/view/deviation"],
+            wanted=lambda topic, msg: not topic.endswith("deviation") or complete <= set(msg)))
         out = launch.communicate(timeout=120)[0]
     finally:
         if launch.poll() is None:
@@ -276,7 +285,7 @@ def test_the_live_view_serves_frames_overlays_and_deviations_to_a_foxglove_clien
     p1_row = ann.points[0].points  # type: ignore[attr-defined]
     assert p1_row[0].y == pytest.approx(config.camera.p1_row_px + 0.5)
     sample = got["/gap_tracking/view/deviation"]
-    assert {"measured_mm", "estimate_mm", "truth_mm", "error_mm"} <= set(sample), sample
+    assert complete <= set(sample), sample
     assert abs(sample["error_mm"]) < 0.05  # type: ignore[index]
     deadline = time.monotonic() + 20.0
     while procs_on(domain) and time.monotonic() < deadline:

@@ -11,7 +11,7 @@ the next valid measurement re-draws the particles around itself.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +23,7 @@ from gap_tracking.estimation.compensator import (BpCompensator, FeatureTracker, 
 from gap_tracking.estimation.kalman import KalmanFilter
 from gap_tracking.estimation.model import GapStateModel
 from gap_tracking.estimation.particle_filter import ParticleFilter
+from gap_tracking.estimation.vibration import VibrationFinder, VibrationMode
 
 
 @dataclass(frozen=True)
@@ -99,6 +100,9 @@ class GapEstimator:
         self.model = model_from(params, period_s)
         self.compensator = compensator
         self.features = FeatureTracker(compensator.features if compensator else [])
+        self.finder: VibrationFinder | None = None
+        self.vibration: VibrationMode | None = None  # the mode found (None: none found)
+        self.vibration_found_ns: int | None = None
         self.gate: InnovationGate | None = None
         if compensator is not None and compensator.innovation_reference_mm is not None \
                 and gate is not None and gate.gate:
@@ -109,8 +113,15 @@ class GapEstimator:
         self.reset()
 
     def reset(self) -> None:
-        """Start over: new particles (same seed), forget the last stamp and head position."""
+        """Start over: new particles (same seed), forget the last stamp and head position,
+        and any vibration mode found (the configured model again)."""
         p = self.params
+        self.model = model_from(p, self.period_s)
+        self.vibration = self.vibration_found_ns = None
+        self.finder = VibrationFinder(
+            self.period_s, p.vibration_window_frames, min_hz=p.vibration_min_hz,
+            max_hz=p.vibration_max_hz, snr=p.vibration_snr) \
+            if p.find_vibration and not self.model.has_vibration else None
         self.pf = ParticleFilter(self.model, p.n_particles, np.random.default_rng(p.seed),
                                  resampling=p.resampling, ess_threshold=p.ess_threshold,
                                  init_range_mm=p.init_range_mm, init_rate_mm_s=p.init_rate_mm_s,
@@ -128,6 +139,20 @@ class GapEstimator:
         ``coast_s`` before it."""
         last = self._last_valid_ns
         return last is not None and stamp_ns - last <= self.params.coast_s * 1e9
+
+    def _add_vibration(self, mode: VibrationMode, stamp_ns: int, head_mm: float) -> None:
+        """Go on with the mode in the model, started where the fit (path frame) puts it at
+        this frame: the trend less the head as the seam deviation, its slope as the rate,
+        the sinusoid as the oscillator (stationary std: amplitude / sqrt 2)."""
+        self.model = replace(self.model, vibration_hz=mode.hz,
+                             vibration_std_mm=mode.amplitude_mm / math.sqrt(2.0))
+        spread_mm = self.model.meas_std_mm
+        deviation = mode.trend_mm - head_mm
+        state = np.array([deviation, mode.trend_rate_mm_s, deviation, mode.o1_mm, mode.o2_mm])
+        spread = np.array([0.5 * spread_mm, self.params.init_rate_mm_s, 0.0,
+                           0.25 * mode.amplitude_mm, 0.25 * mode.amplitude_mm])
+        self.pf.adopt(self.model, state, spread)
+        self.vibration, self.vibration_found_ns = mode, stamp_ns
 
     def update(self, stamp_ns: int, measured_mm: float, head_mm: float = 0.0) -> Estimate:
         """Filter one frame's measurement (NaN: no valid gap) at the head position head_mm."""
@@ -149,6 +174,11 @@ class GapEstimator:
             self._last_valid_ns = stamp_ns
 
         pf = self.pf.step(measured_mm, dt, move)
+        if self.finder is not None:  # in the path frame: the head's own moves are known
+            mode = self.finder.add(measured_mm + head_mm)
+            if mode is not None and (self.vibration is None
+                                     or abs(mode.hz - self.vibration.hz) > 0.05 * mode.hz):
+                self._add_vibration(mode, stamp_ns, head_mm)
         view = FilterView(pf.mean_mm, math.sqrt(pf.var_mm2), pf.rate_mm_s, pf.prior_mean_mm,
                           measured_mm)
         correction, share = 0.0, 1.0

@@ -79,13 +79,17 @@ class ParticleFilter:
         self.recover_sigma = recover_sigma
         self.recover_frames = recover_frames
         self.recoveries = 0
+        self._read_model()
+        self.reset()
+
+    def _read_model(self) -> None:
+        """The model's scalars, read once (the step runs 1000 times a second)."""
+        model = self.model
         self._jump_level = int(round(model.jump_prob * 65536.0))
-        # The model's scalars, read once (the step runs 1000 times a second).
         self._vibration = model.has_vibration
         self._accel, self._jump_mm = model.accel_std_mm_s2, model.jump_mm
         self._meas_std, self._meas_dof = model.meas_std_mm, model.meas_dof
         self._pos_std, self._period = model.pos_std_mm, model.pos_period_s
-        self.reset()
 
     def reset(self) -> None:
         """Uniform particles, weights 1/N (paper step 1)."""
@@ -129,6 +133,19 @@ class ParticleFilter:
             if self._lost >= self.recover_frames:
                 self._recover(y_mm, rate)
         return PfEstimate(mean, var, rate, prior, ess, updated)
+
+    def adopt(self, model: GapStateModel, state: np.ndarray, spread: np.ndarray) -> None:
+        """Go on with another model (a vibration mode found: another state size), the
+        particles drawn around ``state`` (dim,) with std ``spread`` (dim,), x3 = x1,
+        equal weights."""
+        self.model = model
+        self._read_model()
+        self.x = state[:, None] + spread[:, None] * self.rng.standard_normal((model.dim, self.n))
+        self.x[2] = self.x[0]
+        self.logw = np.full(self.n, -math.log(self.n))
+        self._uniform = True
+        self._lost = 0
+        self._row = NOISE_BLOCK  # the noise rows follow the state size
 
     def reinit(self, y_mm: float) -> None:
         """Re-draw the cloud around a measurement after a long unobserved stretch (the rate

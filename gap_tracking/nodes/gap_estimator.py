@@ -99,6 +99,21 @@ class GapEstimatorNode(GapTrackingNode, Node):
         self.ready.subscription(PointStamped, topics.MEASUREMENT, self.on_measurement,
                                 STREAM_QOS)
         self.create_service(Trigger, "~/reset", self.on_reset)
+        self.vibration_said = None  # the vibration mode last reported
+        self.diag.values["vibration_hz"] = f"{params.vibration_hz:g} (configured)" \
+            if params.vibration_hz > 0 else "none found"
+
+    def _say_vibration(self) -> None:
+        """Report a vibration mode the estimator found (or lost, at a reset)."""
+        mode = self.vibration_said = self.estimator.vibration
+        if mode is None:
+            self.diag.values["vibration_hz"] = "none found"
+            return
+        self.diag.values["vibration_hz"] = f"{mode.hz:.2f}"
+        self.diag.values["vibration_amplitude_mm"] = f"{mode.amplitude_mm:.4f}"
+        self.get_logger().info(
+            f"vibration mode found: {mode.hz:.2f} Hz, amplitude {mode.amplitude_mm:.4f} mm "
+            f"(spectral peak {mode.snr:.0f}x the noise floor); the filter now models it")
 
     def on_head(self, raw: bytes) -> None:
         """The head's stamped lateral position (m): the model's known input."""
@@ -136,6 +151,8 @@ class GapEstimatorNode(GapTrackingNode, Node):
         self.diag.values["pf_recoveries"] = self.estimator.pf.recoveries
         if self.estimator.gate is not None:
             self.diag.values["bp_share"] = f"{e.bp_share:.2f}"
+        if self.estimator.vibration is not self.vibration_said:
+            self._say_vibration()
         self.diag.latency(time.perf_counter() - t0)
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response

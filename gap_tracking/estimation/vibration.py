@@ -1,0 +1,128 @@
+"""Finding the robot's lateral vibration mode in the measurements, while welding.
+
+A robot arm carrying the welding head vibrates at its structural frequency
+(tens of Hz). The camera sees it as a sinusoid on the measured deviation;
+the paper's constant-rate model cannot follow it, and the filter gets worse
+than the raw measurement. With the mode in the model (``GapStateModel``,
+``vibration_hz``) it is followed, but a user must know the frequency.
+
+``VibrationFinder`` finds it: over the last ``window`` frames it removes a
+quadratic trend (the seam's own path, slow next to a vibration), takes the
+Hann-windowed power spectrum and looks for a peak in
+[``min_hz``, ``max_hz``] that stands ``snr`` times above the band's median
+power. A white measurement noise puts a bin that high about once in
+exp(-snr ln 2) bins (snr 30: 1e-9); a peak must also be found in
+``confirm`` checks in a row. The frequency is refined from the peak's
+neighbours, then the trend, the sinusoid's amplitude and its phase at the
+newest frame come from one least-squares fit, so the filter can start the
+mode where it is.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from gap_tracking.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class VibrationMode:
+    """A vibration found in the last window: frequency (Hz), amplitude (mm), and at the
+    newest frame the trend's value (mm) and slope (mm/s), the sinusoid's value and its
+    quadrature (mm: the oscillator states o1, o2 of ``GapStateModel``); snr: the peak's
+    power over the band's median."""
+
+    hz: float
+    amplitude_mm: float
+    trend_mm: float
+    trend_rate_mm_s: float
+    o1_mm: float
+    o2_mm: float
+    snr: float
+
+
+class VibrationFinder:
+    """Looks for a vibration mode in a stream of measured deviations.
+
+    Args:
+        period_s: the nominal frame period (the spectrum's time base).
+        window: frames per look (a power of two is fastest).
+        every: frames between two looks once the window is full.
+        min_hz, max_hz: the band searched.
+        snr: a peak's power over the band's median power to count.
+        confirm: looks in a row that must find the same peak (within two bins).
+    """
+
+    def __init__(self, period_s: float, window: int = 256, every: int = 32,
+                 min_hz: float = 8.0, max_hz: float = 200.0, snr: float = 30.0,
+                 confirm: int = 2) -> None:
+        nyquist = 0.5 / period_s
+        if not 0.0 < min_hz < max_hz <= nyquist:
+            raise ConfigError(f"vibration search band {min_hz}-{max_hz} Hz must lie in "
+                              f"(0, {nyquist:g}] Hz (half the frame rate)")
+        if window < 16 or every < 1 or confirm < 1 or snr <= 1.0:
+            raise ConfigError("vibration finder: window >= 16, every >= 1, confirm >= 1 and "
+                              "snr > 1 are needed")
+        self.period_s = period_s
+        self.window, self.every, self.snr, self.confirm = window, every, snr, confirm
+        freqs = np.fft.rfftfreq(window, period_s)
+        self._band = np.flatnonzero((freqs >= min_hz) & (freqs <= max_hz))
+        if self._band.size < 5:
+            raise ConfigError(f"vibration search band {min_hz}-{max_hz} Hz holds fewer than "
+                              f"5 bins of a {window}-frame window")
+        self._hann = np.hanning(window)
+        self._values: deque[float] = deque(maxlen=window)
+        self._since = 0
+        self._streak = 0
+        self._last_bin = -10
+        self.looks = 0
+
+    def add(self, measured_mm: float) -> VibrationMode | None:
+        """Take one frame's measured deviation (NaN: none); a mode when this frame's look
+        confirms one, else None."""
+        self._values.append(measured_mm)
+        self._since += 1
+        if len(self._values) < self.window or self._since < self.every:
+            return None
+        self._since = 0
+        return self._look()
+
+    def _look(self) -> VibrationMode | None:
+        self.looks += 1
+        y = np.array(self._values)
+        ok = np.isfinite(y)
+        if ok.sum() < 0.8 * self.window:  # too many frames without a measurement
+            self._streak = 0
+            return None
+        t = (np.arange(self.window) - (self.window - 1)) * self.period_s  # newest at t = 0
+        trend = np.vander(t, 3)
+        coef, *_ = np.linalg.lstsq(trend[ok], y[ok], rcond=None)
+        r = np.where(ok, y - trend @ coef, 0.0)
+        power = np.abs(np.fft.rfft(r * self._hann)) ** 2
+        band = power[self._band]
+        k = int(np.argmax(band))
+        rest = np.delete(band, slice(max(k - 2, 0), k + 3))
+        snr = float(band[k] / max(np.median(rest), 1e-300))
+        peak = int(self._band[k])
+        if snr < self.snr or not 0 < peak < power.size - 1:
+            self._streak = 0
+            return None
+        self._streak = self._streak + 1 if abs(peak - self._last_bin) <= 2 else 1
+        self._last_bin = peak
+        if self._streak < self.confirm:
+            return None
+        # Parabolic interpolation of the log power around the peak: the bin offset.
+        a, b, c = np.log(power[peak - 1:peak + 2] + 1e-300)
+        offset = 0.5 * (a - c) / (a - 2.0 * b + c) if a - 2.0 * b + c < 0 else 0.0
+        hz = (peak + float(np.clip(offset, -0.5, 0.5))) / (self.window * self.period_s)
+        w = 2.0 * math.pi * hz
+        basis = np.column_stack([trend, np.cos(w * t), np.sin(w * t)])
+        fit, *_ = np.linalg.lstsq(basis[ok], y[ok], rcond=None)
+        alpha, beta = float(fit[3]), float(fit[4])
+        # At t = 0: o1 = alpha cos 0 + beta sin 0; o2 = alpha sin 0 - beta cos 0.
+        return VibrationMode(hz, math.hypot(alpha, beta), float(fit[2]), float(fit[1]),
+                             alpha, -beta, snr)
