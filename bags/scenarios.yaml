@@ -14,9 +14,11 @@
 # catches any worsening there:
 #   - dropout, seed 3001: the PF alone is 0.51 x the measurement (the
 #     compensator is gated off on the curved seam, so PF + BP is the same);
-#   - vibration with the default config: the 25 Hz robot mode is not in the
-#     model, PF and PF + BP 1.07-1.12 x the measurement; with the mode in the
-#     config (config/robot_25hz_mode.yaml) it meets the target (0.49-0.50 x).
+#   - vibration with the default config: the estimator finds the 25 Hz robot
+#     mode by itself after 0.29 s and models it from then on (PF + BP 0.44-0.48 x
+#     the measurement after frame 500), but the first 0.29 s are unmodelled:
+#     0.59-0.63 x over the whole run. With the mode in the config
+#     (config/robot_25hz_mode.yaml) from the first frame: 0.49-0.50 x.
 defaults:
   mode: offline
   expect:
@@ -52,10 +54,11 @@ cases:
     expect: {frames.dropped: {max: 0}}
   - scenario: vibration
     seed: 3001
-    expect: &unmodelled          # target 0.5 x: see above
-      pf_bp.rmse_mm: [{max: 1.15, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
-      pf.rmse_mm: {max: 1.15, of: measured.rmse_mm}
+    expect: &unmodelled          # target 0.5 x: see above (found, not configured)
+      pf_bp.rmse_mm: [{max: 0.68, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
+      pf.rmse_mm: {max: 0.72, of: measured.rmse_mm}
   - {scenario: vibration, seed: 3002, expect: *unmodelled}
+  - {scenario: vibration, seed: 3001, name: vibration-3001-after-500, from: 501}
   - {scenario: vibration, seed: 3001, name: vibration-3001-25hz-mode,
      config: ../config/robot_25hz_mode.yaml}
   - {scenario: vibration, seed: 3002, name: vibration-3002-25hz-mode,

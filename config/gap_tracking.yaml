@@ -88,7 +88,7 @@
       find_vibration: true       # none configured: look for one in the measurements (diagnostics: vibration_hz)
       vibration_min_hz: 8.0
       vibration_max_hz: 200.0
-      vibration_snr: 30.0        # peak power / the band's median power
+      vibration_snr: 50.0        # peak power / the band's median power
       vibration_window_frames: 256
       recover_sigma: 10.0
       recover_frames: 5

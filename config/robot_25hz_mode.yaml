@@ -1,7 +1,9 @@
 # Overlay for a cell whose robot has a 25 Hz lateral vibration mode (found by a
-# modal test or in the spectrum of the head's position feedback). Adds the
-# vibration mode to the estimator's state (docs/estimation.md); everything
-# else comes from gap_tracking.yaml.
+# modal test, in the spectrum of the head's position feedback, or by the
+# estimator itself: it logs "vibration mode found"). Adds the mode to the
+# estimator's state from the first frame (docs/estimation.md); without it the
+# estimator finds the mode after about 0.3 s. Everything else comes from
+# gap_tracking.yaml.
 #   gap-tracking offline BAG --out RUN --config config/robot_25hz_mode.yaml
 
 /gap_estimator:

@@ -205,7 +205,7 @@ class FilterParams(Section):
                                            "add it to the model (when none is configured)")
     vibration_min_hz: float = param(8.0, 0.1, 10000.0, "lowest frequency searched")
     vibration_max_hz: float = param(200.0, 0.1, 10000.0, "highest frequency searched")
-    vibration_snr: float = param(30.0, 2.0, 1e9, "a spectral peak this many times the band's "
+    vibration_snr: float = param(50.0, 2.0, 1e9, "a spectral peak this many times the band's "
                                                  "median power counts")
     vibration_window_frames: int = param(256, 16, 65536, "frames per look for a vibration")
     recover_sigma: float = param(10.0, 1.0, 1e6, "a measurement this many spreads off is lost")

@@ -219,7 +219,7 @@ class Launcher:
             child.tail.append(line)
             if self.args.verbose or ("progress " in line or "replay " in line
                                      or "live view on" in line
-                                     or "latency" in line
+                                     or "latency" in line or "vibration mode" in line
                                      or "error" in line.lower() or "warn" in line.lower()):
                 print(f"[{child.name}] {line}", flush=True)
             if "did NOT keep real time" in line and self.args.deployment == "per-node":

@@ -253,12 +253,16 @@ class SlowInnovation:
     def __init__(self, window: int) -> None:
         self._last: deque[float] = deque(maxlen=window)
         self._window = window
+        self._sum = 0.0  # of the innovations in _last, kept as they come and go
 
     def __call__(self, innovation: float) -> float:
         """Take one frame's innovation (NaN: none this frame); the current slow mean."""
         if math.isfinite(innovation):
+            if len(self._last) == self._window:
+                self._sum -= self._last[0]
             self._last.append(innovation)
-        return sum(self._last) / self._window
+            self._sum += innovation
+        return self._sum / self._window
 
 
 def slow_innovation_rms(innovations: Sequence[Sequence[float]], window: int,

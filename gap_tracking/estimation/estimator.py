@@ -153,6 +153,19 @@ class GapEstimator:
                            0.25 * mode.amplitude_mm, 0.25 * mode.amplitude_mm])
         self.pf.adopt(self.model, state, spread)
         self.vibration, self.vibration_found_ns = mode, stamp_ns
+        # From now on, looks four times as long refine the frequency (a quarter of the
+        # first look's bin width), the particles kept.
+        p = self.params
+        self.finder = VibrationFinder(self.period_s, 4 * p.vibration_window_frames, every=128,
+                                      min_hz=p.vibration_min_hz, max_hz=p.vibration_max_hz,
+                                      snr=p.vibration_snr, confirm=1)
+
+    def _retune_vibration(self, mode: VibrationMode) -> None:
+        """A longer look refined the mode: its frequency and amplitude, the state kept."""
+        self.model = replace(self.model, vibration_hz=mode.hz,
+                             vibration_std_mm=mode.amplitude_mm / math.sqrt(2.0))
+        self.pf.retune(self.model)
+        self.vibration = mode
 
     def update(self, stamp_ns: int, measured_mm: float, head_mm: float = 0.0) -> Estimate:
         """Filter one frame's measurement (NaN: no valid gap) at the head position head_mm."""
@@ -176,9 +189,10 @@ class GapEstimator:
         pf = self.pf.step(measured_mm, dt, move)
         if self.finder is not None:  # in the path frame: the head's own moves are known
             mode = self.finder.add(measured_mm + head_mm)
-            if mode is not None and (self.vibration is None
-                                     or abs(mode.hz - self.vibration.hz) > 0.05 * mode.hz):
+            if mode is not None and self.vibration is None:
                 self._add_vibration(mode, stamp_ns, head_mm)
+            elif mode is not None and abs(mode.hz - self.vibration.hz) > 0.002 * mode.hz:
+                self._retune_vibration(mode)
         view = FilterView(pf.mean_mm, math.sqrt(pf.var_mm2), pf.rate_mm_s, pf.prior_mean_mm,
                           measured_mm)
         correction, share = 0.0, 1.0

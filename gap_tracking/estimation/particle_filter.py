@@ -147,6 +147,14 @@ class ParticleFilter:
         self._lost = 0
         self._row = NOISE_BLOCK  # the noise rows follow the state size
 
+    def retune(self, model: GapStateModel) -> None:
+        """Go on with another model of the same state size (a refined vibration
+        frequency), the particles as they are."""
+        if model.dim != self.model.dim:
+            raise ConfigError(f"retune keeps the state size ({self.model.dim}), got {model.dim}")
+        self.model = model
+        self._read_model()
+
     def reinit(self, y_mm: float) -> None:
         """Re-draw the cloud around a measurement after a long unobserved stretch (the rate
         is unknown again: drawn in +-init_rate_mm_s)."""

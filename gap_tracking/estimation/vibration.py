@@ -11,11 +11,15 @@ quadratic trend (the seam's own path, slow next to a vibration), takes the
 Hann-windowed power spectrum and looks for a peak in
 [``min_hz``, ``max_hz``] that stands ``snr`` times above the band's median
 power. A white measurement noise puts a bin that high about once in
-exp(-snr ln 2) bins (snr 30: 1e-9); a peak must also be found in
-``confirm`` checks in a row. The frequency is refined from the peak's
-neighbours, then the trend, the sinusoid's amplitude and its phase at the
-newest frame come from one least-squares fit, so the filter can start the
-mode where it is.
+exp(-snr ln 2) bins (snr 50: 1e-15). A sinusoid's power (Hann window) falls
+off within two bins of its peak, so the peak must also stand ``snr`` times
+above the power four bins to either side: a step in the seam or a
+re-acquisition leaves a smooth, falling spectrum that this rejects. A peak
+must be found in ``confirm`` looks in a row. The frequency is then the one
+whose least-squares sinusoid (with the trend) fits the window best, searched
+within a bin of the peak; the trend, the sinusoid's amplitude and its phase
+at the newest frame come from that fit, so the filter can start the mode
+where it is.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from gap_tracking.errors import ConfigError
+
+FLANK_RATIO = 10.0  # a peak over the power four bins to either side (a sinusoid: > 100)
 
 
 @dataclass(frozen=True)
@@ -58,7 +64,7 @@ class VibrationFinder:
     """
 
     def __init__(self, period_s: float, window: int = 256, every: int = 32,
-                 min_hz: float = 8.0, max_hz: float = 200.0, snr: float = 30.0,
+                 min_hz: float = 8.0, max_hz: float = 200.0, snr: float = 50.0,
                  confirm: int = 2) -> None:
         nyquist = 0.5 / period_s
         if not 0.0 < min_hz < max_hz <= nyquist:
@@ -75,6 +81,9 @@ class VibrationFinder:
             raise ConfigError(f"vibration search band {min_hz}-{max_hz} Hz holds fewer than "
                               f"5 bins of a {window}-frame window")
         self._hann = np.hanning(window)
+        self._t = (np.arange(window) - (window - 1)) * period_s  # the newest frame at t = 0
+        self._trend = np.vander(self._t, 3)
+        self._trend_pinv = np.linalg.pinv(self._trend)  # the fit when every frame is valid
         self._values: deque[float] = deque(maxlen=window)
         self._since = 0
         self._streak = 0
@@ -93,36 +102,56 @@ class VibrationFinder:
 
     def _look(self) -> VibrationMode | None:
         self.looks += 1
-        y = np.array(self._values)
+        y = np.fromiter(self._values, float, self.window)
         ok = np.isfinite(y)
-        if ok.sum() < 0.8 * self.window:  # too many frames without a measurement
+        n_ok = int(ok.sum())
+        if n_ok < 0.8 * self.window:  # too many frames without a measurement
             self._streak = 0
             return None
-        t = (np.arange(self.window) - (self.window - 1)) * self.period_s  # newest at t = 0
-        trend = np.vander(t, 3)
-        coef, *_ = np.linalg.lstsq(trend[ok], y[ok], rcond=None)
-        r = np.where(ok, y - trend @ coef, 0.0)
-        power = np.abs(np.fft.rfft(r * self._hann)) ** 2
+        t, trend = self._t, self._trend
+        if n_ok == self.window:
+            r = y - trend @ (self._trend_pinv @ y)
+        else:
+            coef, *_ = np.linalg.lstsq(trend[ok], y[ok], rcond=None)
+            r = np.where(ok, y - trend @ coef, 0.0)
+        spectrum = np.fft.rfft(r * self._hann)
+        power = spectrum.real ** 2 + spectrum.imag ** 2
         band = power[self._band]
         k = int(np.argmax(band))
-        rest = np.delete(band, slice(max(k - 2, 0), k + 3))
+        rest = np.concatenate((band[:max(k - 2, 0)], band[k + 3:]))
         snr = float(band[k] / max(np.median(rest), 1e-300))
         peak = int(self._band[k])
-        if snr < self.snr or not 0 < peak < power.size - 1:
+        flanks = [power[j] for j in (peak - 4, peak + 4) if 0 <= j < power.size]
+        if snr < self.snr or not 0 < peak < power.size - 1 \
+                or band[k] < FLANK_RATIO * max(flanks):
             self._streak = 0
             return None
         self._streak = self._streak + 1 if abs(peak - self._last_bin) <= 2 else 1
         self._last_bin = peak
         if self._streak < self.confirm:
             return None
-        # Parabolic interpolation of the log power around the peak: the bin offset.
-        a, b, c = np.log(power[peak - 1:peak + 2] + 1e-300)
-        offset = 0.5 * (a - c) / (a - 2.0 * b + c) if a - 2.0 * b + c < 0 else 0.0
-        hz = (peak + float(np.clip(offset, -0.5, 0.5))) / (self.window * self.period_s)
-        w = 2.0 * math.pi * hz
-        basis = np.column_stack([trend, np.cos(w * t), np.sin(w * t)])
-        fit, *_ = np.linalg.lstsq(basis[ok], y[ok], rcond=None)
+        bin_hz = 1.0 / (self.window * self.period_s)
+        grid = (peak + np.linspace(-1.0, 1.0, 21)) * bin_hz
+        residuals = [self._fit(hz, t, trend, y, ok)[1] for hz in grid]
+        best = int(np.argmin(residuals))
+        hz = float(grid[best])
+        if 0 < best < grid.size - 1:  # a parabola through the best three
+            a, b, c = residuals[best - 1:best + 2]
+            if a - 2.0 * b + c > 0:
+                hz += 0.5 * (a - c) / (a - 2.0 * b + c) * (grid[1] - grid[0])
+        fit, _ = self._fit(hz, t, trend, y, ok)
         alpha, beta = float(fit[3]), float(fit[4])
         # At t = 0: o1 = alpha cos 0 + beta sin 0; o2 = alpha sin 0 - beta cos 0.
         return VibrationMode(hz, math.hypot(alpha, beta), float(fit[2]), float(fit[1]),
                              alpha, -beta, snr)
+
+    @staticmethod
+    def _fit(hz: float, t: np.ndarray, trend: np.ndarray, y: np.ndarray, ok: np.ndarray
+             ) -> tuple[np.ndarray, float]:
+        """Least squares of the trend and a sinusoid at ``hz``: coefficients (t^2, t, 1,
+        cos, sin) and the residual sum of squares."""
+        w = 2.0 * math.pi * hz
+        basis = np.column_stack([trend, np.cos(w * t), np.sin(w * t)])[ok]
+        fit, *_ = np.linalg.lstsq(basis, y[ok], rcond=None)
+        r = y[ok] - basis @ fit
+        return fit, float(r @ r)

@@ -105,15 +105,17 @@ class GapEstimatorNode(GapTrackingNode, Node):
 
     def _say_vibration(self) -> None:
         """Report a vibration mode the estimator found (or lost, at a reset)."""
+        first = self.vibration_said is None
         mode = self.vibration_said = self.estimator.vibration
         if mode is None:
             self.diag.values["vibration_hz"] = "none found"
             return
         self.diag.values["vibration_hz"] = f"{mode.hz:.2f}"
         self.diag.values["vibration_amplitude_mm"] = f"{mode.amplitude_mm:.4f}"
+        what = "found" if first else "refined"
         self.get_logger().info(
-            f"vibration mode found: {mode.hz:.2f} Hz, amplitude {mode.amplitude_mm:.4f} mm "
-            f"(spectral peak {mode.snr:.0f}x the noise floor); the filter now models it")
+            f"vibration mode {what}: {mode.hz:.2f} Hz, amplitude {mode.amplitude_mm:.4f} mm "
+            f"(spectral peak {mode.snr:.0f}x the noise floor); the filter models it")
 
     def on_head(self, raw: bytes) -> None:
         """The head's stamped lateral position (m): the model's known input."""

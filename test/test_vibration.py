@@ -1,0 +1,106 @@
+"""Finding the robot's vibration mode in the measurements, and the estimator modelling it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import BagFactory
+from gap_tracking.camera.replay import iter_bag_frames
+from gap_tracking.config import Config
+from gap_tracking.errors import ConfigError
+from gap_tracking.estimation.vibration import VibrationFinder
+from gap_tracking.pipeline import FrameTracker
+
+PERIOD = 1e-3
+
+
+def _first_mode(values: np.ndarray, **kwargs: float):
+    finder = VibrationFinder(PERIOD, **kwargs)
+    for k, v in enumerate(values):
+        mode = finder.add(float(v))
+        if mode is not None:
+            return k, mode
+    return None, None
+
+
+@pytest.mark.parametrize("hz", [12.0, 25.0, 61.3])
+def test_a_vibration_on_a_seam_is_found_with_its_frequency_amplitude_and_phase(
+        hz: float) -> None:
+    """A sinusoid of 0.02 mm under 0.012 mm of noise on a curved seam: found after one
+    window and one more look, within 1 % of its frequency and 10 % of its amplitude; the
+    fit's trend and oscillator states at that frame match the signal's."""
+    rng = np.random.default_rng(1)
+    t = np.arange(2000) * PERIOD
+    seam = 0.3 * np.sin(2 * math.pi * 1.5 * t)
+    vib = 0.02 * np.sin(2 * math.pi * hz * t + 0.7)
+    k, mode = _first_mode(seam + vib + rng.normal(0, 0.012, t.size))
+    assert k is not None and k < 256 + 2 * 32
+    assert mode.hz == pytest.approx(hz, rel=0.01)
+    assert mode.amplitude_mm == pytest.approx(0.02, rel=0.1)
+    assert mode.trend_mm == pytest.approx(seam[k], abs=0.01)  # a quadratic, at its end
+    # The oscillator turns (o1, o2) by w dt a frame: o1 = R cos(w t + p), o2 = R sin(w t + p)
+    # with o1 the sinusoid, 0.02 sin(w t + 0.7) = 0.02 cos(w t + 0.7 - pi / 2).
+    w = 2 * math.pi * hz
+    assert mode.o1_mm == pytest.approx(vib[k], abs=0.005)
+    assert mode.o2_mm == pytest.approx(-0.02 * math.cos(w * t[k] + 0.7), abs=0.005)
+
+
+@pytest.mark.parametrize("kind", ["white", "ramp", "sine", "step", "gaps", "spikes"])
+def test_no_vibration_is_found_where_there_is_none(kind: str) -> None:
+    """White noise, a ramp, a 1.5 Hz curve, a 0.15 mm step, 20-frame gaps, spatter-like
+    outliers: no mode, in 3000 frames of looks."""
+    rng = np.random.default_rng(2)
+    t = np.arange(3000) * PERIOD
+    y = rng.normal(0, 0.012, t.size)
+    if kind == "ramp":
+        y += 0.3 * t
+    elif kind == "sine":
+        y += 0.3 * np.sin(2 * math.pi * 1.5 * t)
+    elif kind == "step":
+        y[1200:] += 0.15
+    elif kind == "gaps":
+        y += 0.3 * np.sin(2 * math.pi * 1.5 * t)
+        for first in (500, 1100, 1600):
+            y[first:first + 20] = np.nan
+    elif kind == "spikes":
+        y[rng.integers(0, t.size, 30)] += rng.choice([-0.2, 0.2], 30)
+    assert _first_mode(y) == (None, None)
+
+
+def test_bad_finder_settings_are_config_errors() -> None:
+    with pytest.raises(ConfigError, match="half the frame rate"):
+        VibrationFinder(PERIOD, max_hz=600.0)
+    with pytest.raises(ConfigError, match="fewer than 5 bins"):
+        VibrationFinder(PERIOD, window=32, min_hz=100.0, max_hz=150.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [3001, 3002])
+def test_the_default_estimator_finds_the_robots_vibration_and_then_halves_the_error(
+        scenario_bag: BagFactory, config: Config, seed: int) -> None:
+    """The vibration scenario with the default config (no mode configured), seeds never
+    used in tuning: the estimator finds 25 Hz within 0.3 s; from frame 501 on, PF + BP is at
+    most half the measurement's RMSE, as with the mode configured; the other scenarios at
+    the same seed find no mode."""
+    tracker = FrameTracker(config, _weights(config))
+    t = list(tracker.track(iter_bag_frames(scenario_bag("vibration", seed), config.camera)))
+    mode = tracker.estimator.vibration
+    assert mode is not None and mode.hz == pytest.approx(25.0, abs=0.2)
+    assert (tracker.estimator.vibration_found_ns - t[0].frame.stamp_ns) * 1e-9 < 0.3
+    truth = np.array([r.frame.truth_mm for r in t[500:]])
+    err = lambda v: math.sqrt(np.nanmean((np.array(v) - truth) ** 2))  # noqa: E731
+    assert err([r.estimate.estimate_mm for r in t[500:]]) <= \
+        0.5 * err([r.measurement.deviation_mm for r in t[500:]])
+    for name in ("paper_ramp", "sine", "step", "dropout"):
+        other = FrameTracker(config, _weights(config))
+        for _ in other.track(iter_bag_frames(scenario_bag(name, seed), config.camera)):
+            pass
+        assert other.estimator.vibration is None, name
+
+
+def _weights(config: Config):
+    from gap_tracking.estimation.estimator import load_compensator
+    return load_compensator(config)[0]
