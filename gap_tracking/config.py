@@ -213,6 +213,9 @@ class FilterParams(Section):
     max_abs_measurement_mm: float = param(5.0, 0.0, 1000.0,
                                           "a measured deviation beyond this is no "
                                           "measurement (NaN): it cannot be in the image")
+    reacquire_frames: int = param(3, 1, 1000, "after coast_s unobserved: consecutive "
+                                  "agreeing measurements to start over from (1: the first)")
+    reacquire_spread_mm: float = param(0.08, 0.0, 10.0, "... agreeing within this spread")
     coast_s: float = param(0.03, 0.0, 10.0,
                            "an estimate stays valid this long after the last valid "
                            "measurement; then NaN until one comes, around which the "

@@ -91,10 +91,29 @@ def test_after_a_long_occlusion_the_filter_starts_over_at_the_measurement(
     for k in range(200, 400):  # 200 ms unseen: valid while coasting, then NaN
         e = est.update(k * MS, math.nan, 0.0)
         assert math.isnan(e.estimate_mm) == (k - 199 > coast_ms)
-    first = est.update(400 * MS, -0.3, 0.0)  # the gap reappears elsewhere
-    assert abs(first.pf_mm + 0.3) < 0.05
-    within = [est.update(k * MS, math.nan, 0.0).estimate_mm for k in range(401, 420)]
+    n = config.filter.reacquire_frames
+    again = [est.update(k * MS, -0.3, 0.0) for k in range(400, 400 + n)]  # elsewhere
+    assert all(math.isnan(e.estimate_mm) for e in again[:-1])  # not yet: n must agree
+    assert abs(again[-1].pf_mm + 0.3) < 0.05
+    within = [est.update(k * MS, math.nan, 0.0).estimate_mm for k in range(400 + n, 420)]
     assert np.all(np.isfinite(within))  # coasting on the new track, up to coast_s
+
+
+def test_after_a_long_occlusion_a_stray_first_value_is_not_followed(config: Config) -> None:
+    """A stretch without a gap (zero gap, a plume), then a false measurement and the true
+    track: the filter starts over on the track, never near the stray value, and reports
+    no estimate until consecutive measurements agree."""
+    est = GapEstimator(config.filter, config.camera.period_s)
+    for k in range(1, 200):
+        est.update(k * MS, 0.1, 0.0)
+    for k in range(200, 400):
+        est.update(k * MS, math.nan, 0.0)
+    stray = est.update(400 * MS, 0.45, 0.0)
+    assert math.isnan(stray.estimate_mm) and math.isnan(stray.measured_mm)
+    track = [est.update(k * MS, -0.05 + 0.001 * (k % 3), 0.0) for k in range(401, 430)]
+    found = [e for e in track if math.isfinite(e.estimate_mm)]
+    assert len(found) >= len(track) - config.filter.reacquire_frames
+    assert all(abs(e.estimate_mm + 0.05) < 0.03 for e in found)
 
 
 def test_an_absurd_measurement_is_no_measurement(config: Config) -> None:

@@ -11,6 +11,7 @@ the next valid measurement re-draws the particles around itself.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -133,6 +134,7 @@ class GapEstimator:
         self._last_stamp_ns: int | None = None
         self._last_head_mm: float | None = None
         self._last_valid_ns: int | None = None  # stamp of the last valid measurement
+        self._candidates: deque[float] = deque(maxlen=p.reacquire_frames)
 
     def observed(self, stamp_ns: int) -> bool:
         """Whether an estimate at ``stamp_ns`` rests on a measurement: one was valid at most
@@ -167,6 +169,25 @@ class GapEstimator:
         self.pf.retune(self.model)
         self.vibration = mode
 
+    def _reacquire(self, measured_mm: float, stamp_ns: int) -> float:
+        """The measurement the filter takes (NaN: none). After ``coast_s`` unobserved, the
+        cloud has drifted: it is re-drawn around the median of ``reacquire_frames``
+        consecutive measurements that agree within ``reacquire_spread_mm``, and until
+        then none is taken, so a stray first value (a false gap after a stretch with
+        none) is not followed."""
+        p = self.params
+        lost = self._last_valid_ns is not None and not self.observed(stamp_ns)
+        if not (lost and math.isfinite(measured_mm)):
+            self._candidates.clear()
+            return measured_mm
+        self._candidates.append(measured_mm)
+        if len(self._candidates) < p.reacquire_frames \
+                or max(self._candidates) - min(self._candidates) > p.reacquire_spread_mm:
+            return math.nan
+        self.pf.reinit(float(np.median(self._candidates)))
+        self._candidates.clear()
+        return measured_mm
+
     def update(self, stamp_ns: int, measured_mm: float, head_mm: float = 0.0) -> Estimate:
         """Filter one frame's measurement (NaN: no valid gap) at the head position head_mm."""
         if self._last_stamp_ns is None:
@@ -180,10 +201,8 @@ class GapEstimator:
         self._last_stamp_ns, self._last_head_mm = stamp_ns, head_mm
         if not abs(measured_mm) <= self.params.max_abs_measurement_mm:
             measured_mm = math.nan  # inf, or far outside any image: not a measurement
-        valid = math.isfinite(measured_mm)
-        if valid and self._last_valid_ns is not None and not self.observed(stamp_ns):
-            self.pf.reinit(measured_mm)  # the cloud has drifted unobserved for too long
-        if valid:
+        measured_mm = self._reacquire(measured_mm, stamp_ns)
+        if math.isfinite(measured_mm):
             self._last_valid_ns = stamp_ns
 
         pf = self.pf.step(measured_mm, dt, move)
