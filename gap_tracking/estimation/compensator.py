@@ -1,9 +1,11 @@
 """The BP (back-propagation) compensator of the paper's section 4.2.
 
-A small sigmoid network (default 2-5-1: p inputs, 2p + 1 hidden neurons by
-the Hecht-Nielsen rule, one linear output) predicts ``x_compensated``, the
-PF's residual error, which is added to the PF estimate and clipped to
-``bound_mm``.
+A small sigmoid network (p inputs, 2p + 1 hidden neurons by the
+Hecht-Nielsen rule, one linear output; the default one input makes it
+1-3-1) predicts ``x_compensated``, the PF's residual error, which is added
+to the PF estimate and clipped to ``bound_mm``. ``InnovationGate`` decides
+how much of it to apply: all of it while the PF's innovations look as on
+the training frames, none when they do not.
 
 The paper feeds it E_measured and E_predicted, errors against the true
 deviation that nobody knows during a weld. Here every input is known at
