@@ -104,3 +104,20 @@ def test_the_default_estimator_finds_the_robots_vibration_and_then_halves_the_er
 def _weights(config: Config):
     from gap_tracking.estimation.estimator import load_compensator
     return load_compensator(config)[0]
+
+
+@pytest.mark.parametrize("rate_hz", [100.0, 200.0, 500.0])
+def test_a_slower_camera_searches_below_its_nyquist_frequency(config: Config,
+                                                              rate_hz: float) -> None:
+    """The default band reaches 200 Hz; a camera of 100-500 frames/s searches what it can
+    see (below 90 % of half its rate) instead of failing, and finds a 20 Hz vibration."""
+    from gap_tracking.estimation.estimator import GapEstimator
+    period = 1.0 / rate_hz
+    est = GapEstimator(config.filter, period)
+    assert est.finder is not None
+    rng = np.random.default_rng(3)
+    for k in range(int(3 * rate_hz)):
+        t = k * period
+        est.update(int(1e9 + k * period * 1e9),
+                   0.02 * math.sin(2 * math.pi * 20.0 * t) + rng.normal(0, 0.012))
+    assert est.vibration is not None and est.vibration.hz == pytest.approx(20.0, abs=0.5)

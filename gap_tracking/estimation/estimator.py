@@ -119,10 +119,7 @@ class GapEstimator:
         p = self.params
         self.model = model_from(p, self.period_s)
         self.vibration = self.vibration_found_ns = None
-        self.finder = VibrationFinder(
-            self.period_s, p.vibration_window_frames, min_hz=p.vibration_min_hz,
-            max_hz=p.vibration_max_hz, snr=p.vibration_snr) \
-            if p.find_vibration and not self.model.has_vibration else None
+        self.finder = self._vibration_finder(p.vibration_window_frames)
         self.pf = ParticleFilter(self.model, p.n_particles, np.random.default_rng(p.seed),
                                  resampling=p.resampling, ess_threshold=p.ess_threshold,
                                  init_range_mm=p.init_range_mm, init_rate_mm_s=p.init_rate_mm_s,
@@ -142,6 +139,21 @@ class GapEstimator:
         last = self._last_valid_ns
         return last is not None and stamp_ns - last <= self.params.coast_s * 1e9
 
+    def _vibration_finder(self, window: int, every: int = 32, confirm: int = 2
+                          ) -> VibrationFinder | None:
+        """A finder over the configured band, cut to 90 % of half the frame rate (a slower
+        camera sees less of it); None when it is off, a mode is configured, or nothing of
+        the band is left."""
+        p = self.params
+        max_hz = min(p.vibration_max_hz, 0.45 / self.period_s)
+        if not p.find_vibration or p.vibration_hz > 0 or p.vibration_min_hz >= max_hz:
+            return None
+        try:
+            return VibrationFinder(self.period_s, window, every, p.vibration_min_hz, max_hz,
+                                   p.vibration_snr, confirm)
+        except ConfigError:  # the band holds too few bins of this window: nothing to find
+            return None
+
     def _add_vibration(self, mode: VibrationMode, stamp_ns: int, head_mm: float) -> None:
         """Go on with the mode in the model, started where the fit (path frame) puts it at
         this frame: the trend less the head as the seam deviation, its slope as the rate,
@@ -157,10 +169,8 @@ class GapEstimator:
         self.vibration, self.vibration_found_ns = mode, stamp_ns
         # From now on, looks four times as long refine the frequency (a quarter of the
         # first look's bin width), the particles kept.
-        p = self.params
-        self.finder = VibrationFinder(self.period_s, 4 * p.vibration_window_frames, every=128,
-                                      min_hz=p.vibration_min_hz, max_hz=p.vibration_max_hz,
-                                      snr=p.vibration_snr, confirm=1)
+        self.finder = self._vibration_finder(4 * self.params.vibration_window_frames,
+                                             every=128, confirm=1)
 
     def _retune_vibration(self, mode: VibrationMode) -> None:
         """A longer look refined the mode: its frequency and amplitude, the state kept."""
