@@ -353,6 +353,11 @@ class LocalPublisher:
         self.out_first = out_first
         self.local: list[Callable[[bytes], None]] = []
 
+    def delivered(self, timeout_s: float) -> bool:
+        """Wait until every reliable reader has acknowledged what was sent (at most
+        ``timeout_s``): a last message before the process exits is not lost with it."""
+        return bool(self.pub.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9))))
+
     def publish(self, raw: bytes) -> None:
         """Deliver to the process's readers, then send on DDS (``out_first``: send,
         then deliver once the delivery under way has returned)."""

@@ -60,6 +60,7 @@ from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.units import MM, NS
 
 WATCHDOG_CHECK_HZ = 200.0
+REST_ACK_S = 0.5  # on stop: how long the last (rest) command may take to be acknowledged
 
 
 class OffsetCommandNode(GapTrackingNode, LifecycleNode):
@@ -218,9 +219,15 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
 
     def on_stop(self) -> None:
         """Stopped: leave the robot at rest (a last command of zero velocity at the held
-        setpoint), and say how old the frames were when their commands left."""
+        setpoint, waited for until the robot side has it, at most REST_ACK_S), and say
+        how old the frames were when their commands left."""
         if self.lifecycle_state == "active":
             self._rest("stopped")
+            for pub in (self.pub_offset, self.pub_twist):
+                if pub is not None and not pub.delivered(REST_ACK_S):
+                    self.get_logger().warning(
+                        f"the rest command on {pub.topic} was not acknowledged within "
+                        f"{REST_ACK_S:g} s")
         self.get_logger().info(self.latency_line())
 
     def on_end_of_stream(self, msg: Header) -> None:
