@@ -154,12 +154,16 @@ class GapEstimator:
         except ConfigError:  # the band holds too few bins of this window: nothing to find
             return None
 
+    def _model_with(self, mode: VibrationMode) -> GapStateModel:
+        """The model with the vibration mode found (stationary std: amplitude / sqrt 2)."""
+        return replace(self.model, vibration_hz=mode.hz,
+                       vibration_std_mm=mode.amplitude_mm / math.sqrt(2.0))
+
     def _add_vibration(self, mode: VibrationMode, stamp_ns: int, head_mm: float) -> None:
         """Go on with the mode in the model, started where the fit (path frame) puts it at
         this frame: the trend less the head as the seam deviation, its slope as the rate,
-        the sinusoid as the oscillator (stationary std: amplitude / sqrt 2)."""
-        self.model = replace(self.model, vibration_hz=mode.hz,
-                             vibration_std_mm=mode.amplitude_mm / math.sqrt(2.0))
+        the sinusoid as the oscillator."""
+        self.model = self._model_with(mode)
         spread_mm = self.model.meas_std_mm
         deviation = mode.trend_mm - head_mm
         state = np.array([deviation, mode.trend_rate_mm_s, deviation, mode.o1_mm, mode.o2_mm])
@@ -174,8 +178,7 @@ class GapEstimator:
 
     def _retune_vibration(self, mode: VibrationMode) -> None:
         """A longer look refined the mode: its frequency and amplitude, the state kept."""
-        self.model = replace(self.model, vibration_hz=mode.hz,
-                             vibration_std_mm=mode.amplitude_mm / math.sqrt(2.0))
+        self.model = self._model_with(mode)
         self.pf.retune(self.model)
         self.vibration = mode
 
