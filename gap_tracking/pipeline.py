@@ -22,7 +22,8 @@ from tqdm import tqdm
 
 from gap_tracking import topics
 from gap_tracking.bagio import BagWriter, point_msg, pose_cov_msg
-from gap_tracking.camera.replay import BagFrame, iter_bag_frames, open_image_bag
+from gap_tracking.camera.frame import Frame
+from gap_tracking.camera.replay import iter_bag_frames, open_image_bag
 from gap_tracking.command.controller import OffsetController
 from gap_tracking.config import Config
 from gap_tracking.estimation.compensator import (BpCompensator, FeatureTracker,
@@ -39,7 +40,7 @@ from gap_tracking.units import MM
 class TrackedFrame:
     """A frame's measurement and estimates."""
 
-    frame: BagFrame
+    frame: Frame
     measurement: Measurement
     reference_mm: float
     estimate: Estimate
@@ -77,7 +78,7 @@ class FrameTracker:
         self.reference = reference
         self.measurement = measurement
 
-    def track(self, frames: Iterable[BagFrame]) -> Iterator[TrackedFrame]:
+    def track(self, frames: Iterable[Frame]) -> Iterator[TrackedFrame]:
         """Measure and filter each frame in turn."""
         for f in frames:
             if self.measurement == "reference":

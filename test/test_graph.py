@@ -188,9 +188,18 @@ def test_closed_loop_on_the_wall_clock_runs_on_one_clock(tmp_path: Path) -> None
         heads = [_stamp(m.decode()) for m in bag.messages([topics.HEAD_POSITION])]
         paths = {_stamp(m.decode()) for m in bag.messages([topics.PATH_POSITION])}
     assert started < frames[0] < frames[-1] < time.time_ns()
-    assert np.all(np.diff(frames) == 1_000_000)  # one exposure a millisecond
+    # One exposure a millisecond; a frame the camera's buffer lost (the tracker was more
+    # than buffer_frames behind) leaves a hole in the stamps, and the replay counts it.
+    assert np.all(np.diff(frames) % 1_000_000 == 0) and np.all(np.diff(frames) > 0)
+    assert len(frames) + _camera_dropped(proc.stdout) == 2000
     assert started < heads[0] and frames[0] < heads[-1] < time.time_ns()
-    assert len(frames) == 2000 and paths <= set(frames) and len(paths) > 1900
+    assert paths <= set(frames) and len(paths) > 0.95 * len(frames)
+
+
+def _camera_dropped(stdout: str) -> int:
+    """The frames the camera dropped, from the replay's last line (0: it kept real time)."""
+    m = re.search(r"(\d+) dropped by the camera", stdout)
+    return int(m.group(1)) if m else 0
 
 
 @pytest.mark.slow
@@ -200,13 +209,15 @@ def test_closed_loop_on_the_wall_clock_keeps_the_beam_on_the_gap() -> None:
     node report beam on gap and latency themselves)."""
     proc, _ = _launch("--scenario", "sine", "--deployment", "single")
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    beam = re.search(r"replay finished: 3000 frames .* beam on gap ([\d.]+)% after 100 ms",
+    beam = re.search(r"replay finished: (\d+) frames .* beam on gap ([\d.]+)% after 100 ms",
                      proc.stdout)
     assert beam is not None, proc.stdout[-3000:]
-    assert "exposure-to-command latency over 3000 frames" in proc.stdout
+    sent = int(beam.group(1))
+    assert sent + _camera_dropped(proc.stdout) == 3000
+    assert f"exposure-to-command latency over {sent} frames" in proc.stdout
     # 100 % in each of eight runs here (README, "Closed loop"); 0.24 % before the loop
     # ran on one clock.
-    assert float(beam.group(1)) >= 99.0, proc.stdout[-2000:]
+    assert float(beam.group(2)) >= 99.0, proc.stdout[-2000:]
 
 
 ROBOT_CELL = """

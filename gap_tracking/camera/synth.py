@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
@@ -12,23 +11,15 @@ from tqdm import tqdm
 
 from gap_tracking import topics
 from gap_tracking.bagio import BagWriter, image_msg, point_msg
+from gap_tracking.camera.frame import Frame
 from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.camera.scenarios import Scenario
 from gap_tracking.config import Config
+from gap_tracking.units import MM
 
 # Synthetic bags start at a fixed epoch so that a scenario and a seed always
 # give the same bytes (2023-11-14T22:13:20Z).
 EPOCH_NS = 1_700_000_000_000_000_000
-
-
-@dataclass(frozen=True)
-class SynthFrame:
-    """One rendered frame: index k, stamp, (H, W) uint8 image, true deviation (mm)."""
-
-    index: int
-    stamp_ns: int
-    image: np.ndarray
-    truth_mm: float
 
 
 def frame_stamp_ns(k: int, rate_hz: float) -> int:
@@ -43,7 +34,7 @@ def true_deviation_mm(scenario: Scenario, config: Config, seed: int) -> np.ndarr
 
 
 def synthesize(scenario: Scenario, config: Config, seed: int | None = None
-               ) -> Iterator[SynthFrame]:
+               ) -> Iterator[Frame]:
     """Render ``scenario`` frame by frame (open loop: the head follows the nominal path)."""
     seed = scenario.seed if seed is None else seed
     renderer = IrCameraRenderer(config.camera, config.renderer, seed)
@@ -51,7 +42,7 @@ def synthesize(scenario: Scenario, config: Config, seed: int | None = None
     rate = config.camera.frame_rate_hz
     for k in range(scenario.n_frames):
         image = renderer.render(float(truth[k]), scenario.occlusion_at(k))
-        yield SynthFrame(k, frame_stamp_ns(k, rate), image, float(truth[k]))
+        yield Frame(k, frame_stamp_ns(k, rate), image, float(truth[k]) * MM)
 
 
 def widen(image: np.ndarray, bit_depth: int, rng: np.random.Generator) -> np.ndarray:
@@ -80,5 +71,5 @@ def write_scenario_bag(scenario: Scenario, config: Config, out: str | Path,
             image = f.image if bit_depth == 8 else widen(f.image, bit_depth, rng)
             bag.write(topics.IMAGE, f.stamp_ns, image_msg(f.stamp_ns, image, frame_id))
             bag.write(topics.GROUND_TRUTH, f.stamp_ns,
-                      point_msg(f.stamp_ns, f.truth_mm * 1e-3, frame_id))
+                      point_msg(f.stamp_ns, f.truth_m, frame_id))
     return scenario.n_frames

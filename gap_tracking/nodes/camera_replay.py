@@ -13,9 +13,14 @@ Modes:
   deviation of each frame. Without lock-step the world runs on the system
   clock, as a cell does: frame k is exposed at start + k frame periods
   (its stamp, on the system clock the servo simulation also runs on) and
-  rendered as soon as that time has come; ``rate`` must then be 1. A frame
-  that could not be sent within a frame period of its stamp is counted late,
-  and the final log line says whether the replay kept real time.
+  rendered as soon as that time has come; ``rate`` must then be 1. Like a
+  camera driver, it holds at most ``buffer_frames`` frames for a tracker that
+  is behind and drops the older ones, so a stall leaves no backlog. A frame
+  sent more than 4 ms after its stamp is counted late, and the final log
+  line says whether the replay kept real time and how many frames it dropped.
+
+When each frame goes out is decided by ``camera.schedule.ReplaySchedule``
+(ROS-free, unit-tested); this node holds the publishers, timers and sources.
 
 ``lockstep`` sends frame k+1 only after /gap/estimate of frame k has come
 back (and, in closed loop, the head position of frame k), with a timeout:
@@ -33,8 +38,6 @@ from __future__ import annotations
 import functools
 import math
 import time
-from array import array
-from collections import deque
 from typing import Iterator
 
 import numpy as np
@@ -48,7 +51,9 @@ from std_srvs.srv import SetBool, Trigger
 from gap_tracking import topics, wire
 from gap_tracking.bagio import BagReader
 from gap_tracking.camera.renderer import IrCameraRenderer
+from gap_tracking.camera.replay import paired_messages
 from gap_tracking.camera.scenarios import get_scenario
+from gap_tracking.camera.schedule import ReplaySchedule
 from gap_tracking.camera.synth import frame_stamp_ns
 from gap_tracking.config import CameraGeometry, RendererParams
 from gap_tracking.errors import ConfigError, GapTrackingError
@@ -62,14 +67,14 @@ from gap_tracking.units import MM, NS
 
 SETTLE_S = 0.2  # after everything is matched, before the first frame
 WALL_TICK_LEAD_NS = 100_000  # on the wall clock, a frame's exposure precedes its tick by this
-MAX_CATCH_UP_FRAMES = 50  # frames sent in one tick at most when the replay is behind
 HEAD_WAIT_NS = 20_000_000  # a frame waits this long at most for the head position at its stamp
 HEAD_FRESH_NS = 2_000_000  # ... unless the newest head position is at most this much older
 LATE_NS = 2 * HEAD_FRESH_NS  # a frame sent later than this after its exposure is late
 
 
 class CameraReplayNode(GapTrackingNode, Node):
-    """Feeds frames into the graph."""
+    """Feeds frames into the graph: publishers, timers and callbacks around a
+    ``ReplaySchedule``, which decides when each frame goes out."""
 
     def __init__(self) -> None:
         super().__init__("camera_replay")
@@ -80,9 +85,9 @@ class CameraReplayNode(GapTrackingNode, Node):
         self.mode = d("mode", "replay").value
         self.scenario_name = d("scenario", "").value
         self.seed = d("seed", -1).value
-        self.rate = float(d("rate", 1.0).value)
+        rate = float(d("rate", 1.0).value)
         self.lockstep = d("lockstep", False).value
-        self.lockstep_timeout_s = float(d("lockstep_timeout_s", 1.0).value)
+        lockstep_timeout_s = float(d("lockstep_timeout_s", 1.0).value)
         self.loop_count = d("loop_count", 1).value
         self.start_offset_s = float(d("start_offset_s", 0.0).value)
         self.publish_clock = d("publish_clock", False).value
@@ -90,6 +95,9 @@ class CameraReplayNode(GapTrackingNode, Node):
         self.wait_timeout_s = float(d("wait_timeout_s", 30.0).value)
         self.exit_when_done = d("exit_when_done", True).value
         self.preload_mb = float(d("preload_mb", 2048.0).value)
+        buffer_frames = d("buffer_frames", 10, "closed loop on the wall clock: frames the "
+                          "camera holds for a reader that is behind; older ones are "
+                          "dropped").value
         self.wait_ready = [n for n in d("wait_ready", [""]).value if n]
         self._ready_nodes: set[str] = set()
         if self.mode not in ("replay", "closed_loop"):
@@ -100,12 +108,19 @@ class CameraReplayNode(GapTrackingNode, Node):
             get_scenario(self.scenario_name)
         # Closed loop without lock-step: the simulated world runs on the system clock.
         self.wall_clock = self.mode == "closed_loop" and not self.lockstep
-        if self.wall_clock and self.rate != 1.0:
-            raise ConfigError(f"closed loop on the wall clock runs at rate 1 (got {self.rate}); "
+        if self.wall_clock and rate != 1.0:
+            raise ConfigError(f"closed loop on the wall clock runs at rate 1 (got {rate}); "
                               "use lockstep for any other rate")
-        if self.rate < 0 or self.loop_count < 1 or not math.isfinite(self.rate):
-            raise ConfigError(f"rate must be >= 0 and loop_count >= 1 (got {self.rate}, "
+        if rate < 0 or self.loop_count < 1 or not math.isfinite(rate):
+            raise ConfigError(f"rate must be >= 0 and loop_count >= 1 (got {rate}, "
                               f"{self.loop_count})")
+        if buffer_frames < 1:
+            raise ConfigError(f"buffer_frames must be >= 1, got {buffer_frames}")
+        self.schedule = ReplaySchedule(
+            self._period_ns, rate=rate, lockstep=self.lockstep, wall_clock=self.wall_clock,
+            closed_loop=self.mode == "closed_loop",
+            lockstep_timeout_ns=int(lockstep_timeout_s * NS), buffer_frames=buffer_frames,
+            head_fresh_ns=HEAD_FRESH_NS, head_wait_ns=HEAD_WAIT_NS, late_ns=LATE_NS)
         if self.mode == "replay":
             BagReader(self.bag).close()  # fail now, naming the problem, not mid-run
         else:
@@ -118,24 +133,14 @@ class CameraReplayNode(GapTrackingNode, Node):
         self.pub_sent = self.ready.publisher(TimeReference, topics.FRAME_SENT, STREAM_QOS)
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, 10) \
             if self.publish_clock else None
-        self._estimate_ns = -1
-        self._head_ns = -1
         self.head = HeadHistory()
-        self._paused = False
-        self._steps = 0
-        self._anchor: tuple[float, int, int] | None = None  # paced: (monotonic, frames, ns)
-        self._late = 0
-        self._lags_ns = array("q")  # paced: how long after its due time each frame left
-        self._truths: list[float] = []  # closed loop: the true deviation of every frame (mm)
-        self._worst_late_ns = 0
+        self._truths: list[float] = []  # closed loop: the true deviation at every exposure (mm)
         self._last_stamp = 0
-        self._t0_ns = 0
-        self._frames: Iterator[int] | None = None
-        self._waiting_for: int | None = None  # lock-step: the stamp whose estimate is due
-        self._sent_at = 0.0
+        self._frames: Iterator[int] | None = None  # each step publishes a frame: its stamp
         self._lap_ns = 0  # a loop's length: the shift of each further loop's stamps
         self._total = 0
-        self._count_sent = 0
+        self._t0 = 0.0
+        self._stop_timer = None
         self.exit_code = 0
         # Only what this mode needs: each subscription costs a delivery per frame.
         # Always through DDS and the executor, even beside the tracker in one process:
@@ -196,71 +201,52 @@ class CameraReplayNode(GapTrackingNode, Node):
             self._finish(2)
             return
         self.get_logger().info(f"replay started: {self._total} frames, mode {self.mode}, "
-                               f"rate {self.rate:g}, lockstep {self.lockstep}")
+                               f"rate {self.schedule.rate:g}, lockstep {self.lockstep}")
         self._t0 = time.monotonic()
         self._progress = self.create_timer(1.0, self.on_progress)
         if self.lockstep:
-            self._ticker = self.create_timer(max(self.lockstep_timeout_s / 4, 0.01),
-                                             self.on_lockstep_timeout)
+            self._ticker = self.create_timer(
+                max(self.schedule.lockstep_timeout_ns / NS / 4, 0.01), self.on_lockstep_timeout)
             self._next()
         elif self.wall_clock:
             # The first exposure just before the first tick: each tick then comes
             # just after a frame's exposure time.
-            self._t0_ns = time.time_ns() + self._period_ns - WALL_TICK_LEAD_NS
+            self.schedule.start_wall_clock(time.time_ns() + self._period_ns - WALL_TICK_LEAD_NS)
             self._ticker = self.create_timer(self.camera.period_s, self.on_wall_tick)
         else:
-            period = 0.0 if self.rate <= 0 else 1.0 / (self.camera.frame_rate_hz * self.rate)
+            rate = self.schedule.rate
+            period = 0.0 if rate <= 0 else 1.0 / (self.camera.frame_rate_hz * rate)
             self._ticker = self.create_timer(max(period, 1e-4), self.on_tick)
 
     def on_tick(self) -> None:
-        """Paced replay: publish every frame whose time has come."""
-        if self._paused:
-            if self._steps:
-                self._steps -= 1
-                self._next()
-            self._anchor = None
-            return
-        if self.rate <= 0:
-            for _ in range(10):
-                if not self._next():
-                    return
-            return
-        now = time.monotonic()
-        if self._anchor is None:
-            self._anchor = (now, self._count_sent, time.time_ns())
-        due = self._anchor[1] + int((now - self._anchor[0]) * self.camera.frame_rate_hz
-                                    * self.rate) + 1
-        late = due - self._count_sent
-        if late > 5:
-            self.diag.count("late_frames", late - 1)
-        for _ in range(max(min(late, 50), 0)):
+        """Paced (or unpaced) replay: publish every frame whose time has come."""
+        late = self.schedule.late
+        n = self.schedule.paced_due(time.monotonic_ns(), time.time_ns())
+        if self.schedule.late > late:
+            self.diag.count("late_frames", self.schedule.late - late)
+        for _ in range(n):
             if not self._next():
                 return
 
     def on_wall_tick(self) -> None:
-        """Closed loop on the system clock: send every frame whose exposure time has come
-        and whose head position is known (the camera sees the head where it really was):
-        the newest feedback sample must be at most HEAD_FRESH_NS older than the frame's
-        stamp (the history then extrapolates over at most that: 0.5 a t^2, 10 um at the
-        command's 5000 mm/s^2), or the frame waits for one, at most HEAD_WAIT_NS."""
-        if self._paused:
+        """Closed loop on the system clock: drop the frames the camera's buffer lost, send
+        those exposed whose head position is known (the camera sees the head where it
+        really was: the history then extrapolates over at most HEAD_FRESH_NS, 0.5 a t^2,
+        10 um at the command's 5000 mm/s^2; a frame waits at most HEAD_WAIT_NS for it)."""
+        if self._frames is None:
             return
-        for _ in range(MAX_CATCH_UP_FRAMES):
-            if self._frames is None:
+        due = self.schedule.wall_clock_due(time.time_ns())
+        for _ in range(due.drop):
+            if not self._drop():
+                self._next()  # every frame is exposed: the end
                 return
-            stamp, now = self._next_stamp(), time.time_ns()
-            if stamp > now or (self._head_ns < stamp - HEAD_FRESH_NS
-                               and now - stamp < HEAD_WAIT_NS):
-                return
+        for _ in range(due.send):
             if not self._next():
                 return
 
-    def _next_stamp(self) -> int:
-        return self._t0_ns + self._count_sent * self._period_ns
-
     def on_estimate(self, raw: bytes) -> None:
         """Lock-step: the estimate of a frame came back."""
-        self._estimate_ns = max(self._estimate_ns, wire.stamp_of(raw))
+        self.schedule.estimate(wire.stamp_of(raw))
         self._maybe_release()
 
     def on_head(self, raw: bytes) -> None:
@@ -268,46 +254,43 @@ class CameraReplayNode(GapTrackingNode, Node):
         stamp = self.diag.head_sample(raw, self.head)
         if stamp is None:
             return
-        self._head_ns = max(self._head_ns, stamp)
+        self.schedule.head(stamp)
         if self.wall_clock and self._ticker is not None:
             self.on_wall_tick()  # a frame may have been waiting for this position
         self._maybe_release()
 
     def _maybe_release(self) -> None:
-        w = self._waiting_for
-        if w is None or not self.lockstep or self._paused:
-            return
-        if self._estimate_ns >= w and (self.mode != "closed_loop" or self._head_ns >= w):
+        if self.schedule.released():
             self._next()
 
     def on_lockstep_timeout(self) -> None:
         """Lock-step: an estimate that never came back does not stall the replay."""
-        if self._waiting_for is not None and not self._paused and \
-                time.monotonic() - self._sent_at > self.lockstep_timeout_s:
+        if self.schedule.timed_out(time.monotonic_ns()):
             self.diag.count("lockstep_timeouts")
             self._next()
 
     def on_progress(self) -> None:
         """A progress line a second."""
         elapsed = time.monotonic() - self._t0
-        self.get_logger().info(
-            f"progress {self._count_sent}/{self._total} frames, "
-            f"{self._count_sent / max(elapsed, 1e-9):.0f} frames/s, "
-            f"lockstep timeouts {self.diag.counts.get('lockstep_timeouts', 0)}")
+        sent = self.schedule.sent
+        line = (f"progress {sent}/{self._total} frames, {sent / max(elapsed, 1e-9):.0f} "
+                f"frames/s, lockstep timeouts {self.diag.counts.get('lockstep_timeouts', 0)}")
+        if self.schedule.dropped:
+            line += f", dropped {self.schedule.dropped}"
+        self.get_logger().info(line)
 
     def on_pause(self, request: SetBool.Request, response: SetBool.Response
                  ) -> SetBool.Response:
         """Pause (true) or resume (false)."""
-        self._paused = bool(request.data)
-        if not self._paused:
-            self._maybe_release()
+        self.schedule.paused = bool(request.data)
+        self._maybe_release()
         response.success, response.message = True, "paused" if request.data else "playing"
         return response
 
     def on_step(self, request: Trigger.Request, response: Trigger.Response
                 ) -> Trigger.Response:
         """While paused, send one frame."""
-        if self._paused and self._frames is not None:
+        if self.schedule.paused and self._frames is not None:
             self._next()
         response.success, response.message = True, "one frame"
         return response
@@ -328,26 +311,26 @@ class CameraReplayNode(GapTrackingNode, Node):
             self.get_logger().error(f"replay stopped: {exc}")
             self._finish(2)
             return False
-        self._count_sent += 1
         self._last_stamp = stamp
-        self._waiting_for = stamp
-        self._sent_at = time.monotonic()
         return True
 
     def _finish_line(self) -> str:
         """The replay's last line: frames, rate; paced: how long after due frames left;
-        on the wall clock whether it kept real time; closed loop: beam on gap."""
+        on the wall clock whether it kept real time and what the camera dropped; closed
+        loop: beam on gap over every exposure."""
+        s = self.schedule
         elapsed = time.monotonic() - self._t0
-        line = (f"replay finished: {self._count_sent} frames in {elapsed:.2f} s "
-                f"({self._count_sent / max(elapsed, 1e-9):.0f} frames/s)")
-        if self._lags_ns:
-            lag = np.frombuffer(self._lags_ns, dtype=np.int64) / 1e6
-            line += (f"; sent after due p50 {np.percentile(lag, 50):.3f} ms, p99 "
-                     f"{np.percentile(lag, 99):.3f} ms, max {lag.max():.3f} ms")
+        line = (f"replay finished: {s.sent} frames in {elapsed:.2f} s "
+                f"({s.sent / max(elapsed, 1e-9):.0f} frames/s)")
+        lag = s.lag_percentiles_ms()
+        if lag is not None:
+            line += (f"; sent after due p50 {lag[0]:.3f} ms, p99 {lag[1]:.3f} ms, "
+                     f"max {lag[2]:.3f} ms")
         if self.wall_clock:
-            line += ("; kept real time" if not self._late else
-                     f"; did NOT keep real time: {self._late} frames sent more than "
-                     f"{LATE_NS / 1e6:g} ms late, worst {self._worst_late_ns / 1e6:.1f} ms")
+            line += ("; kept real time" if not (s.late or s.dropped) else
+                     f"; did NOT keep real time: {s.late} frames sent more than "
+                     f"{LATE_NS / 1e6:g} ms late (worst {s.worst_late_ns / 1e6:.1f} ms), "
+                     f"{s.dropped} dropped by the camera (the tracker was behind)")
         if self._truths:
             cl = closed_loop_figures(np.array(self._truths),
                                      np.arange(len(self._truths)) * self.camera.period_s)
@@ -410,25 +393,11 @@ class CameraReplayNode(GapTrackingNode, Node):
             if lap == 0:
                 self._lap_ns = (ps - first + self._period_ns) if first is not None else 0
 
-    def _bag_pass(self, bag: BagReader) -> Iterator[tuple[int, bytes, bytes | None]]:
-        """One pass over the bag: each image with the ground truth of its stamp (None
-        when the bag has none, or none came within 5 ms of stamps)."""
-        has_truth = bag.topics.get(topics.GROUND_TRUTH) == topics.POINT_TYPE
-        wanted = [topics.IMAGE] + ([topics.GROUND_TRUTH] if has_truth else [])
-        truth: dict[int, bytes] = {}
-        pending: deque[tuple[int, bytes]] = deque()
-        for m in bag.messages(wanted):
-            s = wire.stamp_of(m.raw)
-            if m.topic == topics.GROUND_TRUTH:
-                truth[s] = m.raw
-            else:
-                pending.append((s, m.raw))
-            while pending and (not has_truth or pending[0][0] in truth
-                               or pending[0][0] < s - 5_000_000):
-                ps, raw = pending.popleft()
-                yield ps, raw, truth.pop(ps, None)
-        for ps, raw in pending:
-            yield ps, raw, truth.pop(ps, None)
+    @staticmethod
+    def _bag_pass(bag: BagReader) -> Iterator[tuple[int, bytes, bytes | None]]:
+        """One pass over the bag: (stamp, image CDR, its ground truth's CDR or None)."""
+        for stamp, image, truth in paired_messages(bag):
+            yield stamp, image.raw, truth.raw if truth is not None else None
 
     @property
     def _period_ns(self) -> int:
@@ -440,16 +409,10 @@ class CameraReplayNode(GapTrackingNode, Node):
         with BagReader(self.bag) as bag:
             return bag.count(topics.IMAGE) * self.loop_count
 
-    def _due_ns(self) -> int:
-        """When the frame about to be sent is due (system clock); unpaced (lock-step,
-        rate 0): now."""
-        a = self._anchor
-        if a is None or self.lockstep or self.rate <= 0:
-            return time.time_ns()
-        return a[2] + int((self._count_sent - a[1]) * self._period_ns / self.rate)
-
-    def _sent(self, stamp: int, sent_ns: int) -> None:
-        """After a frame went out at sent_ns: the send-time probe, /clock, the count."""
+    def _sent(self, stamp: int, sent_ns: int, due_ns: int | None) -> None:
+        """After a frame due at due_ns (None: no due time) went out at sent_ns: the
+        schedule told, the send-time probe, /clock, the count."""
+        self.schedule.sent_frame(stamp, time.monotonic_ns(), sent_ns, due_ns)
         if not self.wall_clock:  # on the wall clock the stamp is the exposure time itself
             self.pub_sent.publish(wire.time_reference(stamp, self.camera.frame_id,
                                                       sent_ns, "camera_replay"))
@@ -467,11 +430,10 @@ class CameraReplayNode(GapTrackingNode, Node):
             frames = self._preload(bag)
             yield -1
             for stamp, raw, truth in self._laps(bag, frames):
+                due = self.schedule.due_ns()
                 sent = time.time_ns()  # the probe's time: before the image (and, in this
-                if self._anchor is not None:  # process, the tracking of it) goes out
-                    self._lags_ns.append(sent - self._due_ns())
-                self.pub_image.publish(raw)
-                self._sent(stamp, sent)
+                self.pub_image.publish(raw)  # process, the tracking of it) goes out
+                self._sent(stamp, sent, due)
                 if truth is not None:
                     self.pub_truth.publish(truth)
                 yield stamp
@@ -496,26 +458,37 @@ class CameraReplayNode(GapTrackingNode, Node):
         self._world = (scenario, renderer, ahead, scenario.seam_mm(rate),
                        scenario.robot_error_mm(rate, seed))
 
+    def _truth_at(self, k: int, stamp: int) -> float:
+        """Closed loop: the true deviation (mm) at frame k's exposure: seam - head - robot."""
+        _, _, _, seam, robot = self._world
+        return float(seam[k] - self.diag.head_at(self.head, stamp, 0.0) - robot[k])
+
+    def _drop(self) -> bool:
+        """Wall clock: the camera's buffer lost the next frame; the beam's deviation at its
+        exposure still counts (beam on gap is over every exposure). False: none was left."""
+        k = self.schedule.handled
+        if k >= len(self._world[2]):
+            return False
+        self._truths.append(self._truth_at(k, self.schedule.dropped_frame()))
+        self._world[2][k] = None
+        self.diag.count("dropped_frames")
+        return True
+
     def _closed_loop_frames(self) -> Iterator[int]:
-        scenario, renderer, ahead, seam, robot = self._world
+        scenario, renderer, ahead, _, _ = self._world
         rate = self.camera.frame_rate_hz
         cam = self.camera
-        for k in range(scenario.n_frames):
-            stamp = self._next_stamp() if self.wall_clock else frame_stamp_ns(k, rate)
-            truth = float(seam[k] - self.diag.head_at(self.head, stamp, 0.0) - robot[k])
+        while (k := self.schedule.handled) < scenario.n_frames:
+            due = self.schedule.due_ns()
+            stamp = due if due is not None and self.wall_clock else frame_stamp_ns(k, rate)
+            truth = self._truth_at(k, stamp)
             draws, base = ahead[k]
             ahead[k] = None  # type: ignore[call-overload]  # free it as it is used
             frame = renderer.finish_background(draws, base, truth)
             sent = time.time_ns()
             self.pub_image.publish(wire.image(stamp, cam.frame_id, "mono8", frame))
             self._truths.append(truth)
-            late = sent - stamp
-            if self.wall_clock:
-                self._lags_ns.append(late)
-            if self.wall_clock and late > LATE_NS:
-                self._late += 1
-                self._worst_late_ns = max(self._worst_late_ns, late)
-            self._sent(stamp, sent)
+            self._sent(stamp, sent, due)
             self.pub_truth.publish(wire.point_stamped(stamp, cam.frame_id, truth * MM))
             yield stamp
 

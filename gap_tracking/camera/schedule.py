@@ -1,0 +1,199 @@
+"""When the replay sends each frame: the replay's clock, without ROS.
+
+The ``camera_replay`` node owns publishers, timers and callbacks; this class
+owns every decision about time, so it can be tested frame by frame with the
+clock in the test's hands. Four ways of sending:
+
+* **paced** (a bag, ``rate`` > 0): frame k leaves ``k / (frame rate x rate)``
+  after the first (the pace restarts from where it is after a pause); a
+  replay that falls behind sends what is due, at most ``MAX_BURST`` at once.
+* **unpaced** (``rate`` 0): as fast as the ticks come, ``MAX_BURST`` a tick.
+* **lock-step**: frame k+1 leaves once the estimate of frame k (and in closed
+  loop the head position at its stamp) has come back, or after
+  ``lockstep_timeout_ns`` without it.
+* **wall clock** (closed loop as a cell runs): frame k is *exposed* at
+  ``t0 + k`` frame periods, whatever the tracker does. It waits to be read
+  out, as by a camera driver, in a buffer of ``buffer_frames``; when the
+  reader falls further behind (a process stalled, the machine busy), the
+  oldest frames are overwritten: they are dropped and never sent, so the
+  tracker always works on frames at most ``buffer_frames`` periods old and a
+  stall never leaves a backlog behind. A frame is rendered where the head
+  really was, so it also waits until the head's feedback reaches its stamp
+  (within ``head_fresh_ns``), at most ``head_wait_ns``.
+
+Pause (``paused``) holds every mode; ``step()`` lets one frame out while paused.
+"""
+
+from __future__ import annotations
+
+from array import array
+from dataclasses import dataclass
+
+import numpy as np
+
+MAX_BURST = 50  # frames sent in one tick at most (paced: a replay catching up; unpaced)
+PACED_LATE_FRAMES = 5  # paced: a replay this many frames behind counts them late
+
+
+@dataclass(frozen=True)
+class WallClockDue:
+    """What a wall-clock tick does: drop the ``drop`` oldest due frames (overwritten in
+    the camera's buffer), then send ``send`` frames."""
+
+    drop: int
+    send: int
+
+
+class ReplaySchedule:
+    """The replay's clock: which frame goes out when (see the module doc).
+
+    Args:
+        period_ns: the camera's frame period.
+        rate: paced replay speed (1 = real time, 0 = unpaced); 1 on the wall clock.
+        lockstep: release each frame on the previous frame's estimate.
+        wall_clock: frames exposed on the system clock (closed loop, no lock-step).
+        closed_loop: lock-step also waits for the head position at the frame's stamp.
+        lockstep_timeout_ns: lock-step: an estimate that does not come back within this
+            releases the next frame anyway.
+        buffer_frames: wall clock: frames the camera holds for the reader at most.
+        head_fresh_ns, head_wait_ns: wall clock: a frame waits for head feedback at most
+            ``head_fresh_ns`` older than its stamp, for at most ``head_wait_ns``.
+        late_ns: wall clock: a frame sent more than this after its exposure is late.
+    """
+
+    def __init__(self, period_ns: int, *, rate: float = 1.0, lockstep: bool = False,
+                 wall_clock: bool = False, closed_loop: bool = False,
+                 lockstep_timeout_ns: int = 1_000_000_000, buffer_frames: int = 10,
+                 head_fresh_ns: int = 2_000_000, head_wait_ns: int = 20_000_000,
+                 late_ns: int = 4_000_000) -> None:
+        if period_ns <= 0 or buffer_frames < 1:
+            raise ValueError("period_ns > 0 and buffer_frames >= 1 are needed")
+        self.period_ns = period_ns
+        self.rate = rate
+        self.lockstep = lockstep
+        self.wall_clock = wall_clock
+        self.closed_loop = closed_loop
+        self.lockstep_timeout_ns = lockstep_timeout_ns
+        self.buffer_frames = buffer_frames
+        self.head_fresh_ns, self.head_wait_ns, self.late_ns = head_fresh_ns, head_wait_ns, late_ns
+        self.paused = False
+        self.sent = 0  # frames sent
+        self.dropped = 0  # wall clock: frames overwritten before they were read
+        self.late = 0  # frames counted late (paced: behind; wall clock: sent > late_ns)
+        self.worst_late_ns = 0
+        self.lags_ns = array("q")  # how long after its due time each frame left
+        self.t0_ns = 0  # wall clock: the first frame's exposure
+        self.estimate_ns = -1  # lock-step: the newest stamp whose estimate came back
+        self.head_ns = -1  # the newest stamp of head feedback
+        self.waiting_for: int | None = None  # lock-step: the stamp whose estimate is due
+        self.sent_at_ns = 0  # monotonic time of the last frame sent
+        self._anchor: tuple[int, int, int] | None = None  # paced: monotonic, frames, wall
+
+    # ------------------------------------------------------------- wall clock
+    def start_wall_clock(self, first_exposure_ns: int) -> None:
+        """Frames are exposed from ``first_exposure_ns`` on (system clock)."""
+        self.t0_ns = first_exposure_ns
+
+    @property
+    def handled(self) -> int:
+        """Frames sent or dropped: the index of the next frame to expose or send."""
+        return self.sent + self.dropped
+
+    def exposure_ns(self, k: int) -> int:
+        """Wall clock: frame k's exposure time (its stamp)."""
+        return self.t0_ns + k * self.period_ns
+
+    def wall_clock_due(self, now_ns: int) -> WallClockDue:
+        """At ``now_ns``: the frames to drop (older than the buffer holds) and to send
+        (exposed, and the head's feedback has reached them or waited long enough)."""
+        if self.paused:
+            return WallClockDue(0, 0)
+        exposed = (now_ns - self.t0_ns) // self.period_ns + 1 - self.handled
+        if exposed <= 0:
+            return WallClockDue(0, 0)
+        drop = max(exposed - self.buffer_frames, 0)
+        send = 0
+        for k in range(self.handled + drop, self.handled + exposed):
+            stamp = self.exposure_ns(k)
+            if self.head_ns < stamp - self.head_fresh_ns and now_ns - stamp < self.head_wait_ns:
+                break
+            send += 1
+        return WallClockDue(drop, send)
+
+    def dropped_frame(self) -> int:
+        """Wall clock: the next frame was overwritten; its exposure time (its stamp)."""
+        stamp = self.exposure_ns(self.handled)
+        self.dropped += 1
+        return stamp
+
+    # ----------------------------------------------------------------- paced
+    def paced_due(self, now_mono_ns: int, now_wall_ns: int) -> int:
+        """Paced or unpaced replay at ``now``: how many frames to send."""
+        if self.paused:
+            self._anchor = None  # the pace restarts from where it is
+            return 0
+        if self.rate <= 0:
+            return MAX_BURST
+        if self._anchor is None:
+            self._anchor = (now_mono_ns, self.sent, now_wall_ns)
+        behind = self._anchor[1] + int((now_mono_ns - self._anchor[0]) * self.rate
+                                       / self.period_ns) + 1 - self.sent
+        if behind > PACED_LATE_FRAMES:
+            self.late += behind - 1
+        return max(min(behind, MAX_BURST), 0)
+
+    def due_ns(self) -> int | None:
+        """When the frame about to be sent is due (system clock): its exposure on the wall
+        clock, its paced time in a paced replay; None when nothing sets a due time
+        (lock-step, unpaced, a pace not yet anchored)."""
+        a = self._anchor
+        if self.wall_clock:
+            return self.exposure_ns(self.handled)
+        if a is None or self.lockstep or self.rate <= 0:
+            return None
+        return a[2] + int((self.sent - a[1]) * self.period_ns / self.rate)
+
+    # ------------------------------------------------------------- lock-step
+    def released(self) -> bool:
+        """Lock-step: the frame in flight has come back (estimate, and in closed loop the
+        head position at its stamp) and the next may go."""
+        w = self.waiting_for
+        if w is None or not self.lockstep or self.paused:
+            return False
+        return self.estimate_ns >= w and (not self.closed_loop or self.head_ns >= w)
+
+    def timed_out(self, now_mono_ns: int) -> bool:
+        """Lock-step: the frame in flight never came back within the timeout."""
+        return self.waiting_for is not None and not self.paused and \
+            now_mono_ns - self.sent_at_ns > self.lockstep_timeout_ns
+
+    def estimate(self, stamp_ns: int) -> None:
+        """An estimate of the frame stamped ``stamp_ns`` came back."""
+        self.estimate_ns = max(self.estimate_ns, stamp_ns)
+
+    def head(self, stamp_ns: int) -> None:
+        """Head feedback stamped ``stamp_ns`` came."""
+        self.head_ns = max(self.head_ns, stamp_ns)
+
+    # ---------------------------------------------------------------- common
+    def sent_frame(self, stamp_ns: int, now_mono_ns: int, sent_wall_ns: int,
+                   due_wall_ns: int | None) -> None:
+        """A frame stamped ``stamp_ns`` left at ``sent_wall_ns``; ``due_wall_ns``: when it
+        was due (None: unpaced, no lag kept)."""
+        self.sent += 1
+        self.waiting_for = stamp_ns
+        self.sent_at_ns = now_mono_ns
+        if due_wall_ns is None:
+            return
+        lag = sent_wall_ns - due_wall_ns
+        self.lags_ns.append(lag)
+        if self.wall_clock and lag > self.late_ns:
+            self.late += 1
+            self.worst_late_ns = max(self.worst_late_ns, lag)
+
+    def lag_percentiles_ms(self) -> tuple[float, float, float] | None:
+        """How long after due the frames left: p50, p99, max (ms); None when none kept."""
+        if not self.lags_ns:
+            return None
+        lag = np.frombuffer(self.lags_ns, dtype=np.int64) / 1e6
+        return float(np.percentile(lag, 50)), float(np.percentile(lag, 99)), float(lag.max())
