@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -68,6 +69,82 @@ def test_no_vibration_is_found_where_there_is_none(kind: str) -> None:
     elif kind == "spikes":
         y[rng.integers(0, t.size, 30)] += rng.choice([-0.2, 0.2], 30)
     assert _first_mode(y) == (None, None)
+
+
+TRANSIENT = Path(__file__).parent / "data" / "loop_transient_path_mm.txt"
+
+
+def test_a_transient_of_the_loop_is_not_taken_for_a_vibration() -> None:
+    """A recorded wall-clock run whose loop fell behind the camera (test/data): its
+    disturbance peaks at 8-11 Hz, 100-200x the noise floor, but does not hold its amplitude
+    and phase over a window: no mode. (Without that check, 8.13 Hz at frame 799.)"""
+    y = np.loadtxt(TRANSIENT)
+    assert _first_mode(y) == (None, None)
+
+
+def _disturbed_seam(kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """Times (s) and a 1.5 Hz seam under noise with, from 1.2 s, the head braking and
+    catching up (``bump``: 150 ms, 0.2 mm) or a correction ringing out (``ringing``: 9 Hz,
+    0.08 mm, decaying in 0.1 s)."""
+    rng = np.random.default_rng(2)
+    t = np.arange(3000) * PERIOD
+    y = rng.normal(0, 0.012, t.size) + 0.3 * np.sin(2 * math.pi * 1.5 * t)
+    after = np.clip(t - 1.2, 0.0, None)
+    if kind == "bump":
+        y += np.where(after < 0.15, 0.2 * np.sin(math.pi * after / 0.15) ** 2, 0.0)
+    else:
+        y += np.where(after > 0, 0.08 * np.exp(-after / 0.1) * np.sin(2 * math.pi * 9 * after),
+                      0.0)
+    return t, y
+
+
+def test_a_bump_is_not_taken_for_a_vibration() -> None:
+    """Its spectrum falls off from the lowest bins: no peak stands out of it."""
+    assert _first_mode(_disturbed_seam("bump")[1]) == (None, None)
+
+
+def test_a_ringing_taken_for_a_vibration_is_dropped_again(config: Config) -> None:
+    """A 9 Hz ringing that decays within the window holds its phase over both halves and
+    may be taken for a mode (here it is, at 1.375 s); the refining looks no longer see it
+    and the estimator drops it within 0.8 s: the model is the configured one again."""
+    from gap_tracking.estimation.estimator import GapEstimator
+    t, y = _disturbed_seam("ringing")
+    est = GapEstimator(config.filter, PERIOD)
+    held = []
+    for k, v in enumerate(y):
+        est.update(int(1e9 + k * 1e6), float(v))
+        held.append(est.vibration is not None)
+    held = np.array(held)
+    assert held.any()  # the case this test is about
+    assert not held[t > 1.2 + 0.256 + 0.8].any() and est.vibrations_lost == 1
+
+
+def test_a_vibration_that_dies_out_is_dropped_from_the_model(config: Config) -> None:
+    """25 Hz for 1.5 s, then none: found, then dropped within 0.8 s of its end (three
+    refining looks of 1024 frames miss it); the filter goes on with the configured model
+    and follows the seam."""
+    from gap_tracking.estimation.estimator import GapEstimator
+    est = GapEstimator(config.filter, PERIOD)
+    rng = np.random.default_rng(4)
+    t = np.arange(4000) * PERIOD
+    seam = 0.3 * np.sin(2 * math.pi * 1.5 * t)
+    y = seam + np.where(t < 1.5, 0.02 * np.sin(2 * math.pi * 25.0 * t), 0.0) \
+        + rng.normal(0, 0.012, t.size)
+    found = lost = None
+    errors = []
+    for k, v in enumerate(y):
+        e = est.update(int(1e9 + k * 1e6), float(v))
+        if found is None and est.vibration is not None:
+            found = t[k]
+        if found is not None and lost is None and est.vibration is None:
+            lost = t[k]
+        errors.append(e.pf_mm - seam[k])
+    assert found is not None and found < 0.4
+    assert lost is not None and 1.5 < lost < 2.3, lost
+    assert est.vibrations_lost == 1 and not est.model.has_vibration
+    assert est.pf.x.shape[0] == 3
+    tail = np.array(errors[3000:])
+    assert math.sqrt(np.mean(tail ** 2)) < 0.5 * 0.012  # half the measurement noise
 
 
 def test_bad_finder_settings_are_config_errors() -> None:

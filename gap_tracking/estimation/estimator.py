@@ -26,6 +26,10 @@ from gap_tracking.estimation.model import GapStateModel
 from gap_tracking.estimation.particle_filter import ParticleFilter
 from gap_tracking.estimation.vibration import VibrationFinder, VibrationMode
 
+# Looks in a row (one every 32 frames) that must no longer see a mode found before it is
+# dropped from the model: 0.26 s at 1000 frames/s.
+VIBRATION_MISSES = 8
+
 
 @dataclass(frozen=True)
 class Estimate:
@@ -48,17 +52,6 @@ class Estimate:
     def path_mm(self) -> float:
         """The gap's lateral position in the path frame (mm): head + compensated deviation."""
         return self.head_mm + self.estimate_mm
-
-
-def model_from(params: FilterParams, period_s: float = 1e-3) -> GapStateModel:
-    """The state-space model of the filter parameters (period_s: the nominal frame period)."""
-    return GapStateModel(accel_std_mm_s2=params.accel_std_mm_s2,
-                         meas_std_mm=params.meas_std_mm, meas_dof=params.meas_dof,
-                         jump_prob=params.jump_prob, jump_mm=params.jump_mm,
-                         max_dt_s=params.max_dt_s, vibration_hz=params.vibration_hz,
-                         vibration_std_mm=params.vibration_std_mm,
-                         vibration_damping=params.vibration_damping,
-                         pos_std_mm=params.pos_std_mm, pos_period_s=period_s)
 
 
 def load_compensator(config: Config) -> tuple[BpCompensator | None, str]:
@@ -98,7 +91,7 @@ class GapEstimator:
             raise ConfigError(f"period_s must be > 0, got {period_s!r}")
         self.params = params
         self.period_s = period_s
-        self.model = model_from(params, period_s)
+        self.model = GapStateModel.from_params(params, period_s)
         self.compensator = compensator
         self.features = FeatureTracker(compensator.features if compensator else [])
         self.finder: VibrationFinder | None = None
@@ -117,9 +110,12 @@ class GapEstimator:
         """Start over: new particles (same seed), forget the last stamp and head position,
         and any vibration mode found (the configured model again)."""
         p = self.params
-        self.model = model_from(p, self.period_s)
+        self.model = GapStateModel.from_params(p, self.period_s)
         self.vibration = self.vibration_found_ns = None
+        self.vibrations_lost = 0  # modes found, then no longer seen and dropped
+        self._misses = 0  # looks in a row that no longer saw the mode found
         self.finder = self._vibration_finder(p.vibration_window_frames)
+        self.refiner: VibrationFinder | None = None  # refines the mode found
         self.pf = ParticleFilter(self.model, p.n_particles, np.random.default_rng(p.seed),
                                  resampling=p.resampling, ess_threshold=p.ess_threshold,
                                  init_range_mm=p.init_range_mm, init_rate_mm_s=p.init_rate_mm_s,
@@ -171,10 +167,42 @@ class GapEstimator:
                            0.25 * mode.amplitude_mm, 0.25 * mode.amplitude_mm])
         self.pf.adopt(self.model, state, spread)
         self.vibration, self.vibration_found_ns = mode, stamp_ns
+        self._misses = 0
         # From now on, looks four times as long refine the frequency (a quarter of the
         # first look's bin width), the particles kept.
-        self.finder = self._vibration_finder(4 * self.params.vibration_window_frames,
-                                             every=128, confirm=1)
+        self.refiner = self._vibration_finder(4 * self.params.vibration_window_frames,
+                                              every=128, confirm=1)
+
+    def _look_for_vibration(self, measured_mm: float, stamp_ns: int, head_mm: float) -> None:
+        """One frame for the finders, in the path frame (the head's own moves are known).
+        A mode the search finds is added to the model; the search goes on looking, and
+        when ``VIBRATION_MISSES`` of its looks in a row no longer see the mode (it has
+        died out, or it was a transient of the loop after all) the mode is dropped.
+        Meanwhile looks four times as long refine its frequency."""
+        value = measured_mm + head_mm
+        looks = self.finder.looks
+        mode = self.finder.add(value)
+        if self.vibration is None:
+            if mode is not None:
+                self._add_vibration(mode, stamp_ns, head_mm)
+            return
+        refined = self.refiner.add(value) if self.refiner is not None else None
+        if refined is not None and abs(refined.hz - self.vibration.hz) > 0.002 * refined.hz:
+            self._retune_vibration(refined)
+        if self.finder.looks == looks:
+            return
+        seen = mode is not None and abs(mode.hz - self.vibration.hz) <= 2 * self.finder.bin_hz
+        self._misses = 0 if seen else self._misses + 1
+        if self._misses >= VIBRATION_MISSES:
+            self._drop_vibration()
+
+    def _drop_vibration(self) -> None:
+        """Back to the configured model: the mode is no longer seen."""
+        self.model = GapStateModel.from_params(self.params, self.period_s)
+        self.pf.drop_vibration(self.model)
+        self.vibration = self.vibration_found_ns = None
+        self.vibrations_lost += 1
+        self.refiner = None
 
     def _retune_vibration(self, mode: VibrationMode) -> None:
         """A longer look refined the mode: its frequency and amplitude, the state kept."""
@@ -219,12 +247,8 @@ class GapEstimator:
             self._last_valid_ns = stamp_ns
 
         pf = self.pf.step(measured_mm, dt, move)
-        if self.finder is not None:  # in the path frame: the head's own moves are known
-            mode = self.finder.add(measured_mm + head_mm)
-            if mode is not None and self.vibration is None:
-                self._add_vibration(mode, stamp_ns, head_mm)
-            elif mode is not None and abs(mode.hz - self.vibration.hz) > 0.002 * mode.hz:
-                self._retune_vibration(mode)
+        if self.finder is not None:
+            self._look_for_vibration(measured_mm, stamp_ns, head_mm)
         view = FilterView(pf.mean_mm, math.sqrt(pf.var_mm2), pf.rate_mm_s, pf.prior_mean_mm,
                           measured_mm)
         correction, share = 0.0, 1.0

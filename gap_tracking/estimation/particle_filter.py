@@ -24,8 +24,9 @@ import numpy as np
 
 from gap_tracking.errors import ConfigError
 from gap_tracking.estimation import particle_kernels as kernels
-from gap_tracking.estimation.model import GapStateModel
-from gap_tracking.estimation.resampling import CODES, SCHEMES
+from gap_tracking.estimation.model import (R_ESS, R_RECOVER, R_SCHEME, RECORD_SIZE,
+                                           GapStateModel)
+from gap_tracking.estimation.resampling import SCHEMES
 from gap_tracking.fastrandom import NORMAL_LUT_4096, random_u16
 
 NOISE_BLOCK = 8  # rows drawn at once: 50 us a refill (64 rows: 350 us, one frame in 64)
@@ -71,9 +72,8 @@ class ParticleFilter:
         self.model = model
         self.n = n_particles
         self.rng = rng
-        self.resample = SCHEMES[resampling]
-        self._scheme = CODES[resampling]
         self.ess_threshold = ess_threshold
+        self.resampling = resampling
         self.init_range_mm = init_range_mm
         self.init_rate_mm_s = init_rate_mm_s
         self.recover_sigma = recover_sigma
@@ -83,13 +83,13 @@ class ParticleFilter:
         self.reset()
 
     def _read_model(self) -> None:
-        """The model's scalars, read once (the step runs 1000 times a second)."""
-        model = self.model
-        self._jump_level = int(round(model.jump_prob * 65536.0))
-        self._vibration = model.has_vibration
-        self._accel, self._jump_mm = model.accel_std_mm_s2, model.jump_mm
-        self._meas_std, self._meas_dof = model.meas_std_mm, model.meas_dof
-        self._pos_std, self._period = model.pos_std_mm, model.pos_period_s
+        """The parameter record of the compiled step: the filter's settings, and the
+        model's terms (rewritten when the time step changes)."""
+        self._record = np.zeros(RECORD_SIZE)
+        self._record[R_ESS] = self.ess_threshold
+        self._record[R_SCHEME] = SCHEMES[self.resampling]
+        self._record[R_RECOVER] = self.recover_sigma
+        self._record_dt = math.nan
 
     def reset(self) -> None:
         """Uniform particles, weights 1/N (paper step 1)."""
@@ -114,19 +114,17 @@ class ParticleFilter:
 
     def step(self, y_mm: float, dt_s: float, head_move_mm: float = 0.0) -> PfEstimate:
         """Predict, then update with measurement ``y_mm`` (NaN: predict only)."""
-        m = self.model
-        dt = m.clip_dt(dt_s)
-        c, s, q = m.oscillator(dt) if self._vibration else (1.0, 0.0, 0.0)
+        dt = self.model.clip_dt(dt_s)
+        if dt != self._record_dt:
+            self.model.step_record(dt, self._record)
+            self._record_dt = dt
         if self._row >= NOISE_BLOCK:
             self._refill()
         row = self._row
         self._row += 1
         self.x, self._uniform, mean, var, rate, prior, ess, lost = kernels.filter_step(
             self.x, self.logw, self._uniform, self._bits[row], NORMAL_LUT_4096,
-            self._uniforms[row], dt, head_move_mm, self._accel,
-            self._pos_std * math.sqrt(dt / self._period), self._jump_level,
-            self._jump_mm, c, s, q, y_mm, self._meas_std, self._meas_dof,
-            self.ess_threshold, self._scheme, self.recover_sigma)
+            self._uniforms[row], head_move_mm, y_mm, self._record)
         updated = math.isfinite(y_mm)
         if updated:
             self._lost = self._lost + 1 if lost else 0
@@ -154,6 +152,18 @@ class ParticleFilter:
             raise ConfigError(f"retune keeps the state size ({self.model.dim}), got {model.dim}")
         self.model = model
         self._read_model()
+
+    def drop_vibration(self, model: GapStateModel) -> None:
+        """Go on without the vibration mode (``model`` has none): each particle keeps the
+        deviation it observes (x1 + o1), its rate and its weight."""
+        if model.has_vibration or not self.model.has_vibration:
+            raise ConfigError("drop_vibration goes from a model with a vibration mode to "
+                              "one without")
+        seen = self.x[0] + self.x[3]
+        self.x = np.vstack((seen, self.x[1], seen))
+        self.model = model
+        self._read_model()
+        self._row = NOISE_BLOCK  # the noise rows follow the state size
 
     def reinit(self, y_mm: float) -> None:
         """Re-draw the cloud around a measurement after a long unobserved stretch (the rate

@@ -19,7 +19,12 @@ must be found in ``confirm`` looks in a row. The frequency is then the one
 whose least-squares sinusoid (with the trend) fits the window best, searched
 within a bin of the peak; the trend, the sinusoid's amplitude and its phase
 at the newest frame come from that fit, so the filter can start the mode
-where it is.
+where it is. Last, the mode must hold over the whole window: fitted on each
+half alone, the sinusoid at that frequency must keep its amplitude (within
+``HALF_AMPLITUDE_RATIO``) and its phase (within ``HALF_PHASE_RAD``). A
+structural vibration does; a transient of the loop (the head braked and
+catching up after the tracker stalled, a correction ringing out) that puts a
+peak in the spectrum does not, and is not taken for a mode.
 """
 
 from __future__ import annotations
@@ -33,6 +38,11 @@ import numpy as np
 from gap_tracking.errors import ConfigError
 
 FLANK_RATIO = 10.0  # a peak over the power four bins to either side (a sinusoid: > 100)
+# The two halves of a window, each fitted alone: a vibration keeps amplitude and phase
+# (seen here: ratio 0.77-0.98, phase within 0.2 rad on the vibration scene), a loop's
+# transient does not (ratio 0.02-0.54, phase 0.3-5.7 rad off).
+HALF_AMPLITUDE_RATIO = 0.6
+HALF_PHASE_RAD = 0.6
 
 
 @dataclass(frozen=True)
@@ -76,10 +86,14 @@ class VibrationFinder:
         self.period_s = period_s
         self.window, self.every, self.snr, self.confirm = window, every, snr, confirm
         freqs = np.fft.rfftfreq(window, period_s)
-        self._band = np.flatnonzero((freqs >= min_hz) & (freqs <= max_hz))
+        # A bin below min_hz too: a mode just above it may peak there; its refined
+        # frequency must then lie in the band.
+        self._band = np.flatnonzero((freqs >= min_hz - freqs[1]) & (freqs <= max_hz))
+        self.min_hz, self.max_hz = min_hz, max_hz
         if self._band.size < 5:
             raise ConfigError(f"vibration search band {min_hz}-{max_hz} Hz holds fewer than "
                               f"5 bins of a {window}-frame window")
+        self.bin_hz = float(freqs[1])
         self._hann = np.hanning(window)
         self._t = (np.arange(window) - (window - 1)) * period_s  # the newest frame at t = 0
         self._trend = np.vander(self._t, 3)
@@ -123,6 +137,7 @@ class VibrationFinder:
         peak = int(self._band[k])
         flanks = [power[j] for j in (peak - 4, peak + 4) if 0 <= j < power.size]
         if snr < self.snr or not 0 < peak < power.size - 1 \
+                or power[peak] < max(power[peak - 1], power[peak + 1]) \
                 or band[k] < FLANK_RATIO * max(flanks):
             self._streak = 0
             return None
@@ -139,11 +154,28 @@ class VibrationFinder:
             a, b, c = residuals[best - 1:best + 2]
             if a - 2.0 * b + c > 0:
                 hz += 0.5 * (a - c) / (a - 2.0 * b + c) * (grid[1] - grid[0])
+        if not self.min_hz <= hz <= self.max_hz or not self._holds(hz, y, ok):
+            self._streak = 0
+            return None
         fit, _ = self._fit(hz, t, trend, y, ok)
         alpha, beta = float(fit[3]), float(fit[4])
         # At t = 0: o1 = alpha cos 0 + beta sin 0; o2 = alpha sin 0 - beta cos 0.
         return VibrationMode(hz, math.hypot(alpha, beta), float(fit[2]), float(fit[1]),
                              alpha, -beta, snr)
+
+    def _holds(self, hz: float, y: np.ndarray, ok: np.ndarray) -> bool:
+        """The sinusoid at ``hz`` has the same amplitude and phase in either half of the
+        window (each half fitted alone, with its own trend)."""
+        half = self.window // 2
+        parts = []
+        for sl in (slice(0, half), slice(half, self.window)):
+            t = self._t[sl]
+            fit, _ = self._fit(hz, t, np.vander(t, 3), y[sl], ok[sl])
+            parts.append(complex(fit[3], fit[4]))
+        a, b = abs(parts[0]), abs(parts[1])
+        if min(a, b) < HALF_AMPLITUDE_RATIO * max(a, b):
+            return False
+        return abs(np.angle(parts[1] / parts[0])) <= HALF_PHASE_RAD
 
     @staticmethod
     def _fit(hz: float, t: np.ndarray, trend: np.ndarray, y: np.ndarray, ok: np.ndarray

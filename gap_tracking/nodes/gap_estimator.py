@@ -104,15 +104,21 @@ class GapEstimatorNode(GapTrackingNode, Node):
             if params.vibration_hz > 0 else "none found"
 
     def _say_vibration(self) -> None:
-        """Report a vibration mode the estimator found (or lost, at a reset)."""
-        first = self.vibration_said is None
+        """Report a vibration mode the estimator found, refined or dropped."""
+        before = self.vibration_said
         mode = self.vibration_said = self.estimator.vibration
+        self.diag.values["vibrations_lost"] = self.estimator.vibrations_lost
         if mode is None:
             self.diag.values["vibration_hz"] = "none found"
+            self.diag.values.pop("vibration_amplitude_mm", None)
+            if before is not None and self.estimator.vibrations_lost:
+                self.get_logger().info(
+                    f"vibration mode lost: {before.hz:.2f} Hz is no longer seen; the filter "
+                    "goes on without it")
             return
         self.diag.values["vibration_hz"] = f"{mode.hz:.2f}"
         self.diag.values["vibration_amplitude_mm"] = f"{mode.amplitude_mm:.4f}"
-        what = "found" if first else "refined"
+        what = "found" if before is None else "refined"
         self.get_logger().info(
             f"vibration mode {what}: {mode.hz:.2f} Hz, amplitude {mode.amplitude_mm:.4f} mm "
             f"(spectral peak {mode.snr:.0f}x the noise floor); the filter models it")
