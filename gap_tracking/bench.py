@@ -21,8 +21,9 @@ from gap_tracking.camera.scenarios import get_scenario
 from gap_tracking.camera.synth import synthesize, write_scenario_bag
 from gap_tracking.config import Config, load_config
 from gap_tracking.estimation.compensator import FeatureTracker, FilterView
-from gap_tracking.estimation.estimator import GapEstimator, load_compensator, model_from
+from gap_tracking.estimation.estimator import GapEstimator, load_compensator
 from gap_tracking.estimation.kalman import KalmanFilter
+from gap_tracking.estimation.model import GapStateModel
 from gap_tracking.estimation.particle_filter import ParticleFilter
 from gap_tracking.measurement.reference import measure_reference
 from gap_tracking.measurement.robust import GapMeasurer
@@ -84,8 +85,8 @@ def bench_pf(config: Config, steps: int, rounds: int) -> dict[str, float]:
     ys = _stream(steps + 1)
     for n in (1000, 10000):
         def run(n: int = n) -> float:
-            pf = ParticleFilter(model_from(config.filter), n, np.random.default_rng(0),
-                                resampling=config.filter.resampling)
+            pf = ParticleFilter(GapStateModel.from_params(config.filter), n,
+                                np.random.default_rng(0), resampling=config.filter.resampling)
             it = iter(ys)
             return _per_call_us(lambda: pf.step(next(it), 1e-3), steps if n == 1000
                                 else max(steps // 5, 50))
@@ -143,7 +144,7 @@ def bench_peers_pf(steps: int) -> dict[str, Any]:
 
 def bench_kf(config: Config, steps: int) -> dict[str, Any]:
     """Our KF against filterpy's on the same model and stream: time and accuracy."""
-    model = model_from(config.filter)
+    model = GapStateModel.from_params(config.filter)
     rng = np.random.default_rng(5)
     k = np.arange(steps)
     truth = 0.3 * np.sin(2 * np.pi * 1.5 * k / 1000.0)

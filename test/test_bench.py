@@ -9,14 +9,14 @@ import pytest
 from conftest import run_cli
 from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.config import Config
-from gap_tracking.estimation.estimator import model_from
+from gap_tracking.estimation.model import GapStateModel
 from gap_tracking.estimation.particle_filter import ParticleFilter
 from gap_tracking.measurement.robust import GapMeasurer
 
 
 @pytest.mark.parametrize("n", [1000, 10000])
 def test_bench_pf_step(benchmark, config: Config, n: int) -> None:
-    pf = ParticleFilter(model_from(config.filter), n, np.random.default_rng(0))
+    pf = ParticleFilter(GapStateModel.from_params(config.filter), n, np.random.default_rng(0))
     est = benchmark(pf.step, 0.1, 1e-3)
     assert np.isfinite(est.mean_mm)
 

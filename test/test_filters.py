@@ -5,14 +5,25 @@ import math
 import numpy as np
 import pytest
 
+from dataclasses import replace
+
+from gap_tracking.config import FilterParams
 from gap_tracking.errors import ConfigError
+from gap_tracking.estimation import particle_kernels as kernels
 from gap_tracking.estimation.kalman import KalmanFilter
-from gap_tracking.estimation.model import GapStateModel
+from gap_tracking.estimation.model import RECORD_SIZE, GapStateModel
 from gap_tracking.estimation.particle_filter import ParticleFilter
+from gap_tracking.fastrandom import NORMAL_LUT_4096
+
+
+def _model(**overrides: float) -> GapStateModel:
+    """The paper's model (no jumps) from the default filter parameters, with overrides."""
+    params = replace(FilterParams(), **{"jump_prob": 0.0, **overrides})
+    return GapStateModel.from_params(params)
 
 
 def test_transition_matrices_are_eq14() -> None:
-    m = GapStateModel()
+    m = _model()
     assert np.array_equal(m.transition_matrix(0.001),
                           [[1, 0.001, 0], [0, 1, 0], [1, 0, 0]])
     assert np.allclose(m.noise_gain(0.002), [2e-6, 0.002, 0])
@@ -23,11 +34,11 @@ def test_transition_matrices_are_eq14() -> None:
                                     {"accel_std_mm_s2": float("nan")}, {"vibration_hz": -1.0}])
 def test_model_refuses_bad_parameters(kwargs: dict) -> None:
     with pytest.raises(ConfigError, match=next(iter(kwargs))):
-        GapStateModel(**kwargs)
+        _model(**kwargs)
 
 
 def test_kf_matches_a_hand_computed_step() -> None:
-    m = GapStateModel(accel_std_mm_s2=10.0, meas_std_mm=0.1, meas_dof=0.0)
+    m = _model(accel_std_mm_s2=10.0, meas_std_mm=0.1, meas_dof=0.0)
     kf = KalmanFilter(m, init_std_mm=0.2, init_rate_std_mm_s=1.0)
     kf.x = np.array([0.05, 2.0, 0.04])
     t = 0.001
@@ -49,7 +60,7 @@ def test_kf_matches_a_hand_computed_step() -> None:
 
 
 def test_kf_nan_measurement_is_predict_only() -> None:
-    kf = KalmanFilter(GapStateModel())
+    kf = KalmanFilter(_model())
     kf.x = np.array([0.1, 1.0, 0.1])
     est = kf.step(math.nan, 0.01)
     assert not est.updated and est.mean_mm == pytest.approx(0.11)
@@ -63,7 +74,7 @@ def _linear_gaussian(n: int, seed: int):
 
 
 def test_pf_converges_to_the_kf_on_a_linear_gaussian_case() -> None:
-    m = GapStateModel(accel_std_mm_s2=50.0, meas_std_mm=0.02, meas_dof=0.0)
+    m = _model(accel_std_mm_s2=50.0, meas_std_mm=0.02, meas_dof=0.0)
     truth, y = _linear_gaussian(1500, 3)
     kf = KalmanFilter(m, init_std_mm=0.5)
     pf = ParticleFilter(m, 5000, np.random.default_rng(4), init_range_mm=0.5)
@@ -77,7 +88,7 @@ def test_pf_converges_to_the_kf_on_a_linear_gaussian_case() -> None:
 
 @pytest.mark.parametrize("scheme", ["residual", "systematic", "stratified", "multinomial"])
 def test_pf_tracks_with_every_scheme_and_threshold(scheme: str) -> None:
-    m = GapStateModel(accel_std_mm_s2=50.0, meas_std_mm=0.02)
+    m = _model(accel_std_mm_s2=50.0, meas_std_mm=0.02)
     truth, y = _linear_gaussian(800, 5)
     for ess in (1.0, 0.5):
         pf = ParticleFilter(m, 1000, np.random.default_rng(6), resampling=scheme,
@@ -87,7 +98,7 @@ def test_pf_tracks_with_every_scheme_and_threshold(scheme: str) -> None:
 
 
 def test_pf_uniform_start_and_reproducible_from_seed() -> None:
-    m = GapStateModel()
+    m = _model()
     a = ParticleFilter(m, 1000, np.random.default_rng(9), init_range_mm=0.4)
     assert a.x[0].min() >= -0.4 and a.x[0].max() <= 0.4 and np.std(a.x[0]) > 0.2
     assert np.allclose(np.exp(a.logw), 1e-3)
@@ -97,7 +108,7 @@ def test_pf_uniform_start_and_reproducible_from_seed() -> None:
 
 
 def test_pf_predict_only_on_nan_keeps_moving() -> None:
-    m = GapStateModel(accel_std_mm_s2=1.0)
+    m = _model(accel_std_mm_s2=1.0)
     pf = ParticleFilter(m, 500, np.random.default_rng(0))
     pf.x[0], pf.x[1] = 0.1, 2.0
     est = pf.step(math.nan, 0.01)
@@ -106,7 +117,7 @@ def test_pf_predict_only_on_nan_keeps_moving() -> None:
 
 def test_pf_head_motion_is_a_known_input() -> None:
     """A head move toward the gap lowers the deviation at once; the filter does not lag it."""
-    m = GapStateModel(accel_std_mm_s2=20.0, meas_std_mm=0.01)
+    m = _model(accel_std_mm_s2=20.0, meas_std_mm=0.01)
     pf = ParticleFilter(m, 1000, np.random.default_rng(1))
     for _ in range(1000):
         before = pf.step(0.2, 0.001)
@@ -117,7 +128,7 @@ def test_pf_head_motion_is_a_known_input() -> None:
 
 
 def test_pf_recovers_when_the_weights_collapse() -> None:
-    m = GapStateModel(accel_std_mm_s2=1.0, meas_std_mm=0.01, meas_dof=0.0)
+    m = _model(accel_std_mm_s2=1.0, meas_std_mm=0.01, meas_dof=0.0)
     pf = ParticleFilter(m, 1000, np.random.default_rng(2), recover_frames=3)
     for _ in range(200):
         pf.step(0.0, 0.001)
@@ -132,12 +143,45 @@ def test_vibration_mode_tracks_a_known_robot_mode() -> None:
     k = np.arange(2000)
     truth = 0.02 * np.sin(2 * np.pi * 25.0 * k / 1000.0)
     y = truth + rng.normal(0, 0.012, k.size)
-    plain = GapStateModel(accel_std_mm_s2=100.0, meas_std_mm=0.012, meas_dof=0.0)
-    vib = GapStateModel(accel_std_mm_s2=100.0, meas_std_mm=0.012, meas_dof=0.0,
-                        vibration_hz=25.0, vibration_std_mm=0.015)
+    plain = _model(accel_std_mm_s2=100.0, meas_std_mm=0.012, meas_dof=0.0)
+    vib = _model(accel_std_mm_s2=100.0, meas_std_mm=0.012, meas_dof=0.0,
+                 vibration_hz=25.0, vibration_std_mm=0.015)
     err = {}
     for name, m in (("plain", plain), ("vib", vib)):
         kf = KalmanFilter(m)
         est = np.array([kf.step(v, 0.001).mean_mm for v in y])
         err[name] = np.sqrt(np.mean((est[500:] - truth[500:]) ** 2))
     assert err["vib"] < 0.6 * err["plain"]
+
+
+@pytest.mark.parametrize("vibration_hz", [0.0, 25.0])
+def test_the_compiled_step_applies_the_models_transition(vibration_hz: float) -> None:
+    """Noise-free (a zero lookup table), the kernel's propagation is A(t) X less the head's
+    move on x1, with A from the model: the record carries the model's own numbers."""
+    m = _model(vibration_hz=vibration_hz, pos_std_mm=0.001)
+    rng = np.random.default_rng(5)
+    x = rng.normal(0.0, 0.1, (m.dim, 64))
+    rec = np.zeros(RECORD_SIZE)
+    dt = 0.0013
+    m.step_record(dt, rec)
+    bits = rng.integers(0, 65536, (6, 64), dtype=np.uint16)
+    expected = m.transition_matrix(dt) @ x
+    expected[0] -= 0.004
+    kernels.propagate(x, bits, np.zeros_like(NORMAL_LUT_4096), 0.004, math.nan, rec)
+    assert np.allclose(x, expected, rtol=0, atol=1e-15)
+
+
+def test_the_kernels_noise_is_the_models_process_noise() -> None:
+    """With the real lookup table, the spread one step adds to x1 and x2 is the model's Q
+    (acceleration, position noise; no jumps)."""
+    m = _model(accel_std_mm_s2=200.0, pos_std_mm=0.002)
+    n = 200_000
+    rng = np.random.default_rng(6)
+    x = np.zeros((3, n))
+    rec = np.zeros(RECORD_SIZE)
+    m.step_record(0.002, rec)
+    kernels.propagate(x, rng.integers(0, 65536, (4, n), dtype=np.uint16), NORMAL_LUT_4096,
+                      0.0, math.nan, rec)
+    q = m.process_covariance(0.002)
+    assert np.var(x[0]) == pytest.approx(q[0, 0], rel=0.02)
+    assert np.var(x[1]) == pytest.approx(q[1, 1], rel=0.02)

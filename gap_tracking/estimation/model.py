@@ -36,7 +36,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gap_tracking.config import FilterParams
 from gap_tracking.errors import ConfigError
+
+# The parameter record of one compiled particle step (float64, ``RECORD_SIZE``): the
+# model's slots, written by ``GapStateModel.step_record``, then the filter's own settings,
+# written once by the particle filter.
+(R_DT, R_ACCEL, R_POS, R_JUMP_LEVEL, R_JUMP_MM, R_OSC_C, R_OSC_S, R_OSC_Q, R_SCALE, R_DOF,
+ R_ESS, R_SCHEME, R_RECOVER) = range(13)
+RECORD_SIZE = 13
 
 
 @dataclass(frozen=True)
@@ -55,19 +63,34 @@ class GapStateModel:
         vibration_damping: its damping ratio.
         pos_std_mm: std of a direct position noise on x1 per ``pos_period_s`` (random
             walk): the robot's own path jitter; keeps a collapsed particle cloud alive.
+        pos_period_s: the period ``pos_std_mm`` is given per (the nominal frame period).
+
+    No defaults of its own: ``from_params`` builds it from ``FilterParams``.
     """
 
-    accel_std_mm_s2: float = 80.0
-    meas_std_mm: float = 0.015
-    meas_dof: float = 4.0
-    jump_prob: float = 0.0
-    jump_mm: float = 0.15
-    max_dt_s: float = 0.05
-    vibration_hz: float = 0.0
-    vibration_std_mm: float = 0.015
-    vibration_damping: float = 0.02
-    pos_std_mm: float = 0.0
-    pos_period_s: float = 0.001
+    accel_std_mm_s2: float
+    meas_std_mm: float
+    meas_dof: float
+    jump_prob: float
+    jump_mm: float
+    max_dt_s: float
+    vibration_hz: float
+    vibration_std_mm: float
+    vibration_damping: float
+    pos_std_mm: float
+    pos_period_s: float
+
+    @classmethod
+    def from_params(cls, params: FilterParams, period_s: float = 1e-3) -> "GapStateModel":
+        """The model of the filter parameters, the one source of its numbers (``period_s``:
+        the nominal frame period, the period ``pos_std_mm`` is given per)."""
+        return cls(accel_std_mm_s2=params.accel_std_mm_s2, meas_std_mm=params.meas_std_mm,
+                   meas_dof=params.meas_dof, jump_prob=params.jump_prob,
+                   jump_mm=params.jump_mm, max_dt_s=params.max_dt_s,
+                   vibration_hz=params.vibration_hz,
+                   vibration_std_mm=params.vibration_std_mm,
+                   vibration_damping=params.vibration_damping,
+                   pos_std_mm=params.pos_std_mm, pos_period_s=period_s)
 
     def __post_init__(self) -> None:
         for name in ("accel_std_mm_s2", "meas_std_mm", "jump_mm", "max_dt_s",
@@ -142,31 +165,16 @@ class GapStateModel:
         return r2 * self.meas_dof / (self.meas_dof - 2.0) if self.meas_dof > 2.0 else r2
 
     # ------------------------------------------------------------ particles
-    @property
-    def noise_rows(self) -> int:
-        """Standard-normal draws per particle per step."""
-        return 3 if self.has_vibration else 1
-
-    def propagate(self, x: np.ndarray, dt_s: float, head_move_mm: float,
-                  w: np.ndarray) -> None:
-        """Eq. 14 in place on particles x (dim, N), draws w (noise_rows, N) ~ N(0, 1)."""
-        accel = self.accel_std_mm_s2 * w[0]
-        x[2] = x[0]
-        x[0] += dt_s * x[1] + (0.5 * dt_s * dt_s) * accel - head_move_mm
-        x[1] += dt_s * accel
-        if self.has_vibration:
-            c, s, q = self.oscillator(dt_s)
-            o1 = c * x[3] - s * x[4] + q * w[1]
-            x[4] = s * x[3] + c * x[4] + q * w[2]
-            x[3] = o1
-
-    def observe(self, x: np.ndarray) -> np.ndarray:
-        """The beam deviation H X of each particle, (N,)."""
-        return x[0] + x[3] if self.has_vibration else x[0]
-
-    def log_likelihood(self, y_mm: float, deviation_mm: np.ndarray) -> np.ndarray:
-        """log p(y | deviation) up to a constant, (N,)."""
-        z2 = ((y_mm - deviation_mm) / self.meas_std_mm) ** 2
-        if self.meas_dof > 0.0:
-            return -0.5 * (self.meas_dof + 1.0) * np.log1p(z2 / self.meas_dof)
-        return -0.5 * z2
+    def step_record(self, dt_s: float, out: np.ndarray) -> None:
+        """Write the model's numbers for one particle step over ``dt_s`` (already clipped)
+        into the kernel's parameter record ``out`` (the ``R_*`` slots): what the compiled
+        step applies, from this one source."""
+        out[R_DT] = dt_s
+        out[R_ACCEL] = self.accel_std_mm_s2
+        out[R_POS] = self.pos_std_mm * math.sqrt(dt_s / self.pos_period_s)
+        out[R_JUMP_LEVEL] = round(self.jump_prob * 65536.0)  # P(uint16 draw < level)
+        out[R_JUMP_MM] = self.jump_mm
+        out[R_OSC_C], out[R_OSC_S], out[R_OSC_Q] = \
+            self.oscillator(dt_s) if self.has_vibration else (1.0, 0.0, 0.0)
+        out[R_SCALE] = self.meas_std_mm
+        out[R_DOF] = self.meas_dof

@@ -11,6 +11,9 @@ import math
 import numpy as np
 from numba import njit
 
+from gap_tracking.estimation.model import (R_ACCEL, R_DOF, R_DT, R_ESS, R_JUMP_LEVEL,
+                                           R_JUMP_MM, R_OSC_C, R_OSC_Q, R_OSC_S, R_POS,
+                                           R_RECOVER, R_SCALE, R_SCHEME)
 from gap_tracking.estimation.resampling import resample_by_code
 
 # Reassociation lets LLVM vectorise the reductions; NaN and Inf stay honoured
@@ -19,22 +22,25 @@ FAST = {"reassoc", "nsz", "arcp", "contract", "afn"}
 
 
 @njit(cache=True, nogil=True)
-def propagate(x: np.ndarray, bits: np.ndarray, lut: np.ndarray, dt: float, head: float,
-              accel_std: float, pos_std: float, jump_level: int, jump_std: float,
-              osc_c: float, osc_s: float, osc_q: float, y: float, y_std: float) -> None:
-    """Eq. 14 in place on particles x (dim, N).
+def propagate(x: np.ndarray, bits: np.ndarray, lut: np.ndarray, head: float, y: float,
+              rec: np.ndarray) -> None:
+    """Eq. 14 in place on particles x (dim, N), with the model's numbers of this step
+    from the parameter record ``rec`` (``model.R_*``).
 
     ``bits`` (rows, N) uint16 random: row 0 the acceleration noise, row 1 the
-    jump decision (a jump when bits < jump_level), row 2 the jump size, row 3
+    jump decision (a jump when bits < the jump level), row 2 the jump size, row 3
     the position noise, rows 4-5 the vibration mode's noise; ``lut`` maps
     ``bits >> 4`` to N(0, 1) samples.
 
-    A jumping particle is re-drawn around the measurement y (spread y_std),
-    when there is one ("sensor resetting"): a step in the seam is then caught
-    by the few particles that jumped onto it in the very frame it shows, not
-    by a blind N(x, jump_std) draw that rarely lands there. Without a
-    measurement the jump is blind.
+    A jumping particle is re-drawn around the measurement y (spread: the
+    measurement scale), when there is one ("sensor resetting"): a step in the
+    seam is then caught by the few particles that jumped onto it in the very
+    frame it shows, not by a blind N(x, jump_mm) draw that rarely lands there.
+    Without a measurement the jump is blind.
     """
+    dt, accel_std, pos_std = rec[R_DT], rec[R_ACCEL], rec[R_POS]
+    jump_level, jump_std, y_std = rec[R_JUMP_LEVEL], rec[R_JUMP_MM], rec[R_SCALE]
+    osc_c, osc_s, osc_q = rec[R_OSC_C], rec[R_OSC_S], rec[R_OSC_Q]
     n = x.shape[1]
     half = 0.5 * dt * dt
     vib = x.shape[0] == 5
@@ -190,21 +196,20 @@ def take_columns(x: np.ndarray, idx: np.ndarray) -> np.ndarray:
 
 @njit(cache=True, nogil=True, fastmath=FAST)
 def filter_step(x: np.ndarray, logw: np.ndarray, uniform: bool, bits: np.ndarray,
-                lut: np.ndarray, u: np.ndarray, dt: float, head: float, accel_std: float,
-                pos_std: float, jump_level: int, jump_std: float, osc_c: float, osc_s: float,
-                osc_q: float,
-                y: float, scale: float, dof: float, ess_threshold: float, scheme: int,
-                recover_sigma: float):
-    """One whole PF step: propagate, weigh (if y is finite), resample on the ESS rule.
+                lut: np.ndarray, u: np.ndarray, head: float, y: float, rec: np.ndarray):
+    """One whole PF step: propagate, weigh (if y is finite), resample on the ESS rule;
+    every number of the model and the filter from the parameter record ``rec``
+    (``model.R_*``: the step's dt and model terms, the ESS threshold, the resampling
+    scheme's code, the lost-measurement threshold).
 
     Returns (x, uniform, mean, var, rate, prior_mean, ess, lost): the particle
     array (new after resampling), whether the weights are now all 1/N, the
     estimate's moments, the prior mean, the ESS, and whether y fell more than
-    ``recover_sigma`` spreads outside the predicted cloud. ``logw`` is updated
-    in place; ``u`` holds N uniforms for the resampling scheme ``scheme``.
+    the threshold's spreads outside the predicted cloud. ``logw`` is updated
+    in place; ``u`` holds N uniforms for the resampling scheme.
     """
-    propagate(x, bits, lut, dt, head, accel_std, pos_std, jump_level, jump_std,
-              osc_c, osc_s, osc_q, y, scale)
+    propagate(x, bits, lut, head, y, rec)
+    scale, dof = rec[R_SCALE], rec[R_DOF]
     dev = deviation(x)
     if uniform:
         prior_mean, prior_var, rate, ess = uniform_moments(dev, x[1])
@@ -212,14 +217,14 @@ def filter_step(x: np.ndarray, logw: np.ndarray, uniform: bool, bits: np.ndarray
         prior_mean, prior_var, rate, ess, _ = moments(logw, dev, x[1])
     if not np.isfinite(y):
         return x, uniform, prior_mean, max(prior_var, 0.0), rate, prior_mean, ess, False
-    lost = abs(y - prior_mean) > recover_sigma * (math.sqrt(max(prior_var, 0.0)) + scale)
+    lost = abs(y - prior_mean) > rec[R_RECOVER] * (math.sqrt(max(prior_var, 0.0)) + scale)
     if uniform:
         mean, var, rate, ess, w = weigh_from_uniform(dev, x[1], y, scale, dof)
     else:
         mean, var, rate, ess, w = weigh(logw, dev, x[1], y, scale, dof)
     n = dev.size
-    if ess < ess_threshold * n:
-        x = take_columns(x, resample_by_code(scheme, w, u))
+    if ess < rec[R_ESS] * n:
+        x = take_columns(x, resample_by_code(int(rec[R_SCHEME]), w, u))
         logw[:] = -math.log(n)
         uniform = True
     else:

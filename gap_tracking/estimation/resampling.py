@@ -1,19 +1,28 @@
-"""Resampling schemes, one signature: ``scheme(weights (N,), rng) -> indices (N,) int``.
+"""Resampling schemes: ``resample(name, weights (N,), rng) -> indices (N,) int``.
 
 ``weights`` are normalised (sum 1). Every scheme returns N indices whose
-counts have expectation N * weights, in ascending order. The inverse-CDF
-walk is compiled (numba): uniforms are drawn sorted, so one merge pass over
-the cumulative weights serves them all.
+counts have expectation N * weights, in ascending order. Each is a code of
+the one compiled dispatch ``resample_by_code``, which the particle filter's
+compiled step calls too; ``SCHEMES`` (name -> code) is their one
+registration. The inverse-CDF walk is compiled (numba): uniforms are drawn
+sorted, so one merge pass over the cumulative weights serves them all.
+
+* ``residual`` (the paper's): floor(N w_i) copies of each particle, the
+  R = N - sum(floor) remaining slots drawn from the residual weights
+  N w_i - floor(N w_i);
+* ``systematic``: one uniform offset, N evenly spaced points;
+* ``stratified``: one uniform draw in each of N equal strata of [0, 1);
+* ``multinomial``: N independent draws from the weights.
 """
 
 from __future__ import annotations
 
-from typing import Callable
-
 import numpy as np
 from numba import njit
 
-Resampler = Callable[[np.ndarray, np.random.Generator], np.ndarray]
+RESIDUAL, SYSTEMATIC, STRATIFIED, MULTINOMIAL = 0, 1, 2, 3
+SCHEMES: dict[str, int] = {"residual": RESIDUAL, "systematic": SYSTEMATIC,
+                           "stratified": STRATIFIED, "multinomial": MULTINOMIAL}
 
 
 @njit(cache=True, nogil=True)
@@ -70,51 +79,22 @@ def _residual_indices(weights: np.ndarray, u: np.ndarray) -> np.ndarray:
     return out
 
 
-def multinomial(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """N independent draws from the weights."""
-    return resample_by_code(3, weights, rng.random(weights.size))
-
-
-def stratified(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One uniform draw in each of N equal strata of [0, 1)."""
-    return resample_by_code(2, weights, rng.random(weights.size))
-
-
-def systematic(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One uniform offset, N evenly spaced points."""
-    return resample_by_code(1, weights, rng.random(1))
-
-
-def residual(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """The paper's scheme: floor(N w_i) copies of each particle, the rest multinomial.
-
-    The deterministic part keeps exactly floor(N * w_i) copies of particle i;
-    the R = N - sum(floor) remaining slots are drawn from the residual
-    weights N w_i - floor(N w_i).
-    """
-    return resample_by_code(0, weights, rng.random(weights.size))
-
-
-SCHEMES: dict[str, Resampler] = {
-    "residual": residual,
-    "systematic": systematic,
-    "stratified": stratified,
-    "multinomial": multinomial,
-}
-
-
-# Scheme codes for the compiled filter step (particle_kernels.filter_step).
-CODES = {"residual": 0, "systematic": 1, "stratified": 2, "multinomial": 3}
+def resample(name: str, weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The scheme ``name`` (a key of SCHEMES) on ``weights``, its uniforms drawn from
+    ``rng`` (one for systematic, N for the others)."""
+    code = SCHEMES[name]
+    return resample_by_code(code, weights, rng.random(1 if code == SYSTEMATIC else weights.size))
 
 
 @njit(cache=True, nogil=True)
 def resample_by_code(code: int, weights: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """The scheme ``code`` (see CODES) on ``weights`` with N uniforms ``u`` (unsorted)."""
+    """The scheme ``code`` (see SCHEMES) on ``weights`` with uniforms ``u`` (unsorted; N,
+    or one for systematic)."""
     n = weights.size
-    if code == 0:
+    if code == RESIDUAL:
         return _residual_indices(weights, u)
-    if code == 1:
+    if code == SYSTEMATIC:
         return merge_inverse_cdf(weights, (np.arange(n) + u[0]) / n)
-    if code == 2:
+    if code == STRATIFIED:
         return merge_inverse_cdf(weights, (np.arange(n) + u) / n)
     return merge_inverse_cdf(weights, np.sort(u))
