@@ -2,7 +2,9 @@
 
 One module for every bag the package touches. Reading streams messages in
 log-time order and never loads a whole bag; every problem with a bag becomes
-a ``BagError`` that names the bag and what is wrong with it.
+a ``BagError`` that names the bag and what is wrong with it. Messages are
+written as CDR bytes, encoded by ``gap_tracking.wire`` (the nodes' encoders:
+one encoder set for the wire and the bags).
 """
 
 from __future__ import annotations
@@ -12,7 +14,6 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, Iterable, Iterator
 
-import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.typesys import Stores, get_typestore
@@ -45,32 +46,9 @@ def stamp_ns_of(msg: Any) -> int:
     return int(msg.header.stamp.sec) * NS + int(msg.header.stamp.nanosec)
 
 
-def image_msg(stamp_ns: int, frame: np.ndarray, frame_id: str) -> Any:
-    """sensor_msgs/Image (mono8 or mono16) from an (H, W) uint8/uint16 array."""
-    if frame.dtype == np.uint8:
-        encoding, step = "mono8", frame.shape[1]
-    elif frame.dtype == np.uint16:
-        encoding, step = "mono16", 2 * frame.shape[1]
-    else:
-        raise BagError(f"cannot store a {frame.dtype} image (mono8 or mono16 only)")
-    data = np.ascontiguousarray(frame).view(np.uint8).reshape(-1)
-    return Image(header=header(stamp_ns, frame_id), height=frame.shape[0], width=frame.shape[1],
-                 encoding=encoding, is_bigendian=0, step=step, data=data)
-
-
-def point_msg(stamp_ns: int, y_m: float, frame_id: str) -> Any:
-    """geometry_msgs/PointStamped with point.y = y_m (x = z = 0)."""
-    return PointStamped(header=header(stamp_ns, frame_id), point=Point(x=0.0, y=y_m, z=0.0))
-
-
-def pose_cov_msg(stamp_ns: int, y_m: float, variance_m2: float, frame_id: str) -> Any:
-    """PoseWithCovarianceStamped with position.y = y_m and covariance[7] = variance_m2."""
-    cov = np.zeros(36, dtype=np.float64)
-    cov[7] = variance_m2
-    pose = Pose(position=Point(x=0.0, y=y_m, z=0.0),
-                orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
-    return PoseWithCovarianceStamped(header=header(stamp_ns, frame_id),
-                                     pose=PoseWithCovariance(pose=pose, covariance=cov))
+def decode(raw: bytes, msgtype: str) -> Any:
+    """A message object (rosbags) of CDR bytes, e.g. what ``gap_tracking.wire`` encodes."""
+    return TYPESTORE.deserialize_cdr(raw, msgtype)
 
 
 # ------------------------------------------------------------------- writing

@@ -418,16 +418,27 @@ def _flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return flat
 
 
-def load_config(path: str | Path | None = None) -> Config:
-    """Load the default config, then overlay ``path`` (any subset of it)."""
+def merged_layers(path: str | Path | None = None,
+                  extra: Mapping[str, Mapping[str, Any]] | None = None
+                  ) -> dict[str, dict[str, Any]]:
+    """The default config, overlaid by the file ``path`` (any subset of it), then by
+    ``extra``: {node: {flat dotted parameter name: value}}, the later layer winning."""
     default = default_config_path()
-    layers = [read_yaml(default)]
+    layers: list[Mapping[str, Mapping[str, Any]]] = [read_yaml(default)]
     if path is not None and Path(path).resolve() != default.resolve():
         layers.append(read_yaml(Path(path)))
+    layers.append(extra or {})
     merged: dict[str, dict[str, Any]] = {}
     for layer in layers:
         for node, params in layer.items():
             merged.setdefault(node, {}).update(params)
+    return merged
+
+
+def load_config(path: str | Path | None = None) -> Config:
+    """Load the default config, then overlay ``path`` (any subset of it)."""
+    merged = merged_layers(path)
+    default = default_config_path()
     sections: dict[str, Any] = {}
     for attr, (node, prefix) in SECTIONS.items():
         params = merged.get(node, {})
@@ -437,13 +448,15 @@ def load_config(path: str | Path | None = None) -> Config:
     return Config(**sections, source=str(path or default))
 
 
-def resolve_beside(config: Config, name: str) -> Path:
-    """A file named in the config: absolute as is, relative next to the config file
-    that set it (the user's file if it exists there, else the default config folder)."""
+def resolve_beside(config: Config | None, name: str) -> Path:
+    """A file named in the config (the BP weights): absolute as is; relative, next to the
+    config file that set it (the user's file, if the file is there), else in the default
+    config folder. ``config`` None: no user file (a node started with its parameters
+    alone)."""
     path = Path(name)
     if path.is_absolute():
         return path
-    if config.source != "<defaults>":
+    if config is not None and config.source != "<defaults>":
         beside = Path(config.source).resolve().parent / path
         if beside.exists():
             return beside

@@ -39,19 +39,14 @@ from typing import Any
 
 import yaml
 
-from gap_tracking import topics
-from gap_tracking.config import default_config_path, load_config, read_yaml
+from gap_tracking import graph, topics
+from gap_tracking.config import SECTIONS, Config, load_config, merged_layers, resolve_beside
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.realtime import SCHED_ENV
 
 # The node that writes each topic of the graph.
-WRITERS = {topics.IMAGE: "camera_replay", topics.GROUND_TRUTH: "camera_replay",
-           topics.FRAME_SENT: "camera_replay", topics.MEASUREMENT: "gap_measurement",
-           topics.ESTIMATE: "gap_estimator", topics.ESTIMATE_PF: "gap_estimator",
-           topics.ESTIMATE_KF: "gap_estimator", topics.PATH_POSITION: "gap_estimator",
-           topics.CMD_TWIST: "offset_command",
-           topics.CMD_OFFSET: "offset_command", topics.CMD_SENT: "offset_command",
-           topics.HEAD_POSITION: "servo_sim"}
+# The graph's nodes in start order: downstream first, so every reader is up before
+# the frames come (stop_all stops them in the reverse order).
 NODES = ["servo_sim", "offset_command", "gap_estimator", "gap_measurement", "camera_replay"]
 # Deployment modes: the processes of a run, each a group of nodes.
 DEPLOYMENTS = {
@@ -147,18 +142,21 @@ def _nest(flat: dict[str, Any]) -> dict[str, Any]:
     return tree
 
 
+def node_params(cfg: Config, node: str, run: dict[str, Any]) -> dict[str, Any]:
+    """The parameter values ``node`` gets in this run (flat dotted names): its config
+    sections, then the run's own settings."""
+    flat: dict[str, Any] = {}
+    for attr, (where, prefix) in SECTIONS.items():
+        if where == f"/{node}":
+            flat.update({f"{prefix}.{k}": v for k, v in vars(getattr(cfg, attr)).items()})
+    return {**flat, **run}
+
+
 def write_params(config_path: Path | None, extra: dict[str, dict[str, Any]], out: Path,
                  namespace: str = "") -> Path:
     """Merge the default config, the user's overlay and this run's settings into one file
     (node sections under ``namespace``, so they still match the nodes' full names)."""
-    layers = [read_yaml(default_config_path())]
-    if config_path is not None:
-        layers.append(read_yaml(config_path))
-    layers.append(extra)
-    merged: dict[str, dict[str, Any]] = {}
-    for layer in layers:
-        for node, params in layer.items():
-            merged.setdefault(node, {}).update(params)
+    merged = merged_layers(config_path, extra)
 
     def full(node: str) -> str:
         return node if not namespace or node.startswith("/**") else f"/{namespace}{node}"
@@ -380,28 +378,22 @@ class Launcher:
         elif a.weights is not None:
             estimator["compensator.weights"] = str(Path(a.weights).resolve())
             estimator["compensator.fallback_to_pf"] = False
+        else:  # the node has no config file to look beside: the path the config means
+            estimator["compensator.weights"] = str(resolve_beside(cfg, cfg.compensator.weights))
         out: dict[str, dict[str, Any]] = {
             "/camera_replay": cam,
             "/gap_estimator": estimator,
             "/offset_command": command,
             "/servo_sim": {"servo.clock": "system" if closed and not a.lockstep else "stamps"}}
-        # Who reads what in this run (the replay listens to estimates only in
-        # lock-step; it and the estimator listen to the head only in closed loop).
-        readers: dict[str, list[str]] = {
-            topics.IMAGE: ["gap_measurement"], topics.MEASUREMENT: ["gap_estimator"],
-            topics.ESTIMATE: ["camera_replay"] if a.lockstep else [],
-            topics.PATH_POSITION: ["offset_command"],
-            topics.HEAD_POSITION: ["gap_estimator", "camera_replay"] if closed else [],
-            topics.CMD_OFFSET if cfg.servo.input == "offset" else topics.CMD_TWIST:
-                ["servo_sim"]}
-        silent = {topics.ESTIMATE_KF} if not (cfg.filter.run_kf and filters) else set()
-        silent |= {topics.ESTIMATE_PF} if not filters else set()
-        # On the wall clock a frame's stamp is its exposure time: no send-time probe.
-        silent |= {topics.FRAME_SENT} if closed and not a.lockstep else set()
-        silent |= {topics.CMD_TWIST} if not command.get("command.publish_twist",
-                                                        cfg.command.publish_twist) else set()
-        silent |= {topics.CMD_OFFSET} if not command.get("command.publish_offset",
-                                                         cfg.command.publish_offset) else set()
+        # Who reads and who writes what in this run: the graph's table, evaluated on the
+        # parameter values each node gets (config sections, then this run's settings).
+        # What nobody sends is silent, in the whole graph (a part of a cell's graph still
+        # records what the other part sends); readiness is among the nodes started here.
+        cam.setdefault("mode", "replay")
+        modes = {n: node_params(cfg, n, out.get(f"/{n}", {})) for n in NODES}
+        silent = set(topics.TYPES) - set(graph.writers(modes))
+        here = {n: modes[n] for n in self.nodes}
+        readers, writers = graph.readers(here), graph.writers(here)
         if a.record:
             from gap_tracking.nodes.recorder import DEFAULT_TOPICS
             wanted = [t for t in DEFAULT_TOPICS if t not in silent and
@@ -421,12 +413,10 @@ class Launcher:
         # every reader its writer, in DDS (common.Readiness): no frame, estimate or
         # command is lost to discovery.
         if a.view is not None:
-            readers[topics.IMAGE].append("live_view")
-        started = set(self.nodes) | {"recorder", "live_view"}
-        readers = {t: [r for r in rs if r in started] for t, rs in readers.items()}
+            readers.setdefault(topics.IMAGE, []).append("live_view")
         for topic in set(readers) | set(external):
-            writer = WRITERS.get(topic)
-            if writer is None or topic in silent or writer not in started:
+            writer = writers.get(topic)
+            if writer is None:
                 continue
             n = len(readers.get(topic, [])) + external[topic]
             out.setdefault(f"/{writer}", {}).setdefault("expect_readers", []).append(
@@ -440,7 +430,7 @@ class Launcher:
                                     if name != "/camera_replay" and
                                     ("expect_readers" in p or "expect_writers" in p)}
                                    | ({"live_view"} if a.view is not None else set()))
-        cam["wait_topics"] = [f"{topics.IMAGE}:{len(readers[topics.IMAGE])}"]
+        cam["wait_topics"] = [f"{topics.IMAGE}:{len(readers.get(topics.IMAGE, []))}"]
         return out
 
 

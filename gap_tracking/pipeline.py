@@ -20,8 +20,8 @@ from typing import Any, Iterable, Iterator, Sequence
 import numpy as np
 from tqdm import tqdm
 
-from gap_tracking import topics
-from gap_tracking.bagio import BagWriter, point_msg, pose_cov_msg
+from gap_tracking import topics, wire
+from gap_tracking.bagio import BagWriter
 from gap_tracking.camera.frame import Frame
 from gap_tracking.camera.replay import iter_bag_frames, open_image_bag
 from gap_tracking.command.controller import OffsetController
@@ -123,22 +123,23 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
         for t in tqdm(tracker.track(frames), total=total, unit="frame", desc="offline",
                       disable=not progress, file=sys.stderr):
             s, e = t.frame.stamp_ns, t.estimate
-            writer.write(topics.MEASUREMENT, s, point_msg(s, t.measurement.deviation_mm * MM,
-                                                          frame_id))
-            writer.write(topics.ESTIMATE_PF, s, pose_cov_msg(s, e.pf_mm * MM,
-                                                             e.pf_var_mm2 * MM * MM, frame_id))
-            writer.write(topics.ESTIMATE, s, pose_cov_msg(s, e.estimate_mm * MM,
-                                                          e.estimate_var_mm2 * MM * MM, frame_id))
+            point, pose = wire.point_stamped, wire.pose_with_covariance_stamped
+            writer.write(topics.MEASUREMENT, s,
+                         point(s, frame_id, t.measurement.deviation_mm * MM))
+            writer.write(topics.ESTIMATE_PF, s,
+                         pose(s, frame_id, e.pf_mm * MM, e.pf_var_mm2 * MM * MM))
+            writer.write(topics.ESTIMATE, s,
+                         pose(s, frame_id, e.estimate_mm * MM, e.estimate_var_mm2 * MM * MM))
             if config.filter.run_kf:
-                writer.write(topics.ESTIMATE_KF, s, pose_cov_msg(s, e.kf_mm * MM,
-                                                                 e.kf_var_mm2 * MM * MM, frame_id))
+                writer.write(topics.ESTIMATE_KF, s,
+                             pose(s, frame_id, e.kf_mm * MM, e.kf_var_mm2 * MM * MM))
             if reference:
                 writer.write(topics.MEASUREMENT_REFERENCE, s,
-                             point_msg(s, t.reference_mm * MM, frame_id))
+                             point(s, frame_id, t.reference_mm * MM))
             cmd = command.update_path(e.estimate_mm, s)
-            writer.write(topics.CMD_OFFSET, s, point_msg(s, cmd.offset_mm * MM, tool_id))
+            writer.write(topics.CMD_OFFSET, s, point(s, tool_id, cmd.offset_mm * MM))
             if math.isfinite(t.frame.truth_m):
-                writer.write(topics.GROUND_TRUTH, s, point_msg(s, t.frame.truth_m, frame_id))
+                writer.write(topics.GROUND_TRUTH, s, point(s, frame_id, t.frame.truth_m))
             n += 1
             invalid += not t.measurement.valid
     elapsed = time.perf_counter() - started

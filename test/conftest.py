@@ -117,14 +117,14 @@ def real_recording(out: Path, frames: int = 300) -> Path:
     import cv2
     import numpy as np
 
-    from gap_tracking import topics
-    from gap_tracking.bagio import BagWriter, image_msg
+    from gap_tracking import topics, wire
+    from gap_tracking.bagio import BagWriter
     images = [cv2.imread(str(p), cv2.IMREAD_UNCHANGED) for p in sorted(REAL_FRAMES.glob("*.png"))]
     assert len(images) == 3 and all(i.dtype == np.uint16 for i in images)
     with BagWriter(out, {topics.IMAGE: topics.IMAGE_TYPE}) as bag:
         for k in range(frames):
             stamp = 1_700_000_000_000_000_000 + k * 1_000_000
-            bag.write(topics.IMAGE, stamp, image_msg(stamp, images[k % 3], "ir"))
+            bag.write(topics.IMAGE, stamp, wire.image(stamp, "ir", "mono16", images[k % 3]))
     return out
 
 

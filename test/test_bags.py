@@ -11,8 +11,8 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from conftest import BagFactory, run_cli
-from gap_tracking import topics
-from gap_tracking.bagio import BagReader, BagWriter, Image, header, point_msg, stamp_ns_of
+from gap_tracking import topics, wire
+from gap_tracking.bagio import BagReader, BagWriter, Image, header, stamp_ns_of
 from gap_tracking.camera.replay import iter_bag_frames
 from gap_tracking.config import Config
 from gap_tracking.evaluation import PAPER_TABLE3, error_stats
@@ -109,7 +109,7 @@ def _write_bag(path: Path, image: object | None, truth: bool = True) -> Path:
             if image is not None and image != "empty":
                 bag.write(topics.IMAGE, stamp, image(stamp))  # type: ignore[operator]
             if truth and image != "empty":
-                bag.write(topics.GROUND_TRUTH, stamp, point_msg(stamp, 0.0, "ir"))
+                bag.write(topics.GROUND_TRUTH, stamp, wire.point_stamped(stamp, "ir", 0.0))
     return path
 
 

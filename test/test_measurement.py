@@ -6,7 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from gap_tracking.bagio import image_msg
+from gap_tracking import topics, wire
+from gap_tracking.bagio import decode
 from gap_tracking.camera.renderer import IrCameraRenderer, Occlusion
 from gap_tracking.config import CameraGeometry, Config
 from gap_tracking.errors import FrameError
@@ -96,7 +97,7 @@ def test_mono16_and_colour_messages(config: Config) -> None:
     m = _measurer(config)
     base = m.measure(frame8)
     frame16 = frame8.astype(np.uint16) * 257
-    msg16 = image_msg(0, frame16, "ir")
+    msg16 = decode(wire.image(0, "ir", "mono16", frame16), topics.IMAGE_TYPE)
     assert msg16.encoding == "mono16"
     got16 = image_to_array(msg16, config.camera)
     assert got16.dtype == np.uint16 and np.array_equal(got16, frame16)

@@ -33,15 +33,15 @@ def real_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A bag of images without ground truth, as a recorded weld is."""
     import numpy as np
 
-    from gap_tracking import topics
-    from gap_tracking.bagio import BagWriter, image_msg
+    from gap_tracking import topics, wire
+    from gap_tracking.bagio import BagWriter
     out = tmp_path_factory.mktemp("real") / "weld"
     rng = np.random.default_rng(5)
     with BagWriter(out, {topics.IMAGE: topics.IMAGE_TYPE}) as w:
         for k in range(50):
             s = 1_000_000 * (k + 1)
-            w.write(topics.IMAGE, s, image_msg(s, rng.integers(0, 40, (256, 320), np.uint8),
-                                               "cam"))
+            pixels = rng.integers(0, 40, (256, 320), np.uint8)
+            w.write(topics.IMAGE, s, wire.image(s, "cam", "mono8", pixels))
     return out
 
 

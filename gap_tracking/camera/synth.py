@@ -9,8 +9,8 @@ from typing import Iterator
 import numpy as np
 from tqdm import tqdm
 
-from gap_tracking import topics
-from gap_tracking.bagio import BagWriter, image_msg, point_msg
+from gap_tracking import topics, wire
+from gap_tracking.bagio import BagWriter
 from gap_tracking.camera.frame import Frame
 from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.camera.scenarios import Scenario
@@ -69,7 +69,8 @@ def write_scenario_bag(scenario: Scenario, config: Config, out: str | Path,
         for f in tqdm(frames, total=scenario.n_frames, desc=f"render {scenario.name}",
                       unit="frame", disable=not progress, file=sys.stderr):
             image = f.image if bit_depth == 8 else widen(f.image, bit_depth, rng)
-            bag.write(topics.IMAGE, f.stamp_ns, image_msg(f.stamp_ns, image, frame_id))
+            encoding = "mono8" if bit_depth == 8 else "mono16"
+            bag.write(topics.IMAGE, f.stamp_ns, wire.image(f.stamp_ns, frame_id, encoding, image))
             bag.write(topics.GROUND_TRUTH, f.stamp_ns,
-                      point_msg(f.stamp_ns, f.truth_m, frame_id))
+                      wire.point_stamped(f.stamp_ns, frame_id, f.truth_m))
     return scenario.n_frames

@@ -42,9 +42,9 @@ from gap_tracking.errors import ConfigError
 # The parameter record of one compiled particle step (float64, ``RECORD_SIZE``): the
 # model's slots, written by ``GapStateModel.step_record``, then the filter's own settings,
 # written once by the particle filter.
-(R_DT, R_ACCEL, R_POS, R_JUMP_LEVEL, R_JUMP_MM, R_OSC_C, R_OSC_S, R_OSC_Q, R_SCALE, R_DOF,
- R_ESS, R_SCHEME, R_RECOVER) = range(13)
-RECORD_SIZE = 13
+(R_DT, R_ACCEL, R_POS, R_JUMP_LEVEL, R_JUMP_MM, R_VIBRATION, R_OSC_C, R_OSC_S, R_OSC_Q,
+ R_SCALE, R_DOF, R_ESS, R_SCHEME, R_RECOVER) = range(14)
+RECORD_SIZE = 14
 
 
 @dataclass(frozen=True)
@@ -174,6 +174,7 @@ class GapStateModel:
         out[R_POS] = self.pos_std_mm * math.sqrt(dt_s / self.pos_period_s)
         out[R_JUMP_LEVEL] = round(self.jump_prob * 65536.0)  # P(uint16 draw < level)
         out[R_JUMP_MM] = self.jump_mm
+        out[R_VIBRATION] = float(self.has_vibration)  # the state carries o1, o2
         out[R_OSC_C], out[R_OSC_S], out[R_OSC_Q] = \
             self.oscillator(dt_s) if self.has_vibration else (1.0, 0.0, 0.0)
         out[R_SCALE] = self.meas_std_mm

@@ -13,7 +13,7 @@ from numba import njit
 
 from gap_tracking.estimation.model import (R_ACCEL, R_DOF, R_DT, R_ESS, R_JUMP_LEVEL,
                                            R_JUMP_MM, R_OSC_C, R_OSC_Q, R_OSC_S, R_POS,
-                                           R_RECOVER, R_SCALE, R_SCHEME)
+                                           R_RECOVER, R_SCALE, R_SCHEME, R_VIBRATION)
 from gap_tracking.estimation.resampling import resample_by_code
 
 # Reassociation lets LLVM vectorise the reductions; NaN and Inf stay honoured
@@ -43,7 +43,7 @@ def propagate(x: np.ndarray, bits: np.ndarray, lut: np.ndarray, head: float, y: 
     osc_c, osc_s, osc_q = rec[R_OSC_C], rec[R_OSC_S], rec[R_OSC_Q]
     n = x.shape[1]
     half = 0.5 * dt * dt
-    vib = x.shape[0] == 5
+    vib = rec[R_VIBRATION] > 0.0
     for i in range(n):
         a = accel_std * lut[bits[0, i] >> 4]
         x1 = x[0, i]
@@ -62,9 +62,9 @@ def propagate(x: np.ndarray, bits: np.ndarray, lut: np.ndarray, head: float, y: 
 
 
 @njit(cache=True, nogil=True)
-def deviation(x: np.ndarray) -> np.ndarray:
+def deviation(x: np.ndarray, rec: np.ndarray) -> np.ndarray:
     """H X per particle: x1 (+ o1 with the vibration mode), (N,)."""
-    if x.shape[0] == 5:
+    if rec[R_VIBRATION] > 0.0:
         return x[0] + x[3]
     return x[0]
 
@@ -210,7 +210,7 @@ def filter_step(x: np.ndarray, logw: np.ndarray, uniform: bool, bits: np.ndarray
     """
     propagate(x, bits, lut, head, y, rec)
     scale, dof = rec[R_SCALE], rec[R_DOF]
-    dev = deviation(x)
+    dev = deviation(x, rec)
     if uniform:
         prior_mean, prior_var, rate, ess = uniform_moments(dev, x[1])
     else:

@@ -127,7 +127,8 @@ class CameraReplayNode(GapTrackingNode, Node):
             self._prepare_closed_loop()
 
         self.diag = Diagnostics(self, "frame source", self.camera.frame_id)
-        self.ready = Readiness(self)
+        self.ready = Readiness(self, "camera_replay",
+                               {"mode": self.mode, "lockstep": self.lockstep})
         self.pub_image = self.ready.publisher(Image, topics.IMAGE, CAMERA_QOS)
         self.pub_truth = self.ready.publisher(PointStamped, topics.GROUND_TRUTH, STREAM_QOS)
         self.pub_sent = self.ready.publisher(TimeReference, topics.FRAME_SENT, STREAM_QOS)
@@ -142,15 +143,13 @@ class CameraReplayNode(GapTrackingNode, Node):
         self._t0 = 0.0
         self._stop_timer = None
         self.exit_code = 0
-        # Only what this mode needs: each subscription costs a delivery per frame.
+        # Only what this mode needs (gap_tracking.graph): each costs a delivery per frame.
         # Always through DDS and the executor, even beside the tracker in one process:
         # the replay paces itself on its timers, never inside another node's callback.
-        if self.lockstep:
-            self.ready.subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self.on_estimate,
-                                    STREAM_QOS, local=False)
-        if self.mode == "closed_loop":
-            self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS,
-                                    local=False)
+        self.ready.subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self.on_estimate,
+                                STREAM_QOS, local=False)
+        self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS,
+                                local=False)
         self.create_subscription(Header, topics.relative(topics.GRAPH_READY), self.on_ready, 10)
         self.pub_end = self.create_publisher(Header, topics.relative(topics.END_OF_STREAM),
                                              END_QOS)

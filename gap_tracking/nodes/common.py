@@ -9,7 +9,7 @@ import sys
 import time
 from collections import deque
 from dataclasses import MISSING, fields, replace
-from typing import Any, Callable, Sequence, TypeVar
+from typing import Any, Callable, Mapping, Sequence, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -25,7 +25,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 from rclpy.qos_overriding_options import QoSOverridingOptions
 from std_msgs.msg import Header
 
-from gap_tracking import topics, wire
+from gap_tracking import graph, topics, wire
 from gap_tracking.errors import ConfigError, GapTrackingError
 from gap_tracking.realtime import SCHED_ENV, apply_scheduling
 from gap_tracking.servo.feedback import HeadHistory
@@ -389,8 +389,12 @@ class Readiness:
     replay starts once every node it waits for (``wait_ready``) has said so.
     """
 
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Node, role: str | None = None,
+                 modes: Mapping[str, Any] | None = None) -> None:
         self.node = node
+        # A node of the graph (``role``: its name in gap_tracking.graph) creates a data
+        # endpoint only where the graph's table says, with ``modes`` its parameter values.
+        self.role, self.modes = role, dict(modes or {})
         self.readers = topic_counts(declare_read_only(node, "expect_readers", [""]).value)
         self.writers = topic_counts(declare_read_only(node, "expect_writers", [""]).value)
         self.matched_readers: dict[str, int] = {}
@@ -403,10 +407,14 @@ class Readiness:
 
     def publisher(self, msg_type: type, topic: str, qos: QoSProfile,
                   out_first: bool = False,
-                  deadline_missed: Callable[[Any], None] | None = None) -> LocalPublisher:
+                  deadline_missed: Callable[[Any], None] | None = None
+                  ) -> LocalPublisher | None:
         """A publisher of CDR bytes whose matched readers are counted; it also serves
         the readers of its process (``LocalBus``), after DDS with ``out_first``;
-        ``deadline_missed`` is called when a deadline of ``qos`` passed without a message."""
+        ``deadline_missed`` is called when a deadline of ``qos`` passed without a message.
+        None when the graph's table has this node not publish the topic in its modes."""
+        if not self._in_graph(topic, True):
+            return None
         events = PublisherEventCallbacks(
             matched=lambda info: self.matched_readers.__setitem__(topic, info.current_count),
             deadline=deadline_missed)
@@ -421,7 +429,10 @@ class Readiness:
     def subscription(self, msg_type: type, topic: str, callback: Callable[[bytes], None],
                      qos: QoSProfile, local: bool = True) -> Any:
         """A raw (CDR bytes) subscription whose matched writers are counted; with
-        ``local``, served in the process when a node of it writes the topic."""
+        ``local``, served in the process when a node of it writes the topic. None when
+        the graph's table has this node not subscribe the topic in its modes."""
+        if not self._in_graph(topic, False):
+            return None
         events = SubscriptionEventCallbacks(
             matched=lambda info: self.matched_writers.__setitem__(topic, info.current_count))
         sub = self.node.create_subscription(msg_type, topics.relative(topic), callback, qos,
@@ -431,6 +442,9 @@ class Readiness:
             LOCAL_BUS.readers.setdefault(sub.topic_name, []).append((self, sub, callback,
                                                                      topic))
         return sub
+
+    def _in_graph(self, topic: str, publishes: bool) -> bool:
+        return self.role is None or graph.creates(self.role, topic, publishes, self.modes)
 
     def missing(self) -> list[str]:
         """What is not matched yet, e.g. ['/gap/measurement readers 1/2']; a reader or

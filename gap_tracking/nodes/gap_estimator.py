@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import replace
-from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
@@ -27,7 +26,7 @@ from std_srvs.srv import Trigger
 
 from gap_tracking import topics, wire
 from gap_tracking.config import (CameraGeometry, CompensatorParams, FilterParams,
-                                 default_config_path)
+                                 resolve_beside)
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.estimation.estimator import GapEstimator, load_compensator_file
 from gap_tracking.nodes.common import (STATE_QOS, STREAM_QOS, Diagnostics, GapTrackingNode,
@@ -50,11 +49,8 @@ class GapEstimatorNode(GapTrackingNode, Node):
         camera = declare_section(self, "camera", CameraGeometry)
         params = declare_section(self, "filter", FilterParams)
         comp_params = declare_section(self, "compensator", CompensatorParams)
-        path = Path(comp_params.weights)
-        if not path.is_absolute():
-            path = default_config_path().parent / path
+        path = resolve_beside(None, comp_params.weights)
         self.diag = Diagnostics(self, "gap estimation", camera.frame_id)
-        self.ready = Readiness(self)
         compensator, warning = load_compensator_file(comp_params, path)
         if warning:
             self.get_logger().warning(warning)
@@ -69,6 +65,14 @@ class GapEstimatorNode(GapTrackingNode, Node):
             self, "publish_filters", False,
             "also publish /gap/estimate_pf and /gap/estimate_kf (evaluation; costs latency)"
         ).value
+        # Open-loop replay: the head's motion does not change the recorded frames,
+        # so it must not enter the model (the launcher sets this false there).
+        self.use_head = declare_read_only(
+            self, "use_head_position", True,
+            "use /welding_head/position as the known input").value
+        self.ready = Readiness(self, "gap_estimator", {
+            "use_head_position": self.use_head, "publish_filters": self.publish_filters,
+            "filter.run_kf": params.run_kf})
         params = replace(params, run_kf=params.run_kf and self.publish_filters)
         # Every code path once before the first frame (kernels load on first use):
         # tracking, a jump, frames without a measurement, a track loss and its recovery.
@@ -77,11 +81,6 @@ class GapEstimatorNode(GapTrackingNode, Node):
             y = math.nan if 40 <= k < 60 else (0.05 * math.sin(k / 20) if k < 120 else 0.4)
             warm.update(1 + k * 1_000_000, y, 0.001 * k)
         self.estimator = GapEstimator(params, camera.period_s, compensator, comp_params)
-        # Open-loop replay: the head's motion does not change the recorded frames,
-        # so it must not enter the model (the launcher sets this false there).
-        self.use_head = declare_read_only(
-            self, "use_head_position", True,
-            "use /welding_head/position as the known input").value
         self.head = HeadHistory()
         self.head_mm = 0.0  # the last head position used (the fallback before any feedback)
         self.path_frame_id = declare_read_only(
@@ -91,11 +90,10 @@ class GapEstimatorNode(GapTrackingNode, Node):
         self.pub_path = self.ready.publisher(PointStamped, topics.PATH_POSITION, STREAM_QOS)
         self.pub = self.ready.publisher(PoseWithCovarianceStamped, topics.ESTIMATE, STREAM_QOS)
         self.pub_pf = self.ready.publisher(PoseWithCovarianceStamped, topics.ESTIMATE_PF,
-                                           STREAM_QOS) if self.publish_filters else None
+                                           STREAM_QOS)
         self.pub_kf = self.ready.publisher(PoseWithCovarianceStamped, topics.ESTIMATE_KF,
-                                           STREAM_QOS) if params.run_kf else None
-        if self.use_head:
-            self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
+                                           STREAM_QOS)
+        self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
         self.ready.subscription(PointStamped, topics.MEASUREMENT, self.on_measurement,
                                 STREAM_QOS)
         self.create_service(Trigger, "~/reset", self.on_reset)

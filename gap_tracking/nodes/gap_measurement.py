@@ -61,7 +61,7 @@ class GapMeasurementNode(GapTrackingNode, Node):
         self.measurer = GapMeasurer(self.camera, params)
         warm_up(self.measurer, self.camera)
         self.diag = Diagnostics(self, "gap measurement", self.camera.frame_id)
-        self.ready = Readiness(self)
+        self.ready = Readiness(self, "gap_measurement")
         self.pub = self.ready.publisher(PointStamped, topics.MEASUREMENT, STREAM_QOS)
         self.ready.subscription(Image, topics.IMAGE, self.on_image, CAMERA_QOS)
 

@@ -72,7 +72,11 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         self.params = declare_section(self, "command", CommandParams)
         self.controller = OffsetController(self.params)
         self.diag = Diagnostics(self, "offset command", self.params.command_frame_id)
-        self.ready = Readiness(self)
+        p = self.params
+        self.ready = Readiness(self, "offset_command", {
+            "command.source": p.source, "command.publish_twist": p.publish_twist,
+            "command.publish_offset": p.publish_offset,
+            "command.twist_position_gain_per_s": p.twist_position_gain_per_s})
         self.head = HeadHistory()
         self.last_stamp = 0
         # When the newest valid estimate's frame was exposed (monotonic s): its receipt
@@ -83,25 +87,18 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         self.end_of_stream_ns: int | None = None
         self.ages_s = array("d")  # each command's frame age (s), for the final latency line
         self.age_stamps = array("q")  # ... and that frame's stamp (ns)
-        p = self.params
         # Commands leave for the robot before anything else of the frame is done.
         qos = command_qos(p.deadline_s)
         missed = (lambda _: self.diag.count("deadline_missed")) if p.deadline_s > 0 else None
         self.pub_twist = self.ready.publisher(TwistStamped, topics.CMD_TWIST, qos,
-                                              out_first=True, deadline_missed=missed) \
-            if p.publish_twist else None
+                                              out_first=True, deadline_missed=missed)
         self.pub_offset = self.ready.publisher(PointStamped, topics.CMD_OFFSET, qos,
-                                               out_first=True, deadline_missed=missed) \
-            if p.publish_offset else None
+                                               out_first=True, deadline_missed=missed)
         self.pub_sent = self.ready.publisher(TimeReference, topics.CMD_SENT, STREAM_QOS)
-        if p.source == "path":
-            self.ready.subscription(PointStamped, topics.PATH_POSITION, self.on_path,
-                                    STREAM_QOS)
-        else:
-            self.ready.subscription(PoseWithCovarianceStamped, topics.ESTIMATE,
-                                    self.on_estimate, STREAM_QOS)
-        if p.source == "deviation" or (p.publish_twist and p.twist_position_gain_per_s > 0):
-            self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
+        self.ready.subscription(PointStamped, topics.PATH_POSITION, self.on_path, STREAM_QOS)
+        self.ready.subscription(PoseWithCovarianceStamped, topics.ESTIMATE, self.on_estimate,
+                                STREAM_QOS)
+        self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS)
         self.create_subscription(Header, topics.relative(topics.END_OF_STREAM),
                                  self.on_end_of_stream, END_QOS)
         self.create_service(SetBool, "~/enable", self.on_enable)

@@ -42,21 +42,21 @@ class ServoSimNode(GapTrackingNode, Node):
         self.params = p
         self.axis = ServoAxis(p)
         self.diag = Diagnostics(self, "simulated axis", SERVO_FRAME_ID)
-        self.ready = Readiness(self)
+        self.ready = Readiness(self, "servo_sim", {"servo.input": p.input})
         self.last_ns = 0
         self.next_publish_ns = 0
         self.cycle_ns = int(round(NS / p.publish_rate_hz))
         self.last_publish_wall = 0.0
         self._timed_out = False
         self.pub = self.ready.publisher(PointStamped, topics.HEAD_POSITION, STATE_QOS)
-        # One command topic, read one way: (message type, topic, decoder, axis input).
-        if p.input == "offset":  # an absolute setpoint (m)
-            kind = (PointStamped, topics.CMD_OFFSET, wire.read_point_stamped,
-                    self.axis.command_offset)
-        else:  # a lateral velocity (m/s)
-            kind = (TwistStamped, topics.CMD_TWIST, wire.read_twist_y, self.axis.command_velocity)
-        msg_type, topic, self._decode, self._command = kind
-        self.ready.subscription(msg_type, topic, self.on_command, COMMAND_QOS)
+        # One command topic, read one way (the graph's table picks it by servo.input): an
+        # absolute setpoint (m) or a lateral velocity (m/s).
+        if p.input == "offset":
+            self._decode, self._command = wire.read_point_stamped, self.axis.command_offset
+        else:
+            self._decode, self._command = wire.read_twist_y, self.axis.command_velocity
+        self.ready.subscription(PointStamped, topics.CMD_OFFSET, self.on_command, COMMAND_QOS)
+        self.ready.subscription(TwistStamped, topics.CMD_TWIST, self.on_command, COMMAND_QOS)
         self.system_clock = p.clock == "system"
         self.origin_ns = time.time_ns()  # system clock: axis time is seconds since this
         if self.system_clock:

@@ -1,0 +1,142 @@
+"""The graph described once: every node, started in each of its modes, creates exactly the
+data endpoints the table in gap_tracking.graph lists for those modes, and the launcher's
+readiness comes from the same table."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from conftest import REPO, BagFactory
+from gap_tracking import graph, launch, topics
+
+# Starts one node per case in this process (rclpy.init / shutdown around each) and prints
+# the data topics it publishes and subscribes, as JSON, one line per case.
+PROBE = """
+import importlib, json, sys
+import rclpy
+from gap_tracking import graph
+module, cls, cases = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
+data = {e.topic for e in graph.GRAPH}
+Node = getattr(importlib.import_module(module), cls)
+for params in cases:
+    args = ["--ros-args"] + [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
+    rclpy.init(args=args)
+    node = Node()
+    pubs = sorted({p.topic_name for p in node.publishers} & data)
+    subs = sorted({s.topic_name for s in node.subscriptions} & data)
+    print(json.dumps({"publishes": pubs, "subscribes": subs}), flush=True)
+    node.destroy_node()
+    rclpy.shutdown()
+"""
+
+
+def _yaml(v: Any) -> str:
+    return json.dumps(v) if not isinstance(v, str) else v
+
+
+def _cases(**choices: list[Any]) -> list[dict[str, Any]]:
+    names = list(choices)
+    return [dict(zip(names, combo)) for combo in itertools.product(*choices.values())]
+
+
+NODE_CASES = {
+    "gap_measurement": ("GapMeasurementNode", [{}]),
+    "gap_estimator": ("GapEstimatorNode", _cases(**{
+        "use_head_position": [True, False], "publish_filters": [True, False],
+        "filter.run_kf": [True, False]})),
+    "offset_command": ("OffsetCommandNode", _cases(**{
+        "command.source": ["path", "deviation"],
+        "command.publish_twist": [True, False], "command.publish_offset": [True, False],
+        "command.twist_position_gain_per_s": [0.0, 5.0]})),
+    "servo_sim": ("ServoSimNode", _cases(**{"servo.input": ["offset", "twist"]})),
+}
+
+
+def _probe(node: str, cls: str, cases: list[dict[str, Any]]) -> list[dict[str, list[str]]]:
+    args = [{k: _yaml(v) for k, v in c.items()} for c in cases]
+    proc = subprocess.run([sys.executable, "-c", PROBE, f"gap_tracking.nodes.{node}", cls,
+                           json.dumps(args)], capture_output=True, text=True, cwd=REPO,
+                          env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"),
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
+
+
+def _expected(node: str, params: dict[str, Any]) -> dict[str, list[str]]:
+    ends = graph.endpoints(node, params)
+    return {"publishes": sorted(e.topic for e in ends if e.publishes),
+            "subscribes": sorted(e.topic for e in ends if not e.publishes)}
+
+
+@pytest.mark.parametrize("node", sorted(NODE_CASES))
+def test_each_node_creates_the_endpoints_the_graph_lists(node: str) -> None:
+    cls, cases = NODE_CASES[node]
+    got = _probe(node, cls, cases)
+    assert len(got) == len(cases)
+    for params, endpoints in zip(cases, got):
+        assert endpoints == _expected(node, params), params
+
+
+def test_the_replay_creates_the_endpoints_the_graph_lists(scenario_bag: BagFactory) -> None:
+    cases = [{"mode": "replay", "bag": str(scenario_bag("paper_ramp")), "lockstep": lock}
+             for lock in (False, True)]
+    cases += [{"mode": "closed_loop", "scenario": "step", "lockstep": lock}
+              for lock in (False, True)]
+    got = _probe("camera_replay", "CameraReplayNode", cases)
+    assert len(got) == len(cases)
+    for params, endpoints in zip(cases, got):
+        assert endpoints == _expected("camera_replay", params), params
+
+
+def test_the_graph_and_the_launcher_know_the_same_nodes_and_topics() -> None:
+    assert set(graph.NODES) == set(launch.NODES)
+    assert {e.topic for e in graph.GRAPH} <= set(topics.TYPES)
+    with pytest.raises(KeyError, match="not in gap_tracking.graph.GRAPH"):
+        graph.creates("gap_measurement", topics.ESTIMATE, True, {})
+
+
+def _run_params(*argv: str) -> dict[str, dict[str, Any]]:
+    from gap_tracking.cli import build_parser
+    args = build_parser().parse_args(["launch", *argv])
+    return launch.Launcher(args)._run_params()
+
+
+def test_readiness_follows_the_table_in_each_mode() -> None:
+    """Closed loop on the wall clock: the replay waits for the head and sends no probe;
+    lock-step open loop: it waits for estimates, the estimator for no head."""
+    wall = _run_params("--scenario", "sine")
+    assert wall["/camera_replay"]["expect_writers"] == [f"{topics.HEAD_POSITION}:1"]
+    assert not any(topics.FRAME_SENT in r for r in wall["/camera_replay"]["expect_readers"])
+    assert f"{topics.HEAD_POSITION}:1" in wall["/gap_estimator"]["expect_writers"]
+    assert wall["/servo_sim"]["expect_readers"] == [f"{topics.HEAD_POSITION}:2"]
+    bag = str(Path(REPO) / "bags")  # any path: nothing is opened
+    lock = _run_params("--bag", bag, "--lockstep", "--record", "/tmp/unused")
+    assert lock["/camera_replay"]["expect_writers"] == [f"{topics.ESTIMATE}:1"]
+    assert f"{topics.HEAD_POSITION}:1" not in lock["/gap_estimator"].get("expect_writers", [])
+    assert f"{topics.ESTIMATE}:2" in lock["/gap_estimator"]["expect_readers"]  # + recorder
+    assert topics.ESTIMATE_KF in lock["/recorder"]["topics"]
+    assert topics.HEAD_POSITION not in lock["/recorder"]["topics"]  # open loop
+
+
+def test_the_nodes_get_the_weights_the_users_config_means(tmp_path: Path) -> None:
+    """One rule for a relative weights path, offline and in the graph: next to the user's
+    config file when it is there, else in the default config folder."""
+    from gap_tracking.config import load_config, resolve_beside
+    (tmp_path / "mine.json").write_text("{}")
+    user = tmp_path / "cell.yaml"
+    user.write_text("/gap_estimator:\n  ros__parameters:\n    compensator:\n"
+                    "      weights: mine.json\n")
+    got = _run_params("--config", str(user), "--scenario", "sine")
+    assert got["/gap_estimator"]["compensator.weights"] == str(tmp_path / "mine.json")
+    assert resolve_beside(load_config(user), "mine.json") == tmp_path / "mine.json"
+    default = _run_params("--scenario", "sine")["/gap_estimator"]["compensator.weights"]
+    assert Path(default) == resolve_beside(None, "bp_compensator.json") and \
+        Path(default).is_file()
