@@ -19,6 +19,14 @@
 #     the measurement after frame 500), but the first 0.29 s are unmodelled:
 #     0.59-0.63 x over the whole run. With the mode in the config
 #     (config/robot_25hz_mode.yaml) from the first frame: 0.49-0.50 x.
+#   - tacks: the frames with a tack on the P1 row are invalid (5 % of them),
+#     and through each the PF coasts on a straight line while the seam curves:
+#     0.57-0.60 x (the same seam without tacks, sine seed 3001: 0.48 x);
+#   - mismatch: the brighter plate shifts the measured ridge by +0.003 mm,
+#     a bias the filter cannot tell from the seam: 0.53-0.56 x.
+#   - narrowing: for 0.4 s there is no gap (a third of the frames invalid).
+# (The ridge-width limits were chosen on tacks, mismatch and narrowing's default
+# seeds 61, 71, 81.)
 defaults:
   mode: offline
   expect:
@@ -69,3 +77,22 @@ cases:
       pf_bp.rmse_mm: [{max: 0.52, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
       pf.rmse_mm: {max: 0.52, of: measured.rmse_mm}
   - {scenario: dropout, seed: 3002}
+  - scenario: tacks
+    seed: 3001
+    expect: &tacks               # target 0.5 x: see above
+      pf_bp.rmse_mm: [{max: 0.62, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
+      pf.rmse_mm: {max: 0.62, of: measured.rmse_mm}
+      measured.valid_fraction: {min: 0.93}
+  - {scenario: tacks, seed: 3002, expect: *tacks}
+  - scenario: mismatch
+    seed: 3001
+    expect: &mismatch            # target 0.5 x: see above
+      pf_bp.rmse_mm: [{max: 0.59, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
+      pf.rmse_mm: {max: 0.59, of: measured.rmse_mm}
+  - {scenario: mismatch, seed: 3002, expect: *mismatch}
+  - scenario: narrowing
+    seed: 3001
+    expect: &closed              # a third of the run has no gap to measure
+      measured.valid_fraction: {min: 0.6}
+      pf_bp.valid_fraction: {min: 0.6}
+  - {scenario: narrowing, seed: 3002, expect: *closed}

@@ -66,6 +66,8 @@
       ambiguity_ratio: 0.6
       allow_p1_only: true
       allow_p2_only: false
+      min_ridge_width_mm: 0.03   # a narrower P1 peak: a spatter streak, or the gap closed
+      max_ridge_width_mm: 0.30   # a wider one: a tack weld or a bead on the P1 row
 
 /gap_estimator:
   ros__parameters:

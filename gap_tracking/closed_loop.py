@@ -96,7 +96,8 @@ def run_closed_loop(scenario: Scenario, config: Config, compensator: BpCompensat
         if k < n:
             truth = float(seam[k] - head - robot[k])
             heads[k] = head
-            m = measurer.measure(renderer.render(truth, scenario.occlusion_at(k)))
+            m = measurer.measure(renderer.render(truth, scenario.occlusion_at(k),
+                                                 scenario.weld_at(k, rate)))
             pipeline.append((k, now_ns, truth, m.deviation_mm))
         if len(pipeline) <= timing.latency_frames and k < n:
             continue

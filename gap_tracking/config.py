@@ -176,6 +176,10 @@ class MeasurementParams(Section):
                                    "a second P1 peak this strong makes P1 ambiguous")
     allow_p1_only: bool = param(True, doc="use P1 alone when the keyhole point is missing")
     allow_p2_only: bool = param(False, doc="use P2 alone when the ridge is missing")
+    min_ridge_width_mm: float = param(0.03, 0.0, 5.0, "a narrower P1 peak is no gap (a "
+                                      "spatter streak, or the gap has closed)")
+    max_ridge_width_mm: float = param(0.30, 0.01, 10.0, "a wider P1 peak is no gap (a tack "
+                                      "weld or a bead on the P1 row)")
 
 
 @dataclass(frozen=True)

@@ -71,6 +71,7 @@ GRAPH: tuple[Endpoint, ...] = (
     # gap_measurement: a frame in, a measurement out.
     _sub("gap_measurement", topics.IMAGE),
     _pub("gap_measurement", topics.MEASUREMENT),
+    _pub("gap_measurement", topics.GAP_WIDTH),
     # gap_estimator: the PF alone and the KF baseline only for evaluation.
     _sub("gap_estimator", topics.MEASUREMENT),
     _sub("gap_estimator", topics.HEAD_POSITION, lambda p: p["use_head_position"]),

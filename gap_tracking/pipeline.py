@@ -106,9 +106,9 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
     is fed."""
     total = _frame_count(bag)
     frame_id = config.camera.frame_id
-    types = {t: topics.TYPES[t] for t in (topics.MEASUREMENT, topics.ESTIMATE_PF,
-                                          topics.ESTIMATE, topics.GROUND_TRUTH,
-                                          topics.CMD_OFFSET)}
+    types = {t: topics.TYPES[t] for t in (topics.MEASUREMENT, topics.GAP_WIDTH,
+                                          topics.ESTIMATE_PF, topics.ESTIMATE,
+                                          topics.GROUND_TRUTH, topics.CMD_OFFSET)}
     if config.filter.run_kf:
         types[topics.ESTIMATE_KF] = topics.POSE_COV_TYPE
     if reference:
@@ -126,6 +126,8 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
             point, pose = wire.point_stamped, wire.pose_with_covariance_stamped
             writer.write(topics.MEASUREMENT, s,
                          point(s, frame_id, t.measurement.deviation_mm * MM))
+            width = t.measurement.width_mm if math.isfinite(t.measurement.p1_mm) else math.nan
+            writer.write(topics.GAP_WIDTH, s, point(s, frame_id, width * MM))
             writer.write(topics.ESTIMATE_PF, s,
                          pose(s, frame_id, e.pf_mm * MM, e.pf_var_mm2 * MM * MM))
             writer.write(topics.ESTIMATE, s,

@@ -10,6 +10,9 @@ so on; ``/diagnostics`` and ``/clock`` stay global, as ROS 2 tools expect them.
 IMAGE = "/camera/ir/image_raw"
 GROUND_TRUTH = "/gap/ground_truth"
 MEASUREMENT = "/gap/measurement"
+# The ridge's width on the P1 row (PointStamped, y m; NaN where the frame shows no
+# gap's ridge): the gap's width as the camera sees it.
+GAP_WIDTH = "/gap/width"
 ESTIMATE = "/gap/estimate"
 ESTIMATE_PF = "/gap/estimate_pf"
 ESTIMATE_KF = "/gap/estimate_kf"
@@ -31,6 +34,7 @@ TYPES = {
     IMAGE: IMAGE_TYPE,
     GROUND_TRUTH: POINT_TYPE,
     MEASUREMENT: POINT_TYPE,
+    GAP_WIDTH: POINT_TYPE,
     ESTIMATE: POSE_COV_TYPE,
     ESTIMATE_PF: POSE_COV_TYPE,
     ESTIMATE_KF: POSE_COV_TYPE,

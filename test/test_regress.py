@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from conftest import REPO, BagFactory, run_cli
+from gap_tracking.camera.scenarios import SCENARIOS
 from gap_tracking.errors import SuiteError
 from gap_tracking.regress.runner import CaseResult, worse_than_baseline
 from gap_tracking.regress.suite import Bound, Check, check, load_suite
@@ -187,8 +188,7 @@ def test_our_scenario_suite_passes_and_a_second_run_comes_from_the_cache(tmp_pat
                    "--json", first, "--junit", junit, "--quiet")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     cases = load_suite(SCENARIO_SUITE).cases
-    assert {c.scenario for c in cases} == {"paper_ramp", "sine", "step", "vibration",
-                                           "dropout"}
+    assert {c.scenario for c in cases} == set(SCENARIOS)
     suite_el = ET.parse(junit).getroot().find("testsuite")
     assert suite_el is not None
     assert (suite_el.get("tests"), suite_el.get("failures")) == (str(len(cases)), "0")

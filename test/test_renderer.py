@@ -1,5 +1,7 @@
 """The synthetic IR camera: deterministic, and shaped by the physics it claims."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -63,8 +65,10 @@ def test_plume_occlusion_hides_the_front(config: Config) -> None:
 
 
 def test_scenarios_match_the_spec(config: Config) -> None:
-    assert set(SCENARIOS) == {"paper_ramp", "sine", "step", "vibration", "dropout"}
-    lengths = {"paper_ramp": 1000, "sine": 3000, "step": 2000, "vibration": 2000, "dropout": 2000}
+    assert set(SCENARIOS) == {"paper_ramp", "sine", "step", "vibration", "dropout", "tacks",
+                              "mismatch", "narrowing"}
+    lengths = {"paper_ramp": 1000, "sine": 3000, "step": 2000, "vibration": 2000, "dropout": 2000,
+               "tacks": 2000, "mismatch": 2000, "narrowing": 2000}
     for name, n in lengths.items():
         assert get_scenario(name).n_frames == n
     seam = get_scenario("paper_ramp").seam_mm(1000.0)
@@ -80,6 +84,15 @@ def test_scenarios_match_the_spec(config: Config) -> None:
     assert sum(drop.occlusion_at(k) is not None for k in range(drop.n_frames)) == 60
     with pytest.raises(ScenarioError, match="paper_ramp"):
         get_scenario("nope")
+    assert get_scenario("sine").weld_at(0, 1000.0) is None  # a plain gap: the old frames
+    tacks = get_scenario("tacks")
+    in_view = [k for k in range(tacks.n_frames)
+               if math.isfinite(tacks.weld_at(k, 1000.0).tack_u_mm)]
+    assert len(in_view) == 3 * 57  # 2.3 mm of seam at 0.04 mm per frame, three times
+    assert tacks.weld_at(400, 1000.0).tack_u_mm == 0.0  # frame 400: the first at the keyhole
+    narrowing = get_scenario("narrowing")
+    widths = [narrowing.weld_at(k, 1000.0).gap_width_mm for k in (0, 750, 1100, 1999)]
+    assert widths == pytest.approx([0.15, 0.075, 0.0, 0.10])
 
 
 def test_render_is_quick_enough_to_run(config: Config) -> None:

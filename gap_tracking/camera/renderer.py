@@ -13,6 +13,13 @@ Physics, not noise on the answer (paper Figs. 3, 6, 7):
   gap; the point wanders laterally from frame to frame (coloured).
 * Disturbances: spatter droplets and streaks, vapour plume haze with flicker,
   shot and read noise, fixed-pattern gain and offset noise, 8-bit saturation.
+* The joint itself (``Weld``, per frame, from the scenario): a gap width that
+  changes along the seam (a narrower gap holds less heat, and the point
+  leans less: at zero width there is neither ridge nor lean); one plate
+  brighter than the other (edge mismatch: a step across the joint, heated
+  by the pool like the ridge); tack welds, which bridge the gap over their
+  length with a wider bead not quite centred on it, passing the rows ahead
+  of the keyhole as the weld advances.
 
 All draws come from generators seeded by the caller; the fixed pattern comes
 from ``camera_seed`` (it belongs to the camera, not to the weld).
@@ -41,6 +48,37 @@ SPATTER_MAX_STREAK_PX = 14.0  # motion-blur length of the fastest droplets in on
 # A closed-loop frame renders again only where the deviation changes a pixel:
 RIDGE_REACH_SIGMA = 15.0  # the ridge's float32 profile is exactly 0 beyond ~14.4 sigma
 KEYHOLE_REACH_EDGES = 16  # beyond 16 blurred edges the keyhole adds < 1e-6 of full scale
+TACK_LENGTH_MM = 1.2      # a tack weld's length along the seam
+TACK_BEAD_FWHM_MM = 0.45  # its bead's width across the joint
+TACK_PEAK = 1.0           # the bead's radiance, in units of ridge_peak (heated like the ridge)
+JOINT_EDGE_MM = 0.03      # how sharp the ends of a tack and the plates' mismatch step are
+
+
+@dataclass(frozen=True)
+class Weld:
+    """What the joint looks like in one frame (from the scenario; no draws).
+
+    gap_width_mm: the gap's width here (None: the renderer's ``gap_width_mm``);
+    mismatch: extra radiance of the plate on the +column side, near the pool (edge
+    mismatch: one plate brighter or higher); tack_u_mm: the centre of a tack weld, mm
+    ahead of the beam along the seam (NaN: none in view); tack_offset_mm: its bead's
+    centre from the gap's, across.
+    """
+
+    gap_width_mm: float | None = None
+    mismatch: float = 0.0
+    tack_u_mm: float = math.nan
+    tack_offset_mm: float = 0.0
+
+    @property
+    def tack_in_view(self) -> bool:
+        """A tack is in the rows ahead of the keyhole."""
+        return math.isfinite(self.tack_u_mm)
+
+    @property
+    def plain(self) -> bool:
+        """Nothing beyond the gap's width: no mismatch, no tack in view."""
+        return self.mismatch == 0.0 and not self.tack_in_view
 
 
 @dataclass(frozen=True)
@@ -115,11 +153,12 @@ class IrCameraRenderer:
         return cv2.GaussianBlur(pool, (0, 0), sigma_px, borderType=cv2.BORDER_REPLICATE)
 
     # ----------------------------------------------------------------- dynamic
-    def render(self, deviation_mm: float, occlusion: Occlusion | None = None) -> np.ndarray:
+    def render(self, deviation_mm: float, occlusion: Occlusion | None = None,
+               weld: Weld | None = None) -> np.ndarray:
         """Render one frame, (H, W) uint8, for the true deviation (gap - beam, mm)."""
-        return self.finish(self.draw(occlusion), deviation_mm)
+        return self.finish(self.draw(occlusion, weld), deviation_mm)
 
-    def draw(self, occlusion: Occlusion | None = None) -> FrameDraws:
+    def draw(self, occlusion: Occlusion | None = None, weld: Weld | None = None) -> FrameDraws:
         """Every random draw of the next frame, and what follows from them alone.
 
         Nothing here depends on the deviation: a closed loop draws (and
@@ -137,7 +176,7 @@ class IrCameraRenderer:
         droplets = self._spatter(occlusion)
         noise = random_u16(self._sensor_rng, (self.camera.height_px, self.camera.width_px))
         return FrameDraws(ridge_flicker, ridge_wander, plume, radius, length, tip_wander,
-                          droplets, noise)
+                          droplets, noise, weld=weld)
 
     def finish(self, d: FrameDraws, deviation_mm: float) -> np.ndarray:
         """The frame of draws ``d`` for the true deviation (mm), (H, W) uint8."""
@@ -153,10 +192,11 @@ class IrCameraRenderer:
         self._add_spatter(radiance, whole, d.droplets)
         return self._expose(radiance, whole, d)
 
-    def prepare(self, occlusion: Occlusion | None = None) -> tuple[FrameDraws, np.ndarray]:
+    def prepare(self, occlusion: Occlusion | None = None, weld: Weld | None = None
+                ) -> tuple[FrameDraws, np.ndarray]:
         """The next frame's draws (keeping only what ``finish_background`` needs) and its
         background: the work a closed loop does ahead of time."""
-        d = self.draw(occlusion)
+        d = self.draw(occlusion, weld)
         base = self.background(d)
         r = self._dynamic_row0
         # A copy, not a view: the rows above are freed.
@@ -179,10 +219,12 @@ class IrCameraRenderer:
         cam, p = self.camera, self.params
         mm = cam.mm_per_px
         centre_px = cam.beam_col_px + (deviation_mm + p.ridge_wander_mm * d.ridge_wander) / mm
-        half_px = RIDGE_REACH_SIGMA * p.gap_width_mm / 2.3548 / mm + 1.0
+        half_px = RIDGE_REACH_SIGMA * self._width_mm(d) / 2.3548 / mm + 1.0
         kr0, kr1, kc0, kc1 = self._keyhole_box(d, deviation_mm)
         c0 = max(min(int(math.floor(centre_px - half_px)), kc0), 0)
         c1 = min(max(int(math.ceil(centre_px + half_px)) + 1, kc1), cam.width_px)
+        if d.weld is not None and not d.weld.plain:  # a step and a wide bead: every column
+            c0, c1 = 0, cam.width_px
         return min(self._ridge_row0, kr0), cam.height_px, c0, max(c1, c0 + 1)
 
     def _keyhole_box(self, d: FrameDraws, deviation_mm: float) -> tuple[int, int, int, int]:
@@ -191,7 +233,7 @@ class IrCameraRenderer:
         cam, p = self.camera, self.params
         mm = cam.mm_per_px
         apex_u = d.keyhole_radius_mm + d.tip_length_mm
-        apex_v = p.tip_lean * deviation_mm + p.tip_wander_mm * d.tip_wander
+        apex_v = self._lean(d) * deviation_mm + p.tip_wander_mm * d.tip_wander
         reach = d.keyhole_radius_mm + KEYHOLE_REACH_EDGES * EDGE_PX * mm
         n = self._patch_px
         r0 = max(cam.beam_row_px + int(math.floor(-reach / mm)), cam.beam_row_px - n, 0)
@@ -207,21 +249,87 @@ class IrCameraRenderer:
                   ) -> np.ndarray:
         """Radiance of the rectangle (row0, row1, col0, col1), float32."""
         r0, r1, c0, c1 = rect
-        along, across = self._ridge(deviation_mm, d.ridge_flicker, d.ridge_wander)
+        along, across = self._ridge(deviation_mm, d.ridge_flicker, d.ridge_wander, d)
+        weld = d.weld
+        tack = None
+        if weld is not None and weld.tack_in_view:  # the tack bridges the gap: no ridge there
+            tack = self._tack_rows(weld)
+            along = along * (1.0 - tack)
         amp, gu, gv = d.plume
         radiance = compose(self._pool[r0:r1, c0:c1], self._ridge_row0 - r0, along,
                            across[c0:c1], np.float32(amp), gu[r0:r1], gv[c0:c1])
+        if weld is not None and not weld.plain:
+            self._add_joint(radiance, rect, deviation_mm, d, tack)
         self._add_keyhole(radiance, rect, deviation_mm, d)
         self._add_spatter(radiance, rect, d.droplets)
         return radiance
 
-    def _ridge(self, deviation_mm: float, flicker: float, wander: float
+    def _width_mm(self, d: FrameDraws) -> float:
+        """The gap's width in frame ``d`` (at least 5 um: the ridge's profile stays finite)."""
+        w = d.weld
+        if w is None or w.gap_width_mm is None:
+            return self.params.gap_width_mm
+        return max(w.gap_width_mm, 0.005)
+
+    def _narrowing(self, d: FrameDraws) -> float:
+        """How much of the ridge's heat and the point's lean a narrower gap keeps (1: the
+        nominal width or wider; 0: no gap)."""
+        w = d.weld
+        if w is None or w.gap_width_mm is None:
+            return 1.0
+        return min(max(w.gap_width_mm, 0.0) / self.params.gap_width_mm, 1.0)
+
+    def _lean(self, d: FrameDraws) -> float:
+        """How far the keyhole's point leans toward the gap in frame ``d``."""
+        return self.params.tip_lean * self._narrowing(d)
+
+    def _plate_along(self) -> np.ndarray:
+        """How the pool heats the joint along the rows from the keyhole on (1 at the
+        keyhole), float32: the ridge's profile without the beam's own heat."""
+        p = self.params
+        u = self._u_mm[self._ridge_row0:]
+        start = 0.5 * p.keyhole_radius_mm
+        along = np.exp(-np.maximum(u - start, 0.0) / p.ridge_decay_mm)
+        return along * (1.0 / (1.0 + np.exp(-(u - start) / 0.03)))
+
+    def _tack_rows(self, weld: Weld) -> np.ndarray:
+        """How much of each row from the keyhole on the tack covers (0-1), float32."""
+        u = self._u_mm[self._ridge_row0:]
+        a, b = weld.tack_u_mm - 0.5 * TACK_LENGTH_MM, weld.tack_u_mm + 0.5 * TACK_LENGTH_MM
+        inside = 1.0 / (1.0 + np.exp(-np.clip((u - a) / JOINT_EDGE_MM, -30, 30)))
+        inside *= 1.0 / (1.0 + np.exp(-np.clip((b - u) / JOINT_EDGE_MM, -30, 30)))
+        return inside.astype(np.float32)
+
+    def _add_joint(self, radiance: np.ndarray, rect: tuple[int, int, int, int],
+                   deviation_mm: float, d: FrameDraws, tack: np.ndarray | None) -> None:
+        """The plates' mismatch step and a tack's bead, on the rows from the keyhole on."""
+        p, weld = self.params, d.weld
+        r0, r1, c0, c1 = rect
+        first = max(r0, self._ridge_row0)
+        if first >= r1 or weld is None:
+            return
+        rows = slice(first - self._ridge_row0, r1 - self._ridge_row0)
+        along = p.ridge_peak * self._plate_along()[rows]
+        v = self._v_mm[c0:c1]
+        centre = deviation_mm + p.ridge_wander_mm * d.ridge_wander
+        out = radiance[first - r0:r1 - r0]
+        if weld.mismatch:
+            step = 1.0 / (1.0 + np.exp(-np.clip((v - centre) / JOINT_EDGE_MM, -30, 30)))
+            out += (weld.mismatch * along)[:, None] * step[None, :].astype(np.float32)
+        if tack is not None:
+            sigma = TACK_BEAD_FWHM_MM / 2.3548
+            bead = np.exp(-0.5 * ((v - centre - weld.tack_offset_mm) / sigma) ** 2)
+            out += (TACK_PEAK * along * tack[rows])[:, None] * bead[None, :].astype(np.float32)
+
+    def _ridge(self, deviation_mm: float, flicker: float, wander: float, d: FrameDraws
                ) -> tuple[np.ndarray, np.ndarray]:
         """The ridge's profiles along (rows from the keyhole on) and across, float32."""
         p = self.params
-        sigma = p.gap_width_mm / 2.3548
+        sigma = self._width_mm(d) / 2.3548
         heat = p.ridge_peak * math.exp(-0.5 * (deviation_mm / p.ridge_heat_range_mm) ** 2)
         heat *= max(0.0, 1.0 + 0.08 * flicker)
+        if d.weld is not None and d.weld.gap_width_mm is not None:
+            heat *= self._narrowing(d)  # a narrower gap holds less heat
         r0 = self._ridge_row0
         u = self._u_mm[r0:]
         start = 0.5 * p.keyhole_radius_mm
@@ -255,7 +363,7 @@ class IrCameraRenderer:
         p, cam = self.params, self.camera
         radius, length = d.keyhole_radius_mm, d.tip_length_mm
         apex_u = radius + length
-        apex_v = p.tip_lean * deviation_mm + p.tip_wander_mm * d.tip_wander
+        apex_v = self._lean(d) * deviation_mm + p.tip_wander_mm * d.tip_wander
         r0, r1, c0, c1 = self._keyhole_box(d, deviation_mm)
         if r0 >= r1 or c0 >= c1:
             return
@@ -352,3 +460,4 @@ class FrameDraws:
     droplets: list[tuple[int, int, np.ndarray]]   # first row, first column, patch
     noise: np.ndarray                             # (H - noise_row0, W) uint16 noise indices
     noise_row0: int = 0                           # the first row ``noise`` holds
+    weld: Weld | None = None                      # the joint in this frame (None: plain)

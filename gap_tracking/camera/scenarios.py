@@ -3,7 +3,9 @@
 A scenario gives, per frame k, the seam's lateral position (mm, in the
 nominal path's frame) and the robot's own path error. The true deviation
 (gap - beam, mm) is ``seam - (head + robot_error)``; in open loop the head
-command is zero, in closed loop it is the servo's position.
+command is zero, in closed loop it is the servo's position. It may also
+give what the joint looks like (``weld_at``): a gap width that changes
+along the seam, one plate brighter than the other, tack welds.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from typing import Callable
 import numpy as np
 
 from gap_tracking.camera.noise import coloured_noise
-from gap_tracking.camera.renderer import Occlusion
+from gap_tracking.camera.renderer import Occlusion, Weld
 from gap_tracking.errors import ScenarioError
 
 SeamFn = Callable[[np.ndarray, int], np.ndarray]  # (frame index k, n_frames) -> seam mm
@@ -40,6 +42,10 @@ class Scenario:
     vibration_mm: float = 0.0          # sinusoidal robot vibration amplitude
     vibration_hz: float = 0.0
     occlusions: tuple[tuple[int, int, str], ...] = field(default=())  # (first frame, n, kind)
+    gap_width: SeamFn | None = None    # the gap's width per frame, mm (None: the renderer's)
+    mismatch: float = 0.0              # extra radiance of one plate (edge mismatch)
+    tacks: tuple[tuple[int, float], ...] = field(default=())  # (frame at the keyhole, offset)
+    travel_mm_s: float = 40.0          # welding speed: how fast a tack comes toward the beam
 
     def seam_mm(self, rate_hz: float) -> np.ndarray:
         """Seam lateral position per frame, (n_frames,) mm."""
@@ -56,6 +62,23 @@ class Scenario:
             err = err + self.vibration_mm * np.sin(2.0 * math.pi * self.vibration_hz * t_s + phase)
         return err
 
+    def weld_at(self, k: int, rate_hz: float) -> Weld | None:
+        """What the joint looks like at frame k (None: a plain gap of the renderer's
+        width). A tack is in view while its centre is less than 1.5 mm ahead of the
+        keyhole and not yet 0.8 mm behind it."""
+        if self.gap_width is None and not self.mismatch and not self.tacks:
+            return None
+        width = None
+        if self.gap_width is not None:
+            width = float(self.gap_width(np.array([float(k)]), self.n_frames)[0])
+        tack_u, offset = math.nan, 0.0
+        travel = self.travel_mm_s / rate_hz
+        for at, off in self.tacks:
+            u = (at - k) * travel
+            if -0.8 < u < 1.5:
+                tack_u, offset = u, off
+        return Weld(width, self.mismatch, tack_u, offset)
+
     def occlusion_at(self, k: int) -> Occlusion | None:
         """The occlusion hiding frame k, if any."""
         for first, count, kind in self.occlusions:
@@ -70,6 +93,12 @@ def _sine(amplitude_mm: float, freq_hz: float, rate_hz: float = 1000.0) -> SeamF
 
 def _step(height_mm: float, at_frame: int) -> SeamFn:
     return lambda k, n: np.where(k >= at_frame, height_mm, 0.0)
+
+
+def _narrowing(k: np.ndarray, n: int) -> np.ndarray:
+    """A gap of 0.15 mm closing to nothing over frames 500-1000, closed until 1300,
+    opening to 0.10 mm by 1600."""
+    return np.interp(k, [0, 500, 1000, 1300, 1600, n], [0.15, 0.15, 0.0, 0.0, 0.10, 0.10])
 
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
@@ -92,6 +121,18 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
              "shower hides the gap (missing measurements).",
              _sine(0.3, 1.5), seed=51,
              occlusions=((500, 20, "plume"), (1100, 20, "spatter"), (1600, 20, "plume"))),
+    Scenario("tacks", 2000,
+             "The sine seam across three tack welds (beads 0.45 mm wide, off the gap's centre "
+             "by +0.10, -0.08, +0.12 mm) that bridge the gap as they pass the rows ahead.",
+             _sine(0.3, 1.5), seed=61, tacks=((400, 0.10), (900, -0.08), (1400, 0.12))),
+    Scenario("mismatch", 2000,
+             "The sine seam between plates of unequal brightness (edge mismatch: the plate on "
+             "one side radiates 0.15 more near the pool, 30 % of the ridge's peak).",
+             _sine(0.3, 1.5), seed=71, mismatch=0.15),
+    Scenario("narrowing", 2000,
+             "The Eq. 11 ramp while the gap closes from 0.15 mm to nothing (frames 500-1000), "
+             "stays closed to 1300 and opens to 0.10 mm by 1600: no gap, nothing to track.",
+             eq11_ramp, seed=81, gap_width=_narrowing),
 )}
 
 

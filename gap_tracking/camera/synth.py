@@ -41,7 +41,8 @@ def synthesize(scenario: Scenario, config: Config, seed: int | None = None
     truth = true_deviation_mm(scenario, config, seed)
     rate = config.camera.frame_rate_hz
     for k in range(scenario.n_frames):
-        image = renderer.render(float(truth[k]), scenario.occlusion_at(k))
+        image = renderer.render(float(truth[k]), scenario.occlusion_at(k),
+                                scenario.weld_at(k, rate))
         yield Frame(k, frame_stamp_ns(k, rate), image, float(truth[k]) * MM)
 
 

@@ -107,3 +107,69 @@ def keyhole_front(patch: np.ndarray, level: float, row0: int, col0: int, tip_row
         count += rows_hit[r]
         total += col_sum[r]
     return area, bottom + 1, total / count
+
+
+@njit(cache=True, nogil=True)
+def ridge_width(profile: np.ndarray, centre: int, templates: np.ndarray, sigmas: np.ndarray
+                ) -> float:
+    """The ridge's std (px) at sample ``centre`` of the profile: of the Gaussians of std
+    ``sigmas`` (px, ascending; ``templates[s]`` is Gaussian s sampled at -h..h, h =
+    ``templates.shape[1] // 2``) centred there, each fitted by least squares with a
+    linear baseline over the window (clipped to the profile), the std that fits best,
+    refined by a parabola through the residuals in log std. NaN when the window holds
+    fewer than 7 samples or no fit has a positive height."""
+    h = templates.shape[1] // 2
+    lo = max(centre - h, 0)
+    hi = min(centre + h + 1, profile.size)
+    n = hi - lo
+    if n < 7 or sigmas.size < 3:
+        return np.nan
+    # Normal equations of y = a + b x + c g(x): the sums without g once, those with g
+    # per std.
+    s1 = sx = sxx = sy = sxy = syy = 0.0
+    for i in range(lo, hi):
+        x = float(i - centre)
+        y = profile[i]
+        s1 += 1.0
+        sx += x
+        sxx += x * x
+        sy += y
+        sxy += x * y
+        syy += y * y
+    res = np.full(sigmas.size, np.inf)
+    for s in range(sigmas.size):
+        sg = sxg = sgg = sgy = 0.0
+        for i in range(lo, hi):
+            x = float(i - centre)
+            g = templates[s, i - centre + h]
+            sg += g
+            sxg += x * g
+            sgg += g * g
+            sgy += g * profile[i]
+        # Cramer's rule on the symmetric 3x3 system (no allocation in the loop).
+        c00 = sxx * sgg - sxg * sxg
+        c01 = sxg * sg - sx * sgg
+        c02 = sx * sxg - sxx * sg
+        det = s1 * c00 + sx * c01 + sg * c02
+        if abs(det) < 1e-9:
+            continue
+        c11 = s1 * sgg - sg * sg
+        c12 = sx * sg - s1 * sxg
+        c22 = s1 * sxx - sx * sx
+        a = (c00 * sy + c01 * sxy + c02 * sgy) / det
+        b = (c01 * sy + c11 * sxy + c12 * sgy) / det
+        c = (c02 * sy + c12 * sxy + c22 * sgy) / det
+        if c <= 0.0:
+            continue
+        res[s] = syy - (a * sy + b * sxy + c * sgy)  # the fit's residual sum of squares
+    best = int(np.argmin(res))
+    if not np.isfinite(res[best]):
+        return np.nan
+    log_s = np.log(sigmas[best])
+    if 0 < best < sigmas.size - 1 and np.isfinite(res[best - 1]) and np.isfinite(res[best + 1]):
+        a, b, c = res[best - 1], res[best], res[best + 1]
+        denom = a - 2.0 * b + c
+        if denom > 0.0:
+            step = 0.5 * (np.log(sigmas[best + 1]) - np.log(sigmas[best - 1]))
+            log_s += 0.5 * (a - c) / denom * step
+    return np.exp(log_s)

@@ -21,6 +21,13 @@ around the keyhole.
   used alone if ``allow_p1_only`` / ``allow_p2_only`` (its variance reported).
   A second ridge-like peak nearly as strong as the first
   (``ambiguity_ratio``) makes P1 ambiguous: spatter on the P1 row.
+* **Width.** Gaussians of FWHM 0.02-0.8 mm, each with a linear baseline, are
+  fitted by least squares to the band profile around the P1 peak; the best
+  one's FWHM is the ridge's width, the gap's width as the camera sees it
+  (blur included). A peak wider than ``max_ridge_width_mm`` is no gap: a tack
+  weld bridging the gap on the P1 row, a bead, or a closed gap's glow; one
+  narrower than ``min_ridge_width_mm`` is a spatter streak. Either makes P1
+  missing, and the frame invalid unless P2 may stand alone.
 
 Invalid frames give NaN and a reason, never a wrong number.
 """
@@ -38,6 +45,9 @@ from gap_tracking.measurement import kernels
 from gap_tracking.measurement.frames import full_scale
 
 NOISE_FLOOR = 0.5 / 255.0  # the smallest noise assumed: half an 8-bit gray level
+WIDTH_FWHM_MM = (0.02, 0.8)  # the ridge widths the width fit tells apart
+WIDTH_STEPS = 12
+WIDTH_WINDOW_MM = 0.4        # half-width of the samples it fits
 
 
 @dataclass(frozen=True)
@@ -56,6 +66,9 @@ class Measurement:
     front_row_px: float = math.nan
     front_col_px: float = math.nan
     keyhole_area_px: int = 0
+    # The ridge's width (FWHM of the Gaussian that fits it best, mm): the gap's width
+    # where the ridge is the gap. NaN where no ridge was fitted.
+    width_mm: float = math.nan
 
     @property
     def valid(self) -> bool:
@@ -91,6 +104,12 @@ class GapMeasurer:
         x = np.arange(len(self._kernel)) - len(self._kernel) // 2
         self._kernel_gain = float(self._kernel @ np.exp(-0.5 * (x / sigma_px) ** 2))
         self._exclusion_px = int(math.ceil(3 * sigma_px))
+        # Gaussians of FWHM 0.02-0.8 mm over +-0.4 mm, for the ridge's width.
+        self._width_sigmas = np.geomspace(WIDTH_FWHM_MM[0], WIDTH_FWHM_MM[1],
+                                          WIDTH_STEPS) / 2.3548 / mm
+        h = int(math.ceil(WIDTH_WINDOW_MM / mm))
+        x = np.arange(-h, h + 1, dtype=np.float64)
+        self._width_templates = np.exp(-0.5 * (x[None, :] / self._width_sigmas[:, None]) ** 2)
         n = int(round(params.keyhole_patch_mm / mm))
         self._kr0 = max(camera.beam_row_px - n, 0)
         self._kr1 = min(camera.beam_row_px + n + 1, camera.height_px)
@@ -104,13 +123,14 @@ class GapMeasurer:
             raise FrameError(f"frame is {'x'.join(map(str, frame.shape))}, the config expects "
                              f"{cam.height_px}x{cam.width_px}")
         full = full_scale(frame.dtype, cam.bit_depth)
-        p1_col, snr = self._p1(frame, full)
+        p1_col, snr, width = self._p1(frame, full)
         p2_col, front_row, area, why_no_p2 = self._p2(frame, full)
         p = self.params
-        p1 = cam.col_to_deviation_mm(p1_col) if snr >= p.min_ridge_snr else math.nan
+        why_no_p1 = self._why_no_ridge(snr, width)
+        p1 = cam.col_to_deviation_mm(p1_col) if not why_no_p1 else math.nan
         p2 = cam.col_to_deviation_mm(p2_col) if not why_no_p2 else math.nan
         v1, v2 = p.p1_std_mm ** 2, p.p2_std_mm ** 2
-        found = (p1_col, front_row, p2_col, area)
+        found = (p1_col, front_row, p2_col, area, width)
         if math.isfinite(p1) and math.isfinite(p2):
             if abs(p1 - p2) > p.gate_mm:
                 return Measurement(math.nan, math.nan, p1, p2, snr, "P1 and P2 disagree", *found)
@@ -121,13 +141,26 @@ class GapMeasurer:
             return Measurement(p1, v1, p1, p2, snr, "", *found)
         if math.isfinite(p2) and p.allow_p2_only:
             return Measurement(p2, v2, p1, p2, snr, "", *found)
-        reason = why_no_p2 or "no ridge on the P1 row"
+        reason = why_no_p2 or why_no_p1
         if not math.isfinite(p1) and why_no_p2:
-            reason = f"{why_no_p2}; no ridge on the P1 row"
+            reason = f"{why_no_p2}; {why_no_p1}"
         return Measurement(math.nan, math.nan, p1, p2, snr, reason, *found)
 
-    def _p1(self, frame: np.ndarray, full: float) -> tuple[float, float]:
-        """Sub-pixel column of the ridge on the P1 band and its SNR (0 when ambiguous)."""
+    def _why_no_ridge(self, snr: float, width_mm: float) -> str:
+        """Why the P1 peak is not the gap's ridge ("" when it is)."""
+        p = self.params
+        if snr < p.min_ridge_snr:
+            return "no ridge on the P1 row"
+        if width_mm > p.max_ridge_width_mm:
+            return (f"P1 peak {width_mm:.2f} mm wide: no gap's ridge (a tack weld or a bead "
+                    f"on the P1 row, or the gap has closed)")
+        if width_mm < p.min_ridge_width_mm:
+            return f"P1 peak {width_mm:.3f} mm wide: no gap's ridge (a spatter streak)"
+        return ""
+
+    def _p1(self, frame: np.ndarray, full: float) -> tuple[float, float, float]:
+        """Sub-pixel column of the ridge on the P1 band, its SNR (0 when ambiguous) and
+        its width (mm; NaN when not fitted)."""
         profile = kernels.band_median(frame[self._r0:self._r1, self._c0:self._c1])
         col, peak, second, noise = kernels.ridge_peak(profile, self._kernel, self._exclusion_px)
         noise = max(noise, NOISE_FLOOR * full) * self._kernel_norm
@@ -136,7 +169,12 @@ class GapMeasurer:
             snr = 0.0  # too faint to be the heated gap, whatever the noise
         if second > self.params.ambiguity_ratio * peak:
             snr = 0.0  # a second peak almost as strong elsewhere: spatter on the row
-        return self._c0 + col, snr
+        width = math.nan
+        if math.isfinite(col):
+            sigma_px = kernels.ridge_width(profile, int(round(col)), self._width_templates,
+                                           self._width_sigmas)
+            width = 2.3548 * sigma_px * self.camera.mm_per_px
+        return self._c0 + col, snr, width
 
     def _p2(self, frame: np.ndarray, full: float) -> tuple[float, float, int, str]:
         """Sub-pixel column and row of the keyhole's front point and the keyhole's area

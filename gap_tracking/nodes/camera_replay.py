@@ -450,10 +450,11 @@ class CameraReplayNode(GapTrackingNode, Node):
         # What does not depend on the head is rendered now, before the first frame:
         # per frame only the rows the ridge and the keyhole reach remain.
         t0 = time.monotonic()
-        ahead = [renderer.prepare(scenario.occlusion_at(k)) for k in range(scenario.n_frames)]
+        rate = self.camera.frame_rate_hz
+        ahead = [renderer.prepare(scenario.occlusion_at(k), scenario.weld_at(k, rate))
+                 for k in range(scenario.n_frames)]
         self.get_logger().info(f"closed loop: {len(ahead)} frame backgrounds rendered ahead "
                                f"in {time.monotonic() - t0:.1f} s")
-        rate = self.camera.frame_rate_hz
         self._world = (scenario, renderer, ahead, scenario.seam_mm(rate),
                        scenario.robot_error_mm(rate, seed))
 

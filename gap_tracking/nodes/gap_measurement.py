@@ -1,4 +1,5 @@
-"""gap_measurement: /camera/ir/image_raw -> /gap/measurement (deviation in m, NaN if none).
+"""gap_measurement: /camera/ir/image_raw -> /gap/measurement (deviation in m, NaN if none)
+and /gap/width (the gap's width in m, NaN where the frame shows no gap's ridge).
 
 Thin adapter over ``gap_tracking.measurement.robust.GapMeasurer``. A bad
 image (encoding, size) is logged, counted in /diagnostics and published as
@@ -63,13 +64,15 @@ class GapMeasurementNode(GapTrackingNode, Node):
         self.diag = Diagnostics(self, "gap measurement", self.camera.frame_id)
         self.ready = Readiness(self, "gap_measurement")
         self.pub = self.ready.publisher(PointStamped, topics.MEASUREMENT, STREAM_QOS)
+        self.width_pub = self.ready.publisher(PointStamped, topics.GAP_WIDTH, STREAM_QOS)
         self.ready.subscription(Image, topics.IMAGE, self.on_image, CAMERA_QOS)
 
     def on_image(self, raw: bytes) -> None:
-        """Measure one frame and publish its deviation with the frame's header."""
+        """Measure one frame and publish its deviation and the gap's width with the
+        frame's header."""
         t0 = time.perf_counter()
         self.diag.received()
-        y = math.nan
+        y = width = math.nan
         stamp, frame_id = None, ""
         try:
             image = wire.read_image(raw)
@@ -78,6 +81,8 @@ class GapMeasurementNode(GapTrackingNode, Node):
             self.diag.count("frames")
             if m.valid:
                 y = m.deviation_mm * MM
+            if math.isfinite(m.p1_mm):
+                width = m.width_mm * MM
             else:
                 self.diag.count("no_valid_gap")
                 self.diag.values["last_invalid_reason"] = m.reason
@@ -89,6 +94,7 @@ class GapMeasurementNode(GapTrackingNode, Node):
                 stamp = wire.stamp_of(raw)
         if stamp is not None:  # NaN for a bad frame, so lock-step and the filter go on
             self.pub.publish(wire.point_stamped(stamp, frame_id, y))
+            self.width_pub.publish(wire.point_stamped(stamp, frame_id, width))
         self.diag.latency(time.perf_counter() - t0)
 
 

@@ -21,7 +21,8 @@ from gap_tracking.errors import ConfigError
 from gap_tracking.nodes.common import (CAMERA_QOS, STREAM_QOS, Diagnostics, GapTrackingNode,
                                        Readiness, declare_read_only, run_nodes)
 
-DEFAULT_TOPICS = [topics.GROUND_TRUTH, topics.MEASUREMENT, topics.ESTIMATE, topics.ESTIMATE_PF,
+DEFAULT_TOPICS = [topics.GROUND_TRUTH, topics.MEASUREMENT, topics.GAP_WIDTH, topics.ESTIMATE,
+                  topics.ESTIMATE_PF,
                   topics.ESTIMATE_KF, topics.PATH_POSITION, topics.CMD_TWIST, topics.CMD_OFFSET,
                   topics.HEAD_POSITION, topics.FRAME_SENT, topics.CMD_SENT]
 

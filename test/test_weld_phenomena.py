@@ -1,0 +1,77 @@
+"""Real-weld phenomena: tack welds, edge mismatch, a gap that closes and opens again.
+
+The scenarios' default seeds (61, 71, 81) were used to choose the ridge-width
+limits; these tests run seed 3001, never used in tuning.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from conftest import BagFactory
+from gap_tracking.camera.replay import iter_bag_frames
+from gap_tracking.camera.scenarios import get_scenario
+from gap_tracking.config import Config
+from gap_tracking.measurement.robust import GapMeasurer
+from gap_tracking.pipeline import FrameTracker
+
+SEED = 3001
+
+
+def _measure(bag, config: Config, measurer: GapMeasurer | None = None):
+    measurer = measurer or GapMeasurer(config.camera, config.measurement)
+    return [(measurer.measure(f.image), f.truth_mm) for f in iter_bag_frames(bag, config.camera)]
+
+
+@pytest.mark.slow
+def test_a_tack_on_the_p1_row_makes_the_frame_invalid_not_wrong(
+        scenario_bag: BagFactory, config: Config) -> None:
+    bag = scenario_bag("tacks", SEED)
+    tacks = get_scenario("tacks")
+    results = _measure(bag, config)
+    wide = [k for k, (m, _) in enumerate(results) if "wide" in m.reason]
+    assert len(wide) >= 3 * 10  # each of the three tacks, for some 10 ms at least
+    assert all(math.isfinite(tacks.weld_at(k, 1000.0).tack_u_mm) for k in wide)
+    errors = [abs(m.deviation_mm - truth) for m, truth in results if m.valid]
+    assert max(errors) < 0.08
+    # Without the width check the same frames give a gap where the bead is.
+    unchecked = GapMeasurer(config.camera, dataclasses.replace(
+        config.measurement, max_ridge_width_mm=10.0))
+    wrong = [abs(unchecked.measure(f.image).deviation_mm - f.truth_mm)
+             for k, f in enumerate(iter_bag_frames(bag, config.camera)) if k in set(wide)]
+    assert np.nanmax(wrong) > 0.08
+
+
+@pytest.mark.slow
+def test_the_width_follows_the_gap_and_a_closed_gap_gives_no_measurement(
+        scenario_bag: BagFactory, config: Config) -> None:
+    """``narrowing``: 0.15 mm wide, closing to nothing over frames 500-1000, closed to
+    1300, 0.10 mm from 1600."""
+    results = _measure(scenario_bag("narrowing", SEED), config)
+    width = np.array([m.width_mm if math.isfinite(m.p1_mm) else math.nan for m, _ in results])
+    wide, narrow = np.nanmedian(width[100:500]), np.nanmedian(width[1700:])
+    assert 0.12 < wide < 0.22 and 0.08 < narrow < 0.16
+    assert wide - narrow > 0.03  # the 0.05 mm the gap narrowed, blur aside
+    assert not any(m.valid for m, _ in results[1000:1300])  # closed: nothing to track
+    assert all("no gap's ridge" in m.reason or "no ridge" in m.reason
+               for m, _ in results[1000:1300])
+
+
+@pytest.mark.slow
+def test_the_filter_picks_the_gap_up_again_without_following_outliers(
+        scenario_bag: BagFactory, config: Config) -> None:
+    """After the 0.4 s without a gap the estimate is back within the measurement's own
+    error, and no first outlier is followed."""
+    res = list(FrameTracker(config, None).track(
+        iter_bag_frames(scenario_bag("narrowing", SEED), config.camera)))
+    after = res[1300:]
+    errors = np.array([r.estimate.pf_mm - r.frame.truth_mm for r in after])
+    back = np.flatnonzero(np.isfinite(errors))
+    assert back[0] < 200 and back.size == len(after) - back[0]  # picked up once, and held
+    assert np.nanmax(np.abs(errors)) < 0.03
+    measured = np.array([r.measurement.deviation_mm - r.frame.truth_mm for r in after])
+    assert np.sqrt(np.nanmean(errors ** 2)) < 0.6 * np.sqrt(np.nanmean(measured ** 2))
