@@ -53,7 +53,7 @@
     measurement:                 # the production measurement (docs/estimation.md)
       ridge_width_mm: 0.10       # the gap width: the heated ridge's expected width
       band_half_rows: 2
-      search_mm: 0.8
+      search_mm: 0.29            # the P1 peak is looked for within +-0.29 mm of the beam (capture range)
       min_ridge_snr: 8.0
       min_ridge_contrast: 0.08
       keyhole_level: 0.98
@@ -66,8 +66,8 @@
       ambiguity_ratio: 0.6
       allow_p1_only: true
       allow_p2_only: false
-      min_ridge_width_mm: 0.03   # a narrower P1 peak: a spatter streak, or the gap closed
-      max_ridge_width_mm: 0.30   # a wider one: a tack weld or a bead on the P1 row
+      min_ridge_width_ratio: 0.3 # a P1 peak narrower than 0.3 x ridge_width_mm: a spatter streak
+      max_ridge_width_ratio: 3.0 # wider than 3 x: a tack weld or a bead on the P1 row, a closed gap
 
 /gap_estimator:
   ros__parameters:

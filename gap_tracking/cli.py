@@ -107,8 +107,8 @@ def cmd_offline(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     """Error statistics of a run bag against its ground truth."""
     from gap_tracking.evaluation import (evaluate_run, format_overview, format_table,
-                                         has_truth, load_run, paper_rows, plot_run,
-                                         run_overview, valid_fractions)
+                                         format_width, has_truth, load_run, paper_rows,
+                                         plot_run, run_overview, valid_fractions)
     if args.truth is None and not has_truth(args.run_bag):  # a real weld: no error figures
         overview = run_overview(args.run_bag)
         print(json.dumps(overview) if args.json else f"{args.run_bag}: "
@@ -131,6 +131,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         cl = result["closed_loop"]
         print(f"closed loop: beam on gap {cl['beam_on_gap_fraction']:.2%} of frames after "
               f"100 ms, max |deviation| {cl['max_abs_deviation_mm']:.4f} mm")
+    if result.get("gap_width"):
+        print(format_width(result["gap_width"]))  # type: ignore[arg-type]
     if args.plot:
         print(f"plot: {args.plot}")
     return 0

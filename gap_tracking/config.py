@@ -159,9 +159,11 @@ class ReferenceMeasurementParams(Section):
 class MeasurementParams(Section):
     """The production measurement (gap_tracking.measurement.robust)."""
 
-    ridge_width_mm: float = param(0.10, 0.01, 5.0, "expected ridge width (FWHM) = the gap width")
+    ridge_width_mm: float = param(0.10, 0.01, 5.0, "expected ridge width (FWHM) = the gap's "
+                                  "width; the width check is relative to it")
     band_half_rows: int = param(2, 0, 50, "rows either side of the P1 row in the P1 band")
-    search_mm: float = param(0.8, 0.05, 20.0, "P1 search half-width around the beam")
+    search_mm: float = param(0.29, 0.05, 20.0, "the P1 peak is looked for within +-this of "
+                             "the beam (the capture range)")
     min_ridge_snr: float = param(8.0, 0.0, 1000.0, "ridge strength over noise for a valid P1")
     min_ridge_contrast: float = param(0.08, 0.0, 1.0,
                                       "smallest ridge height over its surroundings (x full scale)")
@@ -176,10 +178,11 @@ class MeasurementParams(Section):
                                    "a second P1 peak this strong makes P1 ambiguous")
     allow_p1_only: bool = param(True, doc="use P1 alone when the keyhole point is missing")
     allow_p2_only: bool = param(False, doc="use P2 alone when the ridge is missing")
-    min_ridge_width_mm: float = param(0.03, 0.0, 5.0, "a narrower P1 peak is no gap (a "
-                                      "spatter streak, or the gap has closed)")
-    max_ridge_width_mm: float = param(0.30, 0.01, 10.0, "a wider P1 peak is no gap (a tack "
-                                      "weld or a bead on the P1 row)")
+    min_ridge_width_ratio: float = param(0.3, 0.0, 1.0, "a P1 peak narrower than this x "
+                                         "ridge_width_mm is no gap (a spatter streak)")
+    max_ridge_width_ratio: float = param(3.0, 1.0, 100.0, "a P1 peak wider than this x "
+                                         "ridge_width_mm is no gap (a tack weld or a bead "
+                                         "on the P1 row, a closed gap's glow)")
 
 
 @dataclass(frozen=True)

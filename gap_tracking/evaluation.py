@@ -111,6 +111,7 @@ class RunSeries:
     truth_mm: np.ndarray
     methods: dict[str, np.ndarray]
     head_mm: np.ndarray | None
+    width_mm: np.ndarray | None = None  # /gap/width, where the run has it
 
 
 def _value_mm(msg: object, msgtype: str) -> float:
@@ -124,8 +125,7 @@ def load_run(run_bag: str | Path, truth_bag: str | Path | None = None) -> RunSer
     with BagReader(run_bag) as bag:
         available = bag.topics
         wanted = [t for t in METHOD_TOPICS.values() if t in available]
-        if topics.HEAD_POSITION in available:
-            wanted.append(topics.HEAD_POSITION)
+        wanted += [t for t in (topics.HEAD_POSITION, topics.GAP_WIDTH) if t in available]
         if truth_bag is None:
             bag.require(topics.GROUND_TRUTH, topics.POINT_TYPE)
             wanted.append(topics.GROUND_TRUTH)
@@ -147,7 +147,28 @@ def load_run(run_bag: str | Path, truth_bag: str | Path | None = None) -> RunSer
         hs = np.array(sorted(series[topics.HEAD_POSITION]), dtype=np.int64)
         hv = np.array([series[topics.HEAD_POSITION][int(s)] for s in hs])
         head = np.interp(stamps, hs, hv)
-    return RunSeries(stamps, np.array([truth[int(s)] for s in stamps]), methods, head)
+    width = None
+    if series.get(topics.GAP_WIDTH):
+        width = np.array([series[topics.GAP_WIDTH].get(int(s), np.nan) for s in stamps])
+    return RunSeries(stamps, np.array([truth[int(s)] for s in stamps]), methods, head, width)
+
+
+def width_figures(width_mm: np.ndarray) -> dict[str, float] | None:
+    """The gap's width over a run (mm): median, 5 % and 95 % percentiles over the frames
+    that show it, and the fraction that do; None when no frame does."""
+    shown = width_mm[np.isfinite(width_mm)]
+    if not shown.size:
+        return None
+    p5, median, p95 = np.percentile(shown, [5, 50, 95])
+    return {"median_mm": float(median), "p5_mm": float(p5), "p95_mm": float(p95),
+            "shown_fraction": shown.size / width_mm.size}
+
+
+def format_width(figures: dict[str, float]) -> str:
+    """One line of ``width_figures``."""
+    return (f"gap width (the ridge's FWHM): median {figures['median_mm']:.3f} mm, 5-95 % "
+            f"{figures['p5_mm']:.3f}-{figures['p95_mm']:.3f} mm, on "
+            f"{figures['shown_fraction']:.1%} of the frames")
 
 
 def has_truth(run_bag: str | Path) -> bool:
@@ -178,7 +199,8 @@ def run_overview(run_bag: str | Path) -> dict[str, object]:
     """What a run without ground truth can tell: frames, the fraction with a valid
     measurement and a valid estimate, and the range of the commands (mm, mm/s)."""
     values: dict[str, list[float]] = {t: [] for t in (topics.MEASUREMENT, topics.ESTIMATE,
-                                                      topics.CMD_OFFSET, topics.CMD_TWIST)}
+                                                      topics.CMD_OFFSET, topics.CMD_TWIST,
+                                                      topics.GAP_WIDTH)}
     for topic, _, value in run_values(run_bag, list(values)):
         values[topic].append(value)
 
@@ -194,7 +216,9 @@ def run_overview(run_bag: str | Path) -> dict[str, object]:
             "valid_fraction": {"measured": fraction(topics.MEASUREMENT),
                                "pf_bp": fraction(topics.ESTIMATE)},
             "command_offset_mm": extent(topics.CMD_OFFSET),
-            "command_velocity_mm_s": extent(topics.CMD_TWIST)}
+            "command_velocity_mm_s": extent(topics.CMD_TWIST),
+            "gap_width": width_figures(np.array(values[topics.GAP_WIDTH]))
+            if values[topics.GAP_WIDTH] else None}
 
 
 def format_overview(overview: dict[str, object]) -> str:
@@ -206,6 +230,8 @@ def format_overview(overview: dict[str, object]) -> str:
         if overview[key] is not None:
             lo, hi = overview[key]  # type: ignore[misc]
             lines.append(f"{key.split('_')[1]} commands from {lo:.4f} to {hi:.4f} {unit}")
+    if overview.get("gap_width"):
+        lines.append(format_width(overview["gap_width"]))  # type: ignore[arg-type]
     return "\n".join(lines)
 
 
@@ -224,6 +250,8 @@ def evaluate_run(run: RunSeries, first: int | None = None, last: int | None = No
     if run.head_mm is not None:
         t_s = (run.stamps_ns - run.stamps_ns[0]) * 1e-9
         out["closed_loop"] = closed_loop_figures(run.truth_mm[sl], t_s[sl])
+    if run.width_mm is not None:
+        out["gap_width"] = width_figures(run.width_mm[sl])
     return out
 
 
@@ -245,7 +273,8 @@ def valid_fractions(run: RunSeries, first: int, last: int) -> dict[str, float]:
 
 def plot_run(run: RunSeries, first: int | None, last: int | None, out: str | Path,
              title: str = "") -> None:
-    """Deviation curves (paper Fig. 12) and error curves (Fig. 13) as one PNG."""
+    """Deviation curves (paper Fig. 12) and error curves (Fig. 13) as one PNG, with the
+    gap's width below them where the run has it."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -258,7 +287,10 @@ def plot_run(run: RunSeries, first: int | None, last: int | None, out: str | Pat
              "kf": ("Kalman filter", "tab:green", 1.0),
              "pf": ("particle filter", "tab:blue", 1.2),
              "pf_bp": ("PF + BP compensation", "tab:red", 1.4)}
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(11, 8), sharex=True)
+    show_width = run.width_mm is not None and bool(np.isfinite(run.width_mm[sl]).any())
+    fig, axes = plt.subplots(3 if show_width else 2, 1, figsize=(11, 10 if show_width else 8),
+                             sharex=True, height_ratios=[3, 3, 1.4] if show_width else None)
+    ax1, ax2 = axes[0], axes[1]
     for name, values in run.methods.items():
         label, colour, width = style[name]
         ax1.plot(k, values[sl], color=colour, lw=width, label=label)
@@ -275,7 +307,14 @@ def plot_run(run: RunSeries, first: int | None, last: int | None, out: str | Pat
                   "dotted: +-0.05 mm, half the gap")
     ax1.legend(loc="best", fontsize=8)
     ax2.legend(loc="best", fontsize=8)
-    for ax in (ax1, ax2):
+    if show_width:
+        ax2.set_xlabel("")
+        ax3 = axes[2]
+        ax3.plot(k, run.width_mm[sl], ".", color="tab:purple", ms=1.5)  # type: ignore[index]
+        ax3.set_ylabel("gap width / mm")
+        ax3.set_xlabel("sampling point / frame")
+        ax3.set_title("The gap's width as the camera sees it (the ridge's FWHM, /gap/width)")
+    for ax in axes:
         ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(out, dpi=110)

@@ -53,6 +53,8 @@ def test_lockstep_replay_matches_offline_frame_by_frame(scenario_bag: BagFactory
     assert np.array_equal(graph.stamps_ns, offline.stamps_ns)
     for name in ("measured", "pf", "pf_bp", "kf"):
         assert np.array_equal(graph.methods[name], offline.methods[name], equal_nan=True), name
+    assert graph.width_mm is not None and offline.width_mm is not None
+    assert np.array_equal(graph.width_mm, offline.width_mm, equal_nan=True)  # /gap/width
     doc = json.loads(run_cli("evaluate", tmp_path / "graph", "--json", check=True).stdout)
     assert doc["frames"] == 1000
 

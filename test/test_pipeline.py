@@ -26,7 +26,8 @@ def ramp_run(scenario_bag: BagFactory, tmp_path_factory: pytest.TempPathFactory)
 def test_offline_writes_every_topic_per_frame(ramp_run: Path) -> None:
     with BagReader(ramp_run) as bag:
         for topic in (topics.MEASUREMENT, topics.ESTIMATE, topics.ESTIMATE_PF,
-                      topics.ESTIMATE_KF, topics.GROUND_TRUTH, topics.MEASUREMENT_REFERENCE):
+                      topics.ESTIMATE_KF, topics.GROUND_TRUTH, topics.MEASUREMENT_REFERENCE,
+                      topics.GAP_WIDTH):
             assert bag.count(topic) == 1000, topic
         assert bag.topics[topics.ESTIMATE] == topics.POSE_COV_TYPE
         assert bag.topics[topics.MEASUREMENT] == topics.POINT_TYPE
@@ -50,8 +51,12 @@ def test_run_bag_is_si_and_stamped_per_frame(ramp_run: Path) -> None:
 def test_evaluate_json_is_exactly_the_documented_object(ramp_run: Path) -> None:
     proc = run_cli("evaluate", ramp_run, "--from", "501", "--to", "1000", "--json", check=True)
     doc = json.loads(proc.stdout)
-    assert set(doc) == {"frames", "segment", "methods"}
+    assert set(doc) == {"frames", "segment", "methods", "gap_width"}
     assert doc["frames"] == 500 and doc["segment"] == [501, 1000]
+    width = doc["gap_width"]  # the renderer's 0.10 mm gap, blur included
+    assert set(width) == {"median_mm", "p5_mm", "p95_mm", "shown_fraction"}
+    assert 0.09 < width["p5_mm"] < width["median_mm"] < width["p95_mm"] < 0.18
+    assert width["shown_fraction"] > 0.95
     assert {"measured", "pf", "pf_bp", "kf"} <= set(doc["methods"])
     for stats in doc["methods"].values():
         assert set(stats) == set(STAT_KEYS) | {"valid_fraction"}

@@ -15,6 +15,7 @@ import pytest
 from conftest import BagFactory
 from gap_tracking.camera.replay import iter_bag_frames
 from gap_tracking.camera.scenarios import get_scenario
+from gap_tracking.camera.synth import synthesize
 from gap_tracking.config import Config
 from gap_tracking.measurement.robust import GapMeasurer
 from gap_tracking.pipeline import FrameTracker
@@ -40,7 +41,7 @@ def test_a_tack_on_the_p1_row_makes_the_frame_invalid_not_wrong(
     assert max(errors) < 0.08
     # Without the width check the same frames give a gap where the bead is.
     unchecked = GapMeasurer(config.camera, dataclasses.replace(
-        config.measurement, max_ridge_width_mm=10.0))
+        config.measurement, max_ridge_width_ratio=100.0))
     wrong = [abs(unchecked.measure(f.image).deviation_mm - f.truth_mm)
              for k, f in enumerate(iter_bag_frames(bag, config.camera)) if k in set(wide)]
     assert np.nanmax(wrong) > 0.08
@@ -75,3 +76,25 @@ def test_the_filter_picks_the_gap_up_again_without_following_outliers(
     assert np.nanmax(np.abs(errors)) < 0.03
     measured = np.array([r.measurement.deviation_mm - r.frame.truth_mm for r in after])
     assert np.sqrt(np.nanmean(errors ** 2)) < 0.6 * np.sqrt(np.nanmean(measured ** 2))
+
+
+@pytest.mark.parametrize("gap_mm", [0.2, 0.3])
+def test_a_wider_gap_is_measured_once_the_config_gives_its_width(
+        config: Config, gap_mm: float) -> None:
+    """A camera on a 0.2 or 0.3 mm gap: with ``measurement.ridge_width_mm`` set to it, the
+    frames are valid and the width reads wider than the default 0.1 mm gap's."""
+    scene = dataclasses.replace(config, renderer=dataclasses.replace(
+        config.renderer, gap_width_mm=gap_mm))
+    frames = [f for f, _ in zip(synthesize(get_scenario("paper_ramp"), scene, SEED), range(300))]
+    default = GapMeasurer(config.camera, config.measurement)
+    told = GapMeasurer(config.camera, dataclasses.replace(config.measurement,
+                                                          ridge_width_mm=gap_mm))
+    results = [told.measure(f.image) for f in frames]
+    valid = [(m, f) for m, f in zip(results, frames) if m.valid]
+    assert len(valid) > 0.95 * len(frames)
+    errors = np.array([m.deviation_mm - f.truth_mm for m, f in valid])
+    assert np.sqrt(np.mean(errors ** 2)) < 0.02
+    assert np.median([m.width_mm for m, _ in valid]) > gap_mm
+    if gap_mm == 0.3:  # wider than 3 x the default's 0.1 mm: the reason says what to set
+        reasons = [default.measure(f.image).reason for f in frames[:20]]
+        assert all("wider than ridge_width_mm 0.1" in r for r in reasons)

@@ -6,9 +6,9 @@ around the keyhole.
 
 * **P1 (heated ridge).** Per column, the median over the band rows (a
   spatter streak crossing one or two rows is ignored); the profile is
-  correlated with a zero-mean kernel matched to the ridge width (a narrow
-  Gaussian minus a wide one), which cancels the pool's and the plume's slow
-  gradients; the peak is refined to sub-pixel by a parabola through its three
+  correlated with a zero-mean kernel matched to the ridge width up to 0.1 mm
+  (a narrow Gaussian minus a 4x wider one), which cancels the pool's and the
+  plume's slow gradients; the peak is refined to sub-pixel by a parabola through its three
   samples. Its strength over the response's robust noise (MAD) is the SNR;
   below ``min_ridge_snr`` there is no ridge.
 * **P2 (keyhole front point).** Pixels at or above ``keyhole_level`` of full
@@ -21,13 +21,15 @@ around the keyhole.
   used alone if ``allow_p1_only`` / ``allow_p2_only`` (its variance reported).
   A second ridge-like peak nearly as strong as the first
   (``ambiguity_ratio``) makes P1 ambiguous: spatter on the P1 row.
-* **Width.** Gaussians of FWHM 0.02-0.8 mm, each with a linear baseline, are
-  fitted by least squares to the band profile around the P1 peak; the best
+* **Width.** Gaussians of FWHM 0.2-8x ``ridge_width_mm``, each with a linear
+  baseline, are fitted by least squares to the band profile within
+  +-0.4 mm (or 2.5x ``ridge_width_mm``, if wider) of the P1 peak; the best
   one's FWHM is the ridge's width, the gap's width as the camera sees it
-  (blur included). A peak wider than ``max_ridge_width_mm`` is no gap: a tack
-  weld bridging the gap on the P1 row, a bead, or a closed gap's glow; one
-  narrower than ``min_ridge_width_mm`` is a spatter streak. Either makes P1
-  missing, and the frame invalid unless P2 may stand alone.
+  (blur included). A peak wider than ``max_ridge_width_ratio`` x
+  ``ridge_width_mm`` (the gap width the config expects) is no gap: a tack weld
+  bridging the gap on the P1 row, a bead, or a closed gap's glow; one
+  narrower than ``min_ridge_width_ratio`` x it is a spatter streak. Either
+  makes P1 missing, and the frame invalid unless P2 may stand alone.
 
 Invalid frames give NaN and a reason, never a wrong number.
 """
@@ -45,9 +47,17 @@ from gap_tracking.measurement import kernels
 from gap_tracking.measurement.frames import full_scale
 
 NOISE_FLOOR = 0.5 / 255.0  # the smallest noise assumed: half an 8-bit gray level
-WIDTH_FWHM_MM = (0.02, 0.8)  # the ridge widths the width fit tells apart
+# The P1 kernel is matched to the expected ridge width up to this FWHM: a wider ridge's
+# centre is found as well by its sharpest part, while a wider kernel's surround reaches
+# into the pool's curvature (a 0.2 mm gap on our camera: RMSE 0.0127 mm with the 0.1 mm
+# kernel, 0.0189 with a 0.2 mm one).
+P1_KERNEL_MAX_FWHM_MM = 0.10
+# The width fit: the widths it tells apart (x the expected width), and the half-width
+# of the samples it fits (mm: at least WIDTH_WINDOW_MM, else WIDTH_WINDOW x the width).
+WIDTH_RANGE = (0.2, 8.0)
 WIDTH_STEPS = 12
-WIDTH_WINDOW_MM = 0.4        # half-width of the samples it fits
+WIDTH_WINDOW_MM = 0.4
+WIDTH_WINDOW = 2.5
 
 
 @dataclass(frozen=True)
@@ -92,22 +102,25 @@ class GapMeasurer:
         self.camera = camera
         self.params = params
         mm = camera.mm_per_px
-        half = int(round(params.search_mm / mm))
+        sigma_px = min(params.ridge_width_mm, P1_KERNEL_MAX_FWHM_MM) / 2.3548 / mm
+        self._kernel = _ridge_kernel(sigma_px).astype(np.float64)
+        # The band holds the search range and the kernel's reach beyond it on either side,
+        # so that the matched filter's response covers +-search_mm, whatever the width.
+        half = int(round(params.search_mm / mm)) + len(self._kernel) // 2
         self._c0 = max(camera.beam_col_px - half, 0)
         self._c1 = min(camera.beam_col_px + half + 1, camera.width_px)
         self._r0 = max(camera.p1_row_px - params.band_half_rows, 0)
         self._r1 = min(camera.p1_row_px + params.band_half_rows + 1, camera.height_px)
-        sigma_px = params.ridge_width_mm / 2.3548 / mm
-        self._kernel = _ridge_kernel(sigma_px).astype(np.float64)
         self._kernel_norm = float(np.sqrt(np.sum(self._kernel ** 2)))
         # Response of the kernel to a ridge of unit height: contrast -> response.
         x = np.arange(len(self._kernel)) - len(self._kernel) // 2
         self._kernel_gain = float(self._kernel @ np.exp(-0.5 * (x / sigma_px) ** 2))
         self._exclusion_px = int(math.ceil(3 * sigma_px))
-        # Gaussians of FWHM 0.02-0.8 mm over +-0.4 mm, for the ridge's width.
-        self._width_sigmas = np.geomspace(WIDTH_FWHM_MM[0], WIDTH_FWHM_MM[1],
+        # Gaussians of FWHM 0.2-8 x the expected width, fitted over the window.
+        expected = params.ridge_width_mm
+        self._width_sigmas = np.geomspace(WIDTH_RANGE[0] * expected, WIDTH_RANGE[1] * expected,
                                           WIDTH_STEPS) / 2.3548 / mm
-        h = int(math.ceil(WIDTH_WINDOW_MM / mm))
+        h = int(math.ceil(max(WIDTH_WINDOW_MM, WIDTH_WINDOW * expected) / mm))
         x = np.arange(-h, h + 1, dtype=np.float64)
         self._width_templates = np.exp(-0.5 * (x[None, :] / self._width_sigmas[:, None]) ** 2)
         n = int(round(params.keyhole_patch_mm / mm))
@@ -151,10 +164,11 @@ class GapMeasurer:
         p = self.params
         if snr < p.min_ridge_snr:
             return "no ridge on the P1 row"
-        if width_mm > p.max_ridge_width_mm:
+        if width_mm > p.max_ridge_width_ratio * p.ridge_width_mm:
             return (f"P1 peak {width_mm:.2f} mm wide: no gap's ridge (a tack weld or a bead "
-                    f"on the P1 row, or the gap has closed)")
-        if width_mm < p.min_ridge_width_mm:
+                    f"on the P1 row, a closed gap; or a gap wider than ridge_width_mm "
+                    f"{p.ridge_width_mm:g} says)")
+        if width_mm < p.min_ridge_width_ratio * p.ridge_width_mm:
             return f"P1 peak {width_mm:.3f} mm wide: no gap's ridge (a spatter streak)"
         return ""
 
