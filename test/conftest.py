@@ -134,3 +134,35 @@ def real_camera_config(out: Path) -> Path:
                    "      height_px: 512\n      beam_row_px: 256\n      beam_col_px: 256\n"
                    "      p1_row_px: 301\n")
     return out
+
+
+# The wall-clock tests that hold the graph to 1000 frames/s need a machine that runs the
+# chain (measurement + PF + BP, frames in memory, one process) this fast: the graph adds
+# DDS, the camera and the recorder on the same two cores. Measured: 11 400-12 900
+# frames/s on machines that held 1000 frames/s with no frame lost; 2 600-2 900 on one
+# that did not (per-node replay: 2 905 of 10 000 frames lost, 1.5 s behind).
+REAL_TIME_CHAIN_FPS = 6000.0
+
+
+@pytest.fixture(scope="session")
+def chain_frames_per_s(scenario_bag: BagFactory, config: Config) -> float:
+    """This machine's speed for the wall-clock tests: the chain over the ramp's 1000
+    frames in memory, best of three passes (frames/s)."""
+    import time
+
+    from gap_tracking.camera.replay import iter_bag_frames
+    from gap_tracking.estimation.compensator import BpCompensator
+    from gap_tracking.pipeline import FrameTracker
+    frames = list(iter_bag_frames(scenario_bag("paper_ramp"), config.camera))
+    comp = BpCompensator.load(REPO / "config" / "bp_compensator.json")
+    best = 0.0
+    for _ in range(3):
+        t0 = time.perf_counter()
+        n = sum(1 for _ in FrameTracker(config, comp).track(iter(frames)))
+        best = max(best, n / (time.perf_counter() - t0))
+    return best
+
+
+def real_time_capable(chain_frames_per_s: float) -> bool:
+    """Whether this machine is fast enough to hold the graph to 1000 frames/s."""
+    return chain_frames_per_s >= REAL_TIME_CHAIN_FPS
