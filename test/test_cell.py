@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from conftest import (CLI, REPO, BagFactory, fresh_domain, probe_beside_node, procs_on,
-                      run_cli)
+                      real_time_capable, run_cli)
 from gap_tracking import topics, wire
 from gap_tracking.bagio import BagReader
 from gap_tracking.evaluation import load_run
@@ -450,11 +450,14 @@ rclpy.try_shutdown()
 
 
 def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
-        scenario_bag: BagFactory, tmp_path: Path) -> None:
+        scenario_bag: BagFactory, tmp_path: Path, chain_frames_per_s: float) -> None:
     """A "camera PC" (replay + measurement) and a "robot PC" (estimator + command + servo +
     recorder) in two network namespaces joined by a veth pair, DDS over UDP between them
     (subnet discovery, each the other's static peer): the real-time replay of 2000 frames
-    reaches the robot PC complete, every frame estimated and commanded."""
+    reaches the robot PC complete, every frame estimated and commanded. On a machine too
+    slow for 1000 frames/s (``real_time_capable``: there 5 of 2000 measurements were lost)
+    the replay runs at half rate: the two hosts' wiring is what is tested."""
+    rate = "1" if real_time_capable(chain_frames_per_s) else "0.5"
     bag = scenario_bag("step", 3006)
     domain = fresh_domain()
     with _Netns(f"gt{os.getpid() % 10000}") as net:
@@ -478,7 +481,7 @@ def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
             assert "recorder" in ready.stdout.split(), ready.stdout + ready.stderr[-2000:]
             camera = subprocess.run(
                 net.cmd(0, *CLI, "launch", "--nodes", "camera_replay,gap_measurement",
-                        "--bag", str(bag), "--static-peers", net.addresses[1],
+                        "--bag", str(bag), "--rate", rate, "--static-peers", net.addresses[1],
                         "--wait-for", "/gap/measurement:2", *common),  # estimator + recorder
                 capture_output=True, text=True, env=env, cwd=REPO, timeout=180)
             time.sleep(1.0)  # the last estimates and commands cross the link
