@@ -126,8 +126,7 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
             point, pose = wire.point_stamped, wire.pose_with_covariance_stamped
             writer.write(topics.MEASUREMENT, s,
                          point(s, frame_id, t.measurement.deviation_mm * MM))
-            width = t.measurement.width_mm if math.isfinite(t.measurement.p1_mm) else math.nan
-            writer.write(topics.GAP_WIDTH, s, point(s, frame_id, width * MM))
+            writer.write(topics.GAP_WIDTH, s, point(s, frame_id, t.measurement.width_mm * MM))
             writer.write(topics.ESTIMATE_PF, s,
                          pose(s, frame_id, e.pf_mm * MM, e.pf_var_mm2 * MM * MM))
             writer.write(topics.ESTIMATE, s,

@@ -42,8 +42,9 @@ def test_a_tack_on_the_p1_row_makes_the_frame_invalid_not_wrong(
     # Without the width check the same frames give a gap where the bead is.
     unchecked = GapMeasurer(config.camera, dataclasses.replace(
         config.measurement, max_ridge_width_ratio=100.0))
+    tack_frames = set(wide)
     wrong = [abs(unchecked.measure(f.image).deviation_mm - f.truth_mm)
-             for k, f in enumerate(iter_bag_frames(bag, config.camera)) if k in set(wide)]
+             for k, f in enumerate(iter_bag_frames(bag, config.camera)) if k in tack_frames]
     assert np.nanmax(wrong) > 0.08
 
 

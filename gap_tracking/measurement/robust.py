@@ -76,8 +76,8 @@ class Measurement:
     front_row_px: float = math.nan
     front_col_px: float = math.nan
     keyhole_area_px: int = 0
-    # The ridge's width (FWHM of the Gaussian that fits it best, mm): the gap's width
-    # where the ridge is the gap. NaN where no ridge was fitted.
+    # The gap's width: the FWHM (mm) of the Gaussian that fits the ridge best. NaN where
+    # the P1 peak is no gap's ridge (p1_mm NaN).
     width_mm: float = math.nan
 
     @property
@@ -143,7 +143,7 @@ class GapMeasurer:
         p1 = cam.col_to_deviation_mm(p1_col) if not why_no_p1 else math.nan
         p2 = cam.col_to_deviation_mm(p2_col) if not why_no_p2 else math.nan
         v1, v2 = p.p1_std_mm ** 2, p.p2_std_mm ** 2
-        found = (p1_col, front_row, p2_col, area, width)
+        found = (p1_col, front_row, p2_col, area, math.nan if why_no_p1 else width)
         if math.isfinite(p1) and math.isfinite(p2):
             if abs(p1 - p2) > p.gate_mm:
                 return Measurement(math.nan, math.nan, p1, p2, snr, "P1 and P2 disagree", *found)
@@ -174,7 +174,7 @@ class GapMeasurer:
 
     def _p1(self, frame: np.ndarray, full: float) -> tuple[float, float, float]:
         """Sub-pixel column of the ridge on the P1 band, its SNR (0 when ambiguous) and
-        its width (mm; NaN when not fitted)."""
+        its width (mm; NaN when too weak to be fitted)."""
         profile = kernels.band_median(frame[self._r0:self._r1, self._c0:self._c1])
         col, peak, second, noise = kernels.ridge_peak(profile, self._kernel, self._exclusion_px)
         noise = max(noise, NOISE_FLOOR * full) * self._kernel_norm
@@ -184,7 +184,7 @@ class GapMeasurer:
         if second > self.params.ambiguity_ratio * peak:
             snr = 0.0  # a second peak almost as strong elsewhere: spatter on the row
         width = math.nan
-        if math.isfinite(col):
+        if math.isfinite(col) and snr >= self.params.min_ridge_snr:  # else no width needed
             sigma_px = kernels.ridge_width(profile, int(round(col)), self._width_templates,
                                            self._width_sigmas)
             width = 2.3548 * sigma_px * self.camera.mm_per_px

@@ -79,10 +79,9 @@ class GapMeasurementNode(GapTrackingNode, Node):
             stamp, frame_id = image.stamp_ns, image.frame_id
             m = self.measurer.measure(image_to_array(image, self.camera))
             self.diag.count("frames")
+            width = m.width_mm * MM
             if m.valid:
                 y = m.deviation_mm * MM
-            if math.isfinite(m.p1_mm):
-                width = m.width_mm * MM
             else:
                 self.diag.count("no_valid_gap")
                 self.diag.values["last_invalid_reason"] = m.reason
