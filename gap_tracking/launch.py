@@ -115,6 +115,12 @@ DRAIN_S = 0.5
 RECORDER_DRAIN_S = 0.5
 RECORDER_GRACE_S = 20.0
 MAX_DOMAIN_ID = 101  # the ROS 2 domain ids whose DDS ports are valid on Linux
+# On the wall clock (and with a live camera) the measurement skips a frame older than
+# this when it takes it, so a tracker that is behind never works off a queue of old frames.
+# The estimator's limit is twice that: a frame the measurement took is not thrown away
+# after it was measured (in one process the measurement's output is as old as the frame
+# plus the measuring); only a queue of the estimator's own is cut.
+LIVE_MAX_FRAME_AGE_S = 0.01
 LOCKSTEP_WATCHDOG_S = 2.0  # the command watchdog in lock-step: > the camera's lockstep_timeout_s
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 NAMESPACE_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
@@ -218,6 +224,7 @@ class Launcher:
             if self.args.verbose or ("progress " in line or "replay " in line
                                      or "live view on" in line
                                      or "latency" in line or "vibration mode" in line
+                                     or "older than max_frame_age_s" in line
                                      or "error" in line.lower() or "warn" in line.lower()):
                 print(f"[{child.name}] {line}", flush=True)
             if "did NOT keep real time" in line and self.args.deployment == "per-node":
@@ -372,7 +379,9 @@ class Launcher:
         if closed:  # the simulated axis obeys one command; the other is not sent
             command["command.publish_twist"] = cfg.servo.input == "twist"
             command["command.publish_offset"] = cfg.servo.input == "offset"
-        estimator: dict[str, Any] = {"use_head_position": closed, "publish_filters": filters}
+        max_age_s = LIVE_MAX_FRAME_AGE_S if closed and not a.lockstep else 0.0
+        estimator: dict[str, Any] = {"use_head_position": closed, "publish_filters": filters,
+                                     "max_frame_age_s": 2 * max_age_s}
         if a.no_bp:
             estimator["compensator.enabled"] = False
         elif a.weights is not None:
@@ -382,6 +391,7 @@ class Launcher:
             estimator["compensator.weights"] = str(resolve_beside(cfg, cfg.compensator.weights))
         out: dict[str, dict[str, Any]] = {
             "/camera_replay": cam,
+            "/gap_measurement": {"max_frame_age_s": max_age_s},
             "/gap_estimator": estimator,
             "/offset_command": command,
             "/servo_sim": {"servo.clock": "system" if closed and not a.lockstep else "stamps"}}

@@ -72,6 +72,50 @@ def probe_beside_node(module: str, ros_args: list[str], probe: str,
     return result
 
 
+# A probe's lines (a plain rclpy script with ``node``): the /diagnostics counters of
+# every node as counts[(node, key)], and publishers of frames and measurements.
+PROBE_FEED = """
+counts = {}
+def on_diag(msg):
+    for st in msg.status:
+        for kv in st.values:
+            counts[(st.name.split(":")[0], kv.key)] = kv.value
+node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
+images = node.create_publisher(Image, "/camera/ir/image_raw", 100)
+meas = node.create_publisher(PointStamped, "/gap/measurement", 100)
+"""
+
+
+def probe_beside_nodes(nodes: list[str], ros_args: list[str], probe: str,
+                       timeout: float = 120) -> tuple[subprocess.CompletedProcess, list[bool],
+                                                      list[str]]:
+    """Start each of ``nodes`` (gap_tracking.nodes modules) in a process of its own on a
+    fresh domain, run a probe script beside them, end them by SIGINT (SIGKILL after
+    15 s); the probe's result, whether each node was still alive when the probe ended,
+    and each node's output (logs), once no process is left on the domain."""
+    domain = fresh_domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    procs = [subprocess.Popen([sys.executable, "-m", f"gap_tracking.nodes.{n}", "--ros-args",
+                               *ros_args], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True, start_new_session=True)
+             for n in nodes]
+    try:
+        result = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True,
+                                text=True, timeout=timeout, cwd=REPO)
+        alive = [p.poll() is None for p in procs]
+    finally:
+        logs = []
+        for p in procs:
+            os.killpg(p.pid, signal.SIGINT)
+            try:
+                logs.append(p.communicate(timeout=15)[0])
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                logs.append(p.communicate()[0])
+    assert not procs_on(domain), "processes left behind"
+    return result, alive, logs
+
+
 def run_cli(*args: str, check: bool = False, timeout: float = 600) -> subprocess.CompletedProcess:
     """Run ``gap-tracking`` in a subprocess and capture its output."""
     proc = subprocess.run([*CLI, *map(str, args)], capture_output=True, text=True,

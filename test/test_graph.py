@@ -15,10 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import (CLI, REAL_TIME_CHAIN_FPS, REPO, BagFactory, real_camera_config,
+from conftest import (CLI, PROBE_FEED, REAL_TIME_CHAIN_FPS, REPO, BagFactory, real_camera_config,
                       real_recording, real_time_capable, run_cli)
 from conftest import fresh_domain as _domain
 from conftest import probe_beside_node as _probe_beside_node
+from conftest import probe_beside_nodes as _probe_beside_nodes
 from conftest import procs_on as _procs_on
 from gap_tracking import topics
 from gap_tracking.bagio import BagReader
@@ -185,9 +186,9 @@ def test_closed_loop_keeps_the_beam_on_the_gap(tmp_path: Path, scenario: str,
 @pytest.mark.slow
 def test_closed_loop_on_the_wall_clock_runs_on_one_clock(tmp_path: Path) -> None:
     """No lock-step: the frames are stamped on the system clock, the simulated axis
-    reports on that same clock, every frame is measured, estimated and commanded, and
-    the replay says whether it kept real time. (How well the beam stays on the gap on
-    this 2-core machine is reported, not asserted: README, "Closed loop".)"""
+    reports on that same clock, every frame is measured and estimated unless the
+    tracker skipped it as too old (and says how many it skipped), and the replay says
+    whether it kept real time. (How well the beam stays on the gap: the next test.)"""
     started = time.time_ns()
     proc, _ = _launch("--scenario", "step", "--record", str(tmp_path / "wall"))
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
@@ -196,13 +197,22 @@ def test_closed_loop_on_the_wall_clock_runs_on_one_clock(tmp_path: Path) -> None
         frames = [_stamp(m.decode()) for m in bag.messages([topics.GROUND_TRUTH])]
         heads = [_stamp(m.decode()) for m in bag.messages([topics.HEAD_POSITION])]
         paths = {_stamp(m.decode()) for m in bag.messages([topics.PATH_POSITION])}
+        measured = {_stamp(m.decode()) for m in bag.messages([topics.MEASUREMENT])}
     assert started < frames[0] < frames[-1] < time.time_ns()
     # One exposure a millisecond; a frame the camera's buffer lost (the tracker was more
     # than buffer_frames behind) leaves a hole in the stamps, and the replay counts it.
     assert np.all(np.diff(frames) % 1_000_000 == 0) and np.all(np.diff(frames) > 0)
     assert len(frames) + _camera_dropped(proc.stdout) == 2000
     assert started < heads[0] and frames[0] < heads[-1] < time.time_ns()
-    assert paths <= set(frames) and len(paths) > 0.95 * len(frames)
+    assert paths <= measured <= set(frames) and len(paths) > 0.1 * len(frames)
+    assert len(measured) + _skipped(proc.stdout, "frames") == len(frames)
+    assert len(paths) + _skipped(proc.stdout, "measurements") == len(measured)
+
+
+def _skipped(stdout: str, what: str) -> int:
+    """The inputs a tracker node skipped as too old, from its last line (0: none)."""
+    m = re.search(rf"skipped (\d+) of \d+ {what}, older than max_frame_age_s", stdout)
+    return int(m.group(1)) if m else 0
 
 
 def _camera_dropped(stdout: str) -> int:
@@ -212,38 +222,47 @@ def _camera_dropped(stdout: str) -> int:
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("deployment", ["single", "cell"])
 def test_closed_loop_on_the_wall_clock_keeps_the_beam_on_the_gap(
-        chain_frames_per_s: float) -> None:
+        chain_frames_per_s: float, deployment: str) -> None:
     """The main job as a cell runs it: sine in closed loop on the wall clock, start-up
-    included, all five nodes in one process, not recorded (the replay and the command
-    node report beam on gap and latency themselves).
+    included, not recorded (the replay and the command node report beam on gap and
+    latency themselves); all five nodes in one process, or the tracker in one and camera
+    and axis in another (the default).
 
-    On a machine too slow to render, measure and filter 1000 frames/s in one process the
-    camera drops what the tracker cannot take: the loop must then degrade, not diverge
-    (on a machine at 1 800-2 900 chain frames/s: 1 160-1 275 of 3 000 frames taken, beam
-    on gap 87-95 %, max |deviation| 0.085 mm, p99 exposure-to-command latency 25-30 ms;
-    a loop that diverges, as before it ran on one clock, holds the beam on the gap
-    0.24 % of the time)."""
-    proc, _ = _launch("--scenario", "sine", "--deployment", "single")
+    On a machine too slow to render, measure and filter 1000 frames/s the tracker takes
+    fewer frames, and the loop must hold on those: the camera's buffer is short (a
+    frame waiting in it is dead time in the loop) and the tracker skips frames older
+    than 10 ms instead of working off a queue of them. On a machine at 1 800-2 900
+    chain frames/s, 320-880 of 1 000 frames/s taken: beam on gap 100 % in 10 of 10
+    single-process runs (max |deviation| 0.039-0.047 mm, p99 exposure-to-command
+    latency 2.9-7.5 ms) and 97.1-100 % in 8 of 8 cell runs (max 0.046-0.18 mm, p99
+    10.3-11.1 ms). Before, with 10 frames buffered and no age limit: 85-93 % single
+    (p99 25-32 ms) and 33-81 % cell (p99 80-230 ms: a growing queue)."""
+    proc, _ = _launch("--scenario", "sine", "--deployment", deployment)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     beam = re.search(r"replay finished: (\d+) frames .* beam on gap ([\d.]+)% after 100 ms",
                      proc.stdout)
     assert beam is not None, proc.stdout[-3000:]
     sent = int(beam.group(1))
     assert sent + _camera_dropped(proc.stdout) == 3000
-    assert f"exposure-to-command latency over {sent} frames" in proc.stdout
+    latency = re.search(r"exposure-to-command latency over (\d+) frames: p50 [\d.]+ ms, "
+                        r"p99 ([\d.]+)", proc.stdout)
+    assert latency is not None, proc.stdout[-2000:]
+    commanded, p99 = int(latency.group(1)), float(latency.group(2))
+    assert 0.25 * sent < commanded <= sent  # frames skipped as too old are not commanded
+    worst = re.search(r"max \|deviation\| ([\d.]+) mm", proc.stdout)
+    assert worst is not None, proc.stdout[-2000:]
     if real_time_capable(chain_frames_per_s):
         # 100 % in each of eight runs here (README, "Closed loop"); 0.24 % before the loop
         # ran on one clock.
         assert float(beam.group(2)) >= 99.0, proc.stdout[-2000:]
         return
     assert "did NOT keep real time" in proc.stdout
-    assert float(beam.group(2)) >= 75.0, proc.stdout[-2000:]
-    worst = re.search(r"max \|deviation\| ([\d.]+) mm", proc.stdout)
-    assert worst is not None and float(worst.group(1)) < 0.15, proc.stdout[-2000:]
-    p99 = re.search(r"exposure-to-command latency over \d+ frames: p50 [\d.]+ ms, p99 ([\d.]+)",
-                    proc.stdout)
-    assert p99 is not None and float(p99.group(1)) < 50.0, proc.stdout[-2000:]  # no backlog
+    single = deployment == "single"
+    assert float(beam.group(2)) >= (95.0 if single else 90.0), proc.stdout[-2000:]
+    assert float(worst.group(1)) < (0.1 if single else 0.3), proc.stdout[-2000:]
+    assert p99 < (20.0 if single else 25.0), proc.stdout[-2000:]  # no queue
 
 
 ROBOT_CELL = """
@@ -767,15 +786,7 @@ node = rclpy.create_node("garbage")
 got = {}
 node.create_subscription(PointStamped, "/gap/measurement",
                          lambda m: got.setdefault(m.header.stamp.nanosec, m.point.y), 100)
-counts = {}
-def on_diag(msg):
-    for st in msg.status:
-        for kv in st.values:
-            counts[(st.name.split(":")[0], kv.key)] = kv.value
-node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
-images = node.create_publisher(Image, "/camera/ir/image_raw", 100)
-meas = node.create_publisher(PointStamped, "/gap/measurement", 100)
-head = node.create_publisher(PointStamped, "/welding_head/position", 100)
+""" + PROBE_FEED + """head = node.create_publisher(PointStamped, "/welding_head/position", 100)
 end = time.monotonic() + 20
 while node.count_subscribers("/camera/ir/image_raw") < 1 and time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.05)
@@ -827,32 +838,14 @@ def test_malformed_messages_are_counted_and_the_next_good_frame_is_measured() ->
     """Wrong encoding, wrong size, step mismatch, empty data, a 4K image, NaN / inf /
     absurd measurements, backwards stamps, NaN head positions: the nodes count them and
     keep running; the next good frame is measured as the first one was."""
-    domain = _domain()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    nodes = [subprocess.Popen([sys.executable, "-m", f"gap_tracking.nodes.{n}"], env=env,
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                              start_new_session=True)
-             for n in ("gap_measurement", "gap_estimator", "offset_command")]
-    try:
-        probe = subprocess.run([sys.executable, "-c", GARBAGE], env=env, capture_output=True,
-                               text=True, timeout=90, cwd=REPO)
-        alive = [n.poll() is None for n in nodes]
-    finally:
-        logs = []
-        for n in nodes:
-            os.killpg(n.pid, signal.SIGINT)
-            try:
-                logs.append(n.communicate(timeout=15)[0])
-            except subprocess.TimeoutExpired:
-                os.killpg(n.pid, signal.SIGKILL)
-                logs.append(n.communicate()[0])
+    probe, alive, logs = _probe_beside_nodes(
+        ["gap_measurement", "gap_estimator", "offset_command"], [], GARBAGE, timeout=90)
     assert probe.returncode == 0, probe.stderr[-2000:]
     assert all(alive), logs
     first, last, bad_frames, rejected = probe.stdout.split()
     assert math.isfinite(float(first)) and float(last) == pytest.approx(float(first), abs=1e-12)
     assert int(bad_frames) == 5  # every malformed image counted in /diagnostics
     assert int(rejected) >= 1    # the backwards stamp
-    assert not _procs_on(domain)
 
 
 def test_a_12_bit_camera_runs_through_the_graph_with_its_bit_depth(tmp_path: Path) -> None:

@@ -17,7 +17,8 @@ clock in the test's hands. Four ways of sending:
   reader falls further behind (a process stalled, the machine busy), the
   oldest frames are overwritten: they are dropped and never sent, so the
   tracker always works on frames at most ``buffer_frames`` periods old and a
-  stall never leaves a backlog behind. A frame is rendered where the head
+  stall never leaves a backlog behind (``BUFFER_FRAMES``: why the buffer is
+  short). A frame is rendered where the head
   really was, so it also waits until the head's feedback reaches its stamp
   (within ``head_fresh_ns``), at most ``head_wait_ns``.
 
@@ -33,6 +34,12 @@ import numpy as np
 
 MAX_BURST = 50  # frames sent in one tick at most (paced: a replay catching up; unpaced)
 PACED_LATE_FRAMES = 5  # paced: a replay this many frames behind counts them late
+# Wall clock: a tracker that cannot take every frame works, frame after frame, on the
+# oldest the buffer holds, so each buffered frame is a frame period of dead time in the
+# loop. Two frames absorb a jitter of one period and no more: on a machine that
+# measured 400 frames/s in one process, 10 frames gave 16 ms exposure-to-command
+# latency and 87-93 % beam on gap on the sine seam, 2 frames 3 ms and 100 %.
+BUFFER_FRAMES = 2
 
 
 @dataclass(frozen=True)
@@ -63,7 +70,7 @@ class ReplaySchedule:
 
     def __init__(self, period_ns: int, *, rate: float = 1.0, lockstep: bool = False,
                  wall_clock: bool = False, closed_loop: bool = False,
-                 lockstep_timeout_ns: int = 1_000_000_000, buffer_frames: int = 10,
+                 lockstep_timeout_ns: int = 1_000_000_000, buffer_frames: int = BUFFER_FRAMES,
                  head_fresh_ns: int = 2_000_000, head_wait_ns: int = 20_000_000,
                  late_ns: int = 4_000_000) -> None:
         if period_ns <= 0 or buffer_frames < 1:

@@ -53,7 +53,7 @@ from gap_tracking.bagio import BagReader
 from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.camera.replay import paired_messages
 from gap_tracking.camera.scenarios import get_scenario
-from gap_tracking.camera.schedule import ReplaySchedule
+from gap_tracking.camera.schedule import BUFFER_FRAMES, ReplaySchedule
 from gap_tracking.camera.synth import frame_stamp_ns
 from gap_tracking.config import CameraGeometry, RendererParams
 from gap_tracking.errors import ConfigError, GapTrackingError
@@ -95,9 +95,9 @@ class CameraReplayNode(GapTrackingNode, Node):
         self.wait_timeout_s = float(d("wait_timeout_s", 30.0).value)
         self.exit_when_done = d("exit_when_done", True).value
         self.preload_mb = float(d("preload_mb", 2048.0).value)
-        buffer_frames = d("buffer_frames", 10, "closed loop on the wall clock: frames the "
-                          "camera holds for a reader that is behind; older ones are "
-                          "dropped").value
+        buffer_frames = d("buffer_frames", BUFFER_FRAMES, "closed loop on the wall clock: "
+                          "frames the camera holds for a reader that is behind; older ones "
+                          "are dropped").value
         self.wait_ready = [n for n in d("wait_ready", [""]).value if n]
         self._ready_nodes: set[str] = set()
         if self.mode not in ("replay", "closed_loop"):

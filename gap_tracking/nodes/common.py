@@ -265,6 +265,66 @@ class Diagnostics:
         self._last_s = now
 
 
+CLOCK_OFF_NS = NS  # an input this far behind the system clock is not late: its stamp is off
+SAY_EVERY_S = 5.0  # a node says it skips inputs at most this often
+
+
+class FrameAgeGuard:
+    """``max_frame_age_s`` of a tracker node (0: off), for live frames stamped on the
+    system clock: an input (a frame, a measurement) older than that when the node takes
+    it is skipped and counted (``stale_<what>``), neither processed nor passed on.
+
+    A tracker that cannot take every frame then works on the newest instead of a
+    queue of old ones: a command from a frame 100 ms old steers where the gap was,
+    not where it is. Bags and lock-step runs carry frame time, not the system clock:
+    there it stays 0. An input more than ``CLOCK_OFF_NS`` old means the camera stamps
+    on another clock; that is logged as such.
+    """
+
+    def __init__(self, node: Node, diag: "Diagnostics", what: str) -> None:
+        max_age_s = float(declare_read_only(
+            node, "max_frame_age_s", 0.0, "live camera (stamps on the system clock): skip "
+            "an input older than this (s) when it is taken; 0: take every one").value)
+        if not (math.isfinite(max_age_s) and max_age_s >= 0):
+            raise ConfigError(f"max_frame_age_s must be >= 0, got {max_age_s}")
+        self.max_ns = int(max_age_s * NS)
+        self.node, self.diag, self.what = node, diag, what
+        self.counter = f"stale_{what}"
+        self.taken = self.skipped = 0
+        self._said_s = {False: -math.inf, True: -math.inf}  # late; stamped on another clock
+
+    def stale(self, raw: bytes) -> bool:
+        """Whether the stamped message ``raw`` is too old to act on: counted, and skipped."""
+        if not self.max_ns or len(raw) < 12:
+            return False
+        self.taken += 1
+        age_ns = time.time_ns() - wire.stamp_of(raw)
+        if age_ns <= self.max_ns:
+            return False
+        self.skipped += 1
+        self.diag.count(self.counter)
+        self.diag.values["last_stale_age_ms"] = f"{age_ns / 1e6:.1f}"
+        now_s, kind = time.monotonic(), age_ns > CLOCK_OFF_NS
+        if now_s - self._said_s[kind] < SAY_EVERY_S:  # rclpy's throttled logging costs
+            return True                                # more than the skip (it looks up
+        self._said_s[kind] = now_s                     # its caller on every call)
+        log = self.node.get_logger()
+        if kind:
+            log.error(f"input stamped {age_ns / NS:.1f} s before the system clock: the camera "
+                      "does not stamp on this clock (sync it, or set max_frame_age_s 0)")
+        else:
+            log.warning(f"skipped a {self.what[:-1]} {age_ns / 1e6:.1f} ms old (max_frame_age_s "
+                        f"{self.max_ns / 1e6:g} ms): this node is slower than its input")
+        return True
+
+    def report(self) -> None:
+        """Log how many inputs were skipped as too old, if any."""
+        if self.skipped:
+            self.node.get_logger().info(
+                f"skipped {self.skipped} of {self.taken} {self.what}, older than "
+                f"max_frame_age_s ({self.max_ns / 1e6:g} ms) when taken")
+
+
 class LocalBus:
     """Delivery between the nodes of one process without DDS: ROS 2's intra-process
     communication, which rclpy lacks.
@@ -516,8 +576,9 @@ class GapTrackingNode:
     before rclpy's ``Node`` (or ``LifecycleNode``) among a node class's bases.
 
     ``diag`` (Diagnostics) tells when the node's input has gone quiet; ``on_stop()``
-    runs once when the spin ends, before the drain; ``exit_code`` is what the process
-    exits with (0 unless a node sets another, e.g. a replay that failed).
+    runs once when the spin ends, before the drain, ``on_drained()`` after it;
+    ``exit_code`` is what the process exits with (0 unless a node sets another, e.g. a
+    replay that failed).
     """
 
     diag: "Diagnostics"
@@ -525,6 +586,10 @@ class GapTrackingNode:
 
     def on_stop(self) -> None:
         """Called once when the spin ends (nothing by default)."""
+
+    def on_drained(self) -> None:
+        """Called once after the drain, when the node has taken its last message (nothing
+        by default; e.g. a last report of what it did)."""
 
     def drained(self) -> bool:
         """Nothing left to do: no input message for QUIET_S."""
@@ -572,6 +637,8 @@ def run_nodes(factories: Sequence[Callable[[], GapTrackingNode]],
         while rclpy.ok() and not all(n.drained() for n in nodes) and \
                 time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
+        for n in nodes:
+            n.on_drained()
         # A reliable writer that goes away takes what its readers have not yet
         # acknowledged with it (a lagging recorder lost the last 100 ms of frames):
         # wait until every message sent has reached every matched reader.

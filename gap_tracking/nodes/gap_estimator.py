@@ -29,8 +29,9 @@ from gap_tracking.config import (CameraGeometry, CompensatorParams, FilterParams
                                  resolve_beside)
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.estimation.estimator import GapEstimator, load_compensator_file
-from gap_tracking.nodes.common import (STATE_QOS, STREAM_QOS, Diagnostics, GapTrackingNode,
-                                       Readiness, declare_read_only, declare_section, run_nodes)
+from gap_tracking.nodes.common import (STATE_QOS, STREAM_QOS, Diagnostics, FrameAgeGuard,
+                                       GapTrackingNode, Readiness, declare_read_only,
+                                       declare_section, run_nodes)
 from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.units import MM
 
@@ -70,6 +71,7 @@ class GapEstimatorNode(GapTrackingNode, Node):
         self.use_head = declare_read_only(
             self, "use_head_position", True,
             "use /welding_head/position as the known input").value
+        self.age = FrameAgeGuard(self, self.diag, "measurements")
         self.ready = Readiness(self, "gap_estimator", {
             "use_head_position": self.use_head, "publish_filters": self.publish_filters,
             "filter.run_kf": params.run_kf})
@@ -134,6 +136,8 @@ class GapEstimatorNode(GapTrackingNode, Node):
         """Filter one measurement and publish the estimates with its header."""
         t0 = time.perf_counter()
         self.diag.received()
+        if self.age.stale(raw):
+            return
         try:
             stamp, frame_id, y = wire.read_point_stamped(raw)
             e = self.estimator.update(stamp, y / MM,
@@ -168,6 +172,10 @@ class GapEstimatorNode(GapTrackingNode, Node):
         self.diag.count("resets")
         response.success, response.message = True, "filter reset"
         return response
+
+    def on_drained(self) -> None:
+        """The inputs skipped as too old, if any."""
+        self.age.report()
 
 
 def main(args: list[str] | None = None) -> int:

@@ -6,6 +6,9 @@ image (encoding, size) is logged, counted in /diagnostics and published as
 NaN, so the pipeline (and a lock-step replay) keeps going. Images come in as
 CDR bytes and the pixels are read in place (gap_tracking.wire), no message
 object is built.
+
+``max_frame_age_s`` (0: off; ``common.FrameAgeGuard``) is for a live camera:
+a frame older than that when the node takes it is skipped (``stale_frames``).
 """
 
 from __future__ import annotations
@@ -24,8 +27,8 @@ from gap_tracking.config import CameraGeometry, MeasurementParams, RendererParam
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.measurement.frames import image_to_array
 from gap_tracking.measurement.robust import GapMeasurer
-from gap_tracking.nodes.common import (CAMERA_QOS, STREAM_QOS, Diagnostics, GapTrackingNode,
-                                       Readiness, declare_section, run_nodes)
+from gap_tracking.nodes.common import (CAMERA_QOS, STREAM_QOS, Diagnostics, FrameAgeGuard,
+                                       GapTrackingNode, Readiness, declare_section, run_nodes)
 from gap_tracking.units import MM
 
 
@@ -62,6 +65,7 @@ class GapMeasurementNode(GapTrackingNode, Node):
         self.measurer = GapMeasurer(self.camera, params)
         warm_up(self.measurer, self.camera)
         self.diag = Diagnostics(self, "gap measurement", self.camera.frame_id)
+        self.age = FrameAgeGuard(self, self.diag, "frames")
         self.ready = Readiness(self, "gap_measurement")
         self.pub = self.ready.publisher(PointStamped, topics.MEASUREMENT, STREAM_QOS)
         self.width_pub = self.ready.publisher(PointStamped, topics.GAP_WIDTH, STREAM_QOS)
@@ -72,6 +76,8 @@ class GapMeasurementNode(GapTrackingNode, Node):
         frame's header."""
         t0 = time.perf_counter()
         self.diag.received()
+        if self.age.stale(raw):
+            return
         y = width = math.nan
         stamp, frame_id = None, ""
         try:
@@ -95,6 +101,10 @@ class GapMeasurementNode(GapTrackingNode, Node):
             self.pub.publish(wire.point_stamped(stamp, frame_id, y))
             self.width_pub.publish(wire.point_stamped(stamp, frame_id, width))
         self.diag.latency(time.perf_counter() - t0)
+
+    def on_drained(self) -> None:
+        """The inputs skipped as too old, if any."""
+        self.age.report()
 
 
 def main(args: list[str] | None = None) -> int:
