@@ -106,7 +106,8 @@ def probe_beside_nodes(nodes: list[str], ros_args: list[str], probe: str,
     finally:
         logs = []
         for p in procs:
-            os.killpg(p.pid, signal.SIGINT)
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGINT)
             try:
                 logs.append(p.communicate(timeout=15)[0])
             except subprocess.TimeoutExpired:

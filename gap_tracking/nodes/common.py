@@ -182,6 +182,7 @@ class Diagnostics:
         self._last_counts: dict[str, int] = {}
         self._last_s = time.monotonic()
         self._latency: list[float] = []
+        self._said_s: dict[str, float] = {}  # say(): when each key was last logged
         self.last_input_s = time.monotonic()
         self._had_input = False
         node.create_timer(period_s, self.publish)
@@ -230,6 +231,24 @@ class Diagnostics:
         if at.source != "interpolated":
             self.count(f"head_{at.source}")
         return fallback_mm if at.position_mm is None else at.position_mm
+
+    def say(self, key: str, level: str, text: str, every_s: float = 1.0) -> None:
+        """Log ``text`` at ``level`` ("info", "warning", "error"), at most once every
+        ``every_s`` for each ``key``. rclpy's own throttle (``throttle_duration_sec``)
+        looks up its caller on every call, skipped or not: 0.9 ms a call on a slow
+        machine, more than measuring the frame, so a stream of bad inputs would starve
+        the node."""
+        now_s = time.monotonic()
+        if now_s - self._said_s.get(key, -math.inf) < every_s:
+            return
+        self._said_s[key] = now_s
+        log = self.node.get_logger()  # one call site a severity: rclpy insists
+        if level == "error":
+            log.error(text)
+        elif level == "warning":
+            log.warning(text)
+        else:
+            log.info(text)
 
     def latency(self, seconds: float) -> None:
         """Record one processing latency sample."""
@@ -291,7 +310,6 @@ class FrameAgeGuard:
         self.node, self.diag, self.what = node, diag, what
         self.counter = f"stale_{what}"
         self.taken = self.skipped = 0
-        self._said_s = {False: -math.inf, True: -math.inf}  # late; stamped on another clock
 
     def stale(self, raw: bytes) -> bool:
         """Whether the stamped message ``raw`` is too old to act on: counted, and skipped."""
@@ -304,17 +322,14 @@ class FrameAgeGuard:
         self.skipped += 1
         self.diag.count(self.counter)
         self.diag.values["last_stale_age_ms"] = f"{age_ns / 1e6:.1f}"
-        now_s, kind = time.monotonic(), age_ns > CLOCK_OFF_NS
-        if now_s - self._said_s[kind] < SAY_EVERY_S:  # rclpy's throttled logging costs
-            return True                                # more than the skip (it looks up
-        self._said_s[kind] = now_s                     # its caller on every call)
-        log = self.node.get_logger()
-        if kind:
-            log.error(f"input stamped {age_ns / NS:.1f} s before the system clock: the camera "
-                      "does not stamp on this clock (sync it, or set max_frame_age_s 0)")
+        if age_ns > CLOCK_OFF_NS:
+            self.diag.say("clock_off", "error", f"input stamped {age_ns / NS:.1f} s before the "
+                          "system clock: the camera does not stamp on this clock (sync it, or "
+                          "set max_frame_age_s 0)", SAY_EVERY_S)
         else:
-            log.warning(f"skipped a {self.what[:-1]} {age_ns / 1e6:.1f} ms old (max_frame_age_s "
-                        f"{self.max_ns / 1e6:g} ms): this node is slower than its input")
+            self.diag.say("stale", "warning", f"skipped a {self.what[:-1]} {age_ns / 1e6:.1f} ms "
+                          f"old (max_frame_age_s {self.max_ns / 1e6:g} ms): this node is slower "
+                          "than its input", SAY_EVERY_S)
         return True
 
     def report(self) -> None:

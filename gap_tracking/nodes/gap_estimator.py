@@ -145,7 +145,7 @@ class GapEstimatorNode(GapTrackingNode, Node):
         except GapTrackingError as exc:
             self.diag.count("rejected")
             self.diag.values["last_error"] = str(exc)
-            self.get_logger().error(f"measurement rejected: {exc}", throttle_duration_sec=1.0)
+            self.diag.say("rejected", "error", f"measurement rejected: {exc}")
             return
         self.pub.publish(_pose(stamp, frame_id, e.estimate_mm, e.estimate_var_mm2))
         self.pub_path.publish(wire.point_stamped(stamp, self.path_frame_id, e.path_mm * MM))

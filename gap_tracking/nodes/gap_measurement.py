@@ -94,7 +94,7 @@ class GapMeasurementNode(GapTrackingNode, Node):
         except GapTrackingError as exc:
             self.diag.count("bad_frames")
             self.diag.values["last_error"] = str(exc)
-            self.get_logger().error(f"bad frame: {exc}", throttle_duration_sec=1.0)
+            self.diag.say("bad_frame", "error", f"bad frame: {exc}")
             if stamp is None and len(raw) >= 12:
                 stamp = wire.stamp_of(raw)
         if stamp is not None:  # NaN for a bad frame, so lock-step and the filter go on

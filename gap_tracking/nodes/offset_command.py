@@ -181,10 +181,10 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         if cmd.state == "stale":
             self.diag.count("stale_frames")
             if not self.stale:
-                self.get_logger().warning(
-                    f"frame {age_s * 1e3:.0f} ms old (> command.watchdog_s): the tracker is "
-                    "behind the camera; braking and holding until frames are fresh again",
-                    throttle_duration_sec=1.0)
+                self.diag.say("stale", "warning",
+                              f"frame {age_s * 1e3:.0f} ms old (> command.watchdog_s): the "
+                              "tracker is behind the camera; braking and holding until "
+                              "frames are fresh again")
             self.stale = True
         elif math.isfinite(value):
             self.last_good_wall = time.monotonic() - age_s
