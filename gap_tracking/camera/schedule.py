@@ -18,9 +18,9 @@ clock in the test's hands. Four ways of sending:
   oldest frames are overwritten: they are dropped and never sent, so the
   tracker always works on frames at most ``buffer_frames`` periods old and a
   stall never leaves a backlog behind (``BUFFER_FRAMES``: why the buffer is
-  short). A frame is rendered where the head
-  really was, so it also waits until the head's feedback reaches its stamp
-  (within ``head_fresh_ns``), at most ``head_wait_ns``.
+  short). A frame is rendered where the head really was, so it also waits
+  until the head's feedback reaches its stamp (within ``head_fresh_ns``), at
+  most ``head_wait_ns``.
 
 Pause (``paused``) holds every mode; ``step()`` lets one frame out while paused.
 """
