@@ -301,7 +301,11 @@ log["max_active_mm_s"] = max(abs(v) for v in twists) * 1e3 if twists else 0.0
 n = len(twists)
 log["deactivate"] = transition(Transition.TRANSITION_DEACTIVATE)
 log["after_deactivate"] = state()
-feed(100); log["deactivation_cmds"] = twists[n:]
+end = time.monotonic() + 0.3
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.02)
+log["deactivation_cmds"] = twists[n:]
+n = len(twists); feed(100); log["deactivated_cmds"] = len(twists) - n
 log["enable"] = call(enable, SetBool.Request(data=True)).success; log["after_enable"] = state()
 n = len(twists); feed(100); log["enabled_cmds"] = len(twists) - n
 print(json.dumps(log), flush=True)
@@ -312,7 +316,7 @@ rclpy.try_shutdown()
 
 def test_offset_command_is_a_managed_node_that_commands_motion_only_while_active() -> None:
     """Driven through lifecycle_msgs services from a plain rclpy process: nothing while
-    unconfigured or inactive; motion while active; deactivation sends one zero velocity, then
+    unconfigured or inactive; motion while active; deactivation sends a zero velocity, then
     silence; ``~/enable`` true activates again."""
     probe = probe_beside_node("gap_tracking.nodes.offset_command",
                               ["-p", "command.publish_offset:=false"], LIFECYCLE_PROBE)
@@ -324,7 +328,11 @@ def test_offset_command_is_a_managed_node_that_commands_motion_only_while_active
     assert log["activate"] and log["after_activate"] == "active", log
     assert log["active_cmds"] >= 150 and log["max_active_mm_s"] > 1.0, log
     assert log["deactivate"] and log["after_deactivate"] == "inactive", log
-    assert log["deactivation_cmds"] == [0.0], log  # one command: at rest; then nothing
+    # At rest: the rest command, and at most one of the watchdog's hold commands (zero
+    # velocity too: no estimate had come for 0.5 s) still in flight on a loaded machine
+    # (it was there once in CI); then nothing while fed.
+    assert log["deactivation_cmds"] in ([0.0], [0.0, 0.0]), log
+    assert log["deactivated_cmds"] == 0, log
     assert log["enable"] and log["after_enable"] == "active" and log["enabled_cmds"] > 50, log
 
 

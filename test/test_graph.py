@@ -409,7 +409,9 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
     died = re.search(r"launch: (?:node|process of nodes) (\S+) died", err)
     assert proc.returncode == 1 and died and victim in died.group(1).split("+"), err[-2000:]
     n_est, n_cmd, held, moved_for_s, moving = out.split()
-    assert int(n_est) > 500 and int(n_cmd) > 500
+    # About 2 s of tracking (> 500 estimates on a machine that takes every frame; 411
+    # once on one that skips what it cannot take within 10 ms: README, "Closed loop").
+    assert int(n_est) > 200 and int(n_cmd) > 200
     assert int(moving) > 50, err[-3000:]             # the head was tracking
     assert held == "1"                               # the robot was left at rest
     # No motion commanded later than the watchdog time after the last estimate was
