@@ -50,25 +50,10 @@ def procs_on(domain: int) -> list[int]:
 
 def probe_beside_node(module: str, ros_args: list[str], probe: str,
                       *probe_args: str) -> subprocess.CompletedProcess:
-    """Start one node process on a fresh domain, run a probe script (a plain rclpy process)
-    beside it, end the node by SIGINT (SIGKILL after 10 s); the probe's result, once no
-    process is left on the domain."""
-    domain = fresh_domain()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    node = subprocess.Popen([sys.executable, "-m", module, "--ros-args", *ros_args], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    try:
-        result = subprocess.run([sys.executable, "-c", probe, *probe_args], env=env,
-                                capture_output=True, text=True, timeout=60)
-    finally:
-        os.killpg(node.pid, signal.SIGINT)
-        try:
-            node.wait(10)
-        except subprocess.TimeoutExpired:
-            os.killpg(node.pid, signal.SIGKILL)
-            node.wait()
-    assert not procs_on(domain)
+    """``probe_beside_nodes`` with one node (``module``: gap_tracking.nodes.NAME); the
+    probe's result."""
+    result, _, _ = probe_beside_nodes([module.removeprefix("gap_tracking.nodes.")], ros_args,
+                                      probe, *probe_args, timeout=60)
     return result
 
 
@@ -86,13 +71,14 @@ meas = node.create_publisher(PointStamped, "/gap/measurement", 100)
 """
 
 
-def probe_beside_nodes(nodes: list[str], ros_args: list[str], probe: str,
+def probe_beside_nodes(nodes: list[str], ros_args: list[str], probe: str, *probe_args: str,
                        timeout: float = 120) -> tuple[subprocess.CompletedProcess, list[bool],
                                                       list[str]]:
     """Start each of ``nodes`` (gap_tracking.nodes modules) in a process of its own on a
-    fresh domain, run a probe script beside them, end them by SIGINT (SIGKILL after
-    15 s); the probe's result, whether each node was still alive when the probe ended,
-    and each node's output (logs), once no process is left on the domain."""
+    fresh domain, run a probe script (a plain rclpy process, ``probe_args`` its argv)
+    beside them, end them by SIGINT (SIGKILL after 15 s); the probe's result, whether
+    each node was still alive when the probe ended, and each node's output (logs), once
+    no process is left on the domain."""
     domain = fresh_domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     procs = [subprocess.Popen([sys.executable, "-m", f"gap_tracking.nodes.{n}", "--ros-args",
@@ -100,8 +86,8 @@ def probe_beside_nodes(nodes: list[str], ros_args: list[str], probe: str,
                               stderr=subprocess.STDOUT, text=True, start_new_session=True)
              for n in nodes]
     try:
-        result = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True,
-                                text=True, timeout=timeout, cwd=REPO)
+        result = subprocess.run([sys.executable, "-c", probe, *probe_args], env=env,
+                                capture_output=True, text=True, timeout=timeout, cwd=REPO)
         alive = [p.poll() is None for p in procs]
     finally:
         logs = []

@@ -234,11 +234,11 @@ def test_closed_loop_on_the_wall_clock_keeps_the_beam_on_the_gap(
     fewer frames, and the loop must hold on those: the camera's buffer is short (a
     frame waiting in it is dead time in the loop) and the tracker skips frames older
     than 10 ms instead of working off a queue of them. On a machine at 1 800-2 900
-    chain frames/s, 320-880 of 1 000 frames/s taken: beam on gap 100 % in 10 of 10
-    single-process runs (max |deviation| 0.039-0.047 mm, p99 exposure-to-command
-    latency 2.9-7.5 ms) and 97.1-100 % in 8 of 8 cell runs (max 0.046-0.18 mm, p99
-    10.3-11.1 ms). Before, with 10 frames buffered and no age limit: 85-93 % single
-    (p99 25-32 ms) and 33-81 % cell (p99 80-230 ms: a growing queue)."""
+    chain frames/s, 310-600 of 1 000 frames/s taken: beam on gap 99.5-100 % in 4
+    single-process runs (max |deviation| 0.040-0.063 mm, p99 exposure-to-command
+    latency 5.7-7.9 ms) and 97.8-100 % in 4 cell runs (max 0.046-0.070 mm, p99
+    10.8-11.1 ms). Before, with 10 frames buffered and no age limit: 85-93 % single
+    (p99 25-32 ms) and 33-74 % cell (p99 79-227 ms: a growing queue)."""
     proc, _ = _launch("--scenario", "sine", "--deployment", deployment)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     beam = re.search(r"replay finished: (\d+) frames .* beam on gap ([\d.]+)% after 100 ms",

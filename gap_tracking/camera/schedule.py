@@ -37,8 +37,9 @@ PACED_LATE_FRAMES = 5  # paced: a replay this many frames behind counts them lat
 # Wall clock: a tracker that cannot take every frame works, frame after frame, on the
 # oldest the buffer holds, so each buffered frame is a frame period of dead time in the
 # loop. Two frames absorb a jitter of one period and no more: on a machine that
-# measured 400 frames/s in one process, 10 frames gave 16 ms exposure-to-command
-# latency and 87-93 % beam on gap on the sine seam, 2 frames 3 ms and 100 %.
+# ran the whole graph in one process at 400 frames/s, 10 frames gave 16-17 ms
+# exposure-to-command latency (p50) and 85-93 % beam on gap on the sine seam, 2
+# frames 3-4 ms and 99.5-100 %.
 BUFFER_FRAMES = 2
 
 

@@ -10,7 +10,9 @@ gap's position in the path frame (/gap/path_position: that head position +
 the estimate; without ``use_head_position``, as in an open-loop replay, the
 head is held at 0 and it is the estimate), which the command law steers by.
 ``~/reset``
-(std_srvs/Trigger) starts the filter over.
+(std_srvs/Trigger) starts the filter over. ``max_frame_age_s`` (0: off;
+``common.FrameAgeGuard``) is for live frames: a measurement older than that
+when the node takes it is skipped (``stale_measurements``).
 """
 
 from __future__ import annotations
