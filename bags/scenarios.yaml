@@ -21,7 +21,7 @@
 #     (config/robot_25hz_mode.yaml) from the first frame: 0.49-0.50 x.
 #   - tacks: the frames with a tack on the P1 row are invalid (5 % of them),
 #     and through each the PF coasts on a straight line while the seam curves:
-#     0.57-0.60 x (the same seam without tacks, sine seed 3001: 0.48 x);
+#     0.52-0.56 x (the same seam without tacks, sine seed 3001: 0.48 x);
 #   - mismatch: the brighter plate shifts the measured ridge by +0.003 mm,
 #     a bias the filter cannot tell from the seam: 0.53-0.56 x.
 #   - narrowing: for 0.4 s there is no gap (a third of the frames invalid).
@@ -80,8 +80,8 @@ cases:
   - scenario: tacks
     seed: 3001
     expect: &tacks               # target 0.5 x: see above
-      pf_bp.rmse_mm: [{max: 0.62, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
-      pf.rmse_mm: {max: 0.62, of: measured.rmse_mm}
+      pf_bp.rmse_mm: [{max: 0.58, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
+      pf.rmse_mm: {max: 0.58, of: measured.rmse_mm}
       measured.valid_fraction: {min: 0.93}
   - {scenario: tacks, seed: 3002, expect: *tacks}
   - scenario: mismatch

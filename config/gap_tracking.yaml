@@ -98,6 +98,8 @@
       coast_s: 0.03              # valid this long without a valid measurement (dropout bursts: 20 ms)
       reacquire_frames: 3        # then start over from 3 consecutive measurements that agree ...
       reacquire_spread_mm: 0.08  # ... within 0.08 mm: a stray first value is not followed
+      confirm_sigma: 5.0         # a measurement 5 spreads off the prediction is held a frame ...
+      confirm_spread_mm: 0.04    # ... and taken when the next is within 0.04 mm of it (a step), else dropped
       seed: 1
       run_kf: true
     compensator:

@@ -227,6 +227,12 @@ class FilterParams(Section):
                            "an estimate stays valid this long after the last valid "
                            "measurement; then NaN until one comes, around which the "
                            "particles are re-drawn")
+    confirm_sigma: float = param(5.0, 0.0, 1e6, "a measurement this many spreads (the "
+                                 "prediction's and the noise scale's) from the prediction "
+                                 "is held a frame, until the next says step or outlier "
+                                 "(0: off)")
+    confirm_spread_mm: float = param(0.04, 0.0, 10.0, "... a step when the next "
+                                     "measurement is within this of the held one")
     seed: int = param(1, 0, 2**31 - 1, "seed of the filter's generator")
     run_kf: bool = param(True, doc="also run the Kalman filter baseline (/gap/estimate_kf)")
 

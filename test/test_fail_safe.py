@@ -9,6 +9,7 @@ longer than the coast time the setpoint brakes and then stays where it is.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -124,3 +125,27 @@ def test_an_absurd_measurement_is_no_measurement(config: Config) -> None:
     for k, y in enumerate((1e300, math.inf, -1e9), start=50):
         assert est.update(k * MS, y, 0.0).estimate_mm == pytest.approx(0.1, abs=0.02)
     assert est.update(60 * MS, 0.1, 0.0).estimate_mm == pytest.approx(0.1, abs=0.02)
+
+
+def test_one_frame_far_off_is_held_and_dropped_a_step_is_taken_from_its_second_frame(
+        config: Config) -> None:
+    """A spatter taken for the gap, 0.3 mm off for one frame: no estimate for that frame
+    (step or outlier: the next frame says), then the track as before. A 0.15 mm step in
+    the seam: taken from its second frame on. Without the hold the particle filter's
+    jumps follow the outlier."""
+    rng = np.random.default_rng(8)
+    noise = rng.normal(0.0, 0.012, 400)
+    ys = 0.05 + noise
+    ys[150] = 0.35  # one false measurement
+    ys[250:] += 0.15  # a step
+    results = {}
+    for name, sigma in (("held", config.filter.confirm_sigma), ("unheld", 0.0)):
+        est = GapEstimator(replace(config.filter, confirm_sigma=sigma), config.camera.period_s)
+        results[name] = (est, [est.update(k * MS, float(y), 0.0) for k, y in enumerate(ys, 1)])
+    est, out = results["held"]
+    assert math.isnan(out[150].estimate_mm) and est.outliers == 1
+    assert max(abs(e.estimate_mm - 0.05) for e in out[151:250]) < 0.03
+    assert math.isnan(out[250].estimate_mm)  # the step's first frame: not yet known
+    assert abs(out[251].estimate_mm - 0.2) < 0.03 and abs(out[260].estimate_mm - 0.2) < 0.03
+    _, unheld = results["unheld"]
+    assert abs(unheld[150].estimate_mm - 0.05) > 0.1  # followed without the hold

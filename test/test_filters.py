@@ -115,6 +115,16 @@ def test_pf_predict_only_on_nan_keeps_moving() -> None:
     assert not est.updated and est.mean_mm == pytest.approx(0.12, abs=1e-3)
 
 
+def test_pf_reinit_keeps_the_predicted_rates() -> None:
+    """Re-drawn around a measurement after a long stretch unseen, the cloud keeps the rates
+    it was predicted with: the seam does not stop because the camera lost it."""
+    pf = ParticleFilter(_model(accel_std_mm_s2=1.0), 1000, np.random.default_rng(7))
+    pf.x[1] = 3.0
+    pf.reinit(0.2)
+    assert np.mean(pf.x[0]) == pytest.approx(0.2, abs=0.01)
+    assert np.allclose(pf.x[1], 3.0)
+
+
 def test_pf_head_motion_is_a_known_input() -> None:
     """A head move toward the gap lowers the deviation at once; the filter does not lag it."""
     m = _model(accel_std_mm_s2=20.0, meas_std_mm=0.01)

@@ -23,7 +23,7 @@ from gap_tracking.estimation.compensator import (BpCompensator, FeatureTracker, 
                                                  InnovationGate)
 from gap_tracking.estimation.kalman import KalmanFilter
 from gap_tracking.estimation.model import GapStateModel
-from gap_tracking.estimation.particle_filter import ParticleFilter
+from gap_tracking.estimation.particle_filter import ParticleFilter, PfEstimate
 from gap_tracking.estimation.vibration import VibrationFinder, VibrationMode
 
 # Looks in a row (one every 32 frames) that must no longer see a mode found before it is
@@ -127,7 +127,11 @@ class GapEstimator:
         self._last_stamp_ns: int | None = None
         self._last_head_mm: float | None = None
         self._last_valid_ns: int | None = None  # stamp of the last valid measurement
+        self._last_pf: PfEstimate | None = None  # the last step's estimate, and its step
+        self._last_dt_s = self.period_s
         self._candidates: deque[float] = deque(maxlen=p.reacquire_frames)
+        self._held_mm = math.nan  # a measurement far from the prediction, held a frame
+        self.outliers = 0  # held measurements the next frame did not confirm
 
     def observed(self, stamp_ns: int) -> bool:
         """Whether an estimate at ``stamp_ns`` rests on a measurement: one was valid at most
@@ -229,6 +233,28 @@ class GapEstimator:
         self._candidates.clear()
         return measured_mm
 
+    def _confirm(self, measured_mm: float, move_mm: float) -> float:
+        """The measurement the filter takes, or NaN while it cannot tell a step from an
+        outlier. A measurement more than ``confirm_sigma`` spreads (the last estimate's
+        and the noise scale's) from where the filter expects it is held for a frame: a
+        step in the seam (a tack, a fixture) shows again in the next frame, within
+        ``confirm_spread_mm`` of the held value, and is taken then; a spatter or a
+        reflection taken for the gap does not, and is dropped (``outliers``). The
+        particle filter's jumps would follow either in the frame it shows."""
+        p = self.params
+        held, self._held_mm = self._held_mm - move_mm, math.nan
+        last = self._last_pf
+        if p.confirm_sigma > 0 and math.isfinite(measured_mm) and last is not None:
+            expected = last.mean_mm + last.rate_mm_s * self._last_dt_s - move_mm
+            spread = math.sqrt(last.var_mm2 + self.model.meas_std_mm ** 2)
+            if abs(measured_mm - expected) > p.confirm_sigma * spread:
+                if abs(measured_mm - held) <= p.confirm_spread_mm:
+                    return measured_mm  # seen twice: the seam moved
+                self._held_mm = measured_mm
+        if math.isfinite(held):
+            self.outliers += 1  # not seen again
+        return math.nan if math.isfinite(self._held_mm) else measured_mm
+
     def update(self, stamp_ns: int, measured_mm: float, head_mm: float = 0.0) -> Estimate:
         """Filter one frame's measurement (NaN: no valid gap) at the head position head_mm."""
         if self._last_stamp_ns is None:
@@ -242,11 +268,16 @@ class GapEstimator:
         self._last_stamp_ns, self._last_head_mm = stamp_ns, head_mm
         if not abs(measured_mm) <= self.params.max_abs_measurement_mm:
             measured_mm = math.nan  # inf, or far outside any image: not a measurement
+        tracking = self.observed(stamp_ns)  # else a re-acquisition judges the measurement
         measured_mm = self._reacquire(measured_mm, stamp_ns)
+        taken = self._confirm(measured_mm, move) if tracking else measured_mm
+        held = math.isfinite(measured_mm) and not math.isfinite(taken)
+        measured_mm = taken
         if math.isfinite(measured_mm):
             self._last_valid_ns = stamp_ns
 
         pf = self.pf.step(measured_mm, dt, move)
+        self._last_pf, self._last_dt_s = pf, self.model.clip_dt(dt)
         if self.finder is not None:
             self._look_for_vibration(measured_mm, stamp_ns, head_mm)
         view = FilterView(pf.mean_mm, math.sqrt(pf.var_mm2), pf.rate_mm_s, pf.prior_mean_mm,
@@ -261,7 +292,8 @@ class GapEstimator:
         if self.kf is not None:
             kf = self.kf.step(measured_mm, dt, move)
             kf_mm, kf_var = kf.mean_mm, kf.var_mm2
-        if not self.observed(stamp_ns):  # nothing seen for too long: no estimate to act on
+        if held or not self.observed(stamp_ns):  # no estimate to act on: a step or an
+            # outlier, the next frame says; or nothing seen for too long
             return Estimate(stamp_ns, measured_mm, math.nan, math.inf, math.nan, math.inf,
                             math.nan, math.nan, math.inf, view, head_mm, share)
         return Estimate(stamp_ns, measured_mm, pf.mean_mm, pf.var_mm2, pf.mean_mm + correction,

@@ -166,9 +166,15 @@ class ParticleFilter:
         self._row = NOISE_BLOCK  # the noise rows follow the state size
 
     def reinit(self, y_mm: float) -> None:
-        """Re-draw the cloud around a measurement after a long unobserved stretch (the rate
-        is unknown again: drawn in +-init_rate_mm_s)."""
+        """Re-draw the cloud's deviations around a measurement after a long unobserved
+        stretch. Each particle keeps its rate: predicted through the stretch, the rates
+        have spread as much as the model says they may have changed, and a seam that was
+        moving when the gap was lost is still moving (a rate drawn anew in
+        +-init_rate_mm_s left the estimate 10-20 um behind a curved seam for tens of
+        frames after a tack weld)."""
+        rates = self.x[1].copy()
         self._recover(y_mm, 0.0)
+        self.x[1] = rates
         self._lost = 0
 
     def _recover(self, y_mm: float, rate: float) -> None:

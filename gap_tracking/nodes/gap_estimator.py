@@ -161,6 +161,7 @@ class GapEstimatorNode(GapTrackingNode, Node):
         if not math.isfinite(e.estimate_mm):
             self.diag.count("unobserved")
         self.diag.values["pf_recoveries"] = self.estimator.pf.recoveries
+        self.diag.values["outliers_dropped"] = self.estimator.outliers
         if self.estimator.gate is not None:
             self.diag.values["bp_share"] = f"{e.bp_share:.2f}"
         if self.estimator.vibration is not self.vibration_said:
