@@ -132,6 +132,7 @@ class GapEstimator:
         self._candidates: deque[float] = deque(maxlen=p.reacquire_frames)
         self._held_mm = math.nan  # a measurement far from the prediction, held a frame
         self.outliers = 0  # held measurements the next frame did not confirm
+        self._stepped = False  # the measurement confirmed a step
 
     def observed(self, stamp_ns: int) -> bool:
         """Whether an estimate at ``stamp_ns`` rests on a measurement: one was valid at most
@@ -238,9 +239,10 @@ class GapEstimator:
         outlier. A measurement more than ``confirm_sigma`` spreads (the last estimate's
         and the noise scale's) from where the filter expects it is held for a frame: a
         step in the seam (a tack, a fixture) shows again in the next frame, within
-        ``confirm_spread_mm`` of the held value, and is taken then; a spatter or a
-        reflection taken for the gap does not, and is dropped (``outliers``). The
-        particle filter's jumps would follow either in the frame it shows."""
+        ``confirm_spread_mm`` of the held value, and is taken then, the particles
+        re-drawn around it (each keeping its rate); a spatter or a reflection taken for
+        the gap does not, and is dropped (``outliers``). The particle filter's jumps
+        would follow either in the frame it shows, and only part of the way."""
         p = self.params
         held, self._held_mm = self._held_mm - move_mm, math.nan
         last = self._last_pf
@@ -249,7 +251,8 @@ class GapEstimator:
             spread = math.sqrt(last.var_mm2 + self.model.meas_std_mm ** 2)
             if abs(measured_mm - expected) > p.confirm_sigma * spread:
                 if abs(measured_mm - held) <= p.confirm_spread_mm:
-                    return measured_mm  # seen twice: the seam moved
+                    self._stepped = True  # seen twice: the seam moved
+                    return measured_mm
                 self._held_mm = measured_mm
         if math.isfinite(held):
             self.outliers += 1  # not seen again
@@ -276,6 +279,9 @@ class GapEstimator:
         if math.isfinite(measured_mm):
             self._last_valid_ns = stamp_ns
 
+        if self._stepped:  # a step seen twice: the cloud starts over on it, rates kept
+            self._stepped = False
+            self.pf.reinit(measured_mm)
         pf = self.pf.step(measured_mm, dt, move)
         self._last_pf, self._last_dt_s = pf, self.model.clip_dt(dt)
         if self.finder is not None:
