@@ -3,7 +3,8 @@
 #
 # Seeds 3001 and 3002 were never used to tune or train anything (tuning: the
 # scenarios' default seeds 11-51; BP training: paper_ramp seed 11, frames 1-500;
-# renderer calibration: 12-15; unseen-seed tests: 2001-2003). Each case is
+# renderer calibration: 12-15; more tuning seeds: 24-25, 34-35, 44-45, 52-55,
+# 62-65, 72-75, 84-85, docs/estimation.md; unseen-seed tests: 2001-2003). Each case is
 # rendered by the suite itself, so the suite needs no bag files.
 #
 # Bounds are our accuracy targets: the PF + BP estimate at most half the raw
