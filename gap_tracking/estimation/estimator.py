@@ -127,8 +127,7 @@ class GapEstimator:
         self._last_stamp_ns: int | None = None
         self._last_head_mm: float | None = None
         self._last_valid_ns: int | None = None  # stamp of the last valid measurement
-        self._last_pf: PfEstimate | None = None  # the last step's estimate, and its step
-        self._last_dt_s = self.period_s
+        self._last_pf: PfEstimate | None = None  # the last step's estimate
         self._candidates: deque[float] = deque(maxlen=p.reacquire_frames)
         self._held_mm = math.nan  # a measurement far from the prediction, held a frame
         self.outliers = 0  # held measurements the next frame did not confirm
@@ -234,7 +233,7 @@ class GapEstimator:
         self._candidates.clear()
         return measured_mm
 
-    def _confirm(self, measured_mm: float, move_mm: float) -> float:
+    def _confirm(self, measured_mm: float, dt_s: float, move_mm: float) -> float:
         """The measurement the filter takes, or NaN while it cannot tell a step from an
         outlier. A measurement more than ``confirm_sigma`` spreads (the last estimate's
         and the noise scale's) from where the filter expects it is held for a frame: a
@@ -247,7 +246,7 @@ class GapEstimator:
         held, self._held_mm = self._held_mm - move_mm, math.nan
         last = self._last_pf
         if p.confirm_sigma > 0 and math.isfinite(measured_mm) and last is not None:
-            expected = last.mean_mm + last.rate_mm_s * self._last_dt_s - move_mm
+            expected = last.mean_mm + last.rate_mm_s * self.model.clip_dt(dt_s) - move_mm
             spread = math.sqrt(last.var_mm2 + self.model.meas_std_mm ** 2)
             if abs(measured_mm - expected) > p.confirm_sigma * spread:
                 if abs(measured_mm - held) <= p.confirm_spread_mm:
@@ -273,7 +272,7 @@ class GapEstimator:
             measured_mm = math.nan  # inf, or far outside any image: not a measurement
         tracking = self.observed(stamp_ns)  # else a re-acquisition judges the measurement
         measured_mm = self._reacquire(measured_mm, stamp_ns)
-        taken = self._confirm(measured_mm, move) if tracking else measured_mm
+        taken = self._confirm(measured_mm, dt, move) if tracking else measured_mm
         held = math.isfinite(measured_mm) and not math.isfinite(taken)
         measured_mm = taken
         if math.isfinite(measured_mm):
@@ -283,7 +282,7 @@ class GapEstimator:
             self._stepped = False
             self.pf.reinit(measured_mm)
         pf = self.pf.step(measured_mm, dt, move)
-        self._last_pf, self._last_dt_s = pf, self.model.clip_dt(dt)
+        self._last_pf = pf
         if self.finder is not None:
             self._look_for_vibration(measured_mm, stamp_ns, head_mm)
         view = FilterView(pf.mean_mm, math.sqrt(pf.var_mm2), pf.rate_mm_s, pf.prior_mean_mm,
