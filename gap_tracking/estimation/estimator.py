@@ -131,7 +131,6 @@ class GapEstimator:
         self._candidates: deque[float] = deque(maxlen=p.reacquire_frames)
         self._held_mm = math.nan  # a measurement far from the prediction, held a frame
         self.outliers = 0  # held measurements the next frame did not confirm
-        self._stepped = False  # the measurement confirmed a step
 
     def observed(self, stamp_ns: int) -> bool:
         """Whether an estimate at ``stamp_ns`` rests on a measurement: one was valid at most
@@ -233,9 +232,10 @@ class GapEstimator:
         self._candidates.clear()
         return measured_mm
 
-    def _confirm(self, measured_mm: float, dt_s: float, move_mm: float) -> float:
-        """The measurement the filter takes, or NaN while it cannot tell a step from an
-        outlier. A measurement more than ``confirm_sigma`` spreads (the last estimate's
+    def _confirm(self, measured_mm: float, dt_s: float, move_mm: float) -> str:
+        """What the filter does with a measurement while tracking: "take" it, "hold" it
+        (no estimate this frame: it cannot yet tell a step from an outlier) or take it as
+        a "step". A measurement more than ``confirm_sigma`` spreads (the last estimate's
         and the noise scale's) from where the filter expects it is held for a frame: a
         step in the seam (a tack, a fixture) shows again in the next frame, within
         ``confirm_spread_mm`` of the held value, and is taken then, the particles
@@ -245,17 +245,17 @@ class GapEstimator:
         p = self.params
         held, self._held_mm = self._held_mm - move_mm, math.nan
         last = self._last_pf
+        verdict = "take"
         if p.confirm_sigma > 0 and math.isfinite(measured_mm) and last is not None:
             expected = last.mean_mm + last.rate_mm_s * self.model.clip_dt(dt_s) - move_mm
             spread = math.sqrt(last.var_mm2 + self.model.meas_std_mm ** 2)
             if abs(measured_mm - expected) > p.confirm_sigma * spread:
                 if abs(measured_mm - held) <= p.confirm_spread_mm:
-                    self._stepped = True  # seen twice: the seam moved
-                    return measured_mm
-                self._held_mm = measured_mm
+                    return "step"  # seen twice: the seam moved
+                self._held_mm, verdict = measured_mm, "hold"
         if math.isfinite(held):
             self.outliers += 1  # not seen again
-        return math.nan if math.isfinite(self._held_mm) else measured_mm
+        return verdict
 
     def update(self, stamp_ns: int, measured_mm: float, head_mm: float = 0.0) -> Estimate:
         """Filter one frame's measurement (NaN: no valid gap) at the head position head_mm."""
@@ -272,14 +272,14 @@ class GapEstimator:
             measured_mm = math.nan  # inf, or far outside any image: not a measurement
         tracking = self.observed(stamp_ns)  # else a re-acquisition judges the measurement
         measured_mm = self._reacquire(measured_mm, stamp_ns)
-        taken = self._confirm(measured_mm, dt, move) if tracking else measured_mm
-        held = math.isfinite(measured_mm) and not math.isfinite(taken)
-        measured_mm = taken
+        verdict = self._confirm(measured_mm, dt, move) if tracking else "take"
+        held = verdict == "hold"
+        if held:
+            measured_mm = math.nan
         if math.isfinite(measured_mm):
             self._last_valid_ns = stamp_ns
 
-        if self._stepped:  # a step seen twice: the cloud starts over on it, rates kept
-            self._stepped = False
+        if verdict == "step":  # seen twice: the cloud starts over on it, rates kept
             self.pf.reinit(measured_mm)
         pf = self.pf.step(measured_mm, dt, move)
         self._last_pf = pf
