@@ -170,8 +170,8 @@ class ParticleFilter:
         stretch. Each particle keeps its rate: predicted through the stretch, the rates
         have spread as much as the model says they may have changed, and a seam that was
         moving when the gap was lost is still moving (a rate drawn anew in
-        +-init_rate_mm_s left the estimate 10-20 um behind a curved seam for tens of
-        frames after a tack weld)."""
+        +-init_rate_mm_s left the estimate behind a curved seam for tens of frames
+        after a tack weld)."""
         rates = self.x[1].copy()
         self._recover(y_mm, 0.0)
         self.x[1] = rates
