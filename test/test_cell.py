@@ -336,6 +336,66 @@ def test_offset_command_is_a_managed_node_that_commands_motion_only_while_active
     assert log["enable"] and log["after_enable"] == "active" and log["enabled_cmds"] > 50, log
 
 
+STOP_PROBE = WAIT_FOR_NODE + """
+import json, os, signal, sys, time
+import rclpy
+from geometry_msgs.msg import PointStamped
+
+rclpy.init()
+node = rclpy.create_node("stop_probe")
+offsets = []  # (written: DDS source timestamp, s; offset, m)
+node.create_subscription(PointStamped, "/welding_head/cmd_offset",
+                         lambda m, info: offsets.append((info["source_timestamp"] * 1e-9,
+                                                         m.point.y)), 5000)
+pub = node.create_publisher(PointStamped, "/gap/path_position", 5000)
+wait_for(node, pub)
+start = time.time_ns()
+for k in range(300):  # the gap moving at 4 mm/s, stamped on the system clock: a live camera
+    msg = PointStamped()
+    now = time.time_ns()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(now, 10**9)
+    msg.point.y = 4e-3 * (now - start) * 1e-9
+    pub.publish(msg)
+    rclpy.spin_once(node, timeout_sec=0.001)
+stopped = time.time()
+os.kill(int(sys.argv[1]), signal.SIGINT)  # stopped while moving, long before the watchdog
+end = time.monotonic() + 1.5  # the node drains for 0.3 s, its watchdog would trip at 0.05
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.02)
+moving = sum(1 for (_, y), (_, y0) in zip(offsets[1:], offsets) if y != y0)
+after = [y for t, y in offsets if t > stopped]
+print(json.dumps({"moving": moving, "after": after}), flush=True)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_a_stopped_command_node_commands_nothing_after_its_rest_command() -> None:
+    """SIGINT while the head is moving: every setpoint written after the stop is the one
+    the rest command holds; nothing the node does while it drains (an estimate still in
+    its queue, the watchdog's braking) moves it on."""
+    domain = fresh_domain()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    node = subprocess.Popen([sys.executable, "-m", "gap_tracking.nodes.offset_command",
+                             "--ros-args", "-p", "autostart:=true"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        probe = subprocess.run([sys.executable, "-c", STOP_PROBE, str(node.pid)], env=env,
+                               capture_output=True, text=True, timeout=60, cwd=REPO)
+        log, _ = node.communicate(timeout=30)
+    finally:
+        if node.poll() is None:
+            os.killpg(node.pid, signal.SIGKILL)
+            node.wait()
+    assert probe.returncode == 0, probe.stderr[-3000:]
+    got = json.loads(probe.stdout.strip().splitlines()[-1])
+    assert got["moving"] > 100, (got, log[-2000:])  # it was tracking when stopped
+    # The rest command and nothing else (a second one only from on_shutdown, the same).
+    assert got["after"] and len(set(got["after"])) == 1, (got["after"], log[-2000:])
+    assert node.returncode == 0 and not procs_on(domain), log[-2000:]
+
+
 DEADLINE_PROBE = WAIT_FOR_NODE + """
 import json, time
 import rclpy

@@ -356,6 +356,9 @@ moves = [t for (t, y), (_, y0) in zip(offsets[1:], offsets) if y != y0]
 moved_for = max(max(moves, default=0.0) - t_est, 0.0)
 held = offsets[-1][1] == offsets[-2][1]
 print(len(estimates), len(offsets), int(held), moved_for, len(moves), flush=True)
+# The first 40 commands written after the last estimate: ms after it, the offset (um).
+print(" ".join(f"{(t - t_est) * 1e3:.1f}:{y * 1e6:.1f}"
+               for t, y in [(t, y) for t, y in offsets if t > t_est][:40]), flush=True)
 node.destroy_node()
 rclpy.try_shutdown()
 """
@@ -399,7 +402,7 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
         pid = _node_pid(domain, victim)
         assert pid is not None, "".join(seen)[-3000:]
         os.kill(pid, signal.SIGKILL)
-        _, err = proc.communicate(timeout=90)
+        launch_out, err = proc.communicate(timeout=90)
         out, _ = robot.communicate(timeout=90)
     finally:
         for p in (proc, robot):
@@ -408,7 +411,8 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
                 p.wait()
     died = re.search(r"launch: (?:node|process of nodes) (\S+) died", err)
     assert proc.returncode == 1 and died and victim in died.group(1).split("+"), err[-2000:]
-    n_est, n_cmd, held, moved_for_s, moving = out.split()
+    counts, late = (out.splitlines() + [""])[:2]
+    n_est, n_cmd, held, moved_for_s, moving = counts.split()
     # About 2 s of tracking (> 500 estimates on a machine that takes every frame; 411
     # once on one that skips what it cannot take within 10 ms: README, "Closed loop").
     assert int(n_est) > 200 and int(n_cmd) > 200
@@ -425,7 +429,12 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
     p = CommandParams()
     braking_s = math.ceil(p.max_velocity_mm_s / p.max_accel_mm_s2 * WATCHDOG_CHECK_HZ) \
         / WATCHDOG_CHECK_HZ
-    assert float(moved_for_s) <= WATCHDOG_S + braking_s + 0.020
+    # What the command node said (the watchdog's trip, its stop), for a failure's message.
+    told = [line for line in (launch_out + err).splitlines() if "offset_command" in line]
+    assert float(moved_for_s) <= WATCHDOG_S + braking_s + 0.020, \
+        "\n".join([f"commands after the last estimate (ms: um): {late}", *told[-20:]])
+    print(f"commands after the last estimate (ms: um): {late}")
+    print("\n".join(told[-12:]))
     print(f"{n_est} estimates, {moving} moves; motion commanded until "
           f"{float(moved_for_s) * 1e3:.1f} ms after the last estimate")
     time.sleep(0.5)

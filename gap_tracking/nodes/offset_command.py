@@ -29,7 +29,10 @@ another clock): the setpoint brakes inside
 the acceleration limit and holds; diagnostics say "watchdog"; tracking
 resumes with the next valid estimate. When the camera says its stream has ended
 (/gap_tracking/end_of_stream) and the last frame is commanded, the node
-stops the same way but calls it "end of stream", not a fault.
+stops the same way but calls it "end of stream", not a fault. When the node
+is stopped (SIGINT, SIGTERM), its zero-velocity command at the held setpoint
+is its last: estimates still drained after it are counted
+(``frames_after_stop``), not steered by, and the watchdog moves nothing more.
 """
 
 from __future__ import annotations
@@ -83,6 +86,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         # time less its age, so delivery delays never lengthen the watchdog's time.
         self.last_good_wall: float | None = None
         self.watchdog_active = False
+        self.stopped = False  # on_stop sent the rest command: nothing is commanded after it
         self.stale = False  # the last frame was older than watchdog_s
         self.end_of_stream_ns: int | None = None
         self.ages_s = array("d")  # each command's frame age (s), for the final latency line
@@ -172,6 +176,9 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         msg = self.diag.read(reader, raw)
         if msg is None:
             return
+        if self.stopped:
+            self.diag.count("frames_after_stop")  # drained after the rest command
+            return
         if self.lifecycle_state != "active":
             self.diag.count("inactive_frames")  # not commanded: the node is not active
             return
@@ -217,7 +224,9 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
     def on_stop(self) -> None:
         """Stopped: leave the robot at rest (a last command of zero velocity at the held
         setpoint, waited for until the robot side has it, at most REST_ACK_S), and say
-        how old the frames were when their commands left."""
+        how old the frames were when their commands left. Nothing is commanded after
+        it: not the estimates still drained, not the watchdog's braking (which would
+        move the setpoint on from where the rest command held it)."""
         if self.lifecycle_state == "active":
             self._rest("stopped")
             for pub in (self.pub_offset, self.pub_twist):
@@ -225,6 +234,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
                     self.get_logger().warning(
                         f"the rest command on {pub.topic} was not acknowledged within "
                         f"{REST_ACK_S:g} s")
+        self.stopped = True
         self.get_logger().info(self.latency_line())
 
     def on_end_of_stream(self, msg: Header) -> None:
@@ -241,6 +251,8 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         the periodic check, or, once the deadline is nearer than one check period, from a
         one-off timer set to it (so the stop comes at watchdog_s, not up to a period later;
         a timer re-armed by every estimate instead had left the watchdog silent)."""
+        if self.stopped:
+            return
         if self.lifecycle_state != "active":
             self.diag.values["state"] = self.lifecycle_state
             self.diag.level, self.diag.message = DiagnosticStatus.OK, self.lifecycle_state
