@@ -798,8 +798,12 @@ got = {}
 node.create_subscription(PointStamped, "/gap/measurement",
                          lambda m: got.setdefault(m.header.stamp.nanosec, m.point.y), 100)
 """ + PROBE_FEED + """head = node.create_publisher(PointStamped, "/welding_head/position", 100)
+# Every node's readers known (the measurement's has this probe's and the estimator's):
+# a message sent before its reader is discovered is lost, and nothing would be counted.
 end = time.monotonic() + 20
-while node.count_subscribers("/camera/ir/image_raw") < 1 and time.monotonic() < end:
+while (node.count_subscribers("/camera/ir/image_raw") < 1
+       or node.count_subscribers("/gap/measurement") < 2
+       or node.count_subscribers("/welding_head/position") < 2) and time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.05)
 time.sleep(1.0)
 cfg = load_config()
