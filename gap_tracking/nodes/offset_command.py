@@ -227,6 +227,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         how old the frames were when their commands left. Nothing is commanded after
         it: not the estimates still drained, not the watchdog's braking (which would
         move the setpoint on from where the rest command held it)."""
+        self.stopped = True  # from here on only the rest command below is written
         if self.lifecycle_state == "active":
             self._rest("stopped")
             for pub in (self.pub_offset, self.pub_twist):
@@ -234,7 +235,6 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
                     self.get_logger().warning(
                         f"the rest command on {pub.topic} was not acknowledged within "
                         f"{REST_ACK_S:g} s")
-        self.stopped = True
         self.get_logger().info(self.latency_line())
 
     def on_end_of_stream(self, msg: Header) -> None:
