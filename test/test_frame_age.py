@@ -13,7 +13,11 @@ from conftest import PROBE_FEED, fresh_domain, probe_beside_nodes
 
 pytestmark = pytest.mark.graph
 
-MAX_AGE_S = 0.2  # the nodes' limit here: far above any delivery delay on a loaded machine
+# The nodes' limit here: far above any delivery delay on a loaded machine (0.2 s was
+# exceeded once by a fresh frame in CI). A late frame is older than it but not so old
+# that its stamp is taken for another clock (CLOCK_OFF_NS, 1 s).
+MAX_AGE_S = 0.6
+LATE_NS = 900_000_000
 
 PROBE = """
 import time, rclpy
@@ -29,6 +33,7 @@ key = lambda m: m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
 node.create_subscription(PointStamped, "/gap/measurement", lambda m: measured.add(key(m)), 100)
 node.create_subscription(PoseWithCovarianceStamped, "/gap/estimate",
                          lambda m: estimated.add(key(m)), 100)
+LATE_NS = """ + str(LATE_NS) + """
 """ + PROBE_FEED + """end = time.monotonic() + 30
 while (node.count_subscribers("/camera/ir/image_raw") < 1
        or node.count_subscribers("/gap/measurement") < 2
@@ -43,14 +48,23 @@ def stamped(msg, ns):
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 10**9)
     return msg
 
+def image(ns):
+    return stamped(Image(height=H, width=W, encoding="mono8", is_bigendian=0, step=W,
+                         data=frame.tobytes()), ns)
+
+# One fresh frame first, a second before the timed ones: whatever a node's first frame
+# costs beyond its (warmed-up) measurement, such as its first writes, is paid then.
+images.publish(image(time.time_ns()))
+end = time.monotonic() + 1.0
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+
 fresh, stale = [], []
-for k in range(20):  # fresh, 0.5 s old, 10 s old (a camera on another clock), in turn
+for k in range(20):  # fresh, late, 10 s old (a camera on another clock), in turn
     now = time.time_ns()
-    for age_ns, kept in ((0, fresh), (500_000_000, stale), (10 * 10**9, stale)):
+    for age_ns, kept in ((0, fresh), (LATE_NS, stale), (10 * 10**9, stale)):
         ns = now - age_ns + k  # unique stamps
-        img = stamped(Image(height=H, width=W, encoding="mono8", is_bigendian=0, step=W,
-                            data=frame.tobytes()), ns)
-        images.publish(img)
+        images.publish(image(ns))
         kept.append(ns)
     time.sleep(0.01)
 # The estimator on its own: measurements the probe sends, fresh and old, stamps increasing.
@@ -58,7 +72,7 @@ for k in range(20):  # fresh, 0.5 s old, 10 s old (a camera on another clock), i
 est_fresh, est_stale = [], []
 for k in range(20):
     old = k % 2 == 1
-    ns = time.time_ns() - (500_000_000 if old else 0)
+    ns = time.time_ns() - (LATE_NS if old else 0)
     (est_stale if old else est_fresh).append(ns)
     m = stamped(PointStamped(), ns)
     m.point.y = 0.0
@@ -77,7 +91,7 @@ rclpy.try_shutdown()
 
 
 def test_a_live_tracker_skips_frames_older_than_max_frame_age() -> None:
-    """Frames stamped now are measured; frames 0.5 s old are skipped and counted; frames
+    """Frames stamped now are measured; frames 0.9 s old are skipped and counted; frames
     10 s old too, with an error line that names the cause (a camera stamping on another
     clock). The estimator skips old measurements the same way."""
     probe, alive, logs = probe_beside_nodes(["gap_measurement", "gap_estimator"],
@@ -85,11 +99,11 @@ def test_a_live_tracker_skips_frames_older_than_max_frame_age() -> None:
     assert probe.returncode == 0, probe.stderr[-2000:]
     assert all(alive), logs
     fresh, stale, stale_count, est_fresh, est_stale, est_count = map(int, probe.stdout.split())
-    assert (fresh, stale, stale_count) == (20, 0, 40)
-    assert (est_fresh, est_stale, est_count) == (10, 0, 10)
+    assert (fresh, stale, stale_count) == (20, 0, 40), logs[0]
+    assert (est_fresh, est_stale, est_count) == (10, 0, 10), logs[1]
     assert "the camera does not stamp on this clock" in logs[0]
-    assert "skipped 40 of 60 frames, older than max_frame_age_s (200 ms)" in logs[0]
-    assert "skipped 10 of 40 measurements" in logs[1]  # 20 from the probe, 20 measured
+    assert "skipped 40 of 61 frames, older than max_frame_age_s (600 ms)" in logs[0]
+    assert "skipped 10 of 41 measurements" in logs[1]  # 20 from the probe, 21 measured
 
 
 def test_max_frame_age_must_not_be_negative() -> None:
