@@ -422,7 +422,7 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
     # written, + the braking (at most max_velocity / max_accel, in steps of the watchdog's
     # check period) + 75 ms for the command node's timer to run on a loaded machine (its
     # process runs every other node too; with 20 ms, 100 ms was seen once in a fresh clone;
-    # the watchdog's own timing is the bench's business, not a test's). The
+    # the bound catches a watchdog that keeps steering, not a timer that runs late). The
     # watchdog counts from the newest valid frame's exposure, which comes before the
     # estimate's write, so the estimate's delivery adds nothing (it had, when the watchdog
     # counted from the estimate's receipt: 80 ms once on a loaded CI machine). Braking
