@@ -63,7 +63,11 @@ from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.units import MM, NS
 
 WATCHDOG_CHECK_HZ = 200.0
-REST_ACK_S = 0.5  # on stop: how long the last (rest) command may take to be acknowledged
+# On stop: how long the last (rest) command may take to be acknowledged, on both command
+# topics together. Every reliable reader counts, the recorder too: at nice 19 and behind
+# on a run's images it took up to 2.2 s (a lock-step replay, recorded), while the robot
+# side takes a few ms.
+REST_ACK_S = 3.0
 
 
 class OffsetCommandNode(GapTrackingNode, LifecycleNode):
@@ -223,18 +227,19 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
 
     def on_stop(self) -> None:
         """Stopped: leave the robot at rest (a last command of zero velocity at the held
-        setpoint, waited for until the robot side has it, at most REST_ACK_S), and say
+        setpoint, waited for until every reader has it, at most REST_ACK_S), and say
         how old the frames were when their commands left. Nothing is commanded after
         it: not the estimates still drained, not the watchdog's braking (which would
         move the setpoint on from where the rest command held it)."""
         self.stopped = True  # from here on only the rest command below is written
         if self.lifecycle_state == "active":
             self._rest("stopped")
+            deadline = time.monotonic() + REST_ACK_S
             for pub in (self.pub_offset, self.pub_twist):
-                if pub is not None and not pub.delivered(REST_ACK_S):
+                if pub is not None and not pub.delivered(max(deadline - time.monotonic(), 1e-3)):
                     self.get_logger().warning(
-                        f"the rest command on {pub.topic} was not acknowledged within "
-                        f"{REST_ACK_S:g} s")
+                        f"the rest command on {pub.topic} was not acknowledged by every "
+                        f"reader within {REST_ACK_S:g} s: the robot side may not have it")
         self.get_logger().info(self.latency_line())
 
     def on_end_of_stream(self, msg: Header) -> None:
