@@ -10,14 +10,17 @@ import sys
 import pytest
 
 from conftest import PROBE_FEED, fresh_domain, probe_beside_nodes
+from gap_tracking.nodes.common import CLOCK_OFF_NS
+from gap_tracking.units import NS
 
 pytestmark = pytest.mark.graph
 
 # The nodes' limit here: far above any delivery delay on a loaded machine (0.2 s was
 # exceeded once by a fresh frame in CI). A late frame is older than it but not so old
-# that its stamp is taken for another clock (CLOCK_OFF_NS, 1 s).
+# that its stamp is taken for another clock.
 MAX_AGE_S = 0.6
-LATE_NS = 900_000_000
+LATE_NS = int(0.9 * CLOCK_OFF_NS)
+assert MAX_AGE_S * NS < LATE_NS < CLOCK_OFF_NS
 
 PROBE = """
 import time, rclpy
