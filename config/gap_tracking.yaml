@@ -72,14 +72,15 @@
 /gap_estimator:
   ros__parameters:
     filter:                      # particle filter on Eq. 13-15 (docs/estimation.md)
-      n_particles: 1000
+      algorithm: rao_blackwell   # each particle a Kalman filter (docs/estimation.md); bootstrap = the paper's
+      n_particles: 100           # rao_blackwell: 100 track as 1000 do; bootstrap: config/bootstrap_pf.yaml
       resampling: residual       # the paper's; also systematic, stratified, multinomial
       ess_threshold: 1.0         # 1.0 = resample every frame, as the paper
-      accel_std_mm_s2: 100.0
-      meas_std_mm: 0.02
+      accel_std_mm_s2: 60.0
+      meas_std_mm: 0.015         # scale of the production measurement's noise (its std ~0.012 mm)
       meas_dof: 9.0              # Student-t likelihood; 0 = Gaussian
       pos_std_mm: 0.0            # robot path jitter per frame (random walk); 0 = off
-      jump_prob: 0.002
+      jump_prob: 0.0             # steps: the confirm below re-centres the filter on them
       jump_mm: 0.15
       init_range_mm: 0.5
       init_rate_mm_s: 1.0

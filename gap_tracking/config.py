@@ -189,17 +189,19 @@ class MeasurementParams(Section):
 class FilterParams(Section):
     """The particle filter, its model (Eq. 13-15) and the Kalman baseline."""
 
-    n_particles: int = param(1000, 2, 1_000_000, "number of particles N")
+    algorithm: str = param("rao_blackwell", doc="rao_blackwell (each particle a Kalman filter "
+                           "on the linear part) or bootstrap (the paper's sampled states)")
+    n_particles: int = param(100, 2, 1_000_000, "number of particles N")
     resampling: str = param("residual",
                             doc="residual (paper), systematic, stratified, multinomial")
     ess_threshold: float = param(1.0, 1e-3, 1.0,
                                  "resample when ESS < this x N (1 = every frame, as the paper)")
-    accel_std_mm_s2: float = param(100.0, 1e-6, 1e6, "std of W, the seam's lateral acceleration")
-    meas_std_mm: float = param(0.02, 1e-5, 10.0, "scale of the measurement noise M")
+    accel_std_mm_s2: float = param(60.0, 1e-6, 1e6, "std of W, the seam's lateral acceleration")
+    meas_std_mm: float = param(0.015, 1e-5, 10.0, "scale of the measurement noise M")
     meas_dof: float = param(9.0, 0.0, 1000.0, "Student-t dof of M (0 = Gaussian likelihood)")
     pos_std_mm: float = param(0.0, 0.0, 1.0,
                               "position noise per frame (robot path jitter; random walk)")
-    jump_prob: float = param(0.002, 0.0, 0.5, "per-frame probability of a step in the seam")
+    jump_prob: float = param(0.0, 0.0, 0.5, "per-frame probability of a step in the seam")
     jump_mm: float = param(0.15, 1e-4, 10.0, "std of such a step")
     init_range_mm: float = param(0.5, 1e-4, 10.0, "x1 drawn uniformly in +-this at k = 0")
     init_rate_mm_s: float = param(1.0, 0.0, 1000.0, "x2 drawn uniformly in +-this at k = 0")

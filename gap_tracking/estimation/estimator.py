@@ -24,11 +24,14 @@ from gap_tracking.estimation.compensator import (BpCompensator, FeatureTracker, 
 from gap_tracking.estimation.kalman import KalmanFilter
 from gap_tracking.estimation.model import GapStateModel
 from gap_tracking.estimation.particle_filter import ParticleFilter, PfEstimate
+from gap_tracking.estimation.rao_blackwell import RaoBlackwellParticleFilter
 from gap_tracking.estimation.vibration import VibrationFinder, VibrationMode
 
 # Looks in a row (one every 32 frames) that must no longer see a mode found before it is
 # dropped from the model: 0.26 s at 1000 frames/s.
 VIBRATION_MISSES = 8
+# filter.algorithm -> the particle filter the estimator runs (one interface)
+FILTERS = {"rao_blackwell": RaoBlackwellParticleFilter, "bootstrap": ParticleFilter}
 
 
 @dataclass(frozen=True)
@@ -89,6 +92,9 @@ class GapEstimator:
                  gate: CompensatorParams | None = None) -> None:
         if not (math.isfinite(period_s) and period_s > 0):
             raise ConfigError(f"period_s must be > 0, got {period_s!r}")
+        if params.algorithm not in FILTERS:
+            raise ConfigError(f"filter.algorithm {params.algorithm!r} unknown (choose from "
+                              f"{', '.join(FILTERS)})")
         self.params = params
         self.period_s = period_s
         self.model = GapStateModel.from_params(params, period_s)
@@ -116,7 +122,7 @@ class GapEstimator:
         self._misses = 0  # looks in a row that no longer saw the mode found
         self.finder = self._vibration_finder(p.vibration_window_frames)
         self.refiner: VibrationFinder | None = None  # refines the mode found
-        self.pf = ParticleFilter(self.model, p.n_particles, np.random.default_rng(p.seed),
+        self.pf = FILTERS[p.algorithm](self.model, p.n_particles, np.random.default_rng(p.seed),
                                  resampling=p.resampling, ess_threshold=p.ess_threshold,
                                  init_range_mm=p.init_range_mm, init_rate_mm_s=p.init_rate_mm_s,
                                  recover_sigma=p.recover_sigma, recover_frames=p.recover_frames)
