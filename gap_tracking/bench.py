@@ -25,6 +25,7 @@ from gap_tracking.estimation.estimator import GapEstimator, load_compensator
 from gap_tracking.estimation.kalman import KalmanFilter
 from gap_tracking.estimation.model import GapStateModel
 from gap_tracking.estimation.particle_filter import ParticleFilter
+from gap_tracking.estimation.rao_blackwell import RaoBlackwellParticleFilter
 from gap_tracking.measurement.reference import measure_reference
 from gap_tracking.measurement.robust import GapMeasurer
 
@@ -80,7 +81,8 @@ def bench_measurement(config: Config, frames: int) -> dict[str, float]:
 
 
 def bench_pf(config: Config, steps: int, rounds: int) -> dict[str, float]:
-    """Our PF step at N = 1000 and 10 000 (the configured model and resampling)."""
+    """Our bootstrap PF step at N = 1000 and 10 000, and the Rao-Blackwellised one's at
+    N = 100 (the default) and 1000 (the configured model and resampling)."""
     out = {}
     ys = _stream(steps + 1)
     for n in (1000, 10000):
@@ -91,6 +93,15 @@ def bench_pf(config: Config, steps: int, rounds: int) -> dict[str, float]:
             return _per_call_us(lambda: pf.step(next(it), 1e-3), steps if n == 1000
                                 else max(steps // 5, 50))
         out[f"pf_step_us_{n}"] = _best_of(run, rounds)
+    for n in (100, 1000):  # the default filter: 100 particles of Kalman filters
+        def run_rb(n: int = n) -> float:
+            pf = RaoBlackwellParticleFilter(GapStateModel.from_params(config.filter), n,
+                                            np.random.default_rng(0),
+                                            resampling=config.filter.resampling)
+            it = iter(ys)
+            return _per_call_us(lambda: pf.step(next(it), 1e-3), steps if n == 100
+                                else max(steps // 5, 50))
+        out[f"rbpf_step_us_{n}"] = _best_of(run_rb, rounds)
     return out
 
 
