@@ -13,18 +13,16 @@
 # 501-1000) the paper's Table 3 PF + BP row. Where today's tracker misses a
 # target the case says so and holds today's figure instead, so the suite still
 # catches any worsening there:
-#   - dropout, seed 3001: the PF alone is 0.51 x the measurement (the
-#     compensator is gated off on the curved seam, so PF + BP is the same);
 #   - vibration with the default config: the estimator finds the 25 Hz robot
-#     mode by itself after 0.29 s and models it from then on (PF + BP 0.44-0.48 x
-#     the measurement after frame 500), but the first 0.29 s are unmodelled:
-#     0.59-0.63 x over the whole run. With the mode in the config
-#     (config/robot_25hz_mode.yaml) from the first frame: 0.49-0.50 x.
+#     mode by itself after 0.29 s and models it from then on (PF + BP 0.44 x
+#     the measurement after frame 500, seed 3001), but the first 0.29 s are
+#     unmodelled: 0.65 x over the whole run. With the mode in the config
+#     (config/robot_25hz_mode.yaml) from the first frame: 0.47-0.49 x.
 #   - tacks: the frames with a tack on the P1 row are invalid (5 % of them),
 #     and through each the PF coasts on a straight line while the seam curves:
-#     0.52-0.56 x (the same seam without tacks, sine seed 3001: 0.48 x);
+#     0.49-0.52 x (the same seam without tacks, sine seed 3001: 0.44 x);
 #   - mismatch: the brighter plate shifts the measured ridge by +0.003 mm,
-#     a bias the filter cannot tell from the seam: 0.53-0.56 x.
+#     a bias the filter cannot tell from the seam: 0.50-0.51 x.
 #   - narrowing: for 0.4 s there is no gap (a third of the frames invalid).
 # (The ridge-width limits were chosen on tacks, mismatch and narrowing's default
 # seeds 61, 71, 81.)
@@ -72,24 +70,20 @@ cases:
      config: ../config/robot_25hz_mode.yaml}
   - {scenario: vibration, seed: 3002, name: vibration-3002-25hz-mode,
      config: ../config/robot_25hz_mode.yaml}
-  - scenario: dropout
-    seed: 3001
-    expect:                      # target 0.5 x: see above
-      pf_bp.rmse_mm: [{max: 0.52, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
-      pf.rmse_mm: {max: 0.52, of: measured.rmse_mm}
+  - {scenario: dropout, seed: 3001}
   - {scenario: dropout, seed: 3002}
   - scenario: tacks
     seed: 3001
     expect: &tacks               # target 0.5 x: see above
-      pf_bp.rmse_mm: [{max: 0.58, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
-      pf.rmse_mm: {max: 0.58, of: measured.rmse_mm}
+      pf_bp.rmse_mm: [{max: 0.53, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
+      pf.rmse_mm: {max: 0.53, of: measured.rmse_mm}
       measured.valid_fraction: {min: 0.93}
   - {scenario: tacks, seed: 3002, expect: *tacks}
   - scenario: mismatch
     seed: 3001
     expect: &mismatch            # target 0.5 x: see above
-      pf_bp.rmse_mm: [{max: 0.59, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
-      pf.rmse_mm: {max: 0.59, of: measured.rmse_mm}
+      pf_bp.rmse_mm: [{max: 0.53, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
+      pf.rmse_mm: {max: 0.53, of: measured.rmse_mm}
   - {scenario: mismatch, seed: 3002, expect: *mismatch}
   - scenario: narrowing
     seed: 3001

@@ -16,8 +16,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from conftest import REPO
+
 from gap_tracking.command.controller import OffsetController
-from gap_tracking.config import Config
+from gap_tracking.config import Config, load_config
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.estimation.estimator import GapEstimator
 
@@ -131,16 +133,19 @@ def test_one_frame_far_off_is_held_and_dropped_a_step_is_taken_from_its_second_f
         config: Config) -> None:
     """A spatter taken for the gap, 0.3 mm off for one frame: no estimate for that frame
     (step or outlier: the next frame says), then the track as before. A 0.15 mm step in
-    the seam: taken from its second frame on. Without the hold the particle filter's
-    jumps follow the outlier."""
+    the seam: taken from its second frame on. Without the hold the bootstrap filter's
+    jumps follow the outlier; the default filter's Student-t particles barely move."""
     rng = np.random.default_rng(8)
     noise = rng.normal(0.0, 0.012, 400)
     ys = 0.05 + noise
     ys[150] = 0.35  # one false measurement
     ys[250:] += 0.15  # a step
     results = {}
-    for name, sigma in (("held", config.filter.confirm_sigma), ("unheld", 0.0)):
-        est = GapEstimator(replace(config.filter, confirm_sigma=sigma), config.camera.period_s)
+    bootstrap = load_config(REPO / "config" / "bootstrap_pf.yaml").filter
+    for name, params in (("held", config.filter),
+                         ("unheld", replace(config.filter, confirm_sigma=0.0)),
+                         ("unheld bootstrap", replace(bootstrap, confirm_sigma=0.0))):
+        est = GapEstimator(params, config.camera.period_s)
         results[name] = (est, [est.update(k * MS, float(y), 0.0) for k, y in enumerate(ys, 1)])
     est, out = results["held"]
     assert math.isnan(out[150].estimate_mm) and est.outliers == 1
@@ -148,4 +153,6 @@ def test_one_frame_far_off_is_held_and_dropped_a_step_is_taken_from_its_second_f
     assert math.isnan(out[250].estimate_mm)  # the step's first frame: not yet known
     assert abs(out[251].estimate_mm - 0.2) < 0.03 and abs(out[260].estimate_mm - 0.2) < 0.03
     _, unheld = results["unheld"]
-    assert abs(unheld[150].estimate_mm - 0.05) > 0.1  # followed without the hold
+    assert abs(unheld[150].estimate_mm - 0.05) < 0.02  # the Student-t particles
+    _, unheld = results["unheld bootstrap"]
+    assert abs(unheld[150].estimate_mm - 0.05) > 0.1  # the jumps follow it

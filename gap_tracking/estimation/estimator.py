@@ -122,10 +122,11 @@ class GapEstimator:
         self._misses = 0  # looks in a row that no longer saw the mode found
         self.finder = self._vibration_finder(p.vibration_window_frames)
         self.refiner: VibrationFinder | None = None  # refines the mode found
-        self.pf = FILTERS[p.algorithm](self.model, p.n_particles, np.random.default_rng(p.seed),
-                                 resampling=p.resampling, ess_threshold=p.ess_threshold,
-                                 init_range_mm=p.init_range_mm, init_rate_mm_s=p.init_rate_mm_s,
-                                 recover_sigma=p.recover_sigma, recover_frames=p.recover_frames)
+        self.pf = FILTERS[p.algorithm](
+            self.model, p.n_particles, np.random.default_rng(p.seed), resampling=p.resampling,
+            ess_threshold=p.ess_threshold, init_range_mm=p.init_range_mm,
+            init_rate_mm_s=p.init_rate_mm_s, recover_sigma=p.recover_sigma,
+            recover_frames=p.recover_frames)
         self.kf = KalmanFilter(self.model, init_std_mm=p.init_range_mm) if p.run_kf else None
         self.features.reset()
         if self.gate is not None:
