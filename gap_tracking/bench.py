@@ -82,26 +82,20 @@ def bench_measurement(config: Config, frames: int) -> dict[str, float]:
 
 def bench_pf(config: Config, steps: int, rounds: int) -> dict[str, float]:
     """Our bootstrap PF step at N = 1000 and 10 000, and the Rao-Blackwellised one's at
-    N = 100 (the default) and 1000 (the configured model and resampling)."""
+    N = 100 (the default) and 1000 (the configured model and resampling). The first size
+    of each runs ``steps`` steps, the larger a fifth of them."""
     out = {}
     ys = _stream(steps + 1)
-    for n in (1000, 10000):
-        def run(n: int = n) -> float:
-            pf = ParticleFilter(GapStateModel.from_params(config.filter), n,
-                                np.random.default_rng(0), resampling=config.filter.resampling)
-            it = iter(ys)
-            return _per_call_us(lambda: pf.step(next(it), 1e-3), steps if n == 1000
-                                else max(steps // 5, 50))
-        out[f"pf_step_us_{n}"] = _best_of(run, rounds)
-    for n in (100, 1000):  # the default filter: 100 particles of Kalman filters
-        def run_rb(n: int = n) -> float:
-            pf = RaoBlackwellParticleFilter(GapStateModel.from_params(config.filter), n,
-                                            np.random.default_rng(0),
-                                            resampling=config.filter.resampling)
-            it = iter(ys)
-            return _per_call_us(lambda: pf.step(next(it), 1e-3), steps if n == 100
-                                else max(steps // 5, 50))
-        out[f"rbpf_step_us_{n}"] = _best_of(run_rb, rounds)
+    for key, cls, sizes in (("pf", ParticleFilter, (1000, 10000)),
+                            ("rbpf", RaoBlackwellParticleFilter, (100, 1000))):
+        for n in sizes:
+            def run(cls: type = cls, n: int = n, count: int = steps if n == sizes[0]
+                    else max(steps // 5, 50)) -> float:
+                pf = cls(GapStateModel.from_params(config.filter), n,
+                         np.random.default_rng(0), resampling=config.filter.resampling)
+                it = iter(ys)
+                return _per_call_us(lambda: pf.step(next(it), 1e-3), count)
+            out[f"{key}_step_us_{n}"] = _best_of(run, rounds)
     return out
 
 

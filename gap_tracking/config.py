@@ -190,10 +190,12 @@ class FilterParams(Section):
     """The particle filter, its model (Eq. 13-15) and the Kalman baseline."""
 
     algorithm: str = param("rao_blackwell", doc="rao_blackwell (each particle a Kalman filter "
-                           "on the linear part) or bootstrap (the paper's sampled states)")
+                           "on the linear part) or bootstrap (the paper's sampled states)",
+                           choices=("rao_blackwell", "bootstrap"))
     n_particles: int = param(100, 2, 1_000_000, "number of particles N")
     resampling: str = param("residual",
-                            doc="residual (paper), systematic, stratified, multinomial")
+                            doc="residual (paper), systematic, stratified, multinomial",
+                            choices=("residual", "systematic", "stratified", "multinomial"))
     ess_threshold: float = param(1.0, 1e-3, 1.0,
                                  "resample when ESS < this x N (1 = every frame, as the paper)")
     accel_std_mm_s2: float = param(60.0, 1e-6, 1e6, "std of W, the seam's lateral acceleration")

@@ -65,6 +65,10 @@ def test_overlay_changes_only_what_it_names(tmp_path: Path) -> None:
     ("/**:\n  ros__parameters:\n    camera:\n      width_px: wide\n", "must be int"),
     ("/**:\n  nothing: 1\n", "ros__parameters"),
     ("{{{", "not valid YAML"),
+    ("/gap_estimator:\n  ros__parameters:\n    filter:\n      algorithm: kalman\n",
+     "FilterParams.algorithm must be one of rao_blackwell, bootstrap, got 'kalman'"),
+    ("/gap_estimator:\n  ros__parameters:\n    filter:\n      resampling: best\n",
+     "FilterParams.resampling must be one of"),
 ])
 def test_bad_overlay_is_refused(tmp_path: Path, text: str, word: str) -> None:
     user = tmp_path / "user.yaml"

@@ -2,18 +2,19 @@
 robust where it is not, and the estimator's default."""
 
 import math
-from dataclasses import replace
+from dataclasses import fields, replace
 
 import numpy as np
 import pytest
 
 from gap_tracking.config import FilterParams
 from gap_tracking.errors import ConfigError
-from gap_tracking.estimation.estimator import GapEstimator
+from gap_tracking.estimation.estimator import FILTERS, GapEstimator
 from gap_tracking.estimation.kalman import KalmanFilter
 from gap_tracking.estimation.model import GapStateModel
 from gap_tracking.estimation.particle_filter import ParticleFilter
 from gap_tracking.estimation.rao_blackwell import RaoBlackwellParticleFilter
+from gap_tracking.estimation.resampling import SCHEMES
 
 PERIOD = 1e-3
 
@@ -116,11 +117,15 @@ def test_reinit_keeps_each_particles_rate() -> None:
     assert np.allclose(rb.p[1, 1], 0.25) and np.all(rb.p[0, 0] > 0)
 
 
-def test_the_estimator_runs_either_filter_and_refuses_another() -> None:
+def test_the_estimator_runs_either_filter_and_the_config_refuses_another() -> None:
     params = FilterParams()
     assert params.algorithm == "rao_blackwell"
     assert isinstance(GapEstimator(params, PERIOD).pf, RaoBlackwellParticleFilter)
     boot = GapEstimator(replace(params, algorithm="bootstrap"), PERIOD)
     assert isinstance(boot.pf, ParticleFilter)
-    with pytest.raises(ConfigError, match="filter.algorithm 'kalman' unknown"):
-        GapEstimator(replace(params, algorithm="kalman"), PERIOD)
+    algorithm = next(f for f in fields(FilterParams) if f.name == "algorithm")
+    assert set(algorithm.metadata["choices"]) == set(FILTERS)
+    resampling = next(f for f in fields(FilterParams) if f.name == "resampling")
+    assert set(resampling.metadata["choices"]) == set(SCHEMES)
+    with pytest.raises(ConfigError, match="algorithm must be one of"):
+        replace(params, algorithm="kalman")

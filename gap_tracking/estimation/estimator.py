@@ -23,7 +23,8 @@ from gap_tracking.estimation.compensator import (BpCompensator, FeatureTracker, 
                                                  InnovationGate)
 from gap_tracking.estimation.kalman import KalmanFilter
 from gap_tracking.estimation.model import GapStateModel
-from gap_tracking.estimation.particle_filter import ParticleFilter, PfEstimate
+from gap_tracking.estimation.filter_base import PfEstimate
+from gap_tracking.estimation.particle_filter import ParticleFilter
 from gap_tracking.estimation.rao_blackwell import RaoBlackwellParticleFilter
 from gap_tracking.estimation.vibration import VibrationFinder, VibrationMode
 
@@ -92,9 +93,6 @@ class GapEstimator:
                  gate: CompensatorParams | None = None) -> None:
         if not (math.isfinite(period_s) and period_s > 0):
             raise ConfigError(f"period_s must be > 0, got {period_s!r}")
-        if params.algorithm not in FILTERS:
-            raise ConfigError(f"filter.algorithm {params.algorithm!r} unknown (choose from "
-                              f"{', '.join(FILTERS)})")
         self.params = params
         self.period_s = period_s
         self.model = GapStateModel.from_params(params, period_s)

@@ -18,8 +18,8 @@ Here the rate is exact in every particle: the same model as the bootstrap filter
 at the measurement's own noise, tracks a curved seam as a Kalman filter does, keeps the
 heavy-tailed likelihood against spatter outliers, and needs far fewer particles.
 
-The same interface as ``ParticleFilter`` (``step``, ``reinit``, ``adopt``, ``retune``,
-``drop_vibration``): the estimator runs either.
+The same interface as ``ParticleFilter`` (both extend ``ParticleFilterBase``: ``step``,
+``reinit``, ``adopt``, ``retune``, ``drop_vibration``): the estimator runs either.
 """
 
 from __future__ import annotations
@@ -28,54 +28,23 @@ import math
 
 import numpy as np
 
-from gap_tracking.errors import ConfigError
 from gap_tracking.estimation import rao_blackwell_kernels as kernels
-from gap_tracking.estimation.model import R_ESS, R_RECOVER, R_SCHEME, RECORD_SIZE, GapStateModel
-from gap_tracking.estimation.particle_filter import NOISE_BLOCK, PfEstimate
-from gap_tracking.estimation.resampling import SCHEMES
+from gap_tracking.estimation.filter_base import NOISE_BLOCK, KernelResult, ParticleFilterBase
+from gap_tracking.estimation.model import GapStateModel
 from gap_tracking.fastrandom import random_u16
 
 
-class RaoBlackwellParticleFilter:
-    """Particles of Kalman filters on the gap state model; arguments as ``ParticleFilter``.
+class RaoBlackwellParticleFilter(ParticleFilterBase):
+    """Particles of Kalman filters on the gap state model; arguments as
+    ``ParticleFilterBase``.
 
     ``x`` (dim, N) holds the particles' Kalman means, ``p`` (dim, dim, N) their
     covariances. At k = 0 every particle has the uniform prior's mean and variance
     (x1 in +-init_range_mm, x2 in +-init_rate_mm_s).
     """
 
-    def __init__(self, model: GapStateModel, n_particles: int, rng: np.random.Generator,
-                 resampling: str = "residual", ess_threshold: float = 1.0,
-                 init_range_mm: float = 0.5, init_rate_mm_s: float = 1.0,
-                 recover_sigma: float = 10.0, recover_frames: int = 5) -> None:
-        if n_particles < 2:
-            raise ConfigError(f"n_particles must be >= 2, got {n_particles}")
-        if resampling not in SCHEMES:
-            raise ConfigError(f"resampling {resampling!r} unknown (choose from "
-                              f"{', '.join(SCHEMES)})")
-        if not 0.0 < ess_threshold <= 1.0:
-            raise ConfigError(f"ess_threshold must be in (0, 1], got {ess_threshold!r}")
-        self.model = model
-        self.n = n_particles
-        self.rng = rng
-        self.ess_threshold = ess_threshold
-        self.resampling = resampling
-        self.init_range_mm = init_range_mm
-        self.init_rate_mm_s = init_rate_mm_s
-        self.recover_sigma = recover_sigma
-        self.recover_frames = recover_frames
-        self.recoveries = 0
-        self._read_model()
-        self.reset()
-
     def _read_model(self) -> None:
-        """The parameter record of the compiled step and the model's matrices (rewritten
-        when the time step changes)."""
-        self._record = np.zeros(RECORD_SIZE)
-        self._record[R_ESS] = self.ess_threshold
-        self._record[R_SCHEME] = SCHEMES[self.resampling]
-        self._record[R_RECOVER] = self.recover_sigma
-        self._record_dt = math.nan
+        super()._read_model()
         self._h = self.model.h
 
     def _prior(self, mean: np.ndarray, var: np.ndarray) -> None:
@@ -113,29 +82,17 @@ class RaoBlackwellParticleFilter:
         self._uniforms = self.rng.random(shape)
         self._row = 0
 
-    def step(self, y_mm: float, dt_s: float, head_move_mm: float = 0.0) -> PfEstimate:
-        """Predict, then update with measurement ``y_mm`` (NaN: predict only)."""
+    def _new_time_step(self, dt: float) -> None:
         m = self.model
-        dt = m.clip_dt(dt_s)
-        if dt != self._record_dt:
-            m.step_record(dt, self._record)
-            self._a = m.transition_matrix(dt)
-            self._q = m.process_covariance(dt)
-            self._q[0, 0] -= m.jump_prob * m.jump_mm ** 2  # the particles draw the jumps
-            self._record_dt = dt
-        if self._row >= NOISE_BLOCK:
-            self._refill()
-        row = self._row
-        self._row += 1
-        self.x, self.p, mean, var, rate, prior, ess, lost = kernels.filter_step(
+        self._a = m.transition_matrix(dt)
+        self._q = m.process_covariance(dt)
+        self._q[0, 0] -= m.jump_prob * m.jump_mm ** 2  # the particles draw the jumps
+
+    def _kernel_step(self, row: int, y_mm: float, head_move_mm: float) -> KernelResult:
+        self.x, self.p, *result = kernels.filter_step(
             self.x, self.p, self.logw, self._a, self._q, self._h, self._jumps[row],
             self._precision[row], self._uniforms[row], head_move_mm, y_mm, self._record)
-        updated = math.isfinite(y_mm)
-        if updated:
-            self._lost = self._lost + 1 if lost else 0
-            if self._lost >= self.recover_frames:
-                self._recover(y_mm, rate)
-        return PfEstimate(mean, var, rate, prior, ess, updated)
+        return KernelResult(*result)
 
     def adopt(self, model: GapStateModel, state: np.ndarray, spread: np.ndarray) -> None:
         """Go on with another model (a vibration mode found: another state size), every
@@ -145,20 +102,10 @@ class RaoBlackwellParticleFilter:
         self._prior(state, np.asarray(spread, dtype=float) ** 2)
         self._row = NOISE_BLOCK
 
-    def retune(self, model: GapStateModel) -> None:
-        """Go on with another model of the same state size (a refined vibration
-        frequency), the particles as they are."""
-        if model.dim != self.model.dim:
-            raise ConfigError(f"retune keeps the state size ({self.model.dim}), got {model.dim}")
-        self.model = model
-        self._read_model()
-
     def drop_vibration(self, model: GapStateModel) -> None:
         """Go on without the vibration mode (``model`` has none): each particle keeps the
         deviation it observes (x1 + o1) with its variance, its rate and its weight."""
-        if model.has_vibration or not self.model.has_vibration:
-            raise ConfigError("drop_vibration goes from a model with a vibration mode to "
-                              "one without")
+        self._check_drop(model)
         t = np.array([[1.0, 0.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 0.0, 0.0],
                       [1.0, 0.0, 0.0, 1.0, 0.0]])
         self.x = t @ self.x
