@@ -87,12 +87,13 @@
       max_dt_s: 0.05
       vibration_hz: 0.0          # robot vibration mode; 0 = the paper's 3-state model
       vibration_std_mm: 0.015
-      vibration_damping: 0.02
+      vibration_damping: 0.005
       find_vibration: true       # none configured: look for one in the measurements (diagnostics: vibration_hz)
       vibration_min_hz: 8.0
       vibration_max_hz: 200.0
       vibration_snr: 50.0        # peak power / the band's median power
-      vibration_window_frames: 256
+      vibration_window_frames: 256  # the looks that keep a mode found
+      vibration_first_window_frames: 128  # shorter looks, every 16 frames, find one sooner
       recover_sigma: 10.0
       recover_frames: 5
       max_abs_measurement_mm: 5.0  # beyond it a measurement is none (NaN)

@@ -211,14 +211,17 @@ class FilterParams(Section):
     vibration_hz: float = param(0.0, 0.0, 500.0,
                                 "the robot's known vibration mode (0 = none, the paper's model)")
     vibration_std_mm: float = param(0.015, 1e-5, 10.0, "stationary std of that mode")
-    vibration_damping: float = param(0.02, 1e-4, 1.0, "damping ratio of that mode")
+    vibration_damping: float = param(0.005, 1e-4, 1.0, "damping ratio of that mode")
     find_vibration: bool = param(True, doc="find a vibration mode in the measurements and "
                                            "add it to the model (when none is configured)")
     vibration_min_hz: float = param(8.0, 0.1, 10000.0, "lowest frequency searched")
     vibration_max_hz: float = param(200.0, 0.1, 10000.0, "highest frequency searched")
     vibration_snr: float = param(50.0, 2.0, 1e9, "a spectral peak this many times the band's "
                                                  "median power counts")
-    vibration_window_frames: int = param(256, 16, 65536, "frames per look for a vibration")
+    vibration_window_frames: int = param(256, 16, 65536, "frames per look that keeps a "
+                                         "vibration mode found (and may find one)")
+    vibration_first_window_frames: int = param(128, 16, 65536, "frames per look, one every "
+                                               "16 frames, that finds a vibration mode first")
     recover_sigma: float = param(10.0, 1.0, 1e6, "a measurement this many spreads off is lost")
     recover_frames: int = param(5, 1, 100000, "re-draw the particles after this many lost frames")
     max_abs_measurement_mm: float = param(5.0, 0.0, 1000.0,

@@ -16,6 +16,9 @@ from gap_tracking.estimation.vibration import VibrationFinder
 from gap_tracking.pipeline import FrameTracker
 
 PERIOD = 1e-3
+# The estimator's two searches: the looks that keep a mode (and may find one) and the
+# shorter, more frequent first looks.
+LOOKS = [pytest.param({}, id="keeping"), pytest.param({"window": 128, "every": 16}, id="first")]
 
 
 def _first_mode(values: np.ndarray, **kwargs: float):
@@ -27,20 +30,23 @@ def _first_mode(values: np.ndarray, **kwargs: float):
     return None, None
 
 
+@pytest.mark.parametrize("looks", LOOKS)
 @pytest.mark.parametrize("hz", [12.0, 25.0, 61.3])
 def test_a_vibration_on_a_seam_is_found_with_its_frequency_amplitude_and_phase(
-        hz: float) -> None:
+        hz: float, looks: dict) -> None:
     """A sinusoid of 0.02 mm under 0.012 mm of noise on a curved seam: found after one
-    window and one more look, within 1 % of its frequency and 10 % of its amplitude; the
-    fit's trend and oscillator states at that frame match the signal's."""
+    window and two more looks, within 1 % of its frequency and 10 % of its amplitude (the
+    first, half as long looks: 3 % and 15 %); the fit's trend and oscillator states at
+    that frame match the signal's."""
     rng = np.random.default_rng(1)
     t = np.arange(2000) * PERIOD
     seam = 0.3 * np.sin(2 * math.pi * 1.5 * t)
     vib = 0.02 * np.sin(2 * math.pi * hz * t + 0.7)
-    k, mode = _first_mode(seam + vib + rng.normal(0, 0.012, t.size))
-    assert k is not None and k < 256 + 2 * 32
-    assert mode.hz == pytest.approx(hz, rel=0.01)
-    assert mode.amplitude_mm == pytest.approx(0.02, rel=0.1)
+    k, mode = _first_mode(seam + vib + rng.normal(0, 0.012, t.size), **looks)
+    window, every = looks.get("window", 256), looks.get("every", 32)
+    assert k is not None and k < window + 2 * every
+    assert mode.hz == pytest.approx(hz, rel=0.01 if window == 256 else 0.03)
+    assert mode.amplitude_mm == pytest.approx(0.02, rel=0.1 if window == 256 else 0.15)
     assert mode.trend_mm == pytest.approx(seam[k], abs=0.01)  # a quadratic, at its end
     # The oscillator turns (o1, o2) by w dt a frame: o1 = R cos(w t + p), o2 = R sin(w t + p)
     # with o1 the sinusoid, 0.02 sin(w t + 0.7) = 0.02 cos(w t + 0.7 - pi / 2).
@@ -49,8 +55,9 @@ def test_a_vibration_on_a_seam_is_found_with_its_frequency_amplitude_and_phase(
     assert mode.o2_mm == pytest.approx(-0.02 * math.cos(w * t[k] + 0.7), abs=0.005)
 
 
+@pytest.mark.parametrize("looks", LOOKS)
 @pytest.mark.parametrize("kind", ["white", "ramp", "sine", "step", "gaps", "spikes"])
-def test_no_vibration_is_found_where_there_is_none(kind: str) -> None:
+def test_no_vibration_is_found_where_there_is_none(kind: str, looks: dict) -> None:
     """White noise, a ramp, a 1.5 Hz curve, a 0.15 mm step, 20-frame gaps, spatter-like
     outliers: no mode, in 3000 frames of looks."""
     rng = np.random.default_rng(2)
@@ -68,18 +75,19 @@ def test_no_vibration_is_found_where_there_is_none(kind: str) -> None:
             y[first:first + 20] = np.nan
     elif kind == "spikes":
         y[rng.integers(0, t.size, 30)] += rng.choice([-0.2, 0.2], 30)
-    assert _first_mode(y) == (None, None)
+    assert _first_mode(y, **looks) == (None, None)
 
 
 TRANSIENT = Path(__file__).parent / "data" / "loop_transient_path_mm.txt"
 
 
-def test_a_transient_of_the_loop_is_not_taken_for_a_vibration() -> None:
+@pytest.mark.parametrize("looks", LOOKS)
+def test_a_transient_of_the_loop_is_not_taken_for_a_vibration(looks: dict) -> None:
     """A recorded wall-clock run whose loop fell behind the camera (test/data): its
     disturbance peaks at 8-11 Hz, 100-200x the noise floor, but does not hold its amplitude
     and phase over a window: no mode. (Without that check, 8.13 Hz at frame 799.)"""
     y = np.loadtxt(TRANSIENT)
-    assert _first_mode(y) == (None, None)
+    assert _first_mode(y, **looks) == (None, None)
 
 
 def _disturbed_seam(kind: str) -> tuple[np.ndarray, np.ndarray]:
@@ -98,9 +106,10 @@ def _disturbed_seam(kind: str) -> tuple[np.ndarray, np.ndarray]:
     return t, y
 
 
-def test_a_bump_is_not_taken_for_a_vibration() -> None:
+@pytest.mark.parametrize("looks", LOOKS)
+def test_a_bump_is_not_taken_for_a_vibration(looks: dict) -> None:
     """Its spectrum falls off from the lowest bins: no peak stands out of it."""
-    assert _first_mode(_disturbed_seam("bump")[1]) == (None, None)
+    assert _first_mode(_disturbed_seam("bump")[1], **looks) == (None, None)
 
 
 def test_a_ringing_taken_for_a_vibration_is_dropped_again(config: Config) -> None:

@@ -99,6 +99,7 @@ class GapEstimator:
         self.compensator = compensator
         self.features = FeatureTracker(compensator.features if compensator else [])
         self.finder: VibrationFinder | None = None
+        self.first_look: VibrationFinder | None = None
         self.vibration: VibrationMode | None = None  # the mode found (None: none found)
         self.vibration_found_ns: int | None = None
         self.gate: InnovationGate | None = None
@@ -119,6 +120,9 @@ class GapEstimator:
         self.vibrations_lost = 0  # modes found, then no longer seen and dropped
         self._misses = 0  # looks in a row that no longer saw the mode found
         self.finder = self._vibration_finder(p.vibration_window_frames)
+        # Shorter, more frequent looks find a mode sooner; the longer ones keep it.
+        self.first_look = self._vibration_finder(p.vibration_first_window_frames, every=16) \
+            if self.finder is not None else None
         self.refiner: VibrationFinder | None = None  # refines the mode found
         self.pf = FILTERS[p.algorithm](
             self.model, p.n_particles, np.random.default_rng(p.seed), resampling=p.resampling,
@@ -183,16 +187,18 @@ class GapEstimator:
 
     def _look_for_vibration(self, measured_mm: float, stamp_ns: int, head_mm: float) -> None:
         """One frame for the finders, in the path frame (the head's own moves are known).
-        A mode the search finds is added to the model; the search goes on looking, and
-        when ``VIBRATION_MISSES`` of its looks in a row no longer see the mode (it has
-        died out, or it was a transient of the loop after all) the mode is dropped.
-        Meanwhile looks four times as long refine its frequency."""
+        A mode the first looks (``vibration_first_window_frames``, every 16 frames) or the
+        longer ones (``vibration_window_frames``) find is added to the model; the longer
+        looks go on, and when ``VIBRATION_MISSES`` of them in a row no longer see the
+        mode (it has died out, or it was a transient of the loop after all) the mode is
+        dropped. Meanwhile looks four times as long refine its frequency."""
         value = measured_mm + head_mm
         looks = self.finder.looks
         mode = self.finder.add(value)
+        first = self.first_look.add(value) if self.first_look is not None else None
         if self.vibration is None:
-            if mode is not None:
-                self._add_vibration(mode, stamp_ns, head_mm)
+            if mode is not None or first is not None:
+                self._add_vibration(mode or first, stamp_ns, head_mm)
             return
         refined = self.refiner.add(value) if self.refiner is not None else None
         if refined is not None and abs(refined.hz - self.vibration.hz) > 0.002 * refined.hz:
