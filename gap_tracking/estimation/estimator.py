@@ -120,9 +120,7 @@ class GapEstimator:
         self.vibrations_lost = 0  # modes found, then no longer seen and dropped
         self._misses = 0  # looks in a row that no longer saw the mode found
         self.finder = self._vibration_finder(p.vibration_window_frames)
-        # Shorter, more frequent looks find a mode sooner; the longer ones keep it.
-        self.first_look = self._vibration_finder(p.vibration_first_window_frames, every=16) \
-            if self.finder is not None else None
+        self.first_look = self._first_look()
         self.refiner: VibrationFinder | None = None  # refines the mode found
         self.pf = FILTERS[p.algorithm](
             self.model, p.n_particles, np.random.default_rng(p.seed), resampling=p.resampling,
@@ -162,6 +160,13 @@ class GapEstimator:
         except ConfigError:  # the band holds too few bins of this window: nothing to find
             return None
 
+    def _first_look(self) -> VibrationFinder | None:
+        """Shorter, more frequent looks than the finder's, to find a mode sooner (the
+        finder's longer looks keep it); None when there is no finder."""
+        if self.finder is None:
+            return None
+        return self._vibration_finder(self.params.vibration_first_window_frames, every=16)
+
     def _model_with(self, mode: VibrationMode) -> GapStateModel:
         """The model with the vibration mode found (stationary std: amplitude / sqrt 2)."""
         return replace(self.model, vibration_hz=mode.hz,
@@ -187,16 +192,17 @@ class GapEstimator:
 
     def _look_for_vibration(self, measured_mm: float, stamp_ns: int, head_mm: float) -> None:
         """One frame for the finders, in the path frame (the head's own moves are known).
-        A mode the first looks (``vibration_first_window_frames``, every 16 frames) or the
-        longer ones (``vibration_window_frames``) find is added to the model; the longer
-        looks go on, and when ``VIBRATION_MISSES`` of them in a row no longer see the
-        mode (it has died out, or it was a transient of the loop after all) the mode is
-        dropped. Meanwhile looks four times as long refine its frequency."""
+        A mode the first looks (``vibration_first_window_frames``, every 16 frames; they
+        run only while no mode is modelled) or the longer ones
+        (``vibration_window_frames``) find is added to the model; the longer looks go
+        on, and when ``VIBRATION_MISSES`` of them in a row no longer see the mode (it has
+        died out, or it was a transient of the loop after all) the mode is dropped.
+        Meanwhile looks four times as long refine its frequency."""
         value = measured_mm + head_mm
         looks = self.finder.looks
         mode = self.finder.add(value)
-        first = self.first_look.add(value) if self.first_look is not None else None
         if self.vibration is None:
+            first = self.first_look.add(value) if self.first_look is not None else None
             if mode is not None or first is not None:
                 self._add_vibration(mode or first, stamp_ns, head_mm)
             return
@@ -217,6 +223,7 @@ class GapEstimator:
         self.vibration = self.vibration_found_ns = None
         self.vibrations_lost += 1
         self.refiner = None
+        self.first_look = self._first_look()  # its looks start over from here
 
     def _retune_vibration(self, mode: VibrationMode) -> None:
         """A longer look refined the mode: its frequency and amplitude, the state kept."""
