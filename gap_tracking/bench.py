@@ -89,8 +89,9 @@ def bench_pf(config: Config, steps: int, rounds: int) -> dict[str, float]:
     for key, cls, sizes in (("pf", ParticleFilter, (1000, 10000)),
                             ("rbpf", RaoBlackwellParticleFilter, (100, 1000))):
         for n in sizes:
-            def run(cls: type = cls, n: int = n, count: int = steps if n == sizes[0]
-                    else max(steps // 5, 50)) -> float:
+            count = steps if n == sizes[0] else max(steps // 5, 50)
+
+            def run(cls: type = cls, n: int = n, count: int = count) -> float:
                 pf = cls(GapStateModel.from_params(config.filter), n,
                          np.random.default_rng(0), resampling=config.filter.resampling)
                 it = iter(ys)

@@ -39,17 +39,6 @@ class PfEstimate(NamedTuple):
     updated: bool         # False for a predict-only step
 
 
-class KernelResult(NamedTuple):
-    """What one compiled step gives back besides the particles it rewrites."""
-
-    mean_mm: float
-    var_mm2: float
-    rate_mm_s: float
-    prior_mean_mm: float
-    ess: float
-    lost: bool  # the measurement was far outside the particles
-
-
 class ParticleFilterBase:
     """A particle filter on the gap state model.
 
@@ -110,7 +99,10 @@ class ParticleFilterBase:
     def _refill(self) -> None:
         raise NotImplementedError
 
-    def _kernel_step(self, row: int, y_mm: float, head_move_mm: float) -> KernelResult:
+    def _kernel_step(self, row: int, y_mm: float, head_move_mm: float
+                     ) -> tuple[float, float, float, float, float, bool]:
+        """One compiled step on noise row ``row``, the particles rewritten: (mean, var,
+        rate, prior mean, ESS, lost), lost when y fell far outside the particles."""
         raise NotImplementedError
 
     def _recover(self, y_mm: float, rate: float) -> None:
@@ -127,13 +119,13 @@ class ParticleFilterBase:
             self._refill()
         row = self._row
         self._row += 1
-        r = self._kernel_step(row, y_mm, head_move_mm)
+        mean, var, rate, prior, ess, lost = self._kernel_step(row, y_mm, head_move_mm)
         updated = math.isfinite(y_mm)
         if updated:
-            self._lost = self._lost + 1 if r.lost else 0
+            self._lost = self._lost + 1 if lost else 0
             if self._lost >= self.recover_frames:
-                self._recover(y_mm, r.rate_mm_s)
-        return PfEstimate(r.mean_mm, r.var_mm2, r.rate_mm_s, r.prior_mean_mm, r.ess, updated)
+                self._recover(y_mm, rate)
+        return PfEstimate(mean, var, rate, prior, ess, updated)
 
     def retune(self, model: GapStateModel) -> None:
         """Go on with another model of the same state size (a refined vibration

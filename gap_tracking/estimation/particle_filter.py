@@ -22,7 +22,7 @@ import math
 import numpy as np
 
 from gap_tracking.estimation import particle_kernels as kernels
-from gap_tracking.estimation.filter_base import NOISE_BLOCK, KernelResult, ParticleFilterBase
+from gap_tracking.estimation.filter_base import NOISE_BLOCK, ParticleFilterBase
 from gap_tracking.estimation.model import GapStateModel
 from gap_tracking.fastrandom import NORMAL_LUT_4096, random_u16
 
@@ -52,11 +52,12 @@ class ParticleFilter(ParticleFilterBase):
         self._uniforms = self.rng.random((NOISE_BLOCK, self.n))
         self._row = 0
 
-    def _kernel_step(self, row: int, y_mm: float, head_move_mm: float) -> KernelResult:
+    def _kernel_step(self, row: int, y_mm: float, head_move_mm: float
+                     ) -> tuple[float, float, float, float, float, bool]:
         self.x, self._uniform, *result = kernels.filter_step(
             self.x, self.logw, self._uniform, self._bits[row], NORMAL_LUT_4096,
             self._uniforms[row], head_move_mm, y_mm, self._record)
-        return KernelResult(*result)
+        return tuple(result)
 
     def adopt(self, model: GapStateModel, state: np.ndarray, spread: np.ndarray) -> None:
         """Go on with another model (a vibration mode found: another state size), the

@@ -29,7 +29,7 @@ import math
 import numpy as np
 
 from gap_tracking.estimation import rao_blackwell_kernels as kernels
-from gap_tracking.estimation.filter_base import NOISE_BLOCK, KernelResult, ParticleFilterBase
+from gap_tracking.estimation.filter_base import NOISE_BLOCK, ParticleFilterBase
 from gap_tracking.estimation.model import GapStateModel
 from gap_tracking.fastrandom import random_u16
 
@@ -88,11 +88,12 @@ class RaoBlackwellParticleFilter(ParticleFilterBase):
         self._q = m.process_covariance(dt)
         self._q[0, 0] -= m.jump_prob * m.jump_mm ** 2  # the particles draw the jumps
 
-    def _kernel_step(self, row: int, y_mm: float, head_move_mm: float) -> KernelResult:
+    def _kernel_step(self, row: int, y_mm: float, head_move_mm: float
+                     ) -> tuple[float, float, float, float, float, bool]:
         self.x, self.p, *result = kernels.filter_step(
             self.x, self.p, self.logw, self._a, self._q, self._h, self._jumps[row],
             self._precision[row], self._uniforms[row], head_move_mm, y_mm, self._record)
-        return KernelResult(*result)
+        return tuple(result)
 
     def adopt(self, model: GapStateModel, state: np.ndarray, spread: np.ndarray) -> None:
         """Go on with another model (a vibration mode found: another state size), every
