@@ -207,3 +207,29 @@ def test_a_slower_camera_searches_below_its_nyquist_frequency(config: Config,
         est.update(int(1e9 + k * period * 1e9),
                    0.02 * math.sin(2 * math.pi * 20.0 * t) + rng.normal(0, 0.012))
     assert est.vibration is not None and est.vibration.hz == pytest.approx(20.0, abs=0.5)
+
+
+@pytest.mark.parametrize("vibrating", [False, True])
+def test_frames_that_never_came_are_frames_without_a_measurement(config: Config,
+                                                                 vibrating: bool) -> None:
+    """On the wall clock a tracker that falls behind skips frames: the estimator gets
+    stamps 1-3 ms apart. The finders' windows count the frames that never came as frames
+    without a measurement: a 25 Hz vibration with 10 % of its frames skipped is found at
+    its frequency (taken as evenly spaced, those samples showed it at another, or not at
+    all), and a curved seam under noise with 40 % skipped shows none."""
+    from gap_tracking.estimation.estimator import GapEstimator
+    rng = np.random.default_rng(5)
+    t = np.arange(4000) * PERIOD
+    y = 0.3 * np.sin(2 * math.pi * 1.5 * t) + rng.normal(0, 0.012, t.size)
+    if vibrating:
+        y += 0.02 * np.sin(2 * math.pi * 25.0 * t)
+    kept = rng.random(t.size) >= (0.1 if vibrating else 0.4)
+    est = GapEstimator(config.filter, PERIOD)
+    found = []
+    for k in np.flatnonzero(kept):
+        est.update(int(1e9 + k * 1e6), float(y[k]))
+        found.append(est.vibration is not None)
+    if vibrating:
+        assert est.vibration is not None and est.vibration.hz == pytest.approx(25.0, rel=0.01)
+    else:
+        assert not any(found) and est.vibrations_lost == 0

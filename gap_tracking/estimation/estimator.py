@@ -302,6 +302,12 @@ class GapEstimator:
         pf = self.pf.step(measured_mm, dt, move)
         self._last_pf = pf
         if self.finder is not None:
+            # The finders' windows are frames at the camera's rate: a frame that never
+            # came (dropped on the wall clock, the tracker behind) is a frame without a
+            # measurement, or the spectrum would be of unevenly spaced samples.
+            missed = min(round(dt / self.period_s) - 1, 4 * self.params.vibration_window_frames)
+            for _ in range(max(missed, 0)):
+                self._look_for_vibration(math.nan, stamp_ns, head_mm)
             self._look_for_vibration(measured_mm, stamp_ns, head_mm)
         view = FilterView(pf.mean_mm, math.sqrt(pf.var_mm2), pf.rate_mm_s, pf.prior_mean_mm,
                           measured_mm)

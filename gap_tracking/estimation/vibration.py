@@ -102,7 +102,7 @@ class VibrationFinder:
         self._since = 0
         self._streak = 0
         self._last_bin = -10
-        self.looks = 0
+        self.looks = 0  # looks over a window with enough measurements to judge
 
     def add(self, measured_mm: float) -> VibrationMode | None:
         """Take one frame's measured deviation (NaN: none); a mode when this frame's look
@@ -115,13 +115,13 @@ class VibrationFinder:
         return self._look()
 
     def _look(self) -> VibrationMode | None:
-        self.looks += 1
         y = np.fromiter(self._values, float, self.window)
         ok = np.isfinite(y)
         n_ok = int(ok.sum())
-        if n_ok < 0.8 * self.window:  # too many frames without a measurement
+        if n_ok < 0.8 * self.window:  # too many frames without a measurement: no look
             self._streak = 0
             return None
+        self.looks += 1
         t, trend = self._t, self._trend
         if n_ok == self.window:
             r = y - trend @ (self._trend_pinv @ y)
