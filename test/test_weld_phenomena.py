@@ -17,7 +17,7 @@ from gap_tracking.camera.replay import iter_bag_frames
 from gap_tracking.camera.scenarios import get_scenario
 from gap_tracking.camera.synth import synthesize
 from gap_tracking.config import Config
-from gap_tracking.measurement.robust import GapMeasurer
+from gap_tracking.measurement.robust import EdgeStep, GapMeasurer
 from gap_tracking.pipeline import FrameTracker
 
 SEED = 3001
@@ -99,3 +99,42 @@ def test_a_wider_gap_is_measured_once_the_config_gives_its_width(
     if gap_mm == 0.3:  # wider than 3 x the default's 0.1 mm: the reason says what to set
         reasons = [default.measure(f.image).reason for f in frames[:20]]
         assert all("wider than ridge_width_mm 0.1" in r for r in reasons)
+
+
+def test_the_edge_step_is_what_stays_wherever_the_ridge_goes() -> None:
+    """The odd part of each frame's response is the plates' step plus the pool's glow,
+    which grows with the ridge's distance from the beam: the step is what is left."""
+    rng = np.random.default_rng(5)
+    step = EdgeStep(300)
+    assert step.height == 0.0
+    for k in range(3000):
+        d = 30.0 * math.sin(2 * math.pi * 1.5 * k / 1000)
+        step.update(d, 9.0 - 1.1 * d + rng.normal(0.0, 10.0))
+    assert abs(step.height - 9.0) < 1.5
+    step.reset()
+    assert step.height == 0.0 and step.n == 0
+    off = EdgeStep(0)
+    off.update(0.0, 50.0)
+    assert off.height == 0.0
+
+
+@pytest.mark.slow
+def test_a_brighter_plate_no_longer_pulls_the_measurement(
+        scenario_bag: BagFactory, config: Config) -> None:
+    """``mismatch``: the plate on the +column side is brighter. Left alone the step pulls
+    the measured centre by about +0.003 mm; with ``edge_step_frames`` it is taken out,
+    and the scene without a step is measured as before."""
+    told = dataclasses.replace(config.measurement, edge_step_frames=300)
+    bag = scenario_bag("mismatch", SEED)
+
+    def bias(params) -> float:
+        results = _measure(bag, config, GapMeasurer(config.camera, params))
+        return float(np.mean([m.deviation_mm - t for m, t in results[300:] if m.valid]))
+
+    assert bias(config.measurement) > 0.002
+    assert abs(bias(told)) < 0.001
+    plain = _measure(scenario_bag("sine", SEED), config)
+    corrected = _measure(scenario_bag("sine", SEED), config, GapMeasurer(config.camera, told))
+    rmse = [np.sqrt(np.nanmean([(m.deviation_mm - t) ** 2 for m, t in r if m.valid]))
+            for r in (plain, corrected)]
+    assert rmse[1] < 1.01 * rmse[0]

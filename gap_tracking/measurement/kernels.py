@@ -28,16 +28,17 @@ def band_median(band: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
-def ridge_peak(profile: np.ndarray, kernel: np.ndarray, exclusion: int
+def ridge_peak(profile: np.ndarray, kernel: np.ndarray, exclusion: int, resp: np.ndarray
                ) -> tuple[float, float, float, float]:
-    """Matched-filter the profile; return (sub-pixel index in the profile, peak response,
-    strongest response outside +-exclusion of the peak, robust noise of the profile)."""
+    """Matched-filter the profile into ``resp`` (its first ``profile.size - kernel.size +
+    1`` samples; sample i is centred on profile index i + kernel.size // 2); return
+    (sub-pixel index in the profile, peak response, strongest response outside
+    +-exclusion of the peak, robust noise of the profile)."""
     k = kernel.size
     half = k // 2
     m = profile.size - k + 1
     if m < 3:
         return np.nan, 0.0, 0.0, 1.0
-    resp = np.empty(m)
     best = 0
     for i in range(m):  # correlation ("valid" part only)
         acc = 0.0
@@ -63,6 +64,78 @@ def ridge_peak(profile: np.ndarray, kernel: np.ndarray, exclusion: int
         if denom < 0.0:
             offset = 0.5 * (a - c) / denom
     return best + half + offset, peak, second, noise
+
+
+@njit(cache=True, nogil=True)
+def _sample(values: np.ndarray, n: int, x: float) -> float:
+    """``values[:n]`` linearly interpolated at the fractional index x (NaN outside)."""
+    i = int(np.floor(x))
+    if i < 0 or i + 1 >= n:
+        return np.nan
+    f = x - i
+    return (1.0 - f) * values[i] + f * values[i + 1]
+
+
+@njit(cache=True, nogil=True)
+def step_height(resp: np.ndarray, m: int, half: int, centre: float, offsets: np.ndarray,
+                template: np.ndarray) -> float:
+    """The height (gray levels) of a brightness step across profile index ``centre`` that
+    best explains the odd part of the response ``resp[:m]`` (``ridge_peak``'s) around it:
+    the least-squares fit of resp(centre + r) - resp(centre - r) over the ``offsets`` r
+    to ``template`` (the same of a unit step). A symmetric ridge has no odd part, so
+    the fit sees the step alone. NaN when fewer than 6 offsets lie inside."""
+    num = den = 0.0
+    n = 0
+    for j in range(offsets.size):
+        a = _sample(resp, m, centre + offsets[j] - half)
+        b = _sample(resp, m, centre - offsets[j] - half)
+        if np.isnan(a) or np.isnan(b):
+            continue
+        num += (a - b) * template[j]
+        den += template[j] * template[j]
+        n += 1
+    return num / den if n >= 6 else np.nan
+
+
+@njit(cache=True, nogil=True)
+def peak_without_step(resp: np.ndarray, m: int, half: int, centre: float, height: float,
+                      table: np.ndarray, table_x0: float, table_dx: float) -> float:
+    """The sub-pixel profile index of the response's peak once the response of a step of
+    ``height`` across ``centre`` is taken out of ``resp[:m]``; ``table`` samples a unit
+    step's response at offsets table_x0 + j * table_dx from the step (0 before,
+    ``table[-1]`` beyond). The peak is looked for within 3 samples of ``centre``."""
+    i0 = int(round(centre)) - half
+    lo, hi = max(i0 - 3, 0), min(i0 + 4, m)
+    if hi - lo < 3:
+        return centre
+    best, best_v = -1, -np.inf
+    for i in range(lo, hi):
+        v = resp[i] - height * _step_response(table, table_x0, table_dx, i + half - centre)
+        if v > best_v:
+            best, best_v = i, v
+    offset = 0.0
+    if 0 < best < m - 1:
+        a = resp[best - 1] - height * _step_response(table, table_x0, table_dx,
+                                                     best - 1 + half - centre)
+        c = resp[best + 1] - height * _step_response(table, table_x0, table_dx,
+                                                     best + 1 + half - centre)
+        denom = a - 2.0 * best_v + c
+        if denom < 0.0:
+            offset = 0.5 * (a - c) / denom
+    return best + half + offset
+
+
+@njit(cache=True, nogil=True)
+def _step_response(table: np.ndarray, x0: float, dx: float, x: float) -> float:
+    """A unit step's response at offset x from it (see ``peak_without_step``)."""
+    u = (x - x0) / dx
+    if u <= 0.0:
+        return table[0]
+    if u >= table.size - 1:
+        return table[-1]
+    i = int(u)
+    f = u - i
+    return (1.0 - f) * table[i] + f * table[i + 1]
 
 
 @njit(cache=True, nogil=True)

@@ -21,6 +21,12 @@ around the keyhole.
   used alone if ``allow_p1_only`` / ``allow_p2_only`` (its variance reported).
   A second ridge-like peak nearly as strong as the first
   (``ambiguity_ratio``) makes P1 ambiguous: spatter on the P1 row.
+* **The plates' step** (``edge_step_frames`` > 0; off by default). Where one
+  plate is brighter than the other, the step in gray level under the ridge
+  pulls the peak towards the brighter plate. The step's height is estimated
+  over the last frames from the response's odd part around the peak
+  (``EdgeStep``), and the peak is found again with the step's response taken
+  out. The measurer then remembers frames: ``reset`` it for a new weld.
 * **Width.** Gaussians of FWHM 0.2-8x ``ridge_width_mm``, each with a linear
   baseline, are fitted by least squares to the band profile within
   +-0.4 mm (or 2.5x ``ridge_width_mm``, if wider) of the P1 peak; the best
@@ -58,6 +64,15 @@ WIDTH_RANGE = (0.2, 8.0)
 WIDTH_STEPS = 12
 WIDTH_WINDOW_MM = 0.4
 WIDTH_WINDOW = 2.5
+# The plates' brightness step is fitted to the response's odd part this far from the
+# ridge's centre (mm): beyond the ridge's own reach, within the band's.
+STEP_FIT_MM = (0.10, 0.40)
+# Frames of evidence before a step is believed in full (the estimate is shrunk to 0
+# by n / (n + STEP_PRIOR_FRAMES) after n frames with a ridge).
+STEP_PRIOR_FRAMES = 30.0
+# The glow's part of the odd response (h1 * d) belongs to the camera and the process,
+# not to the joint: it is averaged over this many times longer than the step.
+STEP_SLOPE_MEMORY = 10.0
 
 
 @dataclass(frozen=True)
@@ -95,6 +110,55 @@ def _ridge_kernel(sigma_px: float, wide_factor: float = 4.0) -> np.ndarray:
     return kernel / np.abs(kernel).sum()
 
 
+class EdgeStep:
+    """The brightness step between the plates across the gap (edge mismatch: one plate
+    hotter, higher or more reflective), from the frames seen so far.
+
+    A step under the ridge leans the matched filter's response and shifts its peak
+    towards the brighter plate; a symmetric ridge leaves the response's odd part zero.
+    Each frame's odd part gives a step height h (gray levels), as noisy as the frame
+    (about 10 levels on our camera), and most of it is the pool's glow across the row,
+    which changes with where the ridge is: h = h0 + h1 * d at the ridge's column d
+    (pixels from the beam). Running means fit both by least squares, h1 over ten
+    times longer than h0: h0, the part that stays wherever the ridge goes, is the
+    plates' step, over the last ``frames`` frames (fewer at first). ``frames`` 0
+    keeps it at 0 (no correction).
+    """
+
+    def __init__(self, frames: int) -> None:
+        self.frames = frames
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every frame (a new weld)."""
+        self.n = 0
+        self._slope = np.zeros(4)  # means of d, d * d, h, d * h over the long memory
+        self._level = np.zeros(2)  # means of d, h over ``frames``
+
+    def update(self, d_px: float, h: float) -> None:
+        """One frame's ridge column (pixels from the beam) and odd part (gray levels)."""
+        if not self.frames or not (math.isfinite(d_px) and math.isfinite(h)):
+            return
+        self.n += 1
+        rate = max(1.0 / self.n, 1.0 / (STEP_SLOPE_MEMORY * self.frames))
+        self._slope += rate * (np.array([d_px, d_px * d_px, h, d_px * h]) - self._slope)
+        rate = max(1.0 / self.n, 1.0 / self.frames)
+        self._level += rate * (np.array([d_px, h]) - self._level)
+
+    @property
+    def height(self) -> float:
+        """The plates' step h0 (gray levels, + : the +column plate brighter; 0 until a
+        frame is seen)."""
+        if not self.n:
+            return 0.0
+        d, dd, h, dh = self._slope
+        # The glow's slope h1; regularised by 1 px^2 so that a seam that stays put
+        # (no spread in d) leaves it 0 rather than undefined.
+        h1 = (dh - d * h) / (dd - d * d + 1.0)
+        d, h = self._level
+        return (h - h1 * d) * self.n / (self.n + STEP_PRIOR_FRAMES)
+
+
 class GapMeasurer:
     """Measure the deviation in (H, W) mono8 / mono16 frames of one camera geometry."""
 
@@ -116,6 +180,20 @@ class GapMeasurer:
         x = np.arange(len(self._kernel)) - len(self._kernel) // 2
         self._kernel_gain = float(self._kernel @ np.exp(-0.5 * (x / sigma_px) ** 2))
         self._exclusion_px = int(math.ceil(3 * sigma_px))
+        self._resp = np.empty(self._c1 - self._c0)
+        # A unit step's response (brighter on the +column side) at integer offsets from
+        # it, and the odd part of it that the step's height is fitted to.
+        half_k = len(self._kernel) // 2
+        self._step_table = np.array([self._kernel[max(half_k - x, 0):].sum()
+                                     if x >= -half_k else 0.0
+                                     for x in range(-half_k - 1, half_k + 2)])
+        self._step_x0 = float(-half_k - 1)
+        self._step_offsets = np.arange(STEP_FIT_MM[0] / mm, STEP_FIT_MM[1] / mm)
+        self._step_template = np.interp(self._step_offsets, self._step_x0 + np.arange(
+            self._step_table.size), self._step_table) - np.interp(
+            -self._step_offsets, self._step_x0 + np.arange(self._step_table.size),
+            self._step_table)
+        self.edge_step = EdgeStep(params.edge_step_frames)
         # Gaussians of FWHM 0.2-8 x the expected width, fitted over the window.
         expected = params.ridge_width_mm
         self._width_sigmas = np.geomspace(WIDTH_RANGE[0] * expected, WIDTH_RANGE[1] * expected,
@@ -128,6 +206,10 @@ class GapMeasurer:
         self._kr1 = min(camera.beam_row_px + n + 1, camera.height_px)
         self._kc0 = max(camera.beam_col_px - n, 0)
         self._kc1 = min(camera.beam_col_px + n + 1, camera.width_px)
+
+    def reset(self) -> None:
+        """Forget what earlier frames taught (the plates' step): a new weld."""
+        self.edge_step.reset()
 
     def measure(self, frame: np.ndarray) -> Measurement:
         """Measure one frame, (H, W) uint8 or uint16."""
@@ -176,7 +258,8 @@ class GapMeasurer:
         """Sub-pixel column of the ridge on the P1 band, its SNR (0 when ambiguous) and
         its width (mm; NaN when too weak to be fitted)."""
         profile = kernels.band_median(frame[self._r0:self._r1, self._c0:self._c1])
-        col, peak, second, noise = kernels.ridge_peak(profile, self._kernel, self._exclusion_px)
+        col, peak, second, noise = kernels.ridge_peak(profile, self._kernel, self._exclusion_px,
+                                                      self._resp)
         noise = max(noise, NOISE_FLOOR * full) * self._kernel_norm
         snr = peak / noise
         if peak < self.params.min_ridge_contrast * full * self._kernel_gain:
@@ -188,6 +271,16 @@ class GapMeasurer:
             sigma_px = kernels.ridge_width(profile, int(round(col)), self._width_templates,
                                            self._width_sigmas)
             width = 2.3548 * sigma_px * self.camera.mm_per_px
+        if self.edge_step.frames and math.isfinite(col):
+            m, half = profile.size - len(self._kernel) + 1, len(self._kernel) // 2
+            if not self._why_no_ridge(snr, width):
+                h = kernels.step_height(self._resp, m, half, col, self._step_offsets,
+                                        self._step_template)
+                self.edge_step.update(self._c0 + col - self.camera.beam_col_px, h)
+            step = self.edge_step.height
+            if step:
+                col = kernels.peak_without_step(self._resp, m, half, col, step,
+                                                self._step_table, self._step_x0, 1.0)
         return self._c0 + col, snr, width
 
     def _p2(self, frame: np.ndarray, full: float) -> tuple[float, float, int, str]:

@@ -64,6 +64,7 @@ class GapMeasurementNode(GapTrackingNode, Node):
         params = declare_section(self, "measurement", MeasurementParams)
         self.measurer = GapMeasurer(self.camera, params)
         warm_up(self.measurer, self.camera)
+        self.measurer.reset()  # the warm-up frames are no weld's
         self.diag = Diagnostics(self, "gap measurement", self.camera.frame_id)
         self.age = FrameAgeGuard(self, self.diag, "frames")
         self.ready = Readiness(self, "gap_measurement")
@@ -85,6 +86,8 @@ class GapMeasurementNode(GapTrackingNode, Node):
             stamp, frame_id = image.stamp_ns, image.frame_id
             m = self.measurer.measure(image_to_array(image, self.camera))
             self.diag.count("frames")
+            if self.measurer.edge_step.frames:
+                self.diag.values["edge_step_dn"] = f"{self.measurer.edge_step.height:.1f}"
             width = m.width_mm * MM
             if m.valid:
                 y = m.deviation_mm * MM
