@@ -22,10 +22,6 @@
 #   - tacks: the frames with a tack on the P1 row are invalid (5 % of them),
 #     and through each the PF coasts on a straight line while the seam curves:
 #     0.49-0.52 x (the same seam without tacks, sine seed 3001: 0.44 x);
-#   - mismatch: the brighter plate shifts the measured ridge by +0.003 mm,
-#     a bias the filter cannot tell from the seam: 0.50-0.51 x. With the
-#     measurement told to take the step out (config/edge_mismatch.yaml):
-#     0.46 x on both seeds.
 #   - narrowing: for 0.4 s there is no gap (a third of the frames invalid).
 # (The ridge-width limits were chosen on tacks, mismatch and narrowing's default
 # seeds 61, 71, 81.)
@@ -82,17 +78,9 @@ cases:
       pf.rmse_mm: {max: 0.53, of: measured.rmse_mm}
       measured.valid_fraction: {min: 0.93}
   - {scenario: tacks, seed: 3002, expect: *tacks}
-  - scenario: mismatch
-    seed: 3001
-    expect: &mismatch            # target 0.5 x: see above
-      pf_bp.rmse_mm: [{max: 0.53, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
-      pf.rmse_mm: {max: 0.53, of: measured.rmse_mm}
-  - {scenario: mismatch, seed: 3002, expect: *mismatch}
-  # With the step taken out of the ridge's centre (config/edge_mismatch.yaml): the target.
-  - {scenario: mismatch, seed: 3001, name: mismatch-3001-edge-step,
-     config: ../config/edge_mismatch.yaml}
-  - {scenario: mismatch, seed: 3002, name: mismatch-3002-edge-step,
-     config: ../config/edge_mismatch.yaml}
+  # The brighter plate's step is taken out of the ridge's centre: to the target.
+  - {scenario: mismatch, seed: 3001}
+  - {scenario: mismatch, seed: 3002}
   - scenario: narrowing
     seed: 3001
     expect: &closed              # a third of the run has no gap to measure

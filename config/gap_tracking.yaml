@@ -68,7 +68,7 @@
       allow_p2_only: false
       min_ridge_width_ratio: 0.3 # a P1 peak narrower than 0.3 x ridge_width_mm: a spatter streak
       max_ridge_width_ratio: 3.0 # wider than 3 x: a tack weld or a bead on the P1 row, a closed gap
-      edge_step_frames: 0        # 0 = off; joints whose plates differ in brightness: config/edge_mismatch.yaml
+      edge_step_frames: 300      # the plates' brightness step (edge mismatch) averaged over 300 frames; 0 = off
 
 /gap_estimator:
   ros__parameters:

@@ -183,7 +183,7 @@ class MeasurementParams(Section):
     max_ridge_width_ratio: float = param(3.0, 1.0, 100.0, "a P1 peak wider than this x "
                                          "ridge_width_mm is no gap (a tack weld or a bead "
                                          "on the P1 row, a closed gap's glow)")
-    edge_step_frames: int = param(0, 0, 1000000, "frames the plates' brightness step "
+    edge_step_frames: int = param(300, 0, 1000000, "frames the plates' brightness step "
                                   "across the gap (edge mismatch) is averaged over, to take "
                                   "its pull out of the ridge's centre; 0 = no correction")
 

@@ -39,20 +39,17 @@ def _launch(*args: str, timeout: float = 300) -> tuple[subprocess.CompletedProce
     return proc, domain
 
 
-@pytest.mark.parametrize("deployment,overlay", [("per-node", None),
-                                                ("single", "edge_mismatch.yaml")])
+@pytest.mark.parametrize("deployment", ["per-node", "single"])
 def test_lockstep_replay_matches_offline_frame_by_frame(scenario_bag: BagFactory,
-                                                        tmp_path: Path, deployment: str,
-                                                        overlay: str | None) -> None:
-    """Bit for bit, through DDS between processes and through the in-process delivery;
-    the latter with the measurement that learns from the frames it has seen (the
-    plates' step), which the node's warm-up frames must not teach."""
+                                                        tmp_path: Path, deployment: str) -> None:
+    """Bit for bit, through DDS between processes and through the in-process delivery.
+    The measurement learns from the frames it has seen (the plates' step): the node's
+    warm-up frames must not teach it."""
     bag = scenario_bag("paper_ramp")
-    config = ["--config", str(REPO / "config" / overlay)] if overlay else []
     proc, _ = _launch("--bag", str(bag), "--lockstep", "--deployment", deployment,
-                      "--record", str(tmp_path / "graph"), *config)
+                      "--record", str(tmp_path / "graph"))
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    run_cli("offline", bag, "--out", tmp_path / "offline", "--quiet", *config, check=True)
+    run_cli("offline", bag, "--out", tmp_path / "offline", "--quiet", check=True)
     graph, offline = load_run(tmp_path / "graph"), load_run(tmp_path / "offline")
     missing = np.flatnonzero(~np.isfinite(graph.methods["pf_bp"])) + 1
     assert missing.size == 0, f"frames without a recorded estimate: {missing[:20]} ..."

@@ -113,6 +113,16 @@ def test_the_edge_step_is_what_stays_wherever_the_ridge_goes() -> None:
     assert abs(step.height - 9.0) < 1.5
     step.reset()
     assert step.height == 0.0 and step.n == 0
+    # A ramp seen on one side of the beam only: the glow's slope is not known yet, and
+    # no step is claimed; a ridge held at the beam (a closed loop) needs no slope.
+    for k in range(600):
+        d = -16.0 + 0.015 * k
+        step.update(d, -1.1 * d + rng.normal(0.0, 10.0))
+    assert step.height == 0.0
+    held = EdgeStep(300)
+    for _ in range(600):
+        held.update(rng.normal(0.0, 0.7), 7.0 + rng.normal(0.0, 10.0))
+    assert abs(held.height - 7.0) < 2.0
     off = EdgeStep(0)
     off.update(0.0, 50.0)
     assert off.height == 0.0
@@ -121,20 +131,20 @@ def test_the_edge_step_is_what_stays_wherever_the_ridge_goes() -> None:
 @pytest.mark.slow
 def test_a_brighter_plate_no_longer_pulls_the_measurement(
         scenario_bag: BagFactory, config: Config) -> None:
-    """``mismatch``: the plate on the +column side is brighter. Left alone the step pulls
-    the measured centre by about +0.003 mm; with ``edge_step_frames`` it is taken out,
-    and the scene without a step is measured as before."""
-    told = dataclasses.replace(config.measurement, edge_step_frames=300)
+    """``mismatch``: the plate on the +column side is brighter. Left alone
+    (``edge_step_frames`` 0) the step pulls the measured centre by about +0.003 mm; by
+    default it is taken out, and the scene without a step is measured as before."""
+    off = dataclasses.replace(config.measurement, edge_step_frames=0)
     bag = scenario_bag("mismatch", SEED)
 
     def bias(params) -> float:
         results = _measure(bag, config, GapMeasurer(config.camera, params))
-        return float(np.mean([m.deviation_mm - t for m, t in results[300:] if m.valid]))
+        return float(np.mean([m.deviation_mm - t for m, t in results[500:] if m.valid]))
 
-    assert bias(config.measurement) > 0.002
-    assert abs(bias(told)) < 0.001
-    plain = _measure(scenario_bag("sine", SEED), config)
-    corrected = _measure(scenario_bag("sine", SEED), config, GapMeasurer(config.camera, told))
+    assert bias(off) > 0.002
+    assert abs(bias(config.measurement)) < 0.001
+    plain = _measure(scenario_bag("sine", SEED), config, GapMeasurer(config.camera, off))
+    corrected = _measure(scenario_bag("sine", SEED), config)
     rmse = [np.sqrt(np.nanmean([(m.deviation_mm - t) ** 2 for m, t in r if m.valid]))
             for r in (plain, corrected)]
     assert rmse[1] < 1.01 * rmse[0]

@@ -21,7 +21,7 @@ around the keyhole.
   used alone if ``allow_p1_only`` / ``allow_p2_only`` (its variance reported).
   A second ridge-like peak nearly as strong as the first
   (``ambiguity_ratio``) makes P1 ambiguous: spatter on the P1 row.
-* **The plates' step** (``edge_step_frames`` > 0; off by default). Where one
+* **The plates' step** (``edge_step_frames`` > 0; 0 turns it off). Where one
   plate is brighter than the other, the step in gray level under the ridge
   pulls the peak towards the brighter plate. The step's height is estimated
   over the last frames from the response's odd part around the peak
@@ -70,6 +70,13 @@ STEP_FIT_MM = (0.10, 0.40)
 # Frames of evidence before a step is believed in full (the estimate is shrunk to 0
 # by n / (n + STEP_PRIOR_FRAMES) after n frames with a ridge).
 STEP_PRIOR_FRAMES = 30.0
+# The glow's part is told from the step once the ridge has been seen on both sides
+# of the beam (this many frames at least STEP_SIDE_PX away on either side), or where
+# it needs no telling: while the ridge's recent mean column is within STEP_CENTRED_PX
+# of the beam (a closed loop keeps it there).
+STEP_SIDE_FRAMES = 20
+STEP_SIDE_PX = 4.0
+STEP_CENTRED_PX = 2.0
 # The glow's part of the odd response (h1 * d) belongs to the camera and the process,
 # not to the joint: it is averaged over this many times longer than the step.
 STEP_SLOPE_MEMORY = 10.0
@@ -121,7 +128,9 @@ class EdgeStep:
     which changes with where the ridge is: h = h0 + h1 * d at the ridge's column d
     (pixels from the beam). Running means fit both by least squares, h1 over ten
     times longer than h0: h0, the part that stays wherever the ridge goes, is the
-    plates' step, over the last ``frames`` frames (fewer at first). ``frames`` 0
+    plates' step, over the last ``frames`` frames (fewer at first). Until the ridge
+    has been seen on both sides of the beam h1 is not known, and h0 is taken as 0
+    unless the ridge has stayed near the beam (where h1 * d is small anyway). ``frames`` 0
     keeps it at 0 (no correction).
     """
 
@@ -132,6 +141,7 @@ class EdgeStep:
     def reset(self) -> None:
         """Forget every frame (a new weld)."""
         self.n = 0
+        self.sides = [0, 0]  # frames with the ridge this far left / right of the beam
         self._slope = np.zeros(4)  # means of d, d * d, h, d * h over the long memory
         self._level = np.zeros(2)  # means of d, h over ``frames``
 
@@ -140,6 +150,8 @@ class EdgeStep:
         if not self.frames or not (math.isfinite(d_px) and math.isfinite(h)):
             return
         self.n += 1
+        if abs(d_px) > STEP_SIDE_PX:
+            self.sides[d_px > 0] += 1
         rate = max(1.0 / self.n, 1.0 / (STEP_SLOPE_MEMORY * self.frames))
         self._slope += rate * (np.array([d_px, d_px * d_px, h, d_px * h]) - self._slope)
         rate = max(1.0 / self.n, 1.0 / self.frames)
@@ -156,6 +168,8 @@ class EdgeStep:
         # (no spread in d) leaves it 0 rather than undefined.
         h1 = (dh - d * h) / (dd - d * d + 1.0)
         d, h = self._level
+        if min(self.sides) < STEP_SIDE_FRAMES and abs(d) > STEP_CENTRED_PX:
+            return 0.0  # h1 unknown, and it matters here: a ridge seen on one side only
         return (h - h1 * d) * self.n / (self.n + STEP_PRIOR_FRAMES)
 
 
