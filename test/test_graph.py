@@ -847,7 +847,8 @@ while time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.05)
 print(got.get(1_000_000), got.get(9_000_000),
       counts.get(("gap_measurement", "bad_frames"), "0"),
-      counts.get(("gap_estimator", "rejected"), "0"), flush=True)
+      counts.get(("gap_estimator", "rejected"), "0"),
+      counts.get(("gap_measurement", "edge_step_dn"), "missing"), flush=True)
 node.destroy_node()
 rclpy.try_shutdown()
 """
@@ -856,13 +857,17 @@ rclpy.try_shutdown()
 def test_malformed_messages_are_counted_and_the_next_good_frame_is_measured() -> None:
     """Wrong encoding, wrong size, step mismatch, empty data, a 4K image, NaN / inf /
     absurd measurements, backwards stamps, NaN head positions: the nodes count them and
-    keep running; the next good frame is measured as the first one was."""
+    keep running; the next good frame is measured as the first one was (the plates'
+    step learnt from the first does not move it)."""
     probe, alive, logs = _probe_beside_nodes(
         ["gap_measurement", "gap_estimator", "offset_command"], [], GARBAGE, timeout=90)
     assert probe.returncode == 0, probe.stderr[-2000:]
     assert all(alive), logs
-    first, last, bad_frames, rejected = probe.stdout.split()
+    first, last, bad_frames, rejected, edge_step = probe.stdout.split()
     assert math.isfinite(float(first)) and float(last) == pytest.approx(float(first), abs=1e-12)
+    # Two frames of a ridge on one side of the beam: the plates' step is reported, and 0
+    # (nothing to tell it from the pool's glow yet).
+    assert float(edge_step) == 0.0
     assert int(bad_frames) == 5  # every malformed image counted in /diagnostics
     assert int(rejected) >= 1    # the backwards stamp
 
