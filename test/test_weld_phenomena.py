@@ -105,23 +105,24 @@ def test_the_edge_step_is_what_stays_wherever_the_ridge_goes() -> None:
     """The odd part of each frame's response is the plates' step plus the pool's glow,
     which grows with the ridge's distance from the beam: the step is what is left."""
     rng = np.random.default_rng(5)
+    glow = -1.1 / 0.0088  # gray levels per mm: -1.1 per pixel of our camera
     step = EdgeStep(300)
     assert step.height == 0.0
     for k in range(3000):
-        d = 30.0 * math.sin(2 * math.pi * 1.5 * k / 1000)
-        step.update(d, 9.0 - 1.1 * d + rng.normal(0.0, 10.0))
+        d = 0.26 * math.sin(2 * math.pi * 1.5 * k / 1000)
+        step.update(d, 9.0 + glow * d + rng.normal(0.0, 10.0))
     assert abs(step.height - 9.0) < 1.5
     step.reset()
     assert step.height == 0.0 and step.n == 0
     # A ramp seen on one side of the beam only: the glow's slope is not known yet, and
     # no step is claimed; a ridge held at the beam (a closed loop) needs no slope.
     for k in range(600):
-        d = -16.0 + 0.015 * k
-        step.update(d, -1.1 * d + rng.normal(0.0, 10.0))
+        d = -0.14 + 0.00013 * k
+        step.update(d, glow * d + rng.normal(0.0, 10.0))
     assert step.height == 0.0
     held = EdgeStep(300)
     for _ in range(600):
-        held.update(rng.normal(0.0, 0.7), 7.0 + rng.normal(0.0, 10.0))
+        held.update(rng.normal(0.0, 0.006), 7.0 + rng.normal(0.0, 10.0))
     assert abs(held.height - 7.0) < 2.0
     off = EdgeStep(0)
     off.update(0.0, 50.0)

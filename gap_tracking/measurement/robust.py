@@ -71,12 +71,15 @@ STEP_FIT_MM = (0.10, 0.40)
 # by n / (n + STEP_PRIOR_FRAMES) after n frames with a ridge).
 STEP_PRIOR_FRAMES = 30.0
 # The glow's part is told from the step once the ridge has been seen on both sides
-# of the beam (this many frames at least STEP_SIDE_PX away on either side), or where
-# it needs no telling: while the ridge's recent mean column is within STEP_CENTRED_PX
-# of the beam (a closed loop keeps it there).
+# of the beam (this many frames at least STEP_SIDE_MM away on either side), or where
+# it needs no telling: while the ridge's recent mean position is within STEP_CENTRED_MM
+# of the beam (a closed loop keeps it there). 4 and 2 pixels of our 0.0088 mm camera.
 STEP_SIDE_FRAMES = 20
-STEP_SIDE_PX = 4.0
-STEP_CENTRED_PX = 2.0
+STEP_SIDE_MM = 0.0352
+STEP_CENTRED_MM = 0.0176
+# The glow slope's regulariser (mm^2, a pixel of our camera squared): a seam that stays
+# put leaves the slope 0 rather than undefined.
+STEP_SLOPE_PRIOR_MM2 = 0.0088 ** 2
 # The glow's part of the odd response (h1 * d) belongs to the camera and the process,
 # not to the joint: it is averaged over this many times longer than the step.
 STEP_SLOPE_MEMORY = 10.0
@@ -125,8 +128,8 @@ class EdgeStep:
     towards the brighter plate; a symmetric ridge leaves the response's odd part zero.
     Each frame's odd part gives a step height h (gray levels), as noisy as the frame
     (about 10 levels on our camera), and most of it is the pool's glow across the row,
-    which changes with where the ridge is: h = h0 + h1 * d at the ridge's column d
-    (pixels from the beam). Running means fit both by least squares, h1 over ten
+    which changes with where the ridge is: h = h0 + h1 * d at the ridge's position d
+    (mm from the beam). Running means fit both by least squares, h1 over ten
     times longer than h0: h0, the part that stays wherever the ridge goes, is the
     plates' step, over the last ``frames`` frames (fewer at first). Until the ridge
     has been seen on both sides of the beam h1 is not known, and h0 is taken as 0
@@ -145,17 +148,17 @@ class EdgeStep:
         self._slope = np.zeros(4)  # means of d, d * d, h, d * h over the long memory
         self._level = np.zeros(2)  # means of d, h over ``frames``
 
-    def update(self, d_px: float, h: float) -> None:
-        """One frame's ridge column (pixels from the beam) and odd part (gray levels)."""
-        if not self.frames or not (math.isfinite(d_px) and math.isfinite(h)):
+    def update(self, d_mm: float, h: float) -> None:
+        """One frame's ridge position (mm from the beam) and odd part (gray levels)."""
+        if not self.frames or not (math.isfinite(d_mm) and math.isfinite(h)):
             return
         self.n += 1
-        if abs(d_px) > STEP_SIDE_PX:
-            self.sides[d_px > 0] += 1
+        if abs(d_mm) > STEP_SIDE_MM:
+            self.sides[d_mm > 0] += 1
         rate = max(1.0 / self.n, 1.0 / (STEP_SLOPE_MEMORY * self.frames))
-        self._slope += rate * (np.array([d_px, d_px * d_px, h, d_px * h]) - self._slope)
+        self._slope += rate * (np.array([d_mm, d_mm * d_mm, h, d_mm * h]) - self._slope)
         rate = max(1.0 / self.n, 1.0 / self.frames)
-        self._level += rate * (np.array([d_px, h]) - self._level)
+        self._level += rate * (np.array([d_mm, h]) - self._level)
 
     @property
     def height(self) -> float:
@@ -164,11 +167,9 @@ class EdgeStep:
         if not self.n:
             return 0.0
         d, dd, h, dh = self._slope
-        # The glow's slope h1; regularised by 1 px^2 so that a seam that stays put
-        # (no spread in d) leaves it 0 rather than undefined.
-        h1 = (dh - d * h) / (dd - d * d + 1.0)
+        h1 = (dh - d * h) / (dd - d * d + STEP_SLOPE_PRIOR_MM2)  # the glow's slope
         d, h = self._level
-        if min(self.sides) < STEP_SIDE_FRAMES and abs(d) > STEP_CENTRED_PX:
+        if min(self.sides) < STEP_SIDE_FRAMES and abs(d) > STEP_CENTRED_MM:
             return 0.0  # h1 unknown, and it matters here: a ridge seen on one side only
         return (h - h1 * d) * self.n / (self.n + STEP_PRIOR_FRAMES)
 
@@ -290,7 +291,8 @@ class GapMeasurer:
             if not self._why_no_ridge(snr, width):
                 h = kernels.step_height(self._resp, m, half, col, self._step_offsets,
                                         self._step_template)
-                self.edge_step.update(self._c0 + col - self.camera.beam_col_px, h)
+                self.edge_step.update((self._c0 + col - self.camera.beam_col_px)
+                                      * self.camera.mm_per_px, h)
             step = self.edge_step.height
             if step:
                 col = kernels.peak_without_step(self._resp, m, half, col, step,
