@@ -8,6 +8,7 @@ Peers (pfilter, particles, filterpy) are timed when installed
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -68,16 +69,26 @@ def bench_render(config: Config, frames: int) -> dict[str, float]:
             "render_closed_loop_us_per_frame": finish_us}
 
 
-def bench_measurement(config: Config, frames: int) -> dict[str, float]:
-    """Production and reference measurement cost per frame."""
+def bench_measurement(config: Config, frames: int, rounds: int = 3) -> dict[str, float]:
+    """Production and reference measurement cost per frame; the production one also
+    without the plates' step (``edge_step_frames`` 0), in rounds taken in turn with it,
+    so the two see the same machine."""
     r = IrCameraRenderer(config.camera, config.renderer, 2)
     images = [r.render(float(d)) for d in np.linspace(-0.25, 0.25, 64)]
     m = GapMeasurer(config.camera, config.measurement)
+    plain = GapMeasurer(config.camera, dataclasses.replace(config.measurement,
+                                                           edge_step_frames=0))
     it = iter(range(10**9))
-    robust = _per_call_us(lambda: m.measure(images[next(it) % 64]), frames)
+    robust, without = math.inf, math.inf
+    for _ in range(rounds):
+        robust = min(robust, _per_call_us(lambda: m.measure(images[next(it) % 64]), frames))
+        without = min(without, _per_call_us(lambda: plain.measure(images[next(it) % 64]),
+                                            frames))
     ref = _per_call_us(lambda: measure_reference(images[next(it) % 64], config.camera,
                                                  config.reference), frames)
-    return {"measurement_us_per_frame": robust, "reference_measurement_us_per_frame": ref}
+    return {"measurement_us_per_frame": robust,
+            "measurement_without_edge_step_us_per_frame": without,
+            "reference_measurement_us_per_frame": ref}
 
 
 def bench_pf(config: Config, steps: int, rounds: int) -> dict[str, float]:
@@ -263,6 +274,9 @@ def run_bench(config: Config, quick: bool = False, progress: bool = True) -> dic
             ratios[f"{peer.split('_')[0]}_over_ours"] = results[peer] / ours
     ratios["regress_2w_over_1w_bags_per_s"] = (results["regress_bags_per_s_2w"]
                                                / results["regress_bags_per_s_1w"])
+    ratios["measurement_over_without_edge_step"] = (
+        results["measurement_us_per_frame"]
+        / results["measurement_without_edge_step_us_per_frame"])
     if results.get("filterpy_kf_step_us"):
         ratios["filterpy_kf_over_ours"] = results["filterpy_kf_step_us"] / results["kf_step_us"]
     targets = {}
@@ -275,15 +289,16 @@ def run_bench(config: Config, quick: bool = False, progress: bool = True) -> dic
 
 def format_bench(report: dict[str, Any]) -> str:
     """The human-readable report."""
-    lines = ["figure                                     value"]
+    lines = ["figure                                         value"]
     for key, value in report["results"].items():
         text = "not installed" if value is None else f"{value:,.2f}"
-        lines.append(f"  {key:<40} {text}")
-    lines.append("ratios (peer time / our time; regress: two workers' bags/s over one's)")
+        lines.append(f"  {key:<44} {text}")
+    lines.append("ratios (peer time / our time; regress: two workers' bags/s over one's; "
+                 "measurement: with the plates' step over without)")
     for key, value in report["ratios"].items():
-        lines.append(f"  {key:<40} {value:,.1f}x")
+        lines.append(f"  {key:<44} {value:,.1f}x")
     lines.append("targets")
     for key, t in report["targets"].items():
         mark = "met" if t["met"] else "NOT met"
-        lines.append(f"  {key:<40} {t['value']:,.1f} (target {t['target']:,.0f}): {mark}")
+        lines.append(f"  {key:<44} {t['value']:,.1f} (target {t['target']:,.0f}): {mark}")
     return "\n".join(lines)

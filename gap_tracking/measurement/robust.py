@@ -145,8 +145,13 @@ class EdgeStep:
         """Forget every frame (a new weld)."""
         self.n = 0
         self.sides = [0, 0]  # frames with the ridge this far left / right of the beam
-        self._slope = np.zeros(4)  # means of d, d * d, h, d * h over the long memory
-        self._level = np.zeros(2)  # means of d, h over ``frames``
+        # Means over the long memory (the glow's slope) and over ``frames`` (the step);
+        # plain floats: this runs once a frame, and a small array costs more than it does.
+        self._d = self._dd = self._h = self._dh = 0.0
+        self._d_recent = self._h_recent = 0.0
+        self.height = 0.0
+        """The plates' step h0 (gray levels, + : the +column plate brighter; 0 until the
+        step can be told from the glow)."""
 
     def update(self, d_mm: float, h: float) -> None:
         """One frame's ridge position (mm from the beam) and odd part (gray levels)."""
@@ -156,22 +161,24 @@ class EdgeStep:
         if abs(d_mm) > STEP_SIDE_MM:
             self.sides[d_mm > 0] += 1
         rate = max(1.0 / self.n, 1.0 / (STEP_SLOPE_MEMORY * self.frames))
-        self._slope += rate * (np.array([d_mm, d_mm * d_mm, h, d_mm * h]) - self._slope)
+        self._d += rate * (d_mm - self._d)
+        self._dd += rate * (d_mm * d_mm - self._dd)
+        self._h += rate * (h - self._h)
+        self._dh += rate * (d_mm * h - self._dh)
         rate = max(1.0 / self.n, 1.0 / self.frames)
-        self._level += rate * (np.array([d_mm, h]) - self._level)
+        self._d_recent += rate * (d_mm - self._d_recent)
+        self._h_recent += rate * (h - self._h_recent)
+        d, h1 = self._d_recent, self.glow_slope
+        if min(self.sides) < STEP_SIDE_FRAMES and abs(d) > STEP_CENTRED_MM:
+            self.height = 0.0  # h1 unknown, and it matters here: a ridge seen on one side
+        else:
+            self.height = (self._h_recent - h1 * d) * self.n / (self.n + STEP_PRIOR_FRAMES)
 
     @property
-    def height(self) -> float:
-        """The plates' step h0 (gray levels, + : the +column plate brighter; 0 until a
-        frame is seen)."""
-        if not self.n:
-            return 0.0
-        d, dd, h, dh = self._slope
-        h1 = (dh - d * h) / (dd - d * d + STEP_SLOPE_PRIOR_MM2)  # the glow's slope
-        d, h = self._level
-        if min(self.sides) < STEP_SIDE_FRAMES and abs(d) > STEP_CENTRED_MM:
-            return 0.0  # h1 unknown, and it matters here: a ridge seen on one side only
-        return (h - h1 * d) * self.n / (self.n + STEP_PRIOR_FRAMES)
+    def glow_slope(self) -> float:
+        """h1, the glow's part of the odd response per mm of the ridge's position."""
+        return (self._dh - self._d * self._h) / (self._dd - self._d * self._d
+                                                 + STEP_SLOPE_PRIOR_MM2)
 
 
 class GapMeasurer:
