@@ -57,13 +57,16 @@ def ridge_peak(profile: np.ndarray, kernel: np.ndarray, exclusion: int, resp: np
         diff[i] = profile[i + 1] - profile[i]
     med = np.median(diff)
     noise = 1.4826 * np.median(np.abs(diff - med)) / np.sqrt(2.0)
-    offset = 0.0
-    if 0 < best < m - 1:
-        a, c = resp[best - 1], resp[best + 1]
-        denom = a - 2.0 * peak + c
-        if denom < 0.0:
-            offset = 0.5 * (a - c) / denom
+    offset = _vertex(resp[best - 1], peak, resp[best + 1]) if 0 < best < m - 1 else 0.0
     return best + half + offset, peak, second, noise
+
+
+@njit(cache=True, nogil=True)
+def _vertex(a: float, b: float, c: float) -> float:
+    """Where the parabola through (-1, a), (0, b), (1, c) peaks (0 unless it opens
+    downwards)."""
+    denom = a - 2.0 * b + c
+    return 0.5 * (a - c) / denom if denom < 0.0 else 0.0
 
 
 @njit(cache=True, nogil=True)
@@ -99,43 +102,39 @@ def step_height(resp: np.ndarray, m: int, half: int, centre: float, offsets: np.
 
 @njit(cache=True, nogil=True)
 def peak_without_step(resp: np.ndarray, m: int, half: int, centre: float, height: float,
-                      table: np.ndarray, table_x0: float, table_dx: float) -> float:
+                      table: np.ndarray, table_x0: float) -> float:
     """The sub-pixel profile index of the response's peak once the response of a step of
     ``height`` across ``centre`` is taken out of ``resp[:m]``; ``table`` samples a unit
-    step's response at offsets table_x0 + j * table_dx from the step (0 before,
-    ``table[-1]`` beyond). The peak is looked for within 3 samples of ``centre``."""
+    step's response at the integer offsets table_x0, table_x0 + 1, ... from the step (0
+    before, ``table[-1]`` beyond). The peak is looked for within 3 samples of ``centre``."""
     i0 = int(round(centre)) - half
     lo, hi = max(i0 - 3, 0), min(i0 + 4, m)
     if hi - lo < 3:
         return centre
-    best, best_v = -1, -np.inf
+    x0 = half - centre - table_x0  # sample i lies i + x0 table steps from the step
+    best, best_v = lo, -np.inf
     for i in range(lo, hi):
-        v = resp[i] - height * _step_response(table, table_x0, table_dx, i + half - centre)
+        v = resp[i] - height * _sample_clamped(table, i + x0)
         if v > best_v:
             best, best_v = i, v
-    offset = 0.0
-    if 0 < best < m - 1:
-        a = resp[best - 1] - height * _step_response(table, table_x0, table_dx,
-                                                     best - 1 + half - centre)
-        c = resp[best + 1] - height * _step_response(table, table_x0, table_dx,
-                                                     best + 1 + half - centre)
-        denom = a - 2.0 * best_v + c
-        if denom < 0.0:
-            offset = 0.5 * (a - c) / denom
-    return best + half + offset
+    if not 0 < best < m - 1:
+        return best + half
+    a = resp[best - 1] - height * _sample_clamped(table, best - 1 + x0)
+    c = resp[best + 1] - height * _sample_clamped(table, best + 1 + x0)
+    return best + half + _vertex(a, best_v, c)
 
 
 @njit(cache=True, nogil=True)
-def _step_response(table: np.ndarray, x0: float, dx: float, x: float) -> float:
-    """A unit step's response at offset x from it (see ``peak_without_step``)."""
-    u = (x - x0) / dx
-    if u <= 0.0:
-        return table[0]
-    if u >= table.size - 1:
-        return table[-1]
-    i = int(u)
-    f = u - i
-    return (1.0 - f) * table[i] + f * table[i + 1]
+def _sample_clamped(values: np.ndarray, x: float) -> float:
+    """``values`` linearly interpolated at the fractional index x, its end values beyond
+    its ends."""
+    if x <= 0.0:
+        return values[0]
+    if x >= values.size - 1:
+        return values[-1]
+    i = int(x)
+    f = x - i
+    return (1.0 - f) * values[i] + f * values[i + 1]
 
 
 @njit(cache=True, nogil=True)

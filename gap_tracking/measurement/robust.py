@@ -202,19 +202,20 @@ class GapMeasurer:
         x = np.arange(len(self._kernel)) - len(self._kernel) // 2
         self._kernel_gain = float(self._kernel @ np.exp(-0.5 * (x / sigma_px) ** 2))
         self._exclusion_px = int(math.ceil(3 * sigma_px))
+        # The matched filter's response (``kernels.ridge_peak`` fills it), its length and
+        # the profile index of its first sample.
+        self._half = len(self._kernel) // 2
+        self._resp_n = (self._c1 - self._c0) - len(self._kernel) + 1
         self._resp = np.empty(self._c1 - self._c0)
-        # A unit step's response (brighter on the +column side) at integer offsets from
-        # it, and the odd part of it that the step's height is fitted to.
-        half_k = len(self._kernel) // 2
-        self._step_table = np.array([self._kernel[max(half_k - x, 0):].sum()
-                                     if x >= -half_k else 0.0
-                                     for x in range(-half_k - 1, half_k + 2)])
-        self._step_x0 = float(-half_k - 1)
+        # A unit step's response (brighter on the +column side) at the integer offsets
+        # x from it, and its odd part at the offsets the step's height is fitted over.
+        x = np.arange(-self._half - 1, self._half + 2)
+        self._step_table = np.array([self._kernel[max(self._half - k, 0):].sum()
+                                     if k >= -self._half else 0.0 for k in x])
+        self._step_x0 = float(x[0])
         self._step_offsets = np.arange(STEP_FIT_MM[0] / mm, STEP_FIT_MM[1] / mm)
-        self._step_template = np.interp(self._step_offsets, self._step_x0 + np.arange(
-            self._step_table.size), self._step_table) - np.interp(
-            -self._step_offsets, self._step_x0 + np.arange(self._step_table.size),
-            self._step_table)
+        self._step_template = (np.interp(self._step_offsets, x, self._step_table)
+                               - np.interp(-self._step_offsets, x, self._step_table))
         self.edge_step = EdgeStep(params.edge_step_frames)
         # Gaussians of FWHM 0.2-8 x the expected width, fitted over the window.
         expected = params.ridge_width_mm
@@ -240,10 +241,9 @@ class GapMeasurer:
             raise FrameError(f"frame is {'x'.join(map(str, frame.shape))}, the config expects "
                              f"{cam.height_px}x{cam.width_px}")
         full = full_scale(frame.dtype, cam.bit_depth)
-        p1_col, snr, width = self._p1(frame, full)
+        p1_col, snr, width, why_no_p1 = self._p1(frame, full)
         p2_col, front_row, area, why_no_p2 = self._p2(frame, full)
         p = self.params
-        why_no_p1 = self._why_no_ridge(snr, width)
         p1 = cam.col_to_deviation_mm(p1_col) if not why_no_p1 else math.nan
         p2 = cam.col_to_deviation_mm(p2_col) if not why_no_p2 else math.nan
         v1, v2 = p.p1_std_mm ** 2, p.p2_std_mm ** 2
@@ -276,9 +276,10 @@ class GapMeasurer:
             return f"P1 peak {width_mm:.3f} mm wide: no gap's ridge (a spatter streak)"
         return ""
 
-    def _p1(self, frame: np.ndarray, full: float) -> tuple[float, float, float]:
-        """Sub-pixel column of the ridge on the P1 band, its SNR (0 when ambiguous) and
-        its width (mm; NaN when too weak to be fitted)."""
+    def _p1(self, frame: np.ndarray, full: float) -> tuple[float, float, float, str]:
+        """Sub-pixel column of the ridge on the P1 band, its SNR (0 when ambiguous), its
+        width (mm; NaN when too weak to be fitted) and why it is no gap's ridge ("" when
+        it is)."""
         profile = kernels.band_median(frame[self._r0:self._r1, self._c0:self._c1])
         col, peak, second, noise = kernels.ridge_peak(profile, self._kernel, self._exclusion_px,
                                                       self._resp)
@@ -293,18 +294,18 @@ class GapMeasurer:
             sigma_px = kernels.ridge_width(profile, int(round(col)), self._width_templates,
                                            self._width_sigmas)
             width = 2.3548 * sigma_px * self.camera.mm_per_px
+        why = self._why_no_ridge(snr, width)
         if self.edge_step.frames and math.isfinite(col):
-            m, half = profile.size - len(self._kernel) + 1, len(self._kernel) // 2
-            if not self._why_no_ridge(snr, width):
-                h = kernels.step_height(self._resp, m, half, col, self._step_offsets,
-                                        self._step_template)
+            if not why:
+                h = kernels.step_height(self._resp, self._resp_n, self._half, col,
+                                        self._step_offsets, self._step_template)
                 self.edge_step.update((self._c0 + col - self.camera.beam_col_px)
                                       * self.camera.mm_per_px, h)
             step = self.edge_step.height
             if step:
-                col = kernels.peak_without_step(self._resp, m, half, col, step,
-                                                self._step_table, self._step_x0, 1.0)
-        return self._c0 + col, snr, width
+                col = kernels.peak_without_step(self._resp, self._resp_n, self._half, col,
+                                                step, self._step_table, self._step_x0)
+        return self._c0 + col, snr, width, why
 
     def _p2(self, frame: np.ndarray, full: float) -> tuple[float, float, int, str]:
         """Sub-pixel column and row of the keyhole's front point and the keyhole's area

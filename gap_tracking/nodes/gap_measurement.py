@@ -87,7 +87,7 @@ class GapMeasurementNode(GapTrackingNode, Node):
             m = self.measurer.measure(image_to_array(image, self.camera))
             self.diag.count("frames")
             if self.measurer.edge_step.frames:
-                self.diag.values["edge_step_dn"] = f"{self.measurer.edge_step.height:.1f}"
+                self.diag.values["edge_step_dn"] = self.measurer.edge_step.height
             width = m.width_mm * MM
             if m.valid:
                 y = m.deviation_mm * MM
