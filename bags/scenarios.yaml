@@ -14,11 +14,10 @@
 # target the case says so and holds today's figure instead, so the suite still
 # catches any worsening there:
 #   - vibration with the default config: the estimator finds the 25 Hz robot
-#     mode by itself after 0.14-0.16 s and models it from then on (PF + BP
-#     0.41 x the measurement after frame 500, seed 3001), but the first frames
-#     are unmodelled (1.2-1.3 x): 0.56-0.57 x over the whole run. With the mode
-#     in the config (config/robot_25hz_mode.yaml) from the first frame:
-#     0.47-0.49 x.
+#     mode by itself after 88 ms and models it from then on (PF + BP 0.41 x
+#     the measurement after frame 500, seed 3001), but the first frames are
+#     unmodelled: 0.51-0.52 x over the whole run. With the mode in the config
+#     (config/robot_25hz_mode.yaml) from the first frame: 0.47-0.49 x.
 #   - tacks: the frames with a tack on the P1 row are invalid (5 % of them),
 #     and through each the PF coasts on a straight line while the seam curves:
 #     0.49-0.52 x (the same seam without tacks, sine seed 3001: 0.44 x);
@@ -61,8 +60,8 @@ cases:
   - scenario: vibration
     seed: 3001
     expect: &unmodelled          # target 0.5 x: see above (found, not configured)
-      pf_bp.rmse_mm: [{max: 0.60, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
-      pf.rmse_mm: {max: 0.63, of: measured.rmse_mm}
+      pf_bp.rmse_mm: [{max: 0.53, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
+      pf.rmse_mm: {max: 0.58, of: measured.rmse_mm}
   - {scenario: vibration, seed: 3002, expect: *unmodelled}
   - {scenario: vibration, seed: 3001, name: vibration-3001-after-500, from: 501}
   - {scenario: vibration, seed: 3001, name: vibration-3001-25hz-mode,

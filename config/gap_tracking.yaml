@@ -94,7 +94,7 @@
       vibration_max_hz: 200.0
       vibration_snr: 50.0        # peak power / the band's median power
       vibration_window_frames: 256  # the looks that keep a mode found
-      vibration_first_window_frames: 128  # shorter looks, every 16 frames, find one sooner
+      vibration_first_window_frames: 80  # quick looks (least-squares sinusoids, every 8 frames) find one sooner
       recover_sigma: 10.0
       recover_frames: 5
       max_abs_measurement_mm: 5.0  # beyond it a measurement is none (NaN)

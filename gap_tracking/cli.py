@@ -269,7 +269,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("synth", help="render a scenario to a rosbag2 MCAP bag")
-    p.add_argument("--scenario", required=True, help="paper_ramp, sine, step, vibration, dropout")
+    p.add_argument("--scenario", required=True,
+                   help="paper_ramp, sine, step, vibration, dropout, tacks, mismatch, narrowing")
     p.add_argument("--out", required=True, type=Path, help="output bag folder (must not exist)")
     p.add_argument("--seed", type=int, default=None, help="weld seed (default: the scenario's)")
     p.add_argument("--bit-depth", type=int, default=8, choices=range(8, 17), metavar="8-16",

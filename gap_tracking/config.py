@@ -223,8 +223,9 @@ class FilterParams(Section):
                                                  "median power counts")
     vibration_window_frames: int = param(256, 16, 65536, "frames per look that keeps a "
                                          "vibration mode found (and may find one)")
-    vibration_first_window_frames: int = param(128, 16, 65536, "frames per look, one every "
-                                               "16 frames, that finds a vibration mode first")
+    vibration_first_window_frames: int = param(80, 16, 65536, "frames per quick look "
+                                               "(least-squares sinusoids, one every 8 "
+                                               "frames) that finds a vibration mode first")
     recover_sigma: float = param(10.0, 1.0, 1e6, "a measurement this many spreads off is lost")
     recover_frames: int = param(5, 1, 100000, "re-draw the particles after this many lost frames")
     max_abs_measurement_mm: float = param(5.0, 0.0, 1000.0,

@@ -897,16 +897,22 @@ def test_a_12_bit_camera_runs_through_the_graph_with_its_bit_depth(tmp_path: Pat
 def test_the_estimator_node_says_which_vibration_it_found(scenario_bag: BagFactory,
                                                           tmp_path: Path) -> None:
     """The vibration scenario replayed through the graph with the default config: the
-    estimator node logs the 25 Hz mode it found (the launcher shows the line), and the
-    run still equals the offline one frame by frame."""
+    estimator node logs the 25 Hz mode it found (the launcher shows the line) and, once
+    it moved by 1 %, as it was refined (no more), and the run still equals the offline
+    one frame by frame."""
     bag = scenario_bag("vibration", 3001)
     proc, _ = _launch("--bag", str(bag), "--lockstep", "--record", str(tmp_path / "graph"))
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     said = re.findall(r"vibration mode (found|refined): ([\d.]+) Hz, amplitude ([\d.]+) mm",
                       proc.stdout)
     assert said and said[0][0] == "found", proc.stdout[-3000:]
-    assert abs(float(said[-1][1]) - 25.0) < 0.2 and abs(float(said[-1][2]) - 0.02) < 0.003
+    hz = [float(h) for _, h, _ in said]
+    assert all(abs(b - a) > 0.01 * b for a, b in zip(hz, hz[1:])), said
     offline = run_cli("offline", bag, "--out", tmp_path / "offline", "--quiet", check=True)
-    assert f"vibration mode found and modelled: {said[-1][1]} Hz" in offline.stdout
+    final = re.search(r"vibration mode found and modelled: ([\d.]+) Hz, amplitude ([\d.]+)",
+                      offline.stdout)
+    # The log says a refined mode again once it moved 1 %; offline prints where it ended.
+    assert final and abs(float(final[1]) - float(said[-1][1])) <= 0.01 * float(final[1])
+    assert abs(float(final[1]) - 25.0) < 0.2 and abs(float(final[2]) - 0.02) < 0.003
     graph, off = load_run(tmp_path / "graph"), load_run(tmp_path / "offline")
     assert np.array_equal(graph.methods["pf_bp"], off.methods["pf_bp"])

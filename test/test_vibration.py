@@ -12,17 +12,18 @@ from conftest import BagFactory
 from gap_tracking.camera.replay import iter_bag_frames
 from gap_tracking.config import Config
 from gap_tracking.errors import ConfigError
-from gap_tracking.estimation.vibration import VibrationFinder
+from gap_tracking.estimation.vibration import QuickLook, VibrationFinder
 from gap_tracking.pipeline import FrameTracker
 
 PERIOD = 1e-3
-# The estimator's two searches: the looks that keep a mode (and may find one) and the
-# shorter, more frequent first looks.
-LOOKS = [pytest.param({}, id="keeping"), pytest.param({"window": 128, "every": 16}, id="first")]
+# The estimator's searches: the spectra that keep a mode (and may find one), shorter ones,
+# and the quick least-squares looks that find one first.
+LOOKS = [pytest.param({}, id="keeping"), pytest.param({"window": 128, "every": 16}, id="short"),
+         pytest.param({"quick": True}, id="quick")]
 
 
-def _first_mode(values: np.ndarray, **kwargs: float):
-    finder = VibrationFinder(PERIOD, **kwargs)
+def _first_mode(values: np.ndarray, quick: bool = False, **kwargs: float):
+    finder = QuickLook(PERIOD, **kwargs) if quick else VibrationFinder(PERIOD, **kwargs)
     for k, v in enumerate(values):
         mode = finder.add(float(v))
         if mode is not None:
@@ -36,17 +37,20 @@ def test_a_vibration_on_a_seam_is_found_with_its_frequency_amplitude_and_phase(
         hz: float, looks: dict) -> None:
     """A sinusoid of 0.02 mm under 0.012 mm of noise on a curved seam: found after one
     window and two more looks, within 1 % of its frequency and 10 % of its amplitude (the
-    first, half as long looks: 3 % and 15 %); the fit's trend and oscillator states at
-    that frame match the signal's."""
+    half as long looks: 3 % and 15 %; the quick looks of 80 frames: 6 % and 20 %, from 19 Hz
+    up); the fit's trend and oscillator states at that frame match the signal's."""
+    if looks.get("quick") and hz < 19.0:
+        pytest.skip("below 1.5 cycles in a quick look's window: the longer looks' band")
     rng = np.random.default_rng(1)
     t = np.arange(2000) * PERIOD
     seam = 0.3 * np.sin(2 * math.pi * 1.5 * t)
     vib = 0.02 * np.sin(2 * math.pi * hz * t + 0.7)
     k, mode = _first_mode(seam + vib + rng.normal(0, 0.012, t.size), **looks)
-    window, every = looks.get("window", 256), looks.get("every", 32)
+    window, every = ((80, 8) if looks.get("quick")
+                     else (looks.get("window", 256), looks.get("every", 32)))
     assert k is not None and k < window + 2 * every
-    assert mode.hz == pytest.approx(hz, rel=0.01 if window == 256 else 0.03)
-    assert mode.amplitude_mm == pytest.approx(0.02, rel=0.1 if window == 256 else 0.15)
+    assert mode.hz == pytest.approx(hz, rel={256: 0.01, 128: 0.03, 80: 0.06}[window])
+    assert mode.amplitude_mm == pytest.approx(0.02, rel={256: 0.1, 128: 0.15, 80: 0.2}[window])
     assert mode.trend_mm == pytest.approx(seam[k], abs=0.01)  # a quadratic, at its end
     # The oscillator turns (o1, o2) by w dt a frame: o1 = R cos(w t + p), o2 = R sin(w t + p)
     # with o1 the sinusoid, 0.02 sin(w t + 0.7) = 0.02 cos(w t + 0.7 - pi / 2).
@@ -168,14 +172,14 @@ def test_bad_finder_settings_are_config_errors() -> None:
 def test_the_default_estimator_finds_the_robots_vibration_and_then_halves_the_error(
         scenario_bag: BagFactory, config: Config, seed: int) -> None:
     """The vibration scenario with the default config (no mode configured), seeds never
-    used in tuning: the estimator finds 25 Hz within 0.3 s; from frame 501 on, PF + BP is at
-    most half the measurement's RMSE, as with the mode configured; the other scenarios at
-    the same seed find no mode."""
+    used in tuning: the estimator finds 25 Hz within 0.1 s (the quick looks); from frame
+    501 on, PF + BP is at most half the measurement's RMSE, as with the mode configured;
+    the other scenarios at the same seed find no mode."""
     tracker = FrameTracker(config, _weights(config))
     t = list(tracker.track(iter_bag_frames(scenario_bag("vibration", seed), config.camera)))
     mode = tracker.estimator.vibration
     assert mode is not None and mode.hz == pytest.approx(25.0, abs=0.2)
-    assert (tracker.estimator.vibration_found_ns - t[0].frame.stamp_ns) * 1e-9 < 0.3
+    assert (tracker.estimator.vibration_found_ns - t[0].frame.stamp_ns) * 1e-9 < 0.1
     truth = np.array([r.frame.truth_mm for r in t[500:]])
     err = lambda v: math.sqrt(np.nanmean((np.array(v) - truth) ** 2))  # noqa: E731
     assert err([r.estimate.estimate_mm for r in t[500:]]) <= \

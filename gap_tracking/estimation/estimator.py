@@ -26,7 +26,7 @@ from gap_tracking.estimation.model import GapStateModel
 from gap_tracking.estimation.filter_base import PfEstimate
 from gap_tracking.estimation.particle_filter import ParticleFilter
 from gap_tracking.estimation.rao_blackwell import RaoBlackwellParticleFilter
-from gap_tracking.estimation.vibration import VibrationFinder, VibrationMode
+from gap_tracking.estimation.vibration import QuickLook, VibrationFinder, VibrationMode
 
 # Looks in a row (one every 32 frames) that must no longer see a mode found before it is
 # dropped from the model: 0.26 s at 1000 frames/s.
@@ -99,7 +99,7 @@ class GapEstimator:
         self.compensator = compensator
         self.features = FeatureTracker(compensator.features if compensator else [])
         self.finder: VibrationFinder | None = None
-        self.first_look: VibrationFinder | None = None
+        self.first_look: QuickLook | None = None
         self.vibration: VibrationMode | None = None  # the mode found (None: none found)
         self.vibration_found_ns: int | None = None
         self.gate: InnovationGate | None = None
@@ -160,12 +160,17 @@ class GapEstimator:
         except ConfigError:  # the band holds too few bins of this window: nothing to find
             return None
 
-    def _first_look(self) -> VibrationFinder | None:
-        """Shorter, more frequent looks than the finder's, to find a mode sooner (the
-        finder's longer looks keep it); None when there is no finder."""
+    def _first_look(self) -> QuickLook | None:
+        """Quick looks, short least-squares fits every 8 frames, to find a mode sooner (the
+        finder's longer looks keep it); None when there is no finder or the window is too
+        short for any of the finder's band."""
         if self.finder is None:
             return None
-        return self._vibration_finder(self.params.vibration_first_window_frames, every=16)
+        try:
+            return QuickLook(self.period_s, self.params.vibration_first_window_frames, 8,
+                             self.finder.min_hz, self.finder.max_hz)
+        except ConfigError:
+            return None
 
     def _model_with(self, mode: VibrationMode) -> GapStateModel:
         """The model with the vibration mode found (stationary std: amplitude / sqrt 2)."""
@@ -192,12 +197,12 @@ class GapEstimator:
 
     def _look_for_vibration(self, measured_mm: float, stamp_ns: int, head_mm: float) -> None:
         """One frame for the finders, in the path frame (the head's own moves are known).
-        A mode the first looks (``vibration_first_window_frames``, every 16 frames; they
+        A mode the quick looks (``vibration_first_window_frames``, every 8 frames; they
         run only while no mode is modelled) or the longer ones
         (``vibration_window_frames``) find is added to the model; the longer looks go
-        on, and when ``VIBRATION_MISSES`` of them in a row no longer see the mode (it has
-        died out, or it was a transient of the loop after all) the mode is dropped.
-        Meanwhile looks four times as long refine its frequency."""
+        on, set its frequency until the refining looks (four times as long) take over,
+        and when ``VIBRATION_MISSES`` of them in a row no longer see the mode (it has
+        died out, or it was a transient of the loop after all) the mode is dropped."""
         value = measured_mm + head_mm
         looks = self.finder.looks
         mode = self.finder.add(value)
@@ -212,6 +217,9 @@ class GapEstimator:
         if self.finder.looks == looks:
             return
         seen = mode is not None and abs(mode.hz - self.vibration.hz) <= 2 * self.finder.bin_hz
+        if seen and self.refiner is not None and self.refiner.looks == 0 \
+                and abs(mode.hz - self.vibration.hz) > 0.002 * mode.hz:
+            self._retune_vibration(mode)  # a longer look than the one that found it
         self._misses = 0 if seen else self._misses + 1
         if self._misses >= VIBRATION_MISSES:
             self._drop_vibration()

@@ -37,6 +37,9 @@ from gap_tracking.nodes.common import (STATE_QOS, STREAM_QOS, Diagnostics, Frame
 from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.units import MM
 
+# A refined vibration mode is logged again once its frequency moved this share (1 %).
+REFINED_LOG_SHARE = 0.01
+
 
 def _pose(stamp: int, frame_id: str, y_mm: float, var_mm2: float) -> bytes:
     """An estimate on the wire: position.y (m), covariance[7] (m^2); no estimate (nothing
@@ -101,16 +104,21 @@ class GapEstimatorNode(GapTrackingNode, Node):
         self.ready.subscription(PointStamped, topics.MEASUREMENT, self.on_measurement,
                                 STREAM_QOS)
         self.create_service(Trigger, "~/reset", self.on_reset)
-        self.vibration_said = None  # the vibration mode last reported
+        self.vibration_said = None  # the vibration mode last reported in diagnostics
+        self.vibration_logged_hz = math.nan  # ... and the frequency last logged
         self.diag.values["vibration_hz"] = f"{params.vibration_hz:g} (configured)" \
             if params.vibration_hz > 0 else "none found"
 
     def _say_vibration(self) -> None:
-        """Report a vibration mode the estimator found, refined or dropped."""
+        """Report a vibration mode the estimator found, refined or dropped: always in
+        diagnostics; in the log when found, dropped or refined by more than
+        ``REFINED_LOG_SHARE`` of its frequency since last logged (the longer looks retune
+        it a few times a second)."""
         before = self.vibration_said
         mode = self.vibration_said = self.estimator.vibration
         self.diag.values["vibrations_lost"] = self.estimator.vibrations_lost
         if mode is None:
+            self.vibration_logged_hz = math.nan
             self.diag.values["vibration_hz"] = "none found"
             self.diag.values.pop("vibration_amplitude_mm", None)
             if before is not None and self.estimator.vibrations_lost:
@@ -120,10 +128,14 @@ class GapEstimatorNode(GapTrackingNode, Node):
             return
         self.diag.values["vibration_hz"] = f"{mode.hz:.2f}"
         self.diag.values["vibration_amplitude_mm"] = f"{mode.amplitude_mm:.4f}"
+        if before is not None \
+                and abs(mode.hz - self.vibration_logged_hz) <= REFINED_LOG_SHARE * mode.hz:
+            return
+        self.vibration_logged_hz = mode.hz
         what = "found" if before is None else "refined"
         self.get_logger().info(
             f"vibration mode {what}: {mode.hz:.2f} Hz, amplitude {mode.amplitude_mm:.4f} mm "
-            f"(spectral peak {mode.snr:.0f}x the noise floor); the filter models it")
+            f"(standing {mode.snr:.0f}x out of the noise); the filter models it")
 
     def on_head(self, raw: bytes) -> None:
         """The head's stamped lateral position (m): the model's known input."""
