@@ -16,7 +16,7 @@
 #   - vibration with the default config: the estimator finds the 25 Hz robot
 #     mode by itself after 88 ms and models it from then on (PF + BP 0.41 x
 #     the measurement after frame 500, seed 3001), but the first frames are
-#     unmodelled: 0.51-0.52 x over the whole run. With the mode in the config
+#     unmodelled: 0.51 x over the whole run. With the mode in the config
 #     (config/robot_25hz_mode.yaml) from the first frame: 0.47-0.49 x.
 #   - tacks: the frames with a tack on the P1 row are invalid (5 % of them),
 #     and through each the PF coasts on a straight line while the seam curves:

@@ -255,12 +255,12 @@ def test_closed_loop_on_the_wall_clock_keeps_the_beam_on_the_gap(
     assert 0.25 * sent < commanded <= sent  # frames skipped as too old are not commanded
     worst = re.search(r"max \|deviation\| ([\d.]+) mm", proc.stdout)
     assert worst is not None, proc.stdout[-2000:]
-    if real_time_capable(chain_frames_per_s):
+    if real_time_capable(chain_frames_per_s) or "did NOT keep real time" not in proc.stdout:
         # 100 % in each of eight runs here (README, "Closed loop"); 0.24 % before the loop
-        # ran on one clock.
+        # ran on one clock. (A machine measured slow, loaded when measured, may still
+        # keep real time: then it is held to the same.)
         assert float(beam.group(2)) >= 99.0, proc.stdout[-2000:]
         return
-    assert "did NOT keep real time" in proc.stdout
     single = deployment == "single"
     assert float(beam.group(2)) >= (95.0 if single else 90.0), proc.stdout[-2000:]
     assert float(worst.group(1)) < (0.1 if single else 0.3), proc.stdout[-2000:]

@@ -12,7 +12,8 @@ from conftest import BagFactory
 from gap_tracking.camera.replay import iter_bag_frames
 from gap_tracking.config import Config
 from gap_tracking.errors import ConfigError
-from gap_tracking.estimation.vibration import QuickLook, VibrationFinder
+from gap_tracking.estimation.vibration import (QuickLook, VibrationFinder, VibrationMode,
+                                               fit_sinusoids)
 from gap_tracking.pipeline import FrameTracker
 
 PERIOD = 1e-3
@@ -158,6 +159,46 @@ def test_a_vibration_that_dies_out_is_dropped_from_the_model(config: Config) -> 
     assert est.pf.x.shape[0] == 3
     tail = np.array(errors[3000:])
     assert math.sqrt(np.mean(tail ** 2)) < 0.5 * 0.012  # half the measurement noise
+
+
+def test_the_batched_fits_are_least_squares_fits() -> None:
+    """``fit_sinusoids`` (normal equations, the trend's part shared) gives what
+    ``np.linalg.lstsq`` gives, frame by frame, with frames left out, and at 0 Hz, where
+    the cosine is the constant again."""
+    rng = np.random.default_rng(5)
+    t = (np.arange(256) - 255) * PERIOD
+    trend = np.vander(t, 3)
+    y = 0.3 * t + 0.02 * np.sin(2 * math.pi * 25 * t + 0.3) + rng.normal(0, 0.012, t.size)
+    ok = rng.random(t.size) > 0.1
+    hz = np.array([0.0, 7.8, 24.6, 25.3, 190.0])
+    fit, rss = fit_sinusoids(hz, t, trend, y, ok)
+    for f, r, h in zip(fit, rss, hz):
+        basis = np.column_stack([trend, np.cos(2 * math.pi * h * t),
+                                 np.sin(2 * math.pi * h * t)])[ok]
+        ref, *_ = np.linalg.lstsq(basis, y[ok], rcond=None)
+        assert r == pytest.approx(float(np.sum((y[ok] - basis @ ref) ** 2)), rel=1e-9)
+        if h > 0:
+            assert np.allclose(f, ref, rtol=1e-8, atol=1e-10)
+
+
+def test_a_young_mode_is_refined_while_the_window_fills() -> None:
+    """A mode found 2 Hz off by a short look: fitted again to the 96-255 frames the
+    finder's window holds, its frequency comes within 1 Hz of the true 25 Hz; before 96
+    frames with a measurement, or with the window full, there is nothing to refine."""
+    rng = np.random.default_rng(6)
+    t = np.arange(300) * PERIOD
+    y = 0.3 * np.sin(2 * math.pi * 1.5 * t) + 0.02 * np.sin(2 * math.pi * 25 * t) \
+        + rng.normal(0, 0.012, t.size)
+    finder = VibrationFinder(PERIOD)
+    rough = VibrationMode(23.0, 0.02, 0.0, 0.0, 0.0, 0.0, 40.0)
+    for k, v in enumerate(y):
+        finder.add(float(v))
+        young = finder.refine(rough)
+        if k + 1 < 96 or k + 1 >= finder.window:
+            assert young is None
+        else:
+            assert young.hz == pytest.approx(25.0, abs=1.0), k
+            assert young.amplitude_mm == pytest.approx(0.02, rel=0.25)
 
 
 def test_bad_finder_settings_are_config_errors() -> None:

@@ -31,6 +31,9 @@ from gap_tracking.estimation.vibration import QuickLook, VibrationFinder, Vibrat
 # Looks in a row (one every 32 frames) that must no longer see a mode found before it is
 # dropped from the model: 0.26 s at 1000 frames/s.
 VIBRATION_MISSES = 8
+# Frames between two fits of a mode the quick looks found while the longer looks' window
+# fills (the mode's frequency, refined as the window grows).
+YOUNG_MODE_EVERY = 16
 # filter.algorithm -> the particle filter the estimator runs (one interface)
 FILTERS = {"rao_blackwell": RaoBlackwellParticleFilter, "bootstrap": ParticleFilter}
 
@@ -199,8 +202,10 @@ class GapEstimator:
         """One frame for the finders, in the path frame (the head's own moves are known).
         A mode the quick looks (``vibration_first_window_frames``, every 8 frames; they
         run only while no mode is modelled) or the longer ones
-        (``vibration_window_frames``) find is added to the model; the longer looks go
-        on, set its frequency until the refining looks (four times as long) take over,
+        (``vibration_window_frames``) find is added to the model. Until the longer
+        looks' window is full, a mode fitted to all it holds refines the frequency every
+        ``YOUNG_MODE_EVERY`` frames; then the longer looks go on, set its frequency until
+        the refining looks (four times as long) take over,
         and when ``VIBRATION_MISSES`` of them in a row no longer see the mode (it has
         died out, or it was a transient of the loop after all) the mode is dropped."""
         value = measured_mm + head_mm
@@ -211,6 +216,11 @@ class GapEstimator:
             if mode is not None or first is not None:
                 self._add_vibration(mode or first, stamp_ns, head_mm)
             return
+        held = self.finder.held
+        if held < self.finder.window and held % YOUNG_MODE_EVERY == 0:
+            young = self.finder.refine(self.vibration)  # its window still filling
+            if young is not None:
+                self._retune_vibration(young)
         refined = self.refiner.add(value) if self.refiner is not None else None
         if refined is not None and abs(refined.hz - self.vibration.hz) > 0.002 * refined.hz:
             self._retune_vibration(refined)

@@ -108,6 +108,11 @@ class _Looks:
         self._since = 0
         return self._look()
 
+    @property
+    def held(self) -> int:
+        """Frames in the window (fewer than ``window`` while it fills)."""
+        return len(self._values)
+
     def _look(self) -> VibrationMode | None:
         raise NotImplementedError
 
@@ -184,23 +189,26 @@ class VibrationFinder(_Looks):
         self._last_bin = peak
         if self._streak < self.confirm:
             return None
-        bin_hz = 1.0 / (self.window * self.period_s)
-        grid = (peak + np.linspace(-1.0, 1.0, 21)) * bin_hz
-        residuals = [self._fit(hz, t, trend, y, ok)[1] for hz in grid]
-        best = int(np.argmin(residuals))
-        hz = float(grid[best])
-        if 0 < best < grid.size - 1:  # a parabola through the best three
-            a, b, c = residuals[best - 1:best + 2]
-            if a - 2.0 * b + c > 0:
-                hz += 0.5 * (a - c) / (a - 2.0 * b + c) * (grid[1] - grid[0])
+        hz = _best_frequency(peak * self.bin_hz, self.bin_hz, t, trend, y, ok)
         if not self.min_hz <= hz <= self.max_hz or not self._holds(hz, y, ok):
             self._streak = 0
             return None
-        fit, _ = self._fit(hz, t, trend, y, ok)
-        alpha, beta = float(fit[3]), float(fit[4])
-        # At t = 0: o1 = alpha cos 0 + beta sin 0; o2 = alpha sin 0 - beta cos 0.
-        return VibrationMode(hz, math.hypot(alpha, beta), float(fit[2]), float(fit[1]),
-                             alpha, -beta, snr)
+        return _mode(hz, t, trend, y, ok, snr)
+
+    def refine(self, mode: VibrationMode) -> VibrationMode | None:
+        """``mode`` fitted again to the frames the window holds while it fills (a mode a
+        quick look found, before this finder's first look): the frequency searched within
+        one bin of that many frames around the mode's, a longer and so finer fit with every
+        frame; None while fewer than 96 frames have a measurement."""
+        n = self.held
+        y = np.fromiter(self._values, float, n)
+        ok = np.isfinite(y)
+        if n >= self.window or ok.sum() < 96:
+            return None
+        t = self._t[-n:]
+        trend = self._trend[-n:]
+        hz = _best_frequency(mode.hz, 1.0 / (n * self.period_s), t, trend, y, ok)
+        return _mode(hz, t, trend, y, ok, mode.snr)
 
     def _holds(self, hz: float, y: np.ndarray, ok: np.ndarray) -> bool:
         """The sinusoid at ``hz`` has the same amplitude and phase in either half of the
@@ -221,11 +229,60 @@ class VibrationFinder(_Looks):
              ) -> tuple[np.ndarray, float]:
         """Least squares of the trend and a sinusoid at ``hz``: coefficients (t^2, t, 1,
         cos, sin) and the residual sum of squares."""
-        w = 2.0 * math.pi * hz
-        basis = np.column_stack([trend, np.cos(w * t), np.sin(w * t)])[ok]
-        fit, *_ = np.linalg.lstsq(basis, y[ok], rcond=None)
-        r = y[ok] - basis @ fit
-        return fit, float(r @ r)
+        fit, rss = fit_sinusoids(np.array([hz]), t, trend, y, ok)
+        return fit[0], float(rss[0])
+
+
+def _best_frequency(hz: float, half_width_hz: float, t: np.ndarray, trend: np.ndarray,
+                    y: np.ndarray, ok: np.ndarray) -> float:
+    """The frequency within ``half_width_hz`` of ``hz`` whose sinusoid (with the trend) fits
+    best: 21 fits, then a parabola through the best three."""
+    grid = hz + np.linspace(-1.0, 1.0, 21) * half_width_hz
+    residuals = fit_sinusoids(grid, t, trend, y, ok)[1]
+    best = int(np.argmin(residuals))
+    hz = float(grid[best])
+    if 0 < best < grid.size - 1:
+        a, b, c = residuals[best - 1:best + 2]
+        if a - 2.0 * b + c > 0:
+            hz += 0.5 * (a - c) / (a - 2.0 * b + c) * (grid[1] - grid[0])
+    return hz
+
+
+def _mode(hz: float, t: np.ndarray, trend: np.ndarray, y: np.ndarray, ok: np.ndarray,
+          snr: float) -> VibrationMode:
+    """The mode of the sinusoid at ``hz`` fitted with the trend, at the newest frame."""
+    fit, _ = fit_sinusoids(np.array([hz]), t, trend, y, ok)
+    alpha, beta = float(fit[0, 3]), float(fit[0, 4])
+    # At t = 0: o1 = alpha cos 0 + beta sin 0; o2 = alpha sin 0 - beta cos 0.
+    return VibrationMode(hz, math.hypot(alpha, beta), float(fit[0, 2]), float(fit[0, 1]),
+                         alpha, -beta, snr)
+
+
+def fit_sinusoids(hz: np.ndarray, t: np.ndarray, trend: np.ndarray, y: np.ndarray,
+                  ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares of the trend (n, 3) and a sinusoid at each frequency of ``hz`` (m,) to
+    the samples of ``y`` where ``ok``: coefficients (m, 5: the trend's, cos, sin) and the
+    residual sums of squares (m,). One set of normal equations per frequency, the trend's
+    part shared: a look searches 21 frequencies in the time of two single fits."""
+    trend, y = trend[ok], y[ok]
+    w = 2.0 * math.pi * hz[:, None] * t[ok][None, :]
+    cos, sin = np.cos(w), np.sin(w)
+    gram = np.empty((hz.size, 5, 5))
+    gram[:, :3, :3] = trend.T @ trend
+    gram[:, 3, :3] = gram[:, :3, 3] = cos @ trend
+    gram[:, 4, :3] = gram[:, :3, 4] = sin @ trend
+    gram[:, 3, 3] = np.einsum("mn,mn->m", cos, cos)
+    gram[:, 4, 4] = np.einsum("mn,mn->m", sin, sin)
+    gram[:, 3, 4] = gram[:, 4, 3] = np.einsum("mn,mn->m", cos, sin)
+    rhs = np.empty((hz.size, 5))
+    rhs[:, :3] = trend.T @ y
+    rhs[:, 3], rhs[:, 4] = cos @ y, sin @ y
+    try:
+        fit = np.linalg.solve(gram, rhs[..., None])[..., 0]
+    except np.linalg.LinAlgError:  # at 0 Hz (a search reaching down to it) cos is the
+        # constant again: the least-squares fit of least norm
+        fit = (np.linalg.pinv(gram, rcond=1e-12, hermitian=True) @ rhs[..., None])[..., 0]
+    return fit, float(y @ y) - np.einsum("mk,mk->m", rhs, fit)
 
 
 class QuickLook(_Looks):
@@ -301,10 +358,7 @@ class QuickLook(_Looks):
         a, b, c = rss[i - 1:i + 2]  # a parabola through the best three
         if a - 2.0 * b + c > 0:
             hz += 0.5 * (a - c) / (a - 2.0 * b + c) * self.grid_hz
-        fit, _ = VibrationFinder._fit(hz, self._t, self._trend, y, ok)
-        alpha, beta = float(fit[3]), float(fit[4])
-        return VibrationMode(hz, math.hypot(alpha, beta), float(fit[2]), float(fit[1]),
-                             alpha, -beta, f_stat)
+        return _mode(hz, self._t, self._trend, y, ok, f_stat)
 
     def _residuals(self, y: np.ndarray, q: np.ndarray, k: int) -> tuple[np.ndarray, float]:
         """Residual sums of squares of the least-squares fits to a full window ``y`` whose
