@@ -19,8 +19,9 @@
 #     unmodelled: 0.51 x over the whole run. With the mode in the config
 #     (config/robot_25hz_mode.yaml) from the first frame: 0.47-0.49 x.
 #   - tacks: the frames with a tack on the P1 row are invalid (5 % of them),
-#     and through each the PF coasts on a straight line while the seam curves:
-#     0.49-0.52 x (the same seam without tacks, sine seed 3001: 0.44 x);
+#     and through each the PF coasts, on the curvature it saw before but with
+#     its own rate noise: 3001 0.51 x, 3002 0.47 x (the same seam without
+#     tacks, sine seed 3001: 0.43 x);
 #   - narrowing: for 0.4 s there is no gap (a third of the frames invalid).
 # (The ridge-width limits were chosen on tacks, mismatch and narrowing's default
 # seeds 61, 71, 81.)
@@ -73,8 +74,8 @@ cases:
   - scenario: tacks
     seed: 3001
     expect: &tacks               # target 0.5 x: see above
-      pf_bp.rmse_mm: [{max: 0.53, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
-      pf.rmse_mm: {max: 0.53, of: measured.rmse_mm}
+      pf_bp.rmse_mm: [{max: 0.52, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
+      pf.rmse_mm: {max: 0.52, of: measured.rmse_mm}
       measured.valid_fraction: {min: 0.93}
   - {scenario: tacks, seed: 3002, expect: *tacks}
   # The brighter plate's step is taken out of the ridge's centre: to the target.

@@ -238,6 +238,9 @@ class FilterParams(Section):
                            "an estimate stays valid this long after the last valid "
                            "measurement; then NaN until one comes, around which the "
                            "particles are re-drawn")
+    coast_curve_frames: int = param(100, 0, 100000, "while coasting, the seam goes on "
+                                    "curving as the filter's rate changed over this many "
+                                    "frames before (0: a straight line, the paper's model)")
     confirm_sigma: float = param(5.0, 0.0, 1e6, "a measurement this many spreads (the "
                                  "prediction's and the noise scale's) from the prediction "
                                  "is held a frame, until the next says step or outlier "

@@ -102,6 +102,32 @@ def test_after_a_long_occlusion_the_filter_starts_over_at_the_measurement(
     assert np.all(np.isfinite(within))  # coasting on the new track, up to coast_s
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_coasting_through_a_gap_the_seam_goes_on_curving(config: Config, seed: int) -> None:
+    """A 1.5 Hz seam (0.3 mm) loses its measurements for 30 frames where it curves most:
+    coasting on the curvature the filter's rate showed before (``coast_curve_frames``)
+    is closer to the seam than the paper's straight line, over the gap and at its end;
+    with no gap the two are the same filter."""
+    t = np.arange(1200) * 1e-3
+    seam = 0.3 * np.sin(2 * math.pi * 1.5 * t)
+    y = seam + np.random.default_rng(seed).normal(0, 0.012, t.size)
+    gap = slice(833, 863)  # the crest: 26.6 mm/s^2
+    errors = {}
+    for frames in (0, config.filter.coast_curve_frames):
+        for hole in (False, True):
+            est = GapEstimator(replace(config.filter, coast_curve_frames=frames), 1e-3)
+            z = y.copy()
+            if hole:
+                z[gap] = np.nan
+            errors[frames, hole] = np.array(
+                [est.update((k + 1) * MS, float(v)).pf_mm for k, v in enumerate(z)]) - seam
+    curved, straight = errors[config.filter.coast_curve_frames, True], errors[0, True]
+    rms = lambda e: math.sqrt(np.mean(e[gap] ** 2))  # noqa: E731
+    assert rms(curved) < 0.9 * rms(straight)
+    assert abs(curved[gap.stop - 1]) < 0.85 * abs(straight[gap.stop - 1])
+    assert np.array_equal(errors[0, False], errors[config.filter.coast_curve_frames, False])
+
+
 def test_after_a_long_occlusion_a_stray_first_value_is_not_followed(config: Config) -> None:
     """A stretch without a gap (zero gap, a plume), then a false measurement and the true
     track: the filter starts over on the track, never near the stray value, and reports

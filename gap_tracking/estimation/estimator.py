@@ -140,6 +140,11 @@ class GapEstimator:
         self._last_pf: PfEstimate | None = None  # the last step's estimate
         self._candidates: deque[float] = deque(maxlen=p.reacquire_frames)
         self._held_mm = math.nan  # a measurement far from the prediction, held a frame
+        # The filter's seam rate over the last coast_curve_frames measured frames (stamp s,
+        # mm/s), and while coasting: the seam's acceleration then and the time since.
+        self._rates: deque[tuple[float, float]] = deque(maxlen=max(p.coast_curve_frames, 1))
+        self._coast_accel = 0.0
+        self._coast_s: float | None = None
         self.outliers = 0  # held measurements the next frame did not confirm
 
     def observed(self, stamp_ns: int) -> bool:
@@ -293,6 +298,31 @@ class GapEstimator:
             self.outliers += 1  # not seen again
         return verdict
 
+    def _coast_bend(self, stamp_ns: int, dt_s: float, coasting: bool) -> float:
+        """How far the seam curves in this frame while the filter coasts (mm, path frame):
+        the filter's model goes on straight at the last rate, but a curved seam does not;
+        it goes on as the rate changed over the last ``coast_curve_frames`` measured
+        frames (their least-squares slope, the seam's acceleration a), 0.5 a t^2 since the
+        last measurement. 0 when not coasting, or with fewer frames behind it."""
+        if not coasting:
+            self._coast_s = None
+            return 0.0
+        if self._coast_s is None:  # the first frame without a measurement
+            self._coast_s, self._coast_accel = 0.0, self._seam_acceleration()
+        before = self._coast_s
+        self._coast_s = before + self.model.clip_dt(dt_s)
+        return 0.5 * self._coast_accel * (self._coast_s ** 2 - before ** 2)
+
+    def _seam_acceleration(self) -> float:
+        """The least-squares slope of the filter's rate over the last measured frames
+        (mm/s^2); 0 until ``coast_curve_frames`` of them are in."""
+        n = self.params.coast_curve_frames
+        if n < 2 or len(self._rates) < n:
+            return 0.0
+        t, rate = np.array(self._rates).T
+        t = t - t.mean()
+        return float(t @ (rate - rate.mean()) / max(float(t @ t), 1e-300))
+
     def update(self, stamp_ns: int, measured_mm: float, head_mm: float = 0.0) -> Estimate:
         """Filter one frame's measurement (NaN: no valid gap) at the head position head_mm."""
         if self._last_stamp_ns is None:
@@ -317,8 +347,11 @@ class GapEstimator:
 
         if verdict == "step":  # seen twice: the cloud starts over on it, rates kept
             self.pf.reinit(measured_mm)
-        pf = self.pf.step(measured_mm, dt, move)
+        bend = self._coast_bend(stamp_ns, dt, tracking and not math.isfinite(measured_mm))
+        pf = self.pf.step(measured_mm, dt, move - bend)
         self._last_pf = pf
+        if pf.updated and self.params.coast_curve_frames > 0:
+            self._rates.append((stamp_ns * 1e-9, pf.rate_mm_s))
         if self.finder is not None:
             # The finders' windows are frames at the camera's rate: a frame that never
             # came (dropped on the wall clock, the tracker behind) is a frame without a
