@@ -198,6 +198,36 @@ def bench_kf(config: Config, steps: int) -> dict[str, Any]:
     return out
 
 
+def bench_vibration(config: Config, frames: int) -> dict[str, float]:
+    """The searches for a robot vibration mode, per frame: the quick looks on a plain
+    1.5 Hz seam under noise (they run on every weld until a mode is found), the 256-frame
+    spectra on the same seam with a 25 Hz, 0.02 mm mode (they always run; seeing a mode
+    is their costly case). Averaged over all frames and over the frames
+    that look (their mean): a look is what one frame may cost the estimator on top of
+    its filter step."""
+    from gap_tracking.estimation.vibration import QuickLook, VibrationFinder
+    p = config.filter
+    period = config.camera.period_s
+    plain = _stream(frames, seed=6)
+    vibrating = plain + 0.02 * np.sin(2 * np.pi * 25.0 * np.arange(frames) * period)
+    out: dict[str, float] = {}
+    for name, search, y in (
+            ("quick_look", QuickLook(period, p.vibration_first_window_frames, 8,
+                                     p.vibration_min_hz, p.vibration_max_hz), plain),
+            ("spectrum", VibrationFinder(period, p.vibration_window_frames, 32,
+                                         p.vibration_min_hz, p.vibration_max_hz,
+                                         p.vibration_snr, confirm=1), vibrating)):
+        costs = np.empty(frames)
+        for i, v in enumerate(y):
+            start = time.perf_counter()
+            search.add(float(v))
+            costs[i] = time.perf_counter() - start
+        looking = costs[search.window - 1::search.every]  # the frames that looked
+        out[f"vibration_{name}_us_per_frame"] = float(costs.mean() * 1e6)
+        out[f"vibration_{name}_us_per_look"] = float(looking.mean() * 1e6)
+    return out
+
+
 def bench_offline(config: Config, frames: int) -> dict[str, float]:
     """Measurement + PF + BP per frame, frames in memory (no bag I/O), one core."""
     scenario = get_scenario("sine")
@@ -261,6 +291,7 @@ def run_bench(config: Config, quick: bool = False, progress: bool = True) -> dic
               ("particle filter", lambda: bench_pf(config, steps, rounds)),
               ("peer particle filters", lambda: bench_peers_pf(steps)),
               ("Kalman filter vs filterpy", lambda: bench_kf(config, steps)),
+              ("vibration searches", lambda: bench_vibration(config, 2000 if quick else 6000)),
               ("offline cores", lambda: bench_offline(config, 1000 if quick else 3000)),
               ("regression suite throughput", lambda: bench_regress(2 if quick else 6))]
     for i, (name, fn) in enumerate(stages, 1):
@@ -277,6 +308,8 @@ def run_bench(config: Config, quick: bool = False, progress: bool = True) -> dic
     ratios["measurement_over_without_edge_step"] = (
         results["measurement_us_per_frame"]
         / results["measurement_without_edge_step_us_per_frame"])
+    ratios["vibration_spectrum_look_over_frame_period"] = (
+        results["vibration_spectrum_us_per_look"] / (config.camera.period_s * 1e6))
     if results.get("filterpy_kf_step_us"):
         ratios["filterpy_kf_over_ours"] = results["filterpy_kf_step_us"] / results["kf_step_us"]
     targets = {}
@@ -294,9 +327,10 @@ def format_bench(report: dict[str, Any]) -> str:
         text = "not installed" if value is None else f"{value:,.2f}"
         lines.append(f"  {key:<44} {text}")
     lines.append("ratios (peer time / our time; regress: two workers' bags/s over one's; "
-                 "measurement: with the plates' step over without)")
+                 "measurement: with the plates' step over without; a spectrum's look over "
+                 "the camera's frame period)")
     for key, value in report["ratios"].items():
-        lines.append(f"  {key:<44} {value:,.1f}x")
+        lines.append(f"  {key:<44} {value:,.2f}x")
     lines.append("targets")
     for key, t in report["targets"].items():
         mark = "met" if t["met"] else "NOT met"

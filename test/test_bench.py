@@ -41,9 +41,12 @@ def test_bench_cli_reports_figures_and_targets() -> None:
     for key in ("pf_step_us_1000", "pf_step_us_10000", "rbpf_step_us_100",
                 "measurement_us_per_frame", "measurement_without_edge_step_us_per_frame",
                 "offline_frames_per_s", "render_frames_per_s",
-                "kf_step_us", "regress_bags_per_s_1w", "regress_frames_per_s_per_worker_2w"):
+                "kf_step_us", "regress_bags_per_s_1w", "regress_frames_per_s_per_worker_2w",
+                "vibration_quick_look_us_per_frame", "vibration_quick_look_us_per_look",
+                "vibration_spectrum_us_per_frame", "vibration_spectrum_us_per_look"):
         assert doc["results"][key] > 0
     assert doc["ratios"]["measurement_over_without_edge_step"] > 0
+    assert doc["ratios"]["vibration_spectrum_look_over_frame_period"] > 0
     assert set(doc["targets"]) == {"pf_step_us_1000", "pf_step_us_10000",
                                    "offline_frames_per_s", "render_frames_per_s"}
 
