@@ -100,7 +100,8 @@ def cmd_offline(args: argparse.Namespace) -> int:
           f"-> {args.out}")
     if np.isfinite(summary["vibration_hz"]):
         print(f"offline: vibration mode found and modelled: {summary['vibration_hz']:.2f} Hz, "
-              f"amplitude {summary['vibration_amplitude_mm']:.4f} mm")
+              f"amplitude {summary['vibration_amplitude_mm']:.4f} mm (modelled from "
+              f"{summary['vibration_found_s'] * 1e3:.0f} ms into the run)")
     return 0
 
 

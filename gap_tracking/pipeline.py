@@ -118,11 +118,13 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
     tool_id = config.command.command_frame_id
     frames = iter_bag_frames(bag, config.camera)
     n = invalid = 0
+    first_ns = None
     started = time.perf_counter()
     with BagWriter(out, types) as writer:
         for t in tqdm(tracker.track(frames), total=total, unit="frame", desc="offline",
                       disable=not progress, file=sys.stderr):
             s, e = t.frame.stamp_ns, t.estimate
+            first_ns = s if first_ns is None else first_ns
             point, pose = wire.point_stamped, wire.pose_with_covariance_stamped
             writer.write(topics.MEASUREMENT, s,
                          point(s, frame_id, t.measurement.deviation_mm * MM))
@@ -148,7 +150,9 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
     return {"frames": n, "invalid_measurements": invalid, "seconds": elapsed,
             "frames_per_s": n / elapsed if elapsed > 0 else math.inf,
             "vibration_hz": found.hz if found else math.nan,
-            "vibration_amplitude_mm": found.amplitude_mm if found else math.nan}
+            "vibration_amplitude_mm": found.amplitude_mm if found else math.nan,
+            "vibration_found_s": (tracker.estimator.vibration_found_ns - first_ns) * 1e-9
+            if found and first_ns is not None else math.nan}
 
 
 GATE_WINDOW_FRAMES = 32  # the innovation gate's window (SlowInnovation)

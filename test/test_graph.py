@@ -909,10 +909,11 @@ def test_the_estimator_node_says_which_vibration_it_found(scenario_bag: BagFacto
     hz = [float(h) for _, h, _ in said]
     assert all(abs(b - a) > 0.01 * b for a, b in zip(hz, hz[1:])), said
     offline = run_cli("offline", bag, "--out", tmp_path / "offline", "--quiet", check=True)
-    final = re.search(r"vibration mode found and modelled: ([\d.]+) Hz, amplitude ([\d.]+)",
-                      offline.stdout)
+    final = re.search(r"vibration mode found and modelled: ([\d.]+) Hz, amplitude ([\d.]+) "
+                      r"mm \(modelled from (\d+) ms into the run\)", offline.stdout)
     # The log says a refined mode again once it moved 1 %; offline prints where it ended.
     assert final and abs(float(final[1]) - float(said[-1][1])) <= 0.01 * float(final[1])
     assert abs(float(final[1]) - 25.0) < 0.2 and abs(float(final[2]) - 0.02) < 0.003
+    assert int(final[3]) < 100  # the quick looks
     graph, off = load_run(tmp_path / "graph"), load_run(tmp_path / "offline")
     assert np.array_equal(graph.methods["pf_bp"], off.methods["pf_bp"])
