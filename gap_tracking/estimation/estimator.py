@@ -208,11 +208,11 @@ class GapEstimator:
         A mode the quick looks (``vibration_first_window_frames``, every 8 frames; they
         run only while no mode is modelled) or the longer ones
         (``vibration_window_frames``) find is added to the model. Until the longer
-        looks' window is full, a mode fitted to all it holds refines the frequency every
-        ``YOUNG_MODE_EVERY`` frames; then the longer looks go on, set its frequency until
-        the refining looks (four times as long) take over,
-        and when ``VIBRATION_MISSES`` of them in a row no longer see the mode (it has
-        died out, or it was a transient of the loop after all) the mode is dropped."""
+        looks' window is full, the mode fitted to all it holds refines the frequency
+        every ``YOUNG_MODE_EVERY`` frames; then each longer look that sees the mode sets
+        it, until the refining looks (four times as long) take over. When
+        ``VIBRATION_MISSES`` longer looks in a row no longer see the mode (it has died
+        out, or it was a transient of the loop after all) the mode is dropped."""
         value = measured_mm + head_mm
         looks = self.finder.looks
         mode = self.finder.add(value)
@@ -298,7 +298,7 @@ class GapEstimator:
             self.outliers += 1  # not seen again
         return verdict
 
-    def _coast_bend(self, stamp_ns: int, dt_s: float, coasting: bool) -> float:
+    def _coast_bend(self, dt_s: float, coasting: bool) -> float:
         """How far the seam curves in this frame while the filter coasts (mm, path frame):
         the filter's model goes on straight at the last rate, but a curved seam does not;
         it goes on as the rate changed over the last ``coast_curve_frames`` measured
@@ -347,7 +347,7 @@ class GapEstimator:
 
         if verdict == "step":  # seen twice: the cloud starts over on it, rates kept
             self.pf.reinit(measured_mm)
-        bend = self._coast_bend(stamp_ns, dt, tracking and not math.isfinite(measured_mm))
+        bend = self._coast_bend(dt, tracking and not math.isfinite(measured_mm))
         pf = self.pf.step(measured_mm, dt, move - bend)
         self._last_pf = pf
         if pf.updated and self.params.coast_curve_frames > 0:
