@@ -278,3 +278,31 @@ def test_frames_that_never_came_are_frames_without_a_measurement(config: Config,
         assert est.vibration is not None and est.vibration.hz == pytest.approx(25.0, rel=0.01)
     else:
         assert not any(found) and est.vibrations_lost == 0
+
+
+def test_a_tracker_taking_only_half_the_frames_still_finds_the_vibration(
+        config: Config) -> None:
+    """A tracker behind a wall-clock camera that takes 56 % of the frames: the spectra
+    (80 % of their window needed) cannot look, the quick looks (half needed, least squares
+    on the frames there are) find the 25 Hz mode within 0.4 s. No spectrum confirms it,
+    so it is dropped after 1 s unseen and found again: modelled most of the run, not all
+    of it (before, never). The same seam without the vibration shows none."""
+    from gap_tracking.estimation.estimator import GapEstimator
+    rng = np.random.default_rng(8)
+    t = np.arange(4000) * PERIOD
+    seam = 0.3 * np.sin(2 * math.pi * 1.5 * t)
+    noise = rng.normal(0, 0.012, t.size)
+    kept = np.flatnonzero(rng.random(t.size) < 0.56)
+    for vib in (0.02, 0.0):
+        y = seam + noise + vib * np.sin(2 * math.pi * 25.0 * t)
+        est = GapEstimator(config.filter, PERIOD)
+        held = []
+        for k in kept:
+            est.update(int(1e9 + k * 1e6), float(y[k]))
+            held.append(est.vibration is not None)
+        held = np.array(held)
+        if vib:
+            assert held[t[kept] < 0.4].any() and held.mean() > 0.7, held.mean()
+            assert est.vibrations_lost >= 2  # dropped after 1 s unseen, found again
+        else:
+            assert not held.any()

@@ -31,6 +31,10 @@ from gap_tracking.estimation.vibration import QuickLook, VibrationFinder, Vibrat
 # Looks in a row (one every 32 frames) that must no longer see a mode found before it is
 # dropped from the model: 0.26 s at 1000 frames/s.
 VIBRATION_MISSES = 8
+# A mode no longer look has seen for this long is dropped (s): when frames are skipped
+# (the tracker behind a wall-clock camera) the spectra, which need 80 % of their window,
+# may not look at all, and quick looks, which need half, may have found it.
+VIBRATION_UNSEEN_S = 1.0
 # Frames between two fits of a mode the quick looks found while the longer looks' window
 # fills (the mode's frequency, refined as the window grows).
 YOUNG_MODE_EVERY = 16
@@ -122,6 +126,7 @@ class GapEstimator:
         self.vibration = self.vibration_found_ns = None
         self.vibrations_lost = 0  # modes found, then no longer seen and dropped
         self._misses = 0  # looks in a row that no longer saw the mode found
+        self._seen_ns = 0  # when a look last saw it
         self.finder = self._vibration_finder(p.vibration_window_frames)
         self.first_look = self._first_look()
         self.refiner: VibrationFinder | None = None  # refines the mode found
@@ -197,6 +202,7 @@ class GapEstimator:
                            0.25 * mode.amplitude_mm, 0.25 * mode.amplitude_mm])
         self.pf.adopt(self.model, state, spread)
         self.vibration, self.vibration_found_ns = mode, stamp_ns
+        self._seen_ns = stamp_ns
         self._misses = 0
         # From now on, looks four times as long refine the frequency (a quarter of the
         # first look's bin width), the particles kept.
@@ -212,7 +218,8 @@ class GapEstimator:
         every ``YOUNG_MODE_EVERY`` frames; then each longer look that sees the mode sets
         it, until the refining looks (four times as long) take over. When
         ``VIBRATION_MISSES`` longer looks in a row no longer see the mode (it has died
-        out, or it was a transient of the loop after all) the mode is dropped."""
+        out, or it was a transient of the loop after all), or none has seen it for
+        ``VIBRATION_UNSEEN_S``, the mode is dropped."""
         value = measured_mm + head_mm
         looks = self.finder.looks
         mode = self.finder.add(value)
@@ -220,6 +227,9 @@ class GapEstimator:
             first = self.first_look.add(value) if self.first_look is not None else None
             if mode is not None or first is not None:
                 self._add_vibration(mode or first, stamp_ns, head_mm)
+            return
+        if (stamp_ns - self._seen_ns) * 1e-9 > VIBRATION_UNSEEN_S:
+            self._drop_vibration()
             return
         held = self.finder.held
         if held < self.finder.window and held % YOUNG_MODE_EVERY == 0:
@@ -232,6 +242,8 @@ class GapEstimator:
         if self.finder.looks == looks:
             return
         seen = mode is not None and abs(mode.hz - self.vibration.hz) <= 2 * self.finder.bin_hz
+        if seen:
+            self._seen_ns = stamp_ns
         if seen and self.refiner is not None and self.refiner.looks == 0 \
                 and abs(mode.hz - self.vibration.hz) > 0.002 * mode.hz:
             self._retune_vibration(mode)  # a longer look than the one that found it

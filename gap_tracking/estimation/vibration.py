@@ -41,6 +41,8 @@ the other thing a short window may hold: the trend and a step (a seam step
 or a re-acquisition passing through). Two looks in a row must see the same
 sinusoid: its frequency within 15 %, its amplitude within 0.6x and its
 phase, carried forward from the first look to the second, within 0.6 rad.
+Frames without a measurement are left out of the fits; half the window must
+have one.
 The frequency of so short a window is good to a few percent; the estimator
 refines it with the longer looks.
 """
@@ -70,6 +72,9 @@ HALF_PHASE_RAD = 0.6
 QUICK_MIN_CYCLES = 1.5
 QUICK_GRID_CYCLES = 0.2
 QUICK_HZ_SHARE = 0.15
+# A quick look needs half its frames measured: a least-squares fit, unlike a spectrum, takes
+# unevenly spaced samples (a tracker behind a wall-clock camera skips frames).
+QUICK_MIN_VALID_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -277,12 +282,20 @@ def fit_sinusoids(hz: np.ndarray, t: np.ndarray, trend: np.ndarray, y: np.ndarra
     rhs = np.empty((hz.size, 5))
     rhs[:, :3] = trend.T @ y
     rhs[:, 3], rhs[:, 4] = cos @ y, sin @ y
+    return _normal_equations(gram, rhs, float(y @ y))
+
+
+def _normal_equations(gram: np.ndarray, rhs: np.ndarray, yy: float
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Coefficients (m, k) and residual sums of squares (m,) of m least-squares fits given
+    their normal equations (``gram`` (m, k, k), ``rhs`` (m, k)) and the data's y'y. A
+    singular set (at 0 Hz cos is the constant again; a step with no frame after it) gets
+    the fit of least norm."""
     try:
         fit = np.linalg.solve(gram, rhs[..., None])[..., 0]
-    except np.linalg.LinAlgError:  # at 0 Hz (a search reaching down to it) cos is the
-        # constant again: the least-squares fit of least norm
+    except np.linalg.LinAlgError:
         fit = (np.linalg.pinv(gram, rcond=1e-12, hermitian=True) @ rhs[..., None])[..., 0]
-    return fit, float(y @ y) - np.einsum("mk,mk->m", rhs, fit)
+    return fit, yy - np.einsum("mk,mk->m", rhs, fit)
 
 
 class QuickLook(_Looks):
@@ -321,7 +334,7 @@ class QuickLook(_Looks):
         self._q = np.ascontiguousarray(np.linalg.qr(basis)[0].transpose(0, 2, 1)
                                        .reshape(-1, window))
         # The other explanation of a short window: the trend and a step after frame j.
-        j = np.arange(4, window - 3)
+        j = self._step_at = np.arange(4, window - 3)
         steps = (np.arange(window)[None, :] >= j[:, None]).astype(float)
         basis = np.concatenate((np.broadcast_to(self._trend, steps.shape + (3,)),
                                 steps[..., None]), axis=2)
@@ -334,17 +347,21 @@ class QuickLook(_Looks):
         y = np.fromiter(self._values, float, self.window)
         ok = np.isfinite(y)
         n_ok = int(ok.sum())
-        if n_ok < 0.9 * self.window:
+        if n_ok < QUICK_MIN_VALID_SHARE * self.window:
             self._streak, self._last = 0, None
             return None
         self.looks += 1
-        filled = y if n_ok == self.window else \
-            np.interp(self._t, self._t[ok], y[ok])  # the few frames without one
-        rss, trend_rss = self._residuals(filled, self._q, 5)
+        if n_ok == self.window:
+            rss, trend_rss = self._residuals(y, self._q, 5)
+        else:  # frames without a measurement (skipped on the wall clock) left out
+            rss = fit_sinusoids(self.grid, self._t, self._trend, y, ok)[1]
+            c, *_ = np.linalg.lstsq(self._trend[ok], y[ok], rcond=None)
+            r = y[ok] - self._trend[ok] @ c
+            trend_rss = float(r @ r)
         i = int(np.argmin(rss))
         f_stat = 0.5 * (trend_rss - rss[i]) / max(rss[i] / (n_ok - 5), 1e-300)
         if f_stat < self.f_min or not 0 < i < self.grid.size - 1 \
-                or np.min(self._residuals(filled, self._step_q, 4)[0]) <= rss[i]:
+                or np.min(self._step_residuals(y, ok)) <= rss[i]:
             self._streak, self._last = 0, None
             return None
         hz = float(self.grid[i])
@@ -359,6 +376,22 @@ class QuickLook(_Looks):
         if a - 2.0 * b + c > 0:
             hz += 0.5 * (a - c) / (a - 2.0 * b + c) * self.grid_hz
         return _mode(hz, self._t, self._trend, y, ok, f_stat)
+
+    def _step_residuals(self, y: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """Residual sums of squares of the trend and a step after each frame j (the
+        frames without a measurement left out; their normal equations from suffix sums)."""
+        if ok.all():
+            return self._residuals(y, self._step_q, 4)[0]
+        trend, y = self._trend * ok[:, None], np.where(ok, y, 0.0)
+        after = lambda v: np.cumsum(v[::-1], axis=0)[::-1][self._step_at]  # noqa: E731
+        gram = np.empty((self._step_at.size, 4, 4))
+        gram[:, :3, :3] = trend.T @ trend
+        gram[:, 3, :3] = gram[:, :3, 3] = after(trend)
+        gram[:, 3, 3] = after(ok.astype(float))
+        rhs = np.empty((self._step_at.size, 4))
+        rhs[:, :3] = trend.T @ y
+        rhs[:, 3] = after(y)
+        return _normal_equations(gram, rhs, float(y @ y))[1]
 
     def _residuals(self, y: np.ndarray, q: np.ndarray, k: int) -> tuple[np.ndarray, float]:
         """Residual sums of squares of the least-squares fits to a full window ``y`` whose
