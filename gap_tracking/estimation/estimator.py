@@ -31,7 +31,7 @@ from gap_tracking.estimation.vibration import QuickLook, VibrationFinder, Vibrat
 # Looks in a row (one every 32 frames) that must no longer see a mode found before it is
 # dropped from the model: 0.26 s at 1000 frames/s.
 VIBRATION_MISSES = 8
-# A mode no longer look has seen for this long is dropped (s): when frames are skipped
+# A mode no look has seen for this long is dropped (s): when frames are skipped
 # (the tracker behind a wall-clock camera) the spectra, which need 80 % of their window,
 # may not look at all, and quick looks, which need half, may have found it.
 VIBRATION_UNSEEN_S = 1.0

@@ -32,7 +32,8 @@ and a sinusoid at each candidate frequency (a fifth of a cycle per window
 apart: 2.5 Hz at 80 frames of 1 ms) by least squares and
 keeps the best. The sinusoid counts when it takes out ``f_min`` times the
 residual's variance per degree of freedom (the F statistic of the fit; on
-white noise a value of 30 comes in fewer than one look in 1e8). It must
+white noise, F with 2 and 75 degrees of freedom, a value of 30 at a given
+frequency has a chance of 3e-10). It must
 make 1.5 cycles in the window, or the trend takes its place, so the quick
 looks search from 1.5 cycles per window (19 Hz at 80 frames of 1 ms) up.
 The best fit must lie inside the band, not at its edge (a disturbance below
@@ -247,10 +248,15 @@ def _best_frequency(hz: float, half_width_hz: float, t: np.ndarray, trend: np.nd
     best = int(np.argmin(residuals))
     hz = float(grid[best])
     if 0 < best < grid.size - 1:
-        a, b, c = residuals[best - 1:best + 2]
-        if a - 2.0 * b + c > 0:
-            hz += 0.5 * (a - c) / (a - 2.0 * b + c) * (grid[1] - grid[0])
+        hz += _minimum_offset(*residuals[best - 1:best + 2]) * (grid[1] - grid[0])
     return hz
+
+
+def _minimum_offset(a: float, b: float, c: float) -> float:
+    """Where the parabola through (-1, a), (0, b), (1, c) is lowest (0 unless it opens
+    upwards)."""
+    curvature = a - 2.0 * b + c
+    return 0.5 * (a - c) / curvature if curvature > 0 else 0.0
 
 
 def _mode(hz: float, t: np.ndarray, trend: np.ndarray, y: np.ndarray, ok: np.ndarray,
@@ -267,8 +273,8 @@ def fit_sinusoids(hz: np.ndarray, t: np.ndarray, trend: np.ndarray, y: np.ndarra
                   ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Least squares of the trend (n, 3) and a sinusoid at each frequency of ``hz`` (m,) to
     the samples of ``y`` where ``ok``: coefficients (m, 5: the trend's, cos, sin) and the
-    residual sums of squares (m,). One set of normal equations per frequency, the trend's
-    part shared: a look searches 21 frequencies in the time of two single fits."""
+    residual sums of squares (m,). One set of normal equations per frequency, all solved
+    together, the trend's part shared."""
     trend, y = trend[ok], y[ok]
     w = 2.0 * math.pi * hz[:, None] * t[ok][None, :]
     cos, sin = np.cos(w), np.sin(w)
@@ -372,9 +378,7 @@ class QuickLook(_Looks):
         self._streak = self._streak + 1 if same else 1
         if self._streak < self.confirm:
             return None
-        a, b, c = rss[i - 1:i + 2]  # a parabola through the best three
-        if a - 2.0 * b + c > 0:
-            hz += 0.5 * (a - c) / (a - 2.0 * b + c) * self.grid_hz
+        hz += _minimum_offset(*rss[i - 1:i + 2]) * self.grid_hz  # through the best three
         return _mode(hz, self._t, self._trend, y, ok, f_stat)
 
     def _step_residuals(self, y: np.ndarray, ok: np.ndarray) -> np.ndarray:
