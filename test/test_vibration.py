@@ -161,17 +161,24 @@ def test_a_vibration_that_dies_out_is_dropped_from_the_model(config: Config) -> 
     assert math.sqrt(np.mean(tail ** 2)) < 0.5 * 0.012  # half the measurement noise
 
 
-def test_the_batched_fits_are_least_squares_fits() -> None:
-    """``fit_sinusoids`` (normal equations, the trend's part shared) gives what
-    ``np.linalg.lstsq`` gives, frame by frame, with frames left out, and at 0 Hz, where
-    the cosine is the constant again."""
+@pytest.mark.parametrize("hz", [
+    [0.0, 7.8, 24.6, 25.3, 190.0],    # uneven: the phasors computed one by one
+    list(21.1 + 0.39 * np.arange(21)),  # an even grid (the searches'): turned row by row
+    list(19.0 + 2.5 * np.arange(73)),   # the quick looks' grid, up to 199 Hz
+    [24.9]])                            # one frequency: its own design matrix
+@pytest.mark.parametrize("all_frames", [True, False])
+def test_the_batched_fits_are_least_squares_fits(hz: list[float], all_frames: bool) -> None:
+    """``fit_sinusoids`` (normal equations, the trend's part shared, the sums from
+    phasors) gives what ``np.linalg.lstsq`` gives, frequency by frequency, with every frame
+    and with frames left out, and at 0 Hz, where the cosine is the constant again."""
     rng = np.random.default_rng(5)
     t = (np.arange(256) - 255) * PERIOD
     trend = np.vander(t, 3)
     y = 0.3 * t + 0.02 * np.sin(2 * math.pi * 25 * t + 0.3) + rng.normal(0, 0.012, t.size)
-    ok = rng.random(t.size) > 0.1
-    hz = np.array([0.0, 7.8, 24.6, 25.3, 190.0])
+    ok = rng.random(t.size) > (0.0 if all_frames else 0.1)
+    hz = np.array(hz)
     fit, rss = fit_sinusoids(hz, t, trend, y, ok)
+    assert fit.shape == (hz.size, 5) and rss.shape == (hz.size,)
     for f, r, h in zip(fit, rss, hz):
         basis = np.column_stack([trend, np.cos(2 * math.pi * h * t),
                                  np.sin(2 * math.pi * h * t)])[ok]

@@ -161,6 +161,9 @@ class VibrationFinder(_Looks):
         self._t = (np.arange(window) - (window - 1)) * period_s  # the newest frame at t = 0
         self._trend = np.vander(self._t, 3)
         self._trend_pinv = np.linalg.pinv(self._trend)  # the fit when every frame is valid
+        half = window // 2
+        self._halves = [(sl, np.vander(self._t[sl], 3))  # each half's own trend
+                        for sl in (slice(0, half), slice(half, window))]
         self._streak = 0
         self._last_bin = -10
 
@@ -219,11 +222,9 @@ class VibrationFinder(_Looks):
     def _holds(self, hz: float, y: np.ndarray, ok: np.ndarray) -> bool:
         """The sinusoid at ``hz`` has the same amplitude and phase in either half of the
         window (each half fitted alone, with its own trend)."""
-        half = self.window // 2
         parts = []
-        for sl in (slice(0, half), slice(half, self.window)):
-            t = self._t[sl]
-            fit, _ = self._fit(hz, t, np.vander(t, 3), y[sl], ok[sl])
+        for sl, trend in self._halves:
+            fit, _ = self._fit(hz, self._t[sl], trend, y[sl], ok[sl])
             parts.append(complex(fit[3], fit[4]))
         a, b = abs(parts[0]), abs(parts[1])
         if min(a, b) < HALF_AMPLITUDE_RATIO * max(a, b):
@@ -274,21 +275,42 @@ def fit_sinusoids(hz: np.ndarray, t: np.ndarray, trend: np.ndarray, y: np.ndarra
     """Least squares of the trend (n, 3) and a sinusoid at each frequency of ``hz`` (m,) to
     the samples of ``y`` where ``ok``: coefficients (m, 5: the trend's, cos, sin) and the
     residual sums of squares (m,). One set of normal equations per frequency, all solved
-    together, the trend's part shared."""
-    trend, y = trend[ok], y[ok]
-    w = 2.0 * math.pi * hz[:, None] * t[ok][None, :]
-    cos, sin = np.cos(w), np.sin(w)
+    together, the trend's part shared; the sinusoids' sums come from the phasors
+    z = cos + i sin (sum cos^2 = (n + Re sum z^2) / 2, and so on)."""
+    trend, y, t = trend[ok], y[ok], t[ok]
+    yy = float(y @ y)
+    if hz.size == 1:  # one frequency: one design matrix, fewer calls
+        w = 2.0 * math.pi * float(hz[0]) * t
+        x = np.column_stack((trend, np.cos(w), np.sin(w)))
+        return _normal_equations((x.T @ x)[None], (x.T @ y)[None], yy)
+    z = _phasors(hz, t)
+    zt, zz, zy = z @ trend, np.einsum("mn,mn->m", z, z), z @ y
     gram = np.empty((hz.size, 5, 5))
     gram[:, :3, :3] = trend.T @ trend
-    gram[:, 3, :3] = gram[:, :3, 3] = cos @ trend
-    gram[:, 4, :3] = gram[:, :3, 4] = sin @ trend
-    gram[:, 3, 3] = np.einsum("mn,mn->m", cos, cos)
-    gram[:, 4, 4] = np.einsum("mn,mn->m", sin, sin)
-    gram[:, 3, 4] = gram[:, 4, 3] = np.einsum("mn,mn->m", cos, sin)
+    gram[:, 3, :3] = gram[:, :3, 3] = zt.real
+    gram[:, 4, :3] = gram[:, :3, 4] = zt.imag
+    gram[:, 3, 3] = 0.5 * (y.size + zz.real)
+    gram[:, 4, 4] = 0.5 * (y.size - zz.real)
+    gram[:, 3, 4] = gram[:, 4, 3] = 0.5 * zz.imag
     rhs = np.empty((hz.size, 5))
     rhs[:, :3] = trend.T @ y
-    rhs[:, 3], rhs[:, 4] = cos @ y, sin @ y
-    return _normal_equations(gram, rhs, float(y @ y))
+    rhs[:, 3], rhs[:, 4] = zy.real, zy.imag
+    return _normal_equations(gram, rhs, yy)
+
+
+def _phasors(hz: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """exp(2 pi i hz t), (m, n). The rows of an evenly spaced grid of frequencies (the
+    searches') are turned from one to the next by the grid's step: one complex product a
+    row instead of a cosine and a sine a sample, the searches' largest cost."""
+    step = (hz[-1] - hz[0]) / (hz.size - 1)
+    if hz.size > 2 and np.allclose(np.diff(hz), step, rtol=1e-9, atol=0.0):
+        z = np.empty((hz.size, t.size), complex)
+        z[0] = np.exp(2j * math.pi * hz[0] * t)
+        turn = np.exp(2j * math.pi * step * t)
+        for k in range(1, hz.size):
+            np.multiply(z[k - 1], turn, out=z[k])
+        return z
+    return np.exp(2j * math.pi * hz[:, None] * t[None, :])
 
 
 def _normal_equations(gram: np.ndarray, rhs: np.ndarray, yy: float
