@@ -12,7 +12,8 @@ from conftest import BagFactory
 from gap_tracking.camera.replay import iter_bag_frames
 from gap_tracking.config import Config
 from gap_tracking.errors import ConfigError
-from gap_tracking.estimation.vibration import (QuickLook, VibrationFinder, VibrationMode,
+from gap_tracking.estimation.vibration import (PEAKS_KEPT, QuickLook, VibrationFinder,
+                                               VibrationMode, _best_frequency,
                                                fit_sinusoids)
 from gap_tracking.pipeline import FrameTracker
 
@@ -186,6 +187,32 @@ def test_the_batched_fits_are_least_squares_fits(hz: list[float], all_frames: bo
         assert r == pytest.approx(float(np.sum((y[ok] - basis @ ref) ** 2)), rel=1e-9)
         if h > 0:
             assert np.allclose(f, ref, rtol=1e-8, atol=1e-10)
+
+
+def test_kept_search_matrices_give_the_search_done_afresh() -> None:
+    """A spectrum look with every frame measured refines its peak with the normal matrices
+    kept for that bin (``_peak_frequency``): the frequency it finds is the one the fits
+    done afresh find, look after look, a mode drifting across bins; no more than
+    ``PEAKS_KEPT`` bins are kept."""
+    rng = np.random.default_rng(8)
+    t = np.arange(4096) * PERIOD
+    hz = 15.0 + 25.0 * t / t[-1]  # 15 -> 40 Hz: the peak walks across bins
+    y = 0.02 * np.sin(2 * math.pi * np.cumsum(hz) * PERIOD) + 0.3 * np.sin(2 * math.pi * t) \
+        + rng.normal(0, 0.012, t.size)
+    finder = VibrationFinder(PERIOD, every=32, confirm=1)
+    bins = set()
+    for k, v in enumerate(y):
+        finder.add(float(v))
+        if k < finder.window or k % 97:
+            continue
+        window = np.fromiter(finder._values, float, finder.window)
+        peak = int(round(hz[k] / finder.bin_hz))
+        bins.add(peak)
+        fresh = _best_frequency(peak * finder.bin_hz, finder.bin_hz, finder._t,
+                                finder._trend, window, np.isfinite(window))
+        assert finder._peak_frequency(peak, window) == pytest.approx(fresh, abs=1e-9)
+        assert len(finder._peaks) <= PEAKS_KEPT
+    assert len(bins) > PEAKS_KEPT
 
 
 def test_a_young_mode_is_refined_while_the_window_fills() -> None:

@@ -64,6 +64,7 @@ FLANK_RATIO = 10.0  # a peak over the power four bins to either side (a sinusoid
 # transient does not (ratio 0.02-0.54, phase 0.3-5.7 rad off).
 HALF_AMPLITUDE_RATIO = 0.6
 HALF_PHASE_RAD = 0.6
+PEAKS_KEPT = 4  # the spectra's peak bins whose frequency-search matrices are kept
 
 
 # Quick looks: a sinusoid makes this many cycles in the window to be told from the trend;
@@ -166,6 +167,7 @@ class VibrationFinder(_Looks):
                         for sl in (slice(0, half), slice(half, window))]
         self._streak = 0
         self._last_bin = -10
+        self._peaks: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # ``_peak_frequency``
 
     def _look(self) -> VibrationMode | None:
         y = np.fromiter(self._values, float, self.window)
@@ -198,11 +200,37 @@ class VibrationFinder(_Looks):
         self._last_bin = peak
         if self._streak < self.confirm:
             return None
-        hz = _best_frequency(peak * self.bin_hz, self.bin_hz, t, trend, y, ok)
+        if n_ok == self.window:
+            hz = self._peak_frequency(peak, y)
+        else:
+            hz = _best_frequency(peak * self.bin_hz, self.bin_hz, t, trend, y, ok)
         if not self.min_hz <= hz <= self.max_hz or not self._holds(hz, y, ok):
             self._streak = 0
             return None
         return _mode(hz, t, trend, y, ok, snr)
+
+    def _peak_frequency(self, peak: int, y: np.ndarray) -> float:
+        """``_best_frequency`` within a bin of the spectrum's ``peak`` bin, every frame of
+        the window measured: the 21 fits' phasors and normal matrices depend on the bin
+        alone and are kept for the bins last peaked at (a mode stays at its bin), so a
+        look solves only for this window's data."""
+        grid = _search_grid(peak * self.bin_hz, self.bin_hz)
+        kept = self._peaks.pop(peak, None)
+        if kept is None:
+            z = _phasors(grid, self._t)
+            gram = np.empty((grid.size, 5, 5))
+            _fill_gram(gram, self._trend, z)
+            kept = z, np.linalg.pinv(gram, rcond=1e-12, hermitian=True)
+        if len(self._peaks) >= PEAKS_KEPT:
+            self._peaks.pop(next(iter(self._peaks)))
+        self._peaks[peak] = kept
+        z, inverse = kept
+        zy = z @ y
+        rhs = np.empty((grid.size, 5))
+        rhs[:, :3] = self._trend.T @ y
+        rhs[:, 3], rhs[:, 4] = zy.real, zy.imag
+        fit = (inverse @ rhs[..., None])[..., 0]
+        return _refined(grid, float(y @ y) - np.einsum("mk,mk->m", rhs, fit))
 
     def refine(self, mode: VibrationMode) -> VibrationMode | None:
         """``mode`` fitted again to the frames the window holds while it fills (a mode a
@@ -244,8 +272,18 @@ def _best_frequency(hz: float, half_width_hz: float, t: np.ndarray, trend: np.nd
                     y: np.ndarray, ok: np.ndarray) -> float:
     """The frequency within ``half_width_hz`` of ``hz`` whose sinusoid (with the trend) fits
     best: 21 fits, then a parabola through the best three."""
-    grid = hz + np.linspace(-1.0, 1.0, 21) * half_width_hz
-    residuals = fit_sinusoids(grid, t, trend, y, ok)[1]
+    grid = _search_grid(hz, half_width_hz)
+    return _refined(grid, fit_sinusoids(grid, t, trend, y, ok)[1])
+
+
+def _search_grid(hz: float, half_width_hz: float) -> np.ndarray:
+    """The 21 frequencies a search fits: ``hz`` +- ``half_width_hz``."""
+    return hz + np.linspace(-1.0, 1.0, 21) * half_width_hz
+
+
+def _refined(grid: np.ndarray, residuals: np.ndarray) -> float:
+    """The grid's frequency of least residual, moved to the parabola's minimum through it
+    and its neighbours."""
     best = int(np.argmin(residuals))
     hz = float(grid[best])
     if 0 < best < grid.size - 1:
@@ -284,18 +322,25 @@ def fit_sinusoids(hz: np.ndarray, t: np.ndarray, trend: np.ndarray, y: np.ndarra
         x = np.column_stack((trend, np.cos(w), np.sin(w)))
         return _normal_equations((x.T @ x)[None], (x.T @ y)[None], yy)
     z = _phasors(hz, t)
-    zt, zz, zy = z @ trend, np.einsum("mn,mn->m", z, z), z @ y
     gram = np.empty((hz.size, 5, 5))
-    gram[:, :3, :3] = trend.T @ trend
-    gram[:, 3, :3] = gram[:, :3, 3] = zt.real
-    gram[:, 4, :3] = gram[:, :3, 4] = zt.imag
-    gram[:, 3, 3] = 0.5 * (y.size + zz.real)
-    gram[:, 4, 4] = 0.5 * (y.size - zz.real)
-    gram[:, 3, 4] = gram[:, 4, 3] = 0.5 * zz.imag
+    _fill_gram(gram, trend, z)
+    zy = z @ y
     rhs = np.empty((hz.size, 5))
     rhs[:, :3] = trend.T @ y
     rhs[:, 3], rhs[:, 4] = zy.real, zy.imag
     return _normal_equations(gram, rhs, yy)
+
+
+def _fill_gram(gram: np.ndarray, trend: np.ndarray, z: np.ndarray) -> None:
+    """The normal matrices (m, 5, 5) of the trend (n, 3) and the sinusoids of the phasors
+    z (m, n), written into ``gram``."""
+    zt, zz = z @ trend, np.einsum("mn,mn->m", z, z)
+    gram[:, :3, :3] = trend.T @ trend
+    gram[:, 3, :3] = gram[:, :3, 3] = zt.real
+    gram[:, 4, :3] = gram[:, :3, 4] = zt.imag
+    gram[:, 3, 3] = 0.5 * (trend.shape[0] + zz.real)
+    gram[:, 4, 4] = 0.5 * (trend.shape[0] - zz.real)
+    gram[:, 3, 4] = gram[:, 4, 3] = 0.5 * zz.imag
 
 
 def _phasors(hz: np.ndarray, t: np.ndarray) -> np.ndarray:
