@@ -190,17 +190,21 @@ def test_the_batched_fits_are_least_squares_fits(hz: list[float], all_frames: bo
 
 
 def test_kept_search_matrices_give_the_search_done_afresh() -> None:
-    """A spectrum look with every frame measured refines its peak with the normal matrices
-    kept for that bin (``_peak_frequency``): the frequency it finds is the one the fits
-    done afresh find, look after look, a mode drifting across bins; no more than
+    """A spectrum look refines its peak with the normal matrices kept for that bin
+    (``_peak_frequency``), the frames without a measurement taken out of them: the
+    frequency it finds is the one the fits done afresh find, look after look, a mode
+    drifting across bins, with every frame measured and with some left out; no more than
     ``PEAKS_KEPT`` bins are kept."""
     rng = np.random.default_rng(8)
     t = np.arange(4096) * PERIOD
     hz = 15.0 + 25.0 * t / t[-1]  # 15 -> 40 Hz: the peak walks across bins
     y = 0.02 * np.sin(2 * math.pi * np.cumsum(hz) * PERIOD) + 0.3 * np.sin(2 * math.pi * t) \
         + rng.normal(0, 0.012, t.size)
+    gaps = rng.random(t.size) < 0.05
+    gaps[:1500] = False  # every frame measured at first, then 5 % without a measurement
+    y[gaps] = np.nan
     finder = VibrationFinder(PERIOD, every=32, confirm=1)
-    bins = set()
+    bins, checked = set(), set()
     for k, v in enumerate(y):
         finder.add(float(v))
         if k < finder.window or k % 97:
@@ -208,11 +212,13 @@ def test_kept_search_matrices_give_the_search_done_afresh() -> None:
         window = np.fromiter(finder._values, float, finder.window)
         peak = int(round(hz[k] / finder.bin_hz))
         bins.add(peak)
+        ok = np.isfinite(window)
         fresh = _best_frequency(peak * finder.bin_hz, finder.bin_hz, finder._t,
-                                finder._trend, window, np.isfinite(window))
-        assert finder._peak_frequency(peak, window) == pytest.approx(fresh, abs=1e-9)
+                                finder._trend, window, ok)
+        assert finder._peak_frequency(peak, window, ok) == pytest.approx(fresh, abs=1e-9)
         assert len(finder._peaks) <= PEAKS_KEPT
-    assert len(bins) > PEAKS_KEPT
+        checked.add(bool(ok.all()))
+    assert len(bins) > PEAKS_KEPT and checked == {True, False}
 
 
 def test_a_young_mode_is_refined_while_the_window_fills() -> None:

@@ -167,7 +167,8 @@ class VibrationFinder(_Looks):
                         for sl in (slice(0, half), slice(half, window))]
         self._streak = 0
         self._last_bin = -10
-        self._peaks: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # ``_peak_frequency``
+        # ``_peak_frequency``'s matrices, by peak bin
+        self._peaks: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def _look(self) -> VibrationMode | None:
         y = np.fromiter(self._values, float, self.window)
@@ -200,37 +201,44 @@ class VibrationFinder(_Looks):
         self._last_bin = peak
         if self._streak < self.confirm:
             return None
-        if n_ok == self.window:
-            hz = self._peak_frequency(peak, y)
-        else:
-            hz = _best_frequency(peak * self.bin_hz, self.bin_hz, t, trend, y, ok)
+        hz = self._peak_frequency(peak, y, ok)
         if not self.min_hz <= hz <= self.max_hz or not self._holds(hz, y, ok):
             self._streak = 0
             return None
         return _mode(hz, t, trend, y, ok, snr)
 
-    def _peak_frequency(self, peak: int, y: np.ndarray) -> float:
-        """``_best_frequency`` within a bin of the spectrum's ``peak`` bin, every frame of
-        the window measured: the 21 fits' phasors and normal matrices depend on the bin
-        alone and are kept for the bins last peaked at (a mode stays at its bin), so a
-        look solves only for this window's data."""
+    def _peak_frequency(self, peak: int, y: np.ndarray, ok: np.ndarray) -> float:
+        """``_best_frequency`` within a bin of the spectrum's ``peak`` bin. The 21 fits'
+        phasors and normal matrices over the whole window depend on the bin alone; they
+        are kept for the bins last peaked at (a mode stays at its bin), so a look solves
+        only for this window's data, the frames without a measurement taken out of the
+        kept matrices (their own terms subtracted: the same fits)."""
         grid = _search_grid(peak * self.bin_hz, self.bin_hz)
         kept = self._peaks.pop(peak, None)
         if kept is None:
             z = _phasors(grid, self._t)
             gram = np.empty((grid.size, 5, 5))
             _fill_gram(gram, self._trend, z)
-            kept = z, np.linalg.pinv(gram, rcond=1e-12, hermitian=True)
+            kept = z, gram, np.linalg.pinv(gram, rcond=1e-12, hermitian=True)
         if len(self._peaks) >= PEAKS_KEPT:
             self._peaks.pop(next(iter(self._peaks)))
         self._peaks[peak] = kept
-        z, inverse = kept
+        z, gram, inverse = kept
+        y = np.where(ok, y, 0.0)
         zy = z @ y
         rhs = np.empty((grid.size, 5))
         rhs[:, :3] = self._trend.T @ y
         rhs[:, 3], rhs[:, 4] = zy.real, zy.imag
-        fit = (inverse @ rhs[..., None])[..., 0]
-        return _refined(grid, float(y @ y) - np.einsum("mk,mk->m", rhs, fit))
+        missing = np.flatnonzero(~ok)
+        if missing.size:
+            gone = np.empty((grid.size, missing.size, 5))
+            gone[:, :, :3] = self._trend[missing]
+            gone[:, :, 3], gone[:, :, 4] = z[:, missing].real, z[:, missing].imag
+            rss = _normal_equations(gram - np.einsum("mki,mkj->mij", gone, gone), rhs,
+                                    float(y @ y))[1]
+        else:
+            rss = float(y @ y) - np.einsum("mk,mk->m", rhs, (inverse @ rhs[..., None])[..., 0])
+        return _refined(grid, rss)
 
     def refine(self, mode: VibrationMode) -> VibrationMode | None:
         """``mode`` fitted again to the frames the window holds while it fills (a mode a
