@@ -14,7 +14,7 @@ from gap_tracking.config import Config
 from gap_tracking.errors import ConfigError
 from gap_tracking.estimation.vibration import (PEAKS_KEPT, QuickLook, VibrationFinder,
                                                VibrationMode, _best_frequency,
-                                               fit_sinusoids)
+                                               _kept_fits, fit_sinusoids)
 from gap_tracking.pipeline import FrameTracker
 
 PERIOD = 1e-3
@@ -219,6 +219,20 @@ def test_kept_search_matrices_give_the_search_done_afresh() -> None:
         assert len(finder._peaks) <= PEAKS_KEPT
         checked.add(bool(ok.all()))
     assert len(bins) > PEAKS_KEPT and checked == {True, False}
+
+
+@pytest.mark.parametrize("missing", [0.0, 0.1, 0.5])
+def test_a_quick_looks_kept_matrices_give_the_fits_done_afresh(missing: float) -> None:
+    """A quick look over a window with frames missing takes them out of its kept normal
+    matrices: the residuals over its whole grid of frequencies are the fits done afresh."""
+    rng = np.random.default_rng(9)
+    look = QuickLook(PERIOD)
+    y = 0.3 * look._t + 0.02 * np.sin(2 * math.pi * 25 * look._t) \
+        + rng.normal(0, 0.012, look.window)
+    ok = rng.random(look.window) >= missing
+    kept = _kept_fits(*look._whole, look._trend, np.where(ok, y, np.nan), ok)[1]
+    fresh = fit_sinusoids(look.grid, look._t, look._trend, y, ok)[1]
+    assert kept == pytest.approx(fresh, rel=1e-9)
 
 
 def test_a_young_mode_is_refined_while_the_window_fills() -> None:

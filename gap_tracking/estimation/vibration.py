@@ -168,7 +168,7 @@ class VibrationFinder(_Looks):
         self._streak = 0
         self._last_bin = -10
         # ``_peak_frequency``'s matrices, by peak bin
-        self._peaks: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._peaks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def _look(self) -> VibrationMode | None:
         y = np.fromiter(self._values, float, self.window)
@@ -211,34 +211,15 @@ class VibrationFinder(_Looks):
         """``_best_frequency`` within a bin of the spectrum's ``peak`` bin. The 21 fits'
         phasors and normal matrices over the whole window depend on the bin alone; they
         are kept for the bins last peaked at (a mode stays at its bin), so a look solves
-        only for this window's data, the frames without a measurement taken out of the
-        kept matrices (their own terms subtracted: the same fits)."""
+        only for this window's data (``_kept_fits``)."""
         grid = _search_grid(peak * self.bin_hz, self.bin_hz)
         kept = self._peaks.pop(peak, None)
         if kept is None:
-            z = _phasors(grid, self._t)
-            gram = np.empty((grid.size, 5, 5))
-            _fill_gram(gram, self._trend, z)
-            kept = z, gram, np.linalg.pinv(gram, rcond=1e-12, hermitian=True)
+            kept = _whole_window(grid, self._t, self._trend)
         if len(self._peaks) >= PEAKS_KEPT:
             self._peaks.pop(next(iter(self._peaks)))
         self._peaks[peak] = kept
-        z, gram, inverse = kept
-        y = np.where(ok, y, 0.0)
-        zy = z @ y
-        rhs = np.empty((grid.size, 5))
-        rhs[:, :3] = self._trend.T @ y
-        rhs[:, 3], rhs[:, 4] = zy.real, zy.imag
-        missing = np.flatnonzero(~ok)
-        if missing.size:
-            gone = np.empty((grid.size, missing.size, 5))
-            gone[:, :, :3] = self._trend[missing]
-            gone[:, :, 3], gone[:, :, 4] = z[:, missing].real, z[:, missing].imag
-            rss = _normal_equations(gram - np.einsum("mki,mkj->mij", gone, gone), rhs,
-                                    float(y @ y))[1]
-        else:
-            rss = float(y @ y) - np.einsum("mk,mk->m", rhs, (inverse @ rhs[..., None])[..., 0])
-        return _refined(grid, rss)
+        return _refined(grid, _kept_fits(*kept, self._trend, y, ok)[1])
 
     def refine(self, mode: VibrationMode) -> VibrationMode | None:
         """``mode`` fitted again to the frames the window holds while it fills (a mode a
@@ -339,6 +320,35 @@ def fit_sinusoids(hz: np.ndarray, t: np.ndarray, trend: np.ndarray, y: np.ndarra
     return _normal_equations(gram, rhs, yy)
 
 
+def _whole_window(hz: np.ndarray, t: np.ndarray, trend: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The phasors (m, n) and the normal matrices (m, 5, 5) of the trend and a sinusoid at
+    each frequency of ``hz``, over every frame of a window: what ``_kept_fits`` takes."""
+    z = _phasors(hz, t)
+    gram = np.empty((hz.size, 5, 5))
+    _fill_gram(gram, trend, z)
+    return z, gram
+
+
+def _kept_fits(z: np.ndarray, gram: np.ndarray, trend: np.ndarray, y: np.ndarray,
+               ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``fit_sinusoids`` from a window's kept phasors z and normal matrices (``_whole_
+    window``): the frames without a measurement (not ``ok``) are taken out of the normal
+    matrices, their own terms subtracted. The same fits, without a cosine or a sine."""
+    y = np.where(ok, y, 0.0)
+    zy = z @ y
+    rhs = np.empty((z.shape[0], 5))
+    rhs[:, :3] = trend.T @ y
+    rhs[:, 3], rhs[:, 4] = zy.real, zy.imag
+    missing = np.flatnonzero(~ok)
+    if missing.size:
+        gone = np.empty((z.shape[0], missing.size, 5))
+        gone[:, :, :3] = trend[missing]
+        gone[:, :, 3], gone[:, :, 4] = z[:, missing].real, z[:, missing].imag
+        gram = gram - np.einsum("mki,mkj->mij", gone, gone)
+    return _normal_equations(gram, rhs, float(y @ y))
+
+
 def _fill_gram(gram: np.ndarray, trend: np.ndarray, z: np.ndarray) -> None:
     """The normal matrices (m, 5, 5) of the trend (n, 3) and the sinusoids of the phasors
     z (m, n), written into ``gram``."""
@@ -421,6 +431,7 @@ class QuickLook(_Looks):
                                 steps[..., None]), axis=2)
         self._step_q = np.ascontiguousarray(np.linalg.qr(basis)[0].transpose(0, 2, 1)
                                             .reshape(-1, window))
+        self._whole = _whole_window(self.grid, self._t, self._trend)  # frames missing
         self._streak = 0
         self._last: tuple[float, complex] | None = None  # the last look's (Hz, phasor)
 
@@ -435,7 +446,7 @@ class QuickLook(_Looks):
         if n_ok == self.window:
             rss, trend_rss = self._residuals(y, self._q, 5)
         else:  # frames without a measurement (skipped on the wall clock) left out
-            rss = fit_sinusoids(self.grid, self._t, self._trend, y, ok)[1]
+            rss = _kept_fits(*self._whole, self._trend, y, ok)[1]
             c, *_ = np.linalg.lstsq(self._trend[ok], y[ok], rcond=None)
             r = y[ok] - self._trend[ok] @ c
             trend_rss = float(r @ r)
