@@ -178,7 +178,7 @@ class VibrationFinder(_Looks):
             self._streak = 0
             return None
         self.looks += 1
-        t, trend = self._t, self._trend
+        trend = self._trend
         if n_ok == self.window:
             r = y - trend @ (self._trend_pinv @ y)
         else:
@@ -202,10 +202,11 @@ class VibrationFinder(_Looks):
         if self._streak < self.confirm:
             return None
         hz = self._peak_frequency(peak, y, ok)
-        if not self.min_hz <= hz <= self.max_hz or not self._holds(hz, y, ok):
+        mode = self._holding_mode(hz, y, ok, snr) if self.min_hz <= hz <= self.max_hz \
+            else None
+        if mode is None:
             self._streak = 0
-            return None
-        return _mode(hz, t, trend, y, ok, snr)
+        return mode
 
     def _peak_frequency(self, peak: int, y: np.ndarray, ok: np.ndarray) -> float:
         """``_best_frequency`` within a bin of the spectrum's ``peak`` bin. The 21 fits'
@@ -236,17 +237,26 @@ class VibrationFinder(_Looks):
         hz = _best_frequency(mode.hz, 1.0 / (n * self.period_s), t, trend, y, ok)
         return _mode(hz, t, trend, y, ok, mode.snr)
 
-    def _holds(self, hz: float, y: np.ndarray, ok: np.ndarray) -> bool:
-        """The sinusoid at ``hz`` has the same amplitude and phase in either half of the
-        window (each half fitted alone, with its own trend)."""
-        parts = []
-        for sl, trend in self._halves:
-            fit, _ = self._fit(hz, self._t[sl], trend, y[sl], ok[sl])
-            parts.append(complex(fit[3], fit[4]))
-        a, b = abs(parts[0]), abs(parts[1])
-        if min(a, b) < HALF_AMPLITUDE_RATIO * max(a, b):
-            return False
-        return abs(np.angle(parts[1] / parts[0])) <= HALF_PHASE_RAD
+    def _holding_mode(self, hz: float, y: np.ndarray, ok: np.ndarray, snr: float
+                      ) -> VibrationMode | None:
+        """The mode of the sinusoid at ``hz`` fitted with the trend to the window, if it
+        has the same amplitude and phase in either half of the window (each half fitted
+        alone, with its own trend); else None. The three fits share their sinusoid and
+        are solved together."""
+        w = 2.0 * math.pi * hz * self._t
+        cos, sin = np.cos(w), np.sin(w)
+        gram, rhs = np.empty((3, 5, 5)), np.empty((3, 5))
+        for i, (sl, trend) in enumerate([(slice(None), self._trend), *self._halves]):
+            use = ok[sl]
+            x = np.column_stack((trend, cos[sl], sin[sl]))[use]
+            gram[i], rhs[i] = x.T @ x, x.T @ y[sl][use]
+        fit = _normal_equations(gram, rhs, 0.0)[0]
+        first, second = complex(fit[1, 3], fit[1, 4]), complex(fit[2, 3], fit[2, 4])
+        a, b = abs(first), abs(second)
+        if min(a, b) < HALF_AMPLITUDE_RATIO * max(a, b) \
+                or abs(np.angle(second / first)) > HALF_PHASE_RAD:
+            return None
+        return _mode_of(hz, fit[0], snr)
 
     @staticmethod
     def _fit(hz: float, t: np.ndarray, trend: np.ndarray, y: np.ndarray, ok: np.ndarray
@@ -290,10 +300,14 @@ def _minimum_offset(a: float, b: float, c: float) -> float:
 def _mode(hz: float, t: np.ndarray, trend: np.ndarray, y: np.ndarray, ok: np.ndarray,
           snr: float) -> VibrationMode:
     """The mode of the sinusoid at ``hz`` fitted with the trend, at the newest frame."""
-    fit, _ = fit_sinusoids(np.array([hz]), t, trend, y, ok)
-    alpha, beta = float(fit[0, 3]), float(fit[0, 4])
+    return _mode_of(hz, fit_sinusoids(np.array([hz]), t, trend, y, ok)[0][0], snr)
+
+
+def _mode_of(hz: float, fit: np.ndarray, snr: float) -> VibrationMode:
+    """The mode of a fit's coefficients (t^2, t, 1, cos, sin; the newest frame at t = 0)."""
+    alpha, beta = float(fit[3]), float(fit[4])
     # At t = 0: o1 = alpha cos 0 + beta sin 0; o2 = alpha sin 0 - beta cos 0.
-    return VibrationMode(hz, math.hypot(alpha, beta), float(fit[0, 2]), float(fit[0, 1]),
+    return VibrationMode(hz, math.hypot(alpha, beta), float(fit[2]), float(fit[1]),
                          alpha, -beta, snr)
 
 
