@@ -228,6 +228,34 @@ def bench_vibration(config: Config, frames: int) -> dict[str, float]:
     return out
 
 
+def bench_estimator_tail(config: Config, frames: int) -> dict[str, float]:
+    """The estimator's cost per frame as a node runs it (no Kalman baseline), its tail
+    included: a 1.5 Hz seam under noise with a 25 Hz, 0.02 mm vibration and 1 % of the
+    frames without a measurement, so the mode is found and the searches that keep and
+    refine it run. A frame's cost beyond the camera's period is a frame the tracker is
+    late on."""
+    period = config.camera.period_s
+    k = np.arange(frames)
+    y = _stream(frames, seed=7) + 0.02 * np.sin(2 * np.pi * 25.0 * k * period)
+    y[np.random.default_rng(7).random(frames) < 0.01] = np.nan
+    comp, _ = load_compensator(config)
+    est = GapEstimator(dataclasses.replace(config.filter, run_kf=False), period, comp,
+                       config.compensator)
+    est.update(1, float(y[0]))  # warm-up: the compiled kernels
+    costs = np.empty(frames - 1)
+    for i in range(1, frames):
+        start = time.perf_counter()
+        est.update(1 + round(i * period * 1e9), float(y[i]))
+        costs[i - 1] = time.perf_counter() - start
+    if est.vibration is None:  # then the searches' costly case was not measured
+        raise RuntimeError("bench_estimator_tail: the estimator found no vibration mode")
+    costs *= 1e6
+    return {"estimator_us_per_frame_p50": float(np.median(costs)),
+            "estimator_us_per_frame_p99": float(np.percentile(costs, 99)),
+            "estimator_us_per_frame_max": float(costs.max()),
+            "estimator_share_of_frames_over_period": float(np.mean(costs > period * 1e6))}
+
+
 def bench_offline(config: Config, frames: int) -> dict[str, float]:
     """Measurement + PF + BP per frame, frames in memory (no bag I/O), one core."""
     scenario = get_scenario("sine")
@@ -292,6 +320,8 @@ def run_bench(config: Config, quick: bool = False, progress: bool = True) -> dic
               ("peer particle filters", lambda: bench_peers_pf(steps)),
               ("Kalman filter vs filterpy", lambda: bench_kf(config, steps)),
               ("vibration searches", lambda: bench_vibration(config, 2000 if quick else 6000)),
+              ("estimator per frame, its tail",
+               lambda: bench_estimator_tail(config, 2000 if quick else 6000)),
               ("offline cores", lambda: bench_offline(config, 1000 if quick else 3000)),
               ("regression suite throughput", lambda: bench_regress(2 if quick else 6))]
     for i, (name, fn) in enumerate(stages, 1):
@@ -310,6 +340,8 @@ def run_bench(config: Config, quick: bool = False, progress: bool = True) -> dic
         / results["measurement_without_edge_step_us_per_frame"])
     ratios["vibration_spectrum_look_over_frame_period"] = (
         results["vibration_spectrum_us_per_look"] / (config.camera.period_s * 1e6))
+    ratios["estimator_p99_over_frame_period"] = (
+        results["estimator_us_per_frame_p99"] / (config.camera.period_s * 1e6))
     if results.get("filterpy_kf_step_us"):
         ratios["filterpy_kf_over_ours"] = results["filterpy_kf_step_us"] / results["kf_step_us"]
     targets = {}
@@ -327,8 +359,8 @@ def format_bench(report: dict[str, Any]) -> str:
         text = "not installed" if value is None else f"{value:,.2f}"
         lines.append(f"  {key:<44} {text}")
     lines.append("ratios (peer time / our time; regress: two workers' bags/s over one's; "
-                 "measurement: with the plates' step over without; a spectrum's look over "
-                 "the camera's frame period)")
+                 "measurement: with the plates' step over without; a spectrum's look and "
+                 "the estimator's 99th-percentile frame over the camera's frame period)")
     for key, value in report["ratios"].items():
         lines.append(f"  {key:<44} {value:,.2f}x")
     lines.append("targets")
