@@ -134,6 +134,25 @@ def test_a_ringing_taken_for_a_vibration_is_dropped_again(config: Config) -> Non
     assert not held[t > 1.2 + 0.256 + 0.8].any() and est.vibrations_lost == 1
 
 
+@pytest.mark.parametrize("seam_hz", [1.5, 3.0])
+def test_a_vibration_on_a_curved_seam_is_kept(config: Config, seam_hz: float) -> None:
+    """A 25 Hz, 0.02 mm vibration on a 0.3 mm seam curving at 1.5 or 3 Hz, 1 % of the
+    frames without a measurement: found once and kept for 6 s at its frequency. (The
+    seam's leftover power at the spectra's lowest bins used to fail their flank test, and
+    the mode was dropped and found again 6 and 17 times.)"""
+    from gap_tracking.estimation.estimator import GapEstimator
+    rng = np.random.default_rng(11)
+    t = np.arange(6000) * PERIOD
+    y = 0.3 * np.sin(2 * math.pi * seam_hz * t) + 0.02 * np.sin(2 * math.pi * 25.0 * t) \
+        + rng.normal(0, 0.012, t.size)
+    y[rng.random(t.size) < 0.01] = np.nan
+    est = GapEstimator(config.filter, PERIOD)
+    for k, v in enumerate(y):
+        est.update(int(1e9 + k * 1e6), float(v))
+    assert est.vibrations_lost == 0
+    assert est.vibration is not None and est.vibration.hz == pytest.approx(25.0, rel=0.01)
+
+
 def test_a_vibration_that_dies_out_is_dropped_from_the_model(config: Config) -> None:
     """25 Hz for 1.5 s, then none: found, then dropped within 0.8 s of its end (three
     refining looks of 1024 frames miss it); the filter goes on with the configured model

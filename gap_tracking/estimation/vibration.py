@@ -161,7 +161,14 @@ class VibrationFinder(_Looks):
         self._hann = np.hanning(window)
         self._t = (np.arange(window) - (window - 1)) * period_s  # the newest frame at t = 0
         self._trend = np.vander(self._t, 3)
-        self._trend_pinv = np.linalg.pinv(self._trend)  # the fit when every frame is valid
+        # The spectrum's trend is a cubic where the band's lowest frequency makes two
+        # cycles a window (a cubic takes in part of a slower sinusoid): a curved seam's
+        # path (1.5 Hz, 0.3 mm) less a quadratic leaves, over 256 frames, enough power at
+        # the lowest bins to fail the flank test a few bins above in most looks, and to
+        # hold up a low mode that has died out; less a cubic, it fails in 1 %.
+        cubic = min_hz * window * period_s >= 2.0
+        self._detrend = np.vander(self._t, 4 if cubic else 3)
+        self._detrend_pinv = np.linalg.pinv(self._detrend)  # every frame measured
         half = window // 2
         self._halves = [(sl, np.vander(self._t[sl], 3))  # each half's own trend
                         for sl in (slice(0, half), slice(half, window))]
@@ -169,6 +176,7 @@ class VibrationFinder(_Looks):
         self._last_bin = -10
         # ``_peak_frequency``'s matrices, by peak bin
         self._peaks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._power = np.zeros(window // 2 + 1)  # the last look's spectrum (``sees``)
 
     def _look(self) -> VibrationMode | None:
         y = np.fromiter(self._values, float, self.window)
@@ -178,14 +186,15 @@ class VibrationFinder(_Looks):
             self._streak = 0
             return None
         self.looks += 1
-        trend = self._trend
+        trend = self._detrend
         if n_ok == self.window:
-            r = y - trend @ (self._trend_pinv @ y)
+            r = y - trend @ (self._detrend_pinv @ y)
         else:
             coef, *_ = np.linalg.lstsq(trend[ok], y[ok], rcond=None)
             r = np.where(ok, y - trend @ coef, 0.0)
         spectrum = np.fft.rfft(r * self._hann)
         power = spectrum.real ** 2 + spectrum.imag ** 2
+        self._power = power
         band = power[self._band]
         k = int(np.argmax(band))
         rest = np.concatenate((band[:max(k - 2, 0)], band[k + 3:]))
@@ -207,6 +216,22 @@ class VibrationFinder(_Looks):
         if mode is None:
             self._streak = 0
         return mode
+
+    def sees(self, hz: float) -> bool:
+        """Whether the last look's spectrum still shows a mode at ``hz``: within a bin of
+        it, a local peak standing ``snr`` times above the band's median power (the mode's
+        own bins left out). What keeps a mode found: unlike finding one, it is not judged
+        by the band's highest peak nor by the flanks, which a curved seam's leftover
+        power at the lowest bins can fail."""
+        power = self._power
+        b = int(round(hz / self.bin_hz))
+        if not 1 <= b < power.size - 2:
+            return False
+        j = b - 1 + int(np.argmax(power[b - 1:b + 2]))
+        if power[j] < max(power[j - 1], power[j + 1]):
+            return False
+        rest = self._band[np.abs(self._band - j) > 2]
+        return bool(power[j] >= self.snr * max(float(np.median(power[rest])), 1e-300))
 
     def _peak_frequency(self, peak: int, y: np.ndarray, ok: np.ndarray) -> float:
         """``_best_frequency`` within a bin of the spectrum's ``peak`` bin. The 21 fits'
