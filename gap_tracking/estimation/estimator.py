@@ -38,6 +38,12 @@ VIBRATION_UNSEEN_S = 1.0
 # Frames between two fits of a mode the quick looks found while the longer looks' window
 # fills (the mode's frequency, refined as the window grows).
 YOUNG_MODE_EVERY = 16
+# The acceleration noise following the seam (``accel_follow_ratio``): the seam's
+# acceleration is taken every ACCEL_EVERY frames, its mean square smoothed over
+# ACCEL_SMOOTH_FRAMES; the model is changed when the noise it wants differs by 20 %.
+ACCEL_EVERY = 16
+ACCEL_SMOOTH_FRAMES = 200
+ACCEL_STEP = 1.2
 # filter.algorithm -> the particle filter the estimator runs (one interface)
 FILTERS = {"rao_blackwell": RaoBlackwellParticleFilter, "bootstrap": ParticleFilter}
 
@@ -122,7 +128,10 @@ class GapEstimator:
         """Start over: new particles (same seed), forget the last stamp and head position,
         and any vibration mode found (the configured model again)."""
         p = self.params
-        self.model = GapStateModel.from_params(p, self.period_s)
+        self.accel_std_mm_s2 = p.accel_std_mm_s2  # the model's, as it follows the seam
+        self._accel_ms = 0.0  # the seam's acceleration, mean square (mm^2/s^4)
+        self._accel_frames = 0
+        self.model = self._seam_model()
         self.vibration = self.vibration_found_ns = None
         self.vibrations_lost = 0  # modes found, then no longer seen and dropped
         self._misses = 0  # looks in a row that no longer saw the mode found
@@ -184,6 +193,31 @@ class GapEstimator:
                              self.finder.min_hz, self.finder.max_hz)
         except ConfigError:
             return None
+
+    def _seam_model(self) -> GapStateModel:
+        """The configured model (no vibration mode) at the acceleration noise in use."""
+        return replace(GapStateModel.from_params(self.params, self.period_s),
+                       accel_std_mm_s2=self.accel_std_mm_s2)
+
+    def _follow_acceleration(self) -> None:
+        """Every ``ACCEL_EVERY`` frames: the acceleration noise the seam asks for,
+        ``accel_follow_ratio`` times its RMS acceleration (the slope of the filter's rate
+        over ``coast_curve_frames``, its square smoothed over ``ACCEL_SMOOTH_FRAMES``),
+        never below ``accel_std_mm_s2``. A seam curving faster than the configured model
+        allows is lagged, and the filter gets worse than the measurement (a 3 Hz, 0.3 mm
+        seam: 1.2x); the particles are kept, only the model changes."""
+        p = self.params
+        self._accel_frames += 1
+        if p.accel_follow_ratio <= 0 or self._accel_frames % ACCEL_EVERY \
+                or len(self._rates) < p.coast_curve_frames:
+            return
+        a = self._seam_acceleration()
+        self._accel_ms += (a * a - self._accel_ms) * min(1.0, ACCEL_EVERY / ACCEL_SMOOTH_FRAMES)
+        want = max(p.accel_std_mm_s2, p.accel_follow_ratio * math.sqrt(self._accel_ms))
+        if abs(math.log(want / self.accel_std_mm_s2)) > math.log(ACCEL_STEP):
+            self.accel_std_mm_s2 = want
+            self.model = replace(self.model, accel_std_mm_s2=want)
+            self.pf.retune(self.model)
 
     def _model_with(self, mode: VibrationMode) -> GapStateModel:
         """The model with the vibration mode found (stationary std: amplitude / sqrt 2)."""
@@ -254,7 +288,7 @@ class GapEstimator:
 
     def _drop_vibration(self) -> None:
         """Back to the configured model: the mode is no longer seen."""
-        self.model = GapStateModel.from_params(self.params, self.period_s)
+        self.model = self._seam_model()
         self.pf.drop_vibration(self.model)
         self.vibration = self.vibration_found_ns = None
         self.vibrations_lost += 1
@@ -365,6 +399,7 @@ class GapEstimator:
         self._last_pf = pf
         if pf.updated and self.params.coast_curve_frames > 0:
             self._rates.append((stamp_ns * 1e-9, pf.rate_mm_s))
+        self._follow_acceleration()
         if self.finder is not None:
             # The finders' windows are frames at the camera's rate: a frame that never
             # came (dropped on the wall clock, the tracker behind) is a frame without a
