@@ -256,6 +256,9 @@ class GapEstimator:
         ``VIBRATION_UNSEEN_S``, the mode is dropped."""
         value = measured_mm + head_mm
         looks = self.finder.looks
+        # Once the refining looks have looked, this finder's only task is to see the
+        # mode still there: its looks skip the search for a peak and its fits.
+        self.finder.finding = self.refiner is None or self.refiner.looks == 0
         mode = self.finder.add(value)
         if self.vibration is None:
             first = self.first_look.add(value) if self.first_look is not None else None

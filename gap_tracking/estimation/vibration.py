@@ -181,6 +181,9 @@ class VibrationFinder(_Looks):
         # ``_peak_frequency``'s matrices, by peak bin
         self._peaks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._power = np.zeros(window // 2 + 1)  # the last look's spectrum (``sees``)
+        # False: the looks only take the spectrum, for ``sees`` (a mode is kept, and
+        # nothing this finder would find is wanted)
+        self.finding = True
 
     def _look(self) -> VibrationMode | None:
         y = np.fromiter(self._values, float, self.window)
@@ -199,6 +202,9 @@ class VibrationFinder(_Looks):
         spectrum = np.fft.rfft(r * self._hann)
         power = spectrum.real ** 2 + spectrum.imag ** 2
         self._power = power
+        if not self.finding:
+            self._streak = 0
+            return None
         band = power[self._band]
         k = int(np.argmax(band))
         rest = np.concatenate((band[:max(k - 2, 0)], band[k + 3:]))
