@@ -390,11 +390,10 @@ def _kept_fits(z: np.ndarray, gram: np.ndarray, trend: np.ndarray, y: np.ndarray
     rhs[:, :3] = trend.T @ y
     rhs[:, 3], rhs[:, 4] = zy.real, zy.imag
     missing = np.flatnonzero(~ok)
-    if missing.size:
-        gone = np.empty((z.shape[0], missing.size, 5))
-        gone[:, :, :3] = trend[missing]
-        gone[:, :, 3], gone[:, :, 4] = z[:, missing].real, z[:, missing].imag
-        gram = gram - np.einsum("mki,mkj->mij", gone, gone)
+    if missing.size:  # the missing frames' own normal matrices, built as the whole's
+        gone = np.empty_like(gram)
+        _fill_gram(gone, trend[missing], z[:, missing])
+        gram = gram - gone
     return _normal_equations(gram, rhs, float(y @ y))
 
 
