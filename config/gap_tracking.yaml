@@ -100,7 +100,7 @@
       max_abs_measurement_mm: 5.0  # beyond it a measurement is none (NaN)
       coast_s: 0.03              # valid this long without a valid measurement (dropout bursts: 20 ms)
       coast_curve_frames: 100    # coasting, the seam curves on as the rate changed over these frames (0: straight)
-      accel_follow_ratio: 3.0    # acceleration noise >= 3x the seam's RMS acceleration (those frames' rate slope; 0: fixed)
+      accel_follow_ratio: 0.0    # 3: acceleration noise >= 3x the seam's RMS acceleration, for strongly curved seams open loop (docs/estimation.md); 0: fixed
       reacquire_frames: 3        # then start over from 3 consecutive measurements that agree ...
       reacquire_spread_mm: 0.08  # ... within 0.08 mm: a stray first value is not followed
       confirm_sigma: 5.0         # a measurement 5 spreads off the prediction is held a frame ...

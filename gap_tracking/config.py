@@ -241,10 +241,11 @@ class FilterParams(Section):
     coast_curve_frames: int = param(100, 0, 100000, "while coasting, the seam goes on "
                                     "curving as the filter's rate changed over this many "
                                     "frames before (0: a straight line, the paper's model)")
-    accel_follow_ratio: float = param(3.0, 0.0, 1000.0, "the acceleration noise is at "
+    accel_follow_ratio: float = param(0.0, 0.0, 1000.0, "the acceleration noise is at "
                                       "least this many times the seam's RMS acceleration "
                                       "(the slope of the filter's rate over "
-                                      "coast_curve_frames; 0: accel_std_mm_s2 always)")
+                                      "coast_curve_frames; 0, the default: accel_std_mm_s2 "
+                                      "always; 3 follows a strongly curved seam, open loop)")
     confirm_sigma: float = param(5.0, 0.0, 1e6, "a measurement this many spreads (the "
                                  "prediction's and the noise scale's) from the prediction "
                                  "is held a frame, until the next says step or outlier "

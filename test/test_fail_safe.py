@@ -128,13 +128,16 @@ def test_coasting_through_a_gap_the_seam_goes_on_curving(config: Config, seed: i
     assert np.array_equal(errors[0, False], errors[config.filter.coast_curve_frames, False])
 
 
+FOLLOW = 3.0  # filter.accel_follow_ratio for a strongly curved seam (off by default)
+
+
 @pytest.mark.parametrize("seam_hz, amplitude_mm", [(3.0, 0.3), (5.0, 0.1)])
 def test_a_seam_curving_faster_than_the_model_is_followed(config: Config, seam_hz: float,
                                                           amplitude_mm: float) -> None:
     """A seam curving at 3 Hz (0.3 mm: 107 mm/s^2) or 5 Hz (0.1 mm: 99 mm/s^2), beyond the
     configured acceleration noise (60 mm/s^2): with the noise fixed the filter lags the
     curves and is worse than the raw measurement; with the noise following the seam's
-    acceleration (``accel_follow_ratio``) it is well under it. On the 1.5 Hz seam
+    acceleration (``accel_follow_ratio`` 3) it is well under it. On the 1.5 Hz seam
     (27 mm/s^2) the configured noise is kept."""
     t = np.arange(4000) * 1e-3
     rng = np.random.default_rng(3)
@@ -142,15 +145,15 @@ def test_a_seam_curving_faster_than_the_model_is_followed(config: Config, seam_h
     for hz, amp in ((seam_hz, amplitude_mm), (1.5, 0.3)):
         seam = amp * np.sin(2 * math.pi * hz * t)
         y = seam + rng.normal(0, 0.012, t.size)
-        for ratio in (0.0, config.filter.accel_follow_ratio):
+        for ratio in (0.0, FOLLOW):
             est = GapEstimator(replace(config.filter, accel_follow_ratio=ratio), 1e-3)
             e = np.array([est.update((k + 1) * MS, float(v)).pf_mm for k, v in enumerate(y)])
             rms[hz, ratio] = math.sqrt(np.mean((e - seam)[500:] ** 2)) / 0.012
             if hz == 1.5 and ratio > 0:
                 assert est.accel_std_mm_s2 == config.filter.accel_std_mm_s2
     assert rms[seam_hz, 0.0] > 1.2
-    assert rms[seam_hz, config.filter.accel_follow_ratio] < 0.8
-    assert rms[1.5, config.filter.accel_follow_ratio] == rms[1.5, 0.0]
+    assert rms[seam_hz, FOLLOW] < 0.8
+    assert rms[1.5, FOLLOW] == rms[1.5, 0.0]
 
 
 def test_after_a_long_occlusion_a_stray_first_value_is_not_followed(config: Config) -> None:

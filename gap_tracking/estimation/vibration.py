@@ -410,17 +410,9 @@ def _fill_gram(gram: np.ndarray, trend: np.ndarray, z: np.ndarray) -> None:
 
 
 def _phasors(hz: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """exp(2 pi i hz t), (m, n). The rows of an evenly spaced grid of frequencies (the
-    searches') are turned from one to the next by the grid's step: one complex product a
-    row instead of a cosine and a sine a sample, the searches' largest cost."""
-    step = (hz[-1] - hz[0]) / (hz.size - 1)
-    if hz.size > 2 and np.allclose(np.diff(hz), step, rtol=1e-9, atol=0.0):
-        z = np.empty((hz.size, t.size), complex)
-        z[0] = np.exp(2j * math.pi * hz[0] * t)
-        turn = np.exp(2j * math.pi * step * t)
-        for k in range(1, hz.size):
-            np.multiply(z[k - 1], turn, out=z[k])
-        return z
+    """exp(2 pi i hz t), (m, n), in one call: a loop of small numpy calls would release
+    and take back the GIL at each, and in a process whose other nodes keep the GIL busy
+    (the cell's tracker) each could wait a switch interval."""
     return np.exp(2j * math.pi * hz[:, None] * t[None, :])
 
 
