@@ -256,9 +256,6 @@ class GapEstimator:
         ``VIBRATION_UNSEEN_S``, the mode is dropped."""
         value = measured_mm + head_mm
         looks = self.finder.looks
-        # Once the refining looks have looked, this finder's only task is to see the
-        # mode still there: its looks skip the search for a peak and its fits.
-        self.finder.finding = self.refiner is None or self.refiner.looks == 0
         mode = self.finder.add(value)
         if self.vibration is None:
             first = self.first_look.add(value) if self.first_look is not None else None
@@ -278,11 +275,10 @@ class GapEstimator:
             self._retune_vibration(refined)
         if self.finder.looks == looks:
             return
-        found = mode is not None and abs(mode.hz - self.vibration.hz) <= 2 * self.finder.bin_hz
-        seen = found or self.finder.sees(self.vibration.hz)
+        seen = mode is not None and abs(mode.hz - self.vibration.hz) <= 2 * self.finder.bin_hz
         if seen:
             self._seen_ns = stamp_ns
-        if found and self.refiner is not None and self.refiner.looks == 0 \
+        if seen and self.refiner is not None and self.refiner.looks == 0 \
                 and abs(mode.hz - self.vibration.hz) > 0.002 * mode.hz:
             self._retune_vibration(mode)  # a longer look than the one that found it
         self._misses = 0 if seen else self._misses + 1

@@ -7,8 +7,7 @@ than the raw measurement. With the mode in the model (``GapStateModel``,
 ``vibration_hz``) it is followed, but a user must know the frequency.
 
 ``VibrationFinder`` finds it: over the last ``window`` frames it removes a
-cubic trend (the seam's own path, slow next to a vibration; a quadratic where
-the band's lowest frequency makes fewer than two cycles a window), takes the
+quadratic trend (the seam's own path, slow next to a vibration), takes the
 Hann-windowed power spectrum and looks for a peak in
 [``min_hz``, ``max_hz``] that stands ``snr`` times above the band's median
 power. A white measurement noise puts a bin that high about once in
@@ -25,10 +24,7 @@ half alone, the sinusoid at that frequency must keep its amplitude (within
 ``HALF_AMPLITUDE_RATIO``) and its phase (within ``HALF_PHASE_RAD``). A
 structural vibration does; a transient of the loop (the head braked and
 catching up after the tracker stalled, a correction ringing out) that puts a
-peak in the spectrum does not, and is not taken for a mode. A mode found is
-kept while the looks' spectra show a peak at its bin standing ``snr`` above
-the median (``sees``), whether or not it is the band's highest or passes the
-flank test: a curved seam's leftover power at the lowest bins can fail that.
+peak in the spectrum does not, and is not taken for a mode.
 
 ``QuickLook`` finds a mode sooner, from a window too short for a spectrum
 (80 frames: two cycles of 25 Hz). Every ``every`` frames it fits the trend
@@ -68,7 +64,6 @@ FLANK_RATIO = 10.0  # a peak over the power four bins to either side (a sinusoid
 # transient does not (ratio 0.02-0.54, phase 0.3-5.7 rad off).
 HALF_AMPLITUDE_RATIO = 0.6
 HALF_PHASE_RAD = 0.6
-PEAKS_KEPT = 4  # the spectra's peak bins whose frequency-search matrices are kept
 
 
 # Quick looks: a sinusoid makes this many cycles in the window to be told from the trend;
@@ -165,25 +160,9 @@ class VibrationFinder(_Looks):
         self._hann = np.hanning(window)
         self._t = (np.arange(window) - (window - 1)) * period_s  # the newest frame at t = 0
         self._trend = np.vander(self._t, 3)
-        # The spectrum's trend is a cubic where the band's lowest frequency makes two
-        # cycles a window (a cubic takes in part of a slower sinusoid): a curved seam's
-        # path (1.5 Hz, 0.3 mm) less a quadratic leaves, over 256 frames, enough power at
-        # the lowest bins to fail the flank test a few bins above in most looks, and to
-        # hold up a low mode that has died out; less a cubic, it fails in 1 %.
-        cubic = min_hz * window * period_s >= 2.0
-        self._detrend = np.vander(self._t, 4 if cubic else 3)
-        self._detrend_pinv = np.linalg.pinv(self._detrend)  # every frame measured
-        half = window // 2
-        self._halves = [(sl, np.vander(self._t[sl], 3))  # each half's own trend
-                        for sl in (slice(0, half), slice(half, window))]
+        self._trend_pinv = np.linalg.pinv(self._trend)  # the fit when every frame is valid
         self._streak = 0
         self._last_bin = -10
-        # ``_peak_frequency``'s matrices, by peak bin
-        self._peaks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self._power = np.zeros(window // 2 + 1)  # the last look's spectrum (``sees``)
-        # False: the looks only take the spectrum, for ``sees`` (a mode is kept, and
-        # nothing this finder would find is wanted)
-        self.finding = True
 
     def _look(self) -> VibrationMode | None:
         y = np.fromiter(self._values, float, self.window)
@@ -193,18 +172,14 @@ class VibrationFinder(_Looks):
             self._streak = 0
             return None
         self.looks += 1
-        trend = self._detrend
+        t, trend = self._t, self._trend
         if n_ok == self.window:
-            r = y - trend @ (self._detrend_pinv @ y)
+            r = y - trend @ (self._trend_pinv @ y)
         else:
             coef, *_ = np.linalg.lstsq(trend[ok], y[ok], rcond=None)
             r = np.where(ok, y - trend @ coef, 0.0)
         spectrum = np.fft.rfft(r * self._hann)
         power = spectrum.real ** 2 + spectrum.imag ** 2
-        self._power = power
-        if not self.finding:
-            self._streak = 0
-            return None
         band = power[self._band]
         k = int(np.argmax(band))
         rest = np.concatenate((band[:max(k - 2, 0)], band[k + 3:]))
@@ -220,42 +195,11 @@ class VibrationFinder(_Looks):
         self._last_bin = peak
         if self._streak < self.confirm:
             return None
-        hz = self._peak_frequency(peak, y, ok)
-        mode = self._holding_mode(hz, y, ok, snr) if self.min_hz <= hz <= self.max_hz \
-            else None
-        if mode is None:
+        hz = _best_frequency(peak * self.bin_hz, self.bin_hz, t, trend, y, ok)
+        if not self.min_hz <= hz <= self.max_hz or not self._holds(hz, y, ok):
             self._streak = 0
-        return mode
-
-    def sees(self, hz: float) -> bool:
-        """Whether the last look's spectrum still shows a mode at ``hz``: within a bin of
-        it, a local peak standing ``snr`` times above the band's median power (the mode's
-        own bins left out). What keeps a mode found: unlike finding one, it is not judged
-        by the band's highest peak nor by the flanks, which a curved seam's leftover
-        power at the lowest bins can fail."""
-        power = self._power
-        b = int(round(hz / self.bin_hz))
-        if not 1 <= b < power.size - 2:
-            return False
-        j = b - 1 + int(np.argmax(power[b - 1:b + 2]))
-        if power[j] < max(power[j - 1], power[j + 1]):
-            return False
-        rest = self._band[np.abs(self._band - j) > 2]
-        return bool(power[j] >= self.snr * max(float(np.median(power[rest])), 1e-300))
-
-    def _peak_frequency(self, peak: int, y: np.ndarray, ok: np.ndarray) -> float:
-        """``_best_frequency`` within a bin of the spectrum's ``peak`` bin. The 21 fits'
-        phasors and normal matrices over the whole window depend on the bin alone; they
-        are kept for the bins last peaked at (a mode stays at its bin), so a look solves
-        only for this window's data (``_kept_fits``)."""
-        grid = _search_grid(peak * self.bin_hz, self.bin_hz)
-        kept = self._peaks.pop(peak, None)
-        if kept is None:
-            kept = _whole_window(grid, self._t, self._trend)
-        if len(self._peaks) >= PEAKS_KEPT:
-            self._peaks.pop(next(iter(self._peaks)))
-        self._peaks[peak] = kept
-        return _refined(grid, _kept_fits(*kept, self._trend, y, ok)[1])
+            return None
+        return _mode(hz, t, trend, y, ok, snr)
 
     def refine(self, mode: VibrationMode) -> VibrationMode | None:
         """``mode`` fitted again to the frames the window holds while it fills (a mode a
@@ -272,26 +216,19 @@ class VibrationFinder(_Looks):
         hz = _best_frequency(mode.hz, 1.0 / (n * self.period_s), t, trend, y, ok)
         return _mode(hz, t, trend, y, ok, mode.snr)
 
-    def _holding_mode(self, hz: float, y: np.ndarray, ok: np.ndarray, snr: float
-                      ) -> VibrationMode | None:
-        """The mode of the sinusoid at ``hz`` fitted with the trend to the window, if it
-        has the same amplitude and phase in either half of the window (each half fitted
-        alone, with its own trend); else None. The three fits share their sinusoid and
-        are solved together."""
-        w = 2.0 * math.pi * hz * self._t
-        cos, sin = np.cos(w), np.sin(w)
-        gram, rhs = np.empty((3, 5, 5)), np.empty((3, 5))
-        for i, (sl, trend) in enumerate([(slice(None), self._trend), *self._halves]):
-            use = ok[sl]
-            x = np.column_stack((trend, cos[sl], sin[sl]))[use]
-            gram[i], rhs[i] = x.T @ x, x.T @ y[sl][use]
-        fit = _normal_equations(gram, rhs, 0.0)[0]
-        first, second = complex(fit[1, 3], fit[1, 4]), complex(fit[2, 3], fit[2, 4])
-        a, b = abs(first), abs(second)
-        if min(a, b) < HALF_AMPLITUDE_RATIO * max(a, b) \
-                or abs(np.angle(second / first)) > HALF_PHASE_RAD:
-            return None
-        return _mode_of(hz, fit[0], snr)
+    def _holds(self, hz: float, y: np.ndarray, ok: np.ndarray) -> bool:
+        """The sinusoid at ``hz`` has the same amplitude and phase in either half of the
+        window (each half fitted alone, with its own trend)."""
+        half = self.window // 2
+        parts = []
+        for sl in (slice(0, half), slice(half, self.window)):
+            t = self._t[sl]
+            fit, _ = self._fit(hz, t, np.vander(t, 3), y[sl], ok[sl])
+            parts.append(complex(fit[3], fit[4]))
+        a, b = abs(parts[0]), abs(parts[1])
+        if min(a, b) < HALF_AMPLITUDE_RATIO * max(a, b):
+            return False
+        return abs(np.angle(parts[1] / parts[0])) <= HALF_PHASE_RAD
 
     @staticmethod
     def _fit(hz: float, t: np.ndarray, trend: np.ndarray, y: np.ndarray, ok: np.ndarray
@@ -306,18 +243,8 @@ def _best_frequency(hz: float, half_width_hz: float, t: np.ndarray, trend: np.nd
                     y: np.ndarray, ok: np.ndarray) -> float:
     """The frequency within ``half_width_hz`` of ``hz`` whose sinusoid (with the trend) fits
     best: 21 fits, then a parabola through the best three."""
-    grid = _search_grid(hz, half_width_hz)
-    return _refined(grid, fit_sinusoids(grid, t, trend, y, ok)[1])
-
-
-def _search_grid(hz: float, half_width_hz: float) -> np.ndarray:
-    """The 21 frequencies a search fits: ``hz`` +- ``half_width_hz``."""
-    return hz + np.linspace(-1.0, 1.0, 21) * half_width_hz
-
-
-def _refined(grid: np.ndarray, residuals: np.ndarray) -> float:
-    """The grid's frequency of least residual, moved to the parabola's minimum through it
-    and its neighbours."""
+    grid = hz + np.linspace(-1.0, 1.0, 21) * half_width_hz
+    residuals = fit_sinusoids(grid, t, trend, y, ok)[1]
     best = int(np.argmin(residuals))
     hz = float(grid[best])
     if 0 < best < grid.size - 1:
@@ -335,14 +262,10 @@ def _minimum_offset(a: float, b: float, c: float) -> float:
 def _mode(hz: float, t: np.ndarray, trend: np.ndarray, y: np.ndarray, ok: np.ndarray,
           snr: float) -> VibrationMode:
     """The mode of the sinusoid at ``hz`` fitted with the trend, at the newest frame."""
-    return _mode_of(hz, fit_sinusoids(np.array([hz]), t, trend, y, ok)[0][0], snr)
-
-
-def _mode_of(hz: float, fit: np.ndarray, snr: float) -> VibrationMode:
-    """The mode of a fit's coefficients (t^2, t, 1, cos, sin; the newest frame at t = 0)."""
-    alpha, beta = float(fit[3]), float(fit[4])
+    fit, _ = fit_sinusoids(np.array([hz]), t, trend, y, ok)
+    alpha, beta = float(fit[0, 3]), float(fit[0, 4])
     # At t = 0: o1 = alpha cos 0 + beta sin 0; o2 = alpha sin 0 - beta cos 0.
-    return VibrationMode(hz, math.hypot(alpha, beta), float(fit[2]), float(fit[1]),
+    return VibrationMode(hz, math.hypot(alpha, beta), float(fit[0, 2]), float(fit[0, 1]),
                          alpha, -beta, snr)
 
 
@@ -351,69 +274,21 @@ def fit_sinusoids(hz: np.ndarray, t: np.ndarray, trend: np.ndarray, y: np.ndarra
     """Least squares of the trend (n, 3) and a sinusoid at each frequency of ``hz`` (m,) to
     the samples of ``y`` where ``ok``: coefficients (m, 5: the trend's, cos, sin) and the
     residual sums of squares (m,). One set of normal equations per frequency, all solved
-    together, the trend's part shared; the sinusoids' sums come from the phasors
-    z = cos + i sin (sum cos^2 = (n + Re sum z^2) / 2, and so on)."""
-    trend, y, t = trend[ok], y[ok], t[ok]
-    yy = float(y @ y)
-    if hz.size == 1:  # one frequency: one design matrix, fewer calls
-        w = 2.0 * math.pi * float(hz[0]) * t
-        x = np.column_stack((trend, np.cos(w), np.sin(w)))
-        return _normal_equations((x.T @ x)[None], (x.T @ y)[None], yy)
-    z = _phasors(hz, t)
+    together, the trend's part shared."""
+    trend, y = trend[ok], y[ok]
+    w = 2.0 * math.pi * hz[:, None] * t[ok][None, :]
+    cos, sin = np.cos(w), np.sin(w)
     gram = np.empty((hz.size, 5, 5))
-    _fill_gram(gram, trend, z)
-    zy = z @ y
+    gram[:, :3, :3] = trend.T @ trend
+    gram[:, 3, :3] = gram[:, :3, 3] = cos @ trend
+    gram[:, 4, :3] = gram[:, :3, 4] = sin @ trend
+    gram[:, 3, 3] = np.einsum("mn,mn->m", cos, cos)
+    gram[:, 4, 4] = np.einsum("mn,mn->m", sin, sin)
+    gram[:, 3, 4] = gram[:, 4, 3] = np.einsum("mn,mn->m", cos, sin)
     rhs = np.empty((hz.size, 5))
     rhs[:, :3] = trend.T @ y
-    rhs[:, 3], rhs[:, 4] = zy.real, zy.imag
-    return _normal_equations(gram, rhs, yy)
-
-
-def _whole_window(hz: np.ndarray, t: np.ndarray, trend: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """The phasors (m, n) and the normal matrices (m, 5, 5) of the trend and a sinusoid at
-    each frequency of ``hz``, over every frame of a window: what ``_kept_fits`` takes."""
-    z = _phasors(hz, t)
-    gram = np.empty((hz.size, 5, 5))
-    _fill_gram(gram, trend, z)
-    return z, gram
-
-
-def _kept_fits(z: np.ndarray, gram: np.ndarray, trend: np.ndarray, y: np.ndarray,
-               ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``fit_sinusoids`` from a window's kept phasors z and normal matrices (``_whole_
-    window``): the frames without a measurement (not ``ok``) are taken out of the normal
-    matrices, their own terms subtracted. The same fits, without a cosine or a sine."""
-    y = np.where(ok, y, 0.0)
-    zy = z @ y
-    rhs = np.empty((z.shape[0], 5))
-    rhs[:, :3] = trend.T @ y
-    rhs[:, 3], rhs[:, 4] = zy.real, zy.imag
-    missing = np.flatnonzero(~ok)
-    if missing.size:  # the missing frames' own normal matrices, built as the whole's
-        gone = np.empty_like(gram)
-        _fill_gram(gone, trend[missing], z[:, missing])
-        gram = gram - gone
+    rhs[:, 3], rhs[:, 4] = cos @ y, sin @ y
     return _normal_equations(gram, rhs, float(y @ y))
-
-
-def _fill_gram(gram: np.ndarray, trend: np.ndarray, z: np.ndarray) -> None:
-    """The normal matrices (m, 5, 5) of the trend (n, 3) and the sinusoids of the phasors
-    z (m, n), written into ``gram``."""
-    zt, zz = z @ trend, np.einsum("mn,mn->m", z, z)
-    gram[:, :3, :3] = trend.T @ trend
-    gram[:, 3, :3] = gram[:, :3, 3] = zt.real
-    gram[:, 4, :3] = gram[:, :3, 4] = zt.imag
-    gram[:, 3, 3] = 0.5 * (trend.shape[0] + zz.real)
-    gram[:, 4, 4] = 0.5 * (trend.shape[0] - zz.real)
-    gram[:, 3, 4] = gram[:, 4, 3] = 0.5 * zz.imag
-
-
-def _phasors(hz: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """exp(2 pi i hz t), (m, n), in one call: a loop of small numpy calls would release
-    and take back the GIL at each, and in a process whose other nodes keep the GIL busy
-    (the cell's tracker) each could wait a switch interval."""
-    return np.exp(2j * math.pi * hz[:, None] * t[None, :])
 
 
 def _normal_equations(gram: np.ndarray, rhs: np.ndarray, yy: float
@@ -471,7 +346,6 @@ class QuickLook(_Looks):
                                 steps[..., None]), axis=2)
         self._step_q = np.ascontiguousarray(np.linalg.qr(basis)[0].transpose(0, 2, 1)
                                             .reshape(-1, window))
-        self._whole = _whole_window(self.grid, self._t, self._trend)  # frames missing
         self._streak = 0
         self._last: tuple[float, complex] | None = None  # the last look's (Hz, phasor)
 
@@ -486,7 +360,7 @@ class QuickLook(_Looks):
         if n_ok == self.window:
             rss, trend_rss = self._residuals(y, self._q, 5)
         else:  # frames without a measurement (skipped on the wall clock) left out
-            rss = _kept_fits(*self._whole, self._trend, y, ok)[1]
+            rss = fit_sinusoids(self.grid, self._t, self._trend, y, ok)[1]
             c, *_ = np.linalg.lstsq(self._trend[ok], y[ok], rcond=None)
             r = y[ok] - self._trend[ok] @ c
             trend_rss = float(r @ r)
