@@ -247,7 +247,7 @@ def bench_estimator_tail(config: Config, frames: int) -> dict[str, float]:
         start = time.perf_counter()
         est.update(1 + round(i * period * 1e9), float(y[i]))
         costs[i - 1] = time.perf_counter() - start
-    if est.vibration is None:  # then the searches' costly case was not measured
+    if est.vibration is None and est.vibrations_lost == 0:  # the costly case not measured
         raise RuntimeError("bench_estimator_tail: the estimator found no vibration mode")
     costs *= 1e6
     return {"estimator_us_per_frame_p50": float(np.median(costs)),

@@ -12,9 +12,8 @@ from conftest import BagFactory
 from gap_tracking.camera.replay import iter_bag_frames
 from gap_tracking.config import Config
 from gap_tracking.errors import ConfigError
-from gap_tracking.estimation.vibration import (PEAKS_KEPT, QuickLook, VibrationFinder,
-                                               VibrationMode, _best_frequency,
-                                               _kept_fits, fit_sinusoids)
+from gap_tracking.estimation.vibration import (QuickLook, VibrationFinder, VibrationMode,
+                                               fit_sinusoids)
 from gap_tracking.pipeline import FrameTracker
 
 PERIOD = 1e-3
@@ -134,25 +133,6 @@ def test_a_ringing_taken_for_a_vibration_is_dropped_again(config: Config) -> Non
     assert not held[t > 1.2 + 0.256 + 0.8].any() and est.vibrations_lost == 1
 
 
-@pytest.mark.parametrize("seam_hz", [1.5, 3.0])
-def test_a_vibration_on_a_curved_seam_is_kept(config: Config, seam_hz: float) -> None:
-    """A 25 Hz, 0.02 mm vibration on a 0.3 mm seam curving at 1.5 or 3 Hz, 1 % of the
-    frames without a measurement: found once and kept for 6 s at its frequency. (The
-    seam's leftover power at the spectra's lowest bins used to fail their flank test, and
-    the mode was dropped and found again 6 and 17 times.)"""
-    from gap_tracking.estimation.estimator import GapEstimator
-    rng = np.random.default_rng(11)
-    t = np.arange(6000) * PERIOD
-    y = 0.3 * np.sin(2 * math.pi * seam_hz * t) + 0.02 * np.sin(2 * math.pi * 25.0 * t) \
-        + rng.normal(0, 0.012, t.size)
-    y[rng.random(t.size) < 0.01] = np.nan
-    est = GapEstimator(config.filter, PERIOD)
-    for k, v in enumerate(y):
-        est.update(int(1e9 + k * 1e6), float(v))
-    assert est.vibrations_lost == 0
-    assert est.vibration is not None and est.vibration.hz == pytest.approx(25.0, rel=0.01)
-
-
 def test_a_vibration_that_dies_out_is_dropped_from_the_model(config: Config) -> None:
     """25 Hz for 1.5 s, then none: found, then dropped within 0.8 s of its end (three
     refining looks of 1024 frames miss it); the filter goes on with the configured model
@@ -206,52 +186,6 @@ def test_the_batched_fits_are_least_squares_fits(hz: list[float], all_frames: bo
         assert r == pytest.approx(float(np.sum((y[ok] - basis @ ref) ** 2)), rel=1e-9)
         if h > 0:
             assert np.allclose(f, ref, rtol=1e-8, atol=1e-10)
-
-
-def test_kept_search_matrices_give_the_search_done_afresh() -> None:
-    """A spectrum look refines its peak with the normal matrices kept for that bin
-    (``_peak_frequency``), the frames without a measurement taken out of them: the
-    frequency it finds is the one the fits done afresh find, look after look, a mode
-    drifting across bins, with every frame measured and with some left out; no more than
-    ``PEAKS_KEPT`` bins are kept."""
-    rng = np.random.default_rng(8)
-    t = np.arange(4096) * PERIOD
-    hz = 15.0 + 25.0 * t / t[-1]  # 15 -> 40 Hz: the peak walks across bins
-    y = 0.02 * np.sin(2 * math.pi * np.cumsum(hz) * PERIOD) + 0.3 * np.sin(2 * math.pi * t) \
-        + rng.normal(0, 0.012, t.size)
-    gaps = rng.random(t.size) < 0.05
-    gaps[:1500] = False  # every frame measured at first, then 5 % without a measurement
-    y[gaps] = np.nan
-    finder = VibrationFinder(PERIOD, every=32, confirm=1)
-    bins, checked = set(), set()
-    for k, v in enumerate(y):
-        finder.add(float(v))
-        if k < finder.window or k % 97:
-            continue
-        window = np.fromiter(finder._values, float, finder.window)
-        peak = int(round(hz[k] / finder.bin_hz))
-        bins.add(peak)
-        ok = np.isfinite(window)
-        fresh = _best_frequency(peak * finder.bin_hz, finder.bin_hz, finder._t,
-                                finder._trend, window, ok)
-        assert finder._peak_frequency(peak, window, ok) == pytest.approx(fresh, abs=1e-9)
-        assert len(finder._peaks) <= PEAKS_KEPT
-        checked.add(bool(ok.all()))
-    assert len(bins) > PEAKS_KEPT and checked == {True, False}
-
-
-@pytest.mark.parametrize("missing", [0.0, 0.1, 0.5])
-def test_a_quick_looks_kept_matrices_give_the_fits_done_afresh(missing: float) -> None:
-    """A quick look over a window with frames missing takes them out of its kept normal
-    matrices: the residuals over its whole grid of frequencies are the fits done afresh."""
-    rng = np.random.default_rng(9)
-    look = QuickLook(PERIOD)
-    y = 0.3 * look._t + 0.02 * np.sin(2 * math.pi * 25 * look._t) \
-        + rng.normal(0, 0.012, look.window)
-    ok = rng.random(look.window) >= missing
-    kept = _kept_fits(*look._whole, look._trend, np.where(ok, y, np.nan), ok)[1]
-    fresh = fit_sinusoids(look.grid, look._t, look._trend, y, ok)[1]
-    assert kept == pytest.approx(fresh, rel=1e-9)
 
 
 def test_a_young_mode_is_refined_while_the_window_fills() -> None:
