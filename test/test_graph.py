@@ -445,7 +445,10 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
     assert not _procs_on(domain)
     with BagReader(tmp_path / "run") as bag:         # rosbags
         n = bag.count(topics.ESTIMATE)
-        assert n > 500 and sum(1 for _ in bag.messages([topics.ESTIMATE])) == n
+        # The estimates of the 2 s before the kill, as the robot side's count above: a
+        # machine that skips frames it cannot take within 10 ms records fewer than 500
+        # (251 once in a fresh clone on a slow machine).
+        assert n > 200 and sum(1 for _ in bag.messages([topics.ESTIMATE])) == n
     mcap_file = next((tmp_path / "run").glob("*.mcap"))
     with open(mcap_file, "rb") as f:                 # the independent mcap ROS 2 reader
         decoded = sum(1 for _ in make_reader(f, decoder_factories=[DecoderFactory()])
