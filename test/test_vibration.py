@@ -162,15 +162,16 @@ def test_a_vibration_that_dies_out_is_dropped_from_the_model(config: Config) -> 
 
 
 @pytest.mark.parametrize("hz", [
-    [0.0, 7.8, 24.6, 25.3, 190.0],    # uneven: the phasors computed one by one
-    list(21.1 + 0.39 * np.arange(21)),  # an even grid (the searches'): turned row by row
+    [0.0, 7.8, 24.6, 25.3, 190.0],    # uneven
+    list(21.1 + 0.39 * np.arange(21)),  # an even grid, as a spectrum's frequency search
     list(19.0 + 2.5 * np.arange(73)),   # the quick looks' grid, up to 199 Hz
-    [24.9]])                            # one frequency: its own design matrix
+    [24.9]])                            # one frequency
 @pytest.mark.parametrize("all_frames", [True, False])
 def test_the_batched_fits_are_least_squares_fits(hz: list[float], all_frames: bool) -> None:
-    """``fit_sinusoids`` (normal equations, the trend's part shared, the sums from
-    phasors) gives what ``np.linalg.lstsq`` gives, frequency by frequency, with every frame
-    and with frames left out, and at 0 Hz, where the cosine is the constant again."""
+    """``fit_sinusoids`` (normal equations, the trend's part shared) gives what
+    ``np.linalg.lstsq`` gives, frequency by frequency, on uneven and even grids and one
+    frequency, with every frame and with frames left out, and at 0 Hz, where the cosine is
+    the constant again."""
     rng = np.random.default_rng(5)
     t = (np.arange(256) - 255) * PERIOD
     trend = np.vander(t, 3)
