@@ -139,7 +139,9 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
             if reference:
                 writer.write(topics.MEASUREMENT_REFERENCE, s,
                              point(s, frame_id, t.reference_mm * MM))
-            cmd = command.update_path(e.estimate_mm, s)
+            # As offset_command reads /gap/path_position off the wire (m), so the
+            # commands equal a lock-step run's bit for bit.
+            cmd = command.update_path(e.path_mm * MM / MM, s)
             writer.write(topics.CMD_OFFSET, s, point(s, tool_id, cmd.offset_mm * MM))
             if math.isfinite(t.frame.truth_m):
                 writer.write(topics.GROUND_TRUTH, s, point(s, frame_id, t.frame.truth_m))

@@ -24,7 +24,7 @@ from conftest import procs_on as _procs_on
 from gap_tracking import topics
 from gap_tracking.bagio import BagReader
 from gap_tracking.config import CommandParams
-from gap_tracking.evaluation import load_run
+from gap_tracking.evaluation import load_run, run_values
 from gap_tracking.nodes.offset_command import WATCHDOG_CHECK_HZ
 
 WATCHDOG_S = CommandParams().watchdog_s
@@ -59,6 +59,16 @@ def test_lockstep_replay_matches_offline_frame_by_frame(scenario_bag: BagFactory
         assert np.array_equal(graph.methods[name], offline.methods[name], equal_nan=True), name
     assert graph.width_mm is not None and offline.width_mm is not None
     assert np.array_equal(graph.width_mm, offline.width_mm, equal_nan=True)  # /gap/width
+    # Every frame's command, recorded whole: the recorder (nice 19, behind on the images)
+    # misses none, and each equals offline's. After the last frame the graph's watchdog
+    # adds its end-of-stream commands, at the last frame's stamp.
+    commands = {}
+    for run in ("graph", "offline"):
+        first: dict[int, float] = {}
+        for _, stamp, value in run_values(tmp_path / run, [topics.CMD_OFFSET]):
+            first.setdefault(stamp, value)
+        commands[run] = first
+    assert commands["graph"] == commands["offline"]
     doc = json.loads(run_cli("evaluate", tmp_path / "graph", "--json", check=True).stdout)
     assert doc["frames"] == 1000
 

@@ -49,13 +49,20 @@ CAMERA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-# - Commands: RELIABLE, only the latest 10 (10 ms at 1000 frames/s): a robot
-#   interface that falls behind gets the newest setpoints, never a backlog of
-#   old ones. An optional deadline (command.deadline_s) lets the robot side
-#   detect a silent command node (a requested-deadline-missed event).
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+# - Commands: RELIABLE. The writer keeps the last 1000 (1 s at 1000 frames/s) to
+#   re-send to a reader that missed some: the recorder, at nice 19 and behind on a
+#   run's images, lost up to 280 of 2000 commands of a lock-step replay with only 10
+#   kept. How far behind a reader may fall is the reader's own depth: the robot side
+#   reads with ROBOT_QOS, the latest 10 (10 ms), so a robot interface that falls
+#   behind gets the newest setpoints, never a backlog of old ones. An optional
+#   deadline (command.deadline_s) lets the robot side detect a silent command node (a
+#   requested-deadline-missed event).
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
+ROBOT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
 
 
 def command_qos(deadline_s: float) -> QoSProfile:

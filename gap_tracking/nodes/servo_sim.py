@@ -24,7 +24,7 @@ from rclpy.node import Node
 
 from gap_tracking import topics, wire
 from gap_tracking.config import ServoParams
-from gap_tracking.nodes.common import (COMMAND_QOS, STATE_QOS, Diagnostics, GapTrackingNode,
+from gap_tracking.nodes.common import (ROBOT_QOS, STATE_QOS, Diagnostics, GapTrackingNode,
                                        Readiness, declare_section, run_nodes)
 from gap_tracking.servo.model import ServoAxis
 from gap_tracking.units import MM, NS
@@ -55,8 +55,8 @@ class ServoSimNode(GapTrackingNode, Node):
             self._decode, self._command = wire.read_point_stamped, self.axis.command_offset
         else:
             self._decode, self._command = wire.read_twist_y, self.axis.command_velocity
-        self.ready.subscription(PointStamped, topics.CMD_OFFSET, self.on_command, COMMAND_QOS)
-        self.ready.subscription(TwistStamped, topics.CMD_TWIST, self.on_command, COMMAND_QOS)
+        self.ready.subscription(PointStamped, topics.CMD_OFFSET, self.on_command, ROBOT_QOS)
+        self.ready.subscription(TwistStamped, topics.CMD_TWIST, self.on_command, ROBOT_QOS)
         self.system_clock = p.clock == "system"
         self.origin_ns = time.time_ns()  # system clock: axis time is seconds since this
         if self.system_clock:
