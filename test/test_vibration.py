@@ -161,6 +161,29 @@ def test_a_vibration_that_dies_out_is_dropped_from_the_model(config: Config) -> 
     assert math.sqrt(np.mean(tail ** 2)) < 0.5 * 0.012  # half the measurement noise
 
 
+@pytest.mark.parametrize("seam_hz", [1.5, 3.0])
+def test_a_vibration_on_a_curved_seam_is_kept_while_it_lasts(config: Config,
+                                                             seam_hz: float) -> None:
+    """25 Hz, 0.02 mm under 0.012 mm of noise, on a 0.3 mm seam of 1.5 or 3 Hz (up to
+    107 mm/s^2): found once and kept for the 6 s it lasts. The seam leaves power at the
+    lowest bins of a look's spectrum, which a quadratic trend does not take out, and the
+    mode's peak fails the test against its flanks there; the mode is kept while the
+    spectrum still shows its peak (before: dropped and found again 6 and 17 times)."""
+    from gap_tracking.estimation.estimator import GapEstimator
+    est = GapEstimator(config.filter, PERIOD)
+    rng = np.random.default_rng(11)
+    t = np.arange(6000) * PERIOD
+    y = 0.3 * np.sin(2 * math.pi * seam_hz * t) + 0.02 * np.sin(2 * math.pi * 25.0 * t) \
+        + rng.normal(0, 0.012, t.size)
+    held = []
+    for k, v in enumerate(y):
+        est.update(int(1e9 + k * 1e6), float(v))
+        held.append(est.vibration is not None)
+    assert est.vibrations_lost == 0
+    assert np.all(held[400:]) and est.vibration.hz == pytest.approx(25.0, rel=0.01)
+
+
+
 @pytest.mark.parametrize("hz", [
     [0.0, 7.8, 24.6, 25.3, 190.0],    # uneven
     list(21.1 + 0.39 * np.arange(21)),  # an even grid, as a spectrum's frequency search

@@ -58,6 +58,9 @@ import numpy as np
 
 from gap_tracking.errors import ConfigError
 
+# The spectrum's trend is a cubic when the band's lowest frequency makes this many cycles
+# in a look's window (256 frames of 1 ms from 8 Hz: 2.05), else a quadratic.
+DETREND_CUBIC_CYCLES = 2.0
 FLANK_RATIO = 10.0  # a peak over the power four bins to either side (a sinusoid: > 100)
 # The two halves of a window, each fitted alone: a vibration keeps amplitude and phase
 # (seen here: ratio 0.77-0.98, phase within 0.2 rad on the vibration scene), a loop's
@@ -160,30 +163,41 @@ class VibrationFinder(_Looks):
         self._hann = np.hanning(window)
         self._t = (np.arange(window) - (window - 1)) * period_s  # the newest frame at t = 0
         self._trend = np.vander(self._t, 3)
-        self._trend_pinv = np.linalg.pinv(self._trend)  # the fit when every frame is valid
+        # The spectrum's trend: a cubic where the band's lowest frequency makes
+        # DETREND_CUBIC_CYCLES in the window (it then takes little of the band out), else
+        # the quadratic. A curved seam's path leaves less power at the lowest bins.
+        cubic = min_hz * window * period_s >= DETREND_CUBIC_CYCLES
+        self._detrend = np.vander(self._t, 4 if cubic else 3)
+        self._detrend_pinv = np.linalg.pinv(self._detrend)  # the fit when every frame is valid
         self._streak = 0
         self._last_bin = -10
+        # The last look's power spectrum and its floor (the band's median power, the peak
+        # left out), for ``sees``.
+        self._power: np.ndarray | None = None
+        self._floor = math.inf
 
     def _look(self) -> VibrationMode | None:
         y = np.fromiter(self._values, float, self.window)
         ok = np.isfinite(y)
         n_ok = int(ok.sum())
+        self._power = None
         if n_ok < 0.8 * self.window:  # too many frames without a measurement: no look
             self._streak = 0
             return None
         self.looks += 1
-        t, trend = self._t, self._trend
+        t, trend, detrend = self._t, self._trend, self._detrend
         if n_ok == self.window:
-            r = y - trend @ (self._trend_pinv @ y)
+            r = y - detrend @ (self._detrend_pinv @ y)
         else:
-            coef, *_ = np.linalg.lstsq(trend[ok], y[ok], rcond=None)
-            r = np.where(ok, y - trend @ coef, 0.0)
+            coef, *_ = np.linalg.lstsq(detrend[ok], y[ok], rcond=None)
+            r = np.where(ok, y - detrend @ coef, 0.0)
         spectrum = np.fft.rfft(r * self._hann)
         power = spectrum.real ** 2 + spectrum.imag ** 2
         band = power[self._band]
         k = int(np.argmax(band))
         rest = np.concatenate((band[:max(k - 2, 0)], band[k + 3:]))
-        snr = float(band[k] / max(np.median(rest), 1e-300))
+        self._power, self._floor = power, max(float(np.median(rest)), 1e-300)
+        snr = float(band[k] / self._floor)
         peak = int(self._band[k])
         flanks = [power[j] for j in (peak - 4, peak + 4) if 0 <= j < power.size]
         if snr < self.snr or not 0 < peak < power.size - 1 \
@@ -200,6 +214,18 @@ class VibrationFinder(_Looks):
             self._streak = 0
             return None
         return _mode(hz, t, trend, y, ok, snr)
+
+    def sees(self, hz: float) -> bool:
+        """The last look's spectrum shows a peak at ``hz`` (its bin or one beside it
+        ``snr`` times above the band's median power), whether or not it passed the tests
+        for finding a mode: a mode found before is still there. False when the last
+        frame's look did not look (too few measurements)."""
+        if self._power is None:
+            return False
+        b = int(round(hz / self.bin_hz))
+        if not 0 < b < self._power.size - 1:
+            return False
+        return float(self._power[b - 1:b + 2].max()) >= self.snr * self._floor
 
     def refine(self, mode: VibrationMode) -> VibrationMode | None:
         """``mode`` fitted again to the frames the window holds while it fills (a mode a
