@@ -183,7 +183,6 @@ def test_a_vibration_on_a_curved_seam_is_kept_while_it_lasts(config: Config,
     assert np.all(held[400:]) and est.vibration.hz == pytest.approx(25.0, rel=0.01)
 
 
-
 @pytest.mark.parametrize("hz", [
     [0.0, 7.8, 24.6, 25.3, 190.0],    # uneven
     list(21.1 + 0.39 * np.arange(21)),  # an even grid, as a spectrum's frequency search

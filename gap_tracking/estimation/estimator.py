@@ -250,7 +250,9 @@ class GapEstimator:
         (``vibration_window_frames``) find is added to the model. Until the longer
         looks' window is full, the mode fitted to all it holds refines the frequency
         every ``YOUNG_MODE_EVERY`` frames; then each longer look that sees the mode sets
-        it, until the refining looks (four times as long) take over. When
+        it, until the refining looks (four times as long) take over. A longer look sees
+        the mode when it finds it again or its spectrum still shows the mode's peak
+        (``VibrationFinder.sees``). When
         ``VIBRATION_MISSES`` longer looks in a row no longer see the mode (it has died
         out, or it was a transient of the loop after all), or none has seen it for
         ``VIBRATION_UNSEEN_S``, the mode is dropped."""

@@ -7,7 +7,8 @@ than the raw measurement. With the mode in the model (``GapStateModel``,
 ``vibration_hz``) it is followed, but a user must know the frequency.
 
 ``VibrationFinder`` finds it: over the last ``window`` frames it removes a
-quadratic trend (the seam's own path, slow next to a vibration), takes the
+trend (the seam's own path, slow next to a vibration: a cubic when the band's
+lowest frequency makes two cycles in the window, else a quadratic), takes the
 Hann-windowed power spectrum and looks for a peak in
 [``min_hz``, ``max_hz``] that stands ``snr`` times above the band's median
 power. A white measurement noise puts a bin that high about once in
@@ -24,7 +25,11 @@ half alone, the sinusoid at that frequency must keep its amplitude (within
 ``HALF_AMPLITUDE_RATIO``) and its phase (within ``HALF_PHASE_RAD``). A
 structural vibration does; a transient of the loop (the head braked and
 catching up after the tracker stalled, a correction ringing out) that puts a
-peak in the spectrum does not, and is not taken for a mode.
+peak in the spectrum does not, and is not taken for a mode. A mode found
+before is still there while a look's spectrum shows its peak ``snr`` times
+above the band's median (``sees``), whether or not the peak passes the other
+tests: a curved seam leaves power at the lowest bins, where it can fail the
+flank test.
 
 ``QuickLook`` finds a mode sooner, from a window too short for a spectrum
 (80 frames: two cycles of 25 Hz). Every ``every`` frames it fits the trend
