@@ -21,8 +21,8 @@ from conftest import fresh_domain as _domain
 from conftest import probe_beside_node as _probe_beside_node
 from conftest import probe_beside_nodes as _probe_beside_nodes
 from conftest import procs_on as _procs_on
-from gap_tracking import topics
-from gap_tracking.bagio import BagReader
+from gap_tracking import topics, wire
+from gap_tracking.bagio import BagReader, BagWriter
 from gap_tracking.config import CommandParams
 from gap_tracking.evaluation import load_run, run_values
 from gap_tracking.nodes.offset_command import WATCHDOG_CHECK_HZ
@@ -62,15 +62,43 @@ def test_lockstep_replay_matches_offline_frame_by_frame(scenario_bag: BagFactory
     # Every frame's command, recorded whole: the recorder (nice 19, behind on the images)
     # misses none, and each equals offline's. After the last frame the graph's watchdog
     # adds its end-of-stream commands, at the last frame's stamp.
-    commands = {}
-    for run in ("graph", "offline"):
-        first: dict[int, float] = {}
-        for _, stamp, value in run_values(tmp_path / run, [topics.CMD_OFFSET]):
-            first.setdefault(stamp, value)
-        commands[run] = first
-    assert commands["graph"] == commands["offline"]
+    assert _commands_by_frame(tmp_path / "graph") == _commands_by_frame(tmp_path / "offline")
     doc = json.loads(run_cli("evaluate", tmp_path / "graph", "--json", check=True).stdout)
     assert doc["frames"] == 1000
+
+
+def _commands_by_frame(run: Path) -> dict[int, float]:
+    """The first /welding_head/cmd_offset (mm) of each frame stamp a run bag holds."""
+    first: dict[int, float] = {}
+    for _, stamp, value in run_values(run, [topics.CMD_OFFSET]):
+        first.setdefault(stamp, value)
+    return first
+
+
+@pytest.mark.slow
+def test_a_lockstep_replay_through_a_long_stretch_without_a_gap_commands_as_offline(
+        scenario_bag: BagFactory, tmp_path: Path) -> None:
+    """2 600 frames with no gap in them (dark: 2.6 s of frame time, more than 5 s on the
+    wall clock in lock-step, longer than the lock-step's 2 s watchdog): the commands
+    brake and hold in frame time, as offline, and track again from the first frame after,
+    as offline. The wall-clock watchdog counts silence, not frames without an estimate:
+    frames that keep coming in frame time are the frame-time watchdog's."""
+    src, bag = scenario_bag("sine"), tmp_path / "dark"
+    with BagReader(src) as reader, BagWriter(bag, reader.topics) as writer:
+        for k, m in enumerate(reader.messages([topics.IMAGE])):
+            raw = m.raw
+            if 200 <= k < 2800:
+                view = wire.read_image(raw)
+                assert view.encoding == "mono8"
+                raw = wire.image(view.stamp_ns, view.frame_id, "mono8",
+                                 np.zeros((view.height, view.width), np.uint8))
+            writer.write(topics.IMAGE, m.log_time_ns, raw)
+    proc, _ = _launch("--bag", str(bag), "--lockstep", "--record", str(tmp_path / "graph"))
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    run_cli("offline", bag, "--out", tmp_path / "offline", "--quiet", check=True)
+    graph, offline = _commands_by_frame(tmp_path / "graph"), _commands_by_frame(
+        tmp_path / "offline")
+    assert len(offline) == 3000 and graph == offline
 
 
 @pytest.mark.slow

@@ -67,12 +67,17 @@ class Command:
     lead_s: float = 0.0  # how far ahead the goal was predicted
 
 
+def on_clock(stamp_ns: int, now_ns: int) -> bool:
+    """Whether a frame's stamp is on the clock ``now_ns`` reads: not in the future and
+    at most OFF_CLOCK_S old (a replayed bag or a lock-step run carries frame time)."""
+    return 0.0 <= (now_ns - stamp_ns) * 1e-9 <= OFF_CLOCK_S
+
+
 def frame_age_s(stamp_ns: int, now_ns: int) -> float:
     """How old a frame is when its command leaves (s): ``now - stamp``, 0 when the
     stamp is not on the same clock (in the future, or older than OFF_CLOCK_S: a
     replayed bag or a lock-step run, whose stamps are frame time)."""
-    age = (now_ns - stamp_ns) * 1e-9
-    return age if 0.0 <= age <= OFF_CLOCK_S else 0.0
+    return (now_ns - stamp_ns) * 1e-9 if on_clock(stamp_ns, now_ns) else 0.0
 
 
 class SeamRate:

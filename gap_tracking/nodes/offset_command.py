@@ -24,8 +24,11 @@ than ``command.watchdog_s`` when its command would leave (frames stamped on
 the system clock) is not steered by: the node has fallen behind the camera.
 A watchdog (wall clock) stops motion when estimates stop, stay invalid or
 stay stale longer than ``command.watchdog_s``, counted from the exposure of
-the newest valid frame (from its receipt when the frame is stamped on
-another clock): the setpoint brakes inside
+the newest valid frame. Frames stamped on another clock (frame time: a
+replayed bag, lock-step) are judged in frame time, as offline: an invalid
+one brakes and holds at its stamp, and the watchdog counts from the receipt
+of the newest frame, valid or not, so it acts only when they stop coming:
+the setpoint brakes inside
 the acceleration limit and holds; diagnostics say "watchdog"; tracking
 resumes with the next valid estimate. When the camera says its stream has ended
 (/gap_tracking/end_of_stream) and the last frame is commanded, the node
@@ -53,7 +56,8 @@ from std_msgs.msg import Header
 from std_srvs.srv import SetBool
 
 from gap_tracking import topics, wire
-from gap_tracking.command.controller import Command, OffsetController, frame_age_s
+from gap_tracking.command.controller import (Command, OffsetController, frame_age_s,
+                                             on_clock)
 from gap_tracking.config import CommandParams
 from gap_tracking.nodes.common import (END_QOS, STATE_QOS, STREAM_QOS, Diagnostics,
                                        GapTrackingNode, Readiness, command_qos, declare_read_only,
@@ -92,6 +96,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         self.watchdog_active = False
         self.stopped = False  # on_stop sent the rest command: nothing is commanded after it
         self.stale = False  # the last frame was older than watchdog_s
+        self.frame_watchdog = False  # the law's state was "watchdog" at the last frame
         self.end_of_stream_ns: int | None = None
         self.ages_s = array("d")  # each command's frame age (s), for the final latency line
         self.age_stamps = array("q")  # ... and that frame's stamp (ns)
@@ -187,7 +192,8 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
             self.diag.count("inactive_frames")  # not commanded: the node is not active
             return
         stamp, _, value = msg
-        age_s = frame_age_s(stamp, time.time_ns())
+        now_ns = time.time_ns()
+        age_s = frame_age_s(stamp, now_ns)
         cmd = law(value / MM, stamp, age_s)
         if cmd.state == "stale":
             self.diag.count("stale_frames")
@@ -203,6 +209,16 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
             if self.watchdog_active:
                 self.watchdog_active = False
                 self.get_logger().info("estimates are back: tracking resumed")
+        elif not on_clock(stamp, now_ns) and self.last_good_wall is not None:
+            # Frame time: the law has braked and holds on this frame's stamp, as
+            # offline; the wall-clock watchdog is for estimates that stop coming.
+            self.last_good_wall = time.monotonic()
+            if cmd.state == "watchdog" and not self.frame_watchdog:
+                self.diag.count("watchdog_trips")
+                self.get_logger().warning(
+                    f"no valid estimate for more than {self.params.watchdog_s:.3f} s of frame "
+                    "time: motion stopped, offset held")
+        self.frame_watchdog = cmd.state == "watchdog"
         self.last_stamp = stamp
         self._publish(cmd, stamp)
         self.pub_sent.publish(wire.time_reference(stamp, self.params.command_frame_id,
@@ -285,11 +301,11 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
             if ended:
                 cmd = Command(cmd.velocity_mm_s, cmd.offset_mm, "end of stream")
             self._publish(cmd, self.last_stamp)
-        state = self.controller.state
+        state = self.controller.state  # "watchdog" too when frames in frame time say so
         if self.watchdog_active:
             state = "end of stream" if ended else "watchdog"
         self.diag.values["state"] = state
-        fault = self.watchdog_active and not ended
+        fault = state == "watchdog"
         self.diag.level = DiagnosticStatus.ERROR if fault else DiagnosticStatus.OK
         self.diag.message = ("watchdog: no valid estimates, motion stopped" if fault else
                              "end of stream" if self.watchdog_active else "ok")
