@@ -184,13 +184,16 @@ def _until_replay_started(launch: subprocess.Popen) -> list[str]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario, axis_input", [("sine", "offset"), ("step", "offset"),
-                                                  ("sine", "twist")])
+                                                  ("sine", "twist"), ("vibration", "offset")])
 def test_closed_loop_keeps_the_beam_on_the_gap(tmp_path: Path, scenario: str,
                                                axis_input: str) -> None:
     """Lock-step closed loop, the axis obeying the offset setpoint or (integrating) the
     velocity command. In the sine run with the offset setpoint the estimator is held off the
     CPU for 0.3 s on the way (a busy machine; it once cost a CI run 10 % of the frames):
-    lock-step keeps frame time, so the result must not change."""
+    lock-step keeps frame time, so the result must not change. On ``vibration`` the robot
+    vibrates at 25 Hz, 0.02 mm (found by the estimator): the command follows the gap, not
+    the beam's vibration, which it would meet a frame's latency and the axis' lag too late
+    (when it chased it: 91.7 % on the gap, max |deviation| 0.063 mm)."""
     config = tmp_path / "axis.yaml"
     config.write_text(f"/servo_sim:\n  ros__parameters:\n    servo:\n      input: {axis_input}\n")
     domain = _domain()
@@ -218,7 +221,9 @@ def test_closed_loop_keeps_the_beam_on_the_gap(tmp_path: Path, scenario: str,
     doc = json.loads(run_cli("evaluate", tmp_path / "cl", "--json", check=True).stdout)
     # The 0.15 mm step: 99.0-99.1 % (the setpoint's velocity and acceleration limits and
     # the axis' dead time and lag take 18 frames; README, "Closed loop").
-    assert doc["closed_loop"]["beam_on_gap_fraction"] >= (0.99 if scenario == "sine" else 0.985)
+    assert doc["closed_loop"]["beam_on_gap_fraction"] >= (0.985 if scenario == "step" else 0.99)
+    if scenario == "vibration":
+        assert doc["closed_loop"]["max_abs_deviation_mm"] < 0.05
     run = load_run(tmp_path / "cl")
     assert run.head_mm is not None and np.ptp(run.head_mm) > 0.1  # the head really moved
 

@@ -183,6 +183,35 @@ def test_a_vibration_on_a_curved_seam_is_kept_while_it_lasts(config: Config,
     assert np.all(held[400:]) and est.vibration.hz == pytest.approx(25.0, rel=0.01)
 
 
+def test_the_gap_path_position_leaves_the_robots_vibration_out(config: Config) -> None:
+    """The robot vibrates (25 Hz, 0.02 mm) and the head feedback does not see it: the
+    deviation vibrates, the gap does not. Once the mode is modelled, the estimate follows
+    the deviation, vibration and all, and the path position (what the command steers to)
+    the gap's path alone, as closely (with the vibration in it, it would be off by all of
+    it)."""
+    from gap_tracking.estimation.estimator import GapEstimator
+    est = GapEstimator(config.filter, PERIOD)
+    rng = np.random.default_rng(12)
+    t = np.arange(3000) * PERIOD
+    gap = 0.3 * np.sin(2 * math.pi * 1.5 * t)
+    vibration = 0.02 * np.sin(2 * math.pi * 25.0 * t + 0.4)
+    deviation = gap - vibration  # the beam moves with the robot: gap - beam
+    out = [est.update(int(1e9 + k * 1e6), float(v))
+           for k, v in enumerate(deviation + rng.normal(0, 0.012, t.size))]
+    assert est.vibration is not None and (est.vibration_found_ns - 1e9) * 1e-9 < 0.5
+    late = slice(1000, None)
+    rms = lambda e: math.sqrt(np.mean(np.square(e)))  # noqa: E731
+    estimate = np.array([e.estimate_mm for e in out])
+    path = np.array([e.path_mm for e in out])
+    # Both off by the filter's own error only (here 5.9 and 6.3 um); the estimate is off
+    # the gap by the whole vibration (14.5 um, the vibration's RMS 14.1).
+    own = rms(estimate[late] - deviation[late])
+    assert own < 0.5 * rms(vibration)
+    assert rms(path[late] - gap[late]) < 1.2 * own
+    assert rms(estimate[late] - gap[late]) > 0.9 * rms(vibration)
+    assert np.array([e.vibration_mm for e in out])[:50].tolist() == [0.0] * 50  # no mode yet
+
+
 @pytest.mark.parametrize("hz", [
     [0.0, 7.8, 24.6, 25.3, 190.0],    # uneven
     list(21.1 + 0.39 * np.arange(21)),  # an even grid, as a spectrum's frequency search

@@ -64,11 +64,16 @@ class Estimate:
     view: FilterView
     head_mm: float = 0.0  # the head position the frame was filtered at
     bp_share: float = 1.0  # the share of the BP correction applied (the innovation gate)
+    # The robot's vibration in the deviation (mm): the modelled mode's part of it (0 with
+    # no mode). The beam vibrates, not the gap.
+    vibration_mm: float = 0.0
 
     @property
     def path_mm(self) -> float:
-        """The gap's lateral position in the path frame (mm): head + compensated deviation."""
-        return self.head_mm + self.estimate_mm
+        """The gap's lateral position in the path frame (mm): head + compensated deviation,
+        less the robot's vibration (it moves the beam, not the gap: a command that
+        chased it would come a frame's latency and the axis' lag too late)."""
+        return self.head_mm + self.estimate_mm - self.vibration_mm
 
 
 def load_compensator(config: Config) -> tuple[BpCompensator | None, str]:
@@ -427,4 +432,5 @@ class GapEstimator:
             return Estimate(stamp_ns, measured_mm, math.nan, math.inf, math.nan, math.inf,
                             math.nan, math.nan, math.inf, view, head_mm, share)
         return Estimate(stamp_ns, measured_mm, pf.mean_mm, pf.var_mm2, pf.mean_mm + correction,
-                        pf.var_mm2, correction, kf_mm, kf_var, view, head_mm, share)
+                        pf.var_mm2, correction, kf_mm, kf_var, view, head_mm, share,
+                        self.pf.oscillation_mm())

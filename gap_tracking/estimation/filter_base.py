@@ -127,6 +127,14 @@ class ParticleFilterBase:
                 self._recover(y_mm, rate)
         return PfEstimate(mean, var, rate, prior, ess, updated)
 
+    def oscillation_mm(self) -> float:
+        """The vibration mode's part of the deviation (mm): the weighted mean of o1 over
+        the particles as the last step left them; 0 without a mode."""
+        if not self.model.has_vibration:
+            return 0.0
+        w = np.exp(self.logw - self.logw.max())
+        return float(w @ self.x[3] / w.sum())
+
     def retune(self, model: GapStateModel) -> None:
         """Go on with another model of the same state size (a refined vibration
         frequency), the particles as they are."""

@@ -7,8 +7,9 @@ frame's stamp* is the model's known input: the stamped feedback is kept
 (``HeadHistory``) and interpolated at the stamp, or extrapolated over at most
 20 ms when the feedback lags behind the frame. The node also publishes the
 gap's position in the path frame (/gap/path_position: that head position +
-the estimate; without ``use_head_position``, as in an open-loop replay, the
-head is held at 0 and it is the estimate), which the command law steers by.
+the estimate, less the robot's vibration while a mode is modelled, since it
+moves the beam and not the gap; without ``use_head_position``, as in an
+open-loop replay, the head is held at 0), which the command law steers by.
 ``~/reset``
 (std_srvs/Trigger) starts the filter over. ``max_frame_age_s`` (0: off;
 ``common.FrameAgeGuard``) is for live frames: a measurement older than that
