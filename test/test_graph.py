@@ -267,9 +267,10 @@ def _camera_dropped(stdout: str) -> int:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("deployment", ["single", "cell"])
+@pytest.mark.parametrize("deployment, scenario", [("single", "sine"), ("cell", "sine"),
+                                                  ("cell", "vibration")])
 def test_closed_loop_on_the_wall_clock_keeps_the_beam_on_the_gap(
-        chain_frames_per_s: float, deployment: str) -> None:
+        chain_frames_per_s: float, deployment: str, scenario: str) -> None:
     """The main job as a cell runs it: sine in closed loop on the wall clock, start-up
     included, not recorded (the replay and the command node report beam on gap and
     latency themselves); all five nodes in one process, or the tracker in one and camera
@@ -283,14 +284,16 @@ def test_closed_loop_on_the_wall_clock_keeps_the_beam_on_the_gap(
     single-process runs (max |deviation| 0.040-0.063 mm, p99 exposure-to-command
     latency 5.7-7.9 ms) and 97.8-100 % in 4 cell runs (max 0.046-0.070 mm, p99
     10.8-11.1 ms). Before, with 10 frames buffered and no age limit: 85-93 % single
-    (p99 25-32 ms) and 33-74 % cell (p99 79-227 ms: a growing queue)."""
-    proc, _ = _launch("--scenario", "sine", "--deployment", deployment)
+    (p99 25-32 ms) and 33-74 % cell (p99 79-227 ms: a growing queue). On ``vibration``
+    (2 s; the robot vibrates at 25 Hz, the estimator finds the mode) the command follows
+    the gap, not the vibration: 100 % in three cell runs, 58-75 % when it chased it."""
+    proc, _ = _launch("--scenario", scenario, "--deployment", deployment)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     beam = re.search(r"replay finished: (\d+) frames .* beam on gap ([\d.]+)% after 100 ms",
                      proc.stdout)
     assert beam is not None, proc.stdout[-3000:]
     sent = int(beam.group(1))
-    assert sent + _camera_dropped(proc.stdout) == 3000
+    assert sent + _camera_dropped(proc.stdout) == (2000 if scenario == "vibration" else 3000)
     latency = re.search(r"exposure-to-command latency over (\d+) frames: p50 [\d.]+ ms, "
                         r"p99 ([\d.]+)", proc.stdout)
     assert latency is not None, proc.stdout[-2000:]
