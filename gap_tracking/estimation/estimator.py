@@ -282,11 +282,11 @@ class GapEstimator:
             self._retune_vibration(refined)
         if self.finder.looks == looks:
             return
-        seen = mode is not None and abs(mode.hz - self.vibration.hz) <= 2 * self.finder.bin_hz \
-            or self.finder.sees(self.vibration.hz)
+        found = mode is not None and abs(mode.hz - self.vibration.hz) <= 2 * self.finder.bin_hz
+        seen = found or self.finder.sees(self.vibration.hz)
         if seen:
             self._seen_ns = stamp_ns
-        if seen and mode is not None and self.refiner is not None and self.refiner.looks == 0 \
+        if found and self.refiner is not None and self.refiner.looks == 0 \
                 and abs(mode.hz - self.vibration.hz) > 0.002 * mode.hz:
             self._retune_vibration(mode)  # a longer look than the one that found it
         self._misses = 0 if seen else self._misses + 1
