@@ -53,16 +53,13 @@ STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
 #   re-send to a reader that missed some: the recorder, at nice 19 and behind on a
 #   run's images, lost up to 280 of 2000 commands of a lock-step replay with only 10
 #   kept. How far behind a reader may fall is the reader's own depth: the robot side
-#   reads with ROBOT_QOS, the latest 10 (10 ms), so a robot interface that falls
+#   reads with ROBOT_QOS (below), the latest 10 (10 ms), so a robot interface that falls
 #   behind gets the newest setpoints, never a backlog of old ones. An optional
 #   deadline (command.deadline_s) lets the robot side detect a silent command node (a
 #   requested-deadline-missed event).
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
-ROBOT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
 
 
 def command_qos(deadline_s: float) -> QoSProfile:
@@ -79,6 +76,7 @@ def command_qos(deadline_s: float) -> QoSProfile:
 STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
+ROBOT_QOS = STATE_QOS  # the robot side's command reader: the latest 10, as above
 # - The end-of-stream notice: latched (TRANSIENT_LOCAL), so a late joiner still hears it.
 END_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,
