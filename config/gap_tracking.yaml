@@ -6,13 +6,16 @@
 /**:
   ros__parameters:
     camera:                      # shared by every node: renderer, measurement, evaluation
-      width_px: 320              # columns y, across the seam
-      height_px: 256             # rows x, along the weld; the weld advances to larger x
+      width_px: 320              # columns as delivered (here: y, across the seam)
+      height_px: 256             # rows as delivered (here: x, along the weld)
       frame_rate_hz: 1000.0
       mm_per_px: 0.0088          # C_cal = 0.88 mm / 100 px (11.4 px per 0.1 mm)
-      beam_row_px: 200           # keyhole centre row (camera fixed to the head)
-      beam_col_px: 160           # L_center
-      p1_row_px: 245             # the paper's row 245, ahead of the keyhole
+      beam_row_px: 200           # keyhole centre row in the delivered image (camera fixed to the head)
+      beam_col_px: 160           # keyhole centre column in the delivered image (L_center)
+      advance: down              # where the weld advances in the delivered image: down (larger rows), up, right, left
+      mirror: false              # image mirrored across the weld's axis (down/up: columns flipped)
+      p1_ahead_px: 45            # P1 profile 45 px ahead of the keyhole: the paper's row 245
+      channel: gray              # rgb8/bgr8: gray, red, green, blue or max carries the NIR
       frame_id: ir_camera_optical_frame
       bit_depth: 0               # bits a mono16 camera fills (10, 12: low bits); 0 = the encoding's (8 / 16)
 

@@ -15,7 +15,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from gap_tracking.config import load_config
-from gap_tracking.errors import GapTrackingError
+from gap_tracking.errors import ConfigError, GapTrackingError
 from gap_tracking.measurement import MEASUREMENTS
 
 EXIT_BAD_INPUT = 2
@@ -33,9 +33,17 @@ def cmd_synth(args: argparse.Namespace) -> int:
     from gap_tracking.camera.synth import write_scenario_bag
     scenario = get_scenario(args.scenario)
     config = load_config(args.config)
+    if args.colour and args.bit_depth != 8:
+        raise ConfigError("--colour gives bgr8: 8 bits (drop --bit-depth)")
     n = write_scenario_bag(scenario, config, args.out, seed=args.seed,
-                           progress=not args.quiet, bit_depth=args.bit_depth)
+                           progress=not args.quiet, bit_depth=args.bit_depth,
+                           colour=args.colour)
     depth = "mono8" if args.bit_depth == 8 else f"{args.bit_depth}-bit data in mono16"
+    if args.colour:
+        depth = "bgr8, the NIR in red"
+    cam = config.camera
+    if not cam.upright:
+        depth += f", weld advancing {cam.advance}{', mirrored' if cam.mirror else ''}"
     print(f"wrote {n} frames of {scenario.name} (seed "
           f"{scenario.seed if args.seed is None else args.seed}, {depth}) to {args.out}")
     return 0
@@ -277,6 +285,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bit-depth", type=int, default=8, choices=range(8, 17), metavar="8-16",
                    help="8: mono8 frames (default); 10, 12, ...: a camera of that many bits, "
                         "in mono16 (read it with camera.bit_depth set to the same)")
+    p.add_argument("--colour", action="store_true",
+                   help="bgr8 frames of a colour sensor behind an NIR filter: the NIR in the "
+                        "red channel (read it with camera.channel: red)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_config(p)
     p.set_defaults(func=cmd_synth)

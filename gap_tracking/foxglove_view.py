@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from gap_tracking.camera.mounting import weld_geometry
 from gap_tracking.config import CameraGeometry
 from gap_tracking.measurement.robust import Measurement
 
@@ -48,11 +49,12 @@ def _finite(v: float) -> float | None:
 
 
 class FrameMessages:
-    """Builds one frame's Foxglove messages for a camera geometry."""
+    """Builds one frame's Foxglove messages for a camera geometry; the frames and the
+    pixels drawn on them are the weld frame's (the weld advancing down)."""
 
     def __init__(self, camera: CameraGeometry, frame_id: str | None = None) -> None:
         from gap_tracking import view
-        self.camera = camera
+        self.camera = weld_geometry(camera)
         self.frame_id = frame_id or camera.frame_id
         self.colours = {"p1": view.P1_ROW, "ridge": view.RIDGE, "front": view.FRONT,
                         "measured": view.MEASURED, "estimate": view.ESTIMATE,

@@ -30,6 +30,7 @@ import numpy as np
 
 from gap_tracking import topics
 from gap_tracking.bagio import BagReader
+from gap_tracking.camera.mounting import weld_geometry
 from gap_tracking.camera.replay import iter_bag_frames
 from gap_tracking.config import CameraGeometry, Config
 from gap_tracking.errors import GapTrackingError
@@ -74,7 +75,8 @@ def read_run_values(run_bag: str | Path) -> RunValues:
 
 @dataclass(frozen=True)
 class ViewFrame:
-    """One frame to draw: its index (0-based), stamp, image and what is known of it."""
+    """One frame to draw: its index (0-based), stamp, image (in the weld frame:
+    ``mounting.Mounting.to_weld``) and what is known of it."""
 
     index: int
     stamp_ns: int
@@ -86,7 +88,7 @@ class ViewFrame:
 
 
 def _gray_bgr(image: np.ndarray, bit_depth: int) -> np.ndarray:
-    return cv2.cvtColor(to_mono8(image, bit_depth), cv2.COLOR_GRAY2BGR)
+    return cv2.cvtColor(np.ascontiguousarray(to_mono8(image, bit_depth)), cv2.COLOR_GRAY2BGR)
 
 
 def _column_tick(img: np.ndarray, col: float, top: int, bottom: int, colour: tuple,
@@ -112,7 +114,8 @@ def _wrap(text: str, width_px: int, px_per_char: int = 8) -> list[str]:
 def annotate(f: ViewFrame, camera: CameraGeometry, scale: int = 2,
              caption: str = "") -> np.ndarray:
     """The frame, ``scale`` times enlarged (BGR), with the measurement drawn on it and
-    ``caption`` under its text."""
+    ``caption`` under its text; drawn in the weld frame (the weld advancing down)."""
+    camera = weld_geometry(camera)
     img = cv2.resize(_gray_bgr(f.image, camera.bit_depth), None, fx=scale, fy=scale,
                      interpolation=cv2.INTER_NEAREST)
     h = img.shape[0]
@@ -242,7 +245,8 @@ def view_frames(run_bag: str | Path, image_bag: str | Path, config: Config,
             differ += 1
         known += f.stamp_ns in values.measured or f.stamp_ns in values.estimate
         truth = values.truth.get(f.stamp_ns, f.truth_mm)
-        frames.append(ViewFrame(f.index, f.stamp_ns, f.image, m, run_measured,
+        frames.append(ViewFrame(f.index, f.stamp_ns, measurer.mounting.to_weld(f.image), m,
+                                run_measured,
                                 values.estimate.get(f.stamp_ns, math.nan), truth))
     if not frames:
         raise GapTrackingError(f"{image_bag}: no frames in [{lo}, {hi}]")
@@ -255,7 +259,7 @@ def view_frames(run_bag: str | Path, image_bag: str | Path, config: Config,
 def composed(frames: list[ViewFrame], camera: CameraGeometry, scale: int = 2
              ) -> Iterator[np.ndarray]:
     """Each frame annotated, its strip chart under it."""
-    chart = StripChart(frames, camera.width_px * scale)
+    chart = StripChart(frames, weld_geometry(camera).width_px * scale)
     for k, f in enumerate(frames):
         yield np.vstack([annotate(f, camera, scale), chart.draw(k)])
 

@@ -109,15 +109,16 @@ def time_reference(ns: int, frame_id: str, time_ref_ns: int, source: str) -> byt
 
 def image(ns: int, frame_id: str, encoding: str, pixels: "np.ndarray") -> bytes:
     """sensor_msgs/Image of a (height, width) little-endian array (mono8: uint8, mono16:
-    uint16), one row per ``step``."""
-    height, width = pixels.shape
+    uint16) or a (height, width, 3) uint8 one (rgb8, bgr8), one row per ``step``."""
+    height, width = pixels.shape[:2]
+    channels = pixels.shape[2] if pixels.ndim == 3 else 1
     head = _aligned(_header(ns, frame_id), 4) + _IMAGE_DIMS.pack(height, width)
     enc = encoding.encode()
     head += _U32.pack(len(enc) + 1) + enc + b"\x00"
     head += b"\x00"  # is_bigendian
     head = _aligned(head, 4)
     data = pixels.tobytes()
-    return head + _U32.pack(width * pixels.itemsize) + _U32.pack(len(data)) + data
+    return head + _U32.pack(width * channels * pixels.itemsize) + _U32.pack(len(data)) + data
 
 
 # -------------------------------------------------------------- decoders

@@ -163,7 +163,7 @@ def real_camera_config(out: Path) -> Path:
     """A config overlay for the real frames' camera (512x512, beam in the middle)."""
     out.write_text("/**:\n  ros__parameters:\n    camera:\n      width_px: 512\n"
                    "      height_px: 512\n      beam_row_px: 256\n      beam_col_px: 256\n"
-                   "      p1_row_px: 301\n")
+                   "      p1_ahead_px: 45\n")
     return out
 
 

@@ -38,7 +38,10 @@ def test_geometry_is_the_papers() -> None:
 @pytest.mark.parametrize("kwargs, word", [
     ({"mm_per_px": float("nan")}, "finite"),
     ({"mm_per_px": -1.0}, "below"),
-    ({"p1_row_px": 100}, "ahead"),
+    ({"p1_ahead_px": 100}, "ahead"),
+    ({"p1_ahead_px": 170, "advance": "left"}, "outside the frame"),
+    ({"advance": "sideways"}, "advance"),
+    ({"channel": "infrared"}, "channel"),
     ({"beam_col_px": 400}, "outside"),
 ])
 def test_bad_geometry_is_refused_with_its_name(kwargs: dict, word: str) -> None:
@@ -54,10 +57,17 @@ def test_renderer_range_check() -> None:
 
 def test_overlay_changes_only_what_it_names(tmp_path: Path) -> None:
     user = tmp_path / "user.yaml"
-    user.write_text("/**:\n  ros__parameters:\n    camera:\n      p1_row_px: 240\n")
+    user.write_text("/**:\n  ros__parameters:\n    camera:\n      p1_ahead_px: 40\n")
     cfg = load_config(user)
     assert cfg.camera.p1_row_px == 240
     assert cfg.camera.mm_per_px == pytest.approx(0.0088)
+
+
+def test_the_old_p1_row_is_refused_with_its_successor(tmp_path: Path) -> None:
+    user = tmp_path / "user.yaml"
+    user.write_text("/**:\n  ros__parameters:\n    camera:\n      p1_row_px: 240\n")
+    with pytest.raises(ConfigError, match="p1_ahead_px"):
+        load_config(user)
 
 
 @pytest.mark.parametrize("text, word", [

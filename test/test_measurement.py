@@ -81,11 +81,13 @@ def test_real_meltpool_frames_hold_no_gap(config: Config) -> None:
         row, col = (hot.mean(axis=0).astype(int) if hot.size else (256, 256))
         below = frame[min(row + 20, 511):min(row + 80, 512), max(col - 5, 0):col + 6].mean()
         above = frame[max(row - 80, 0):max(row - 20, 1), max(col - 5, 0):col + 6].mean()
-        if below > above:  # the track trails toward larger rows: turn the camera round
-            frame, row = np.ascontiguousarray(frame[::-1]), 511 - row
-        row, col = int(np.clip(row, 60, 400)), int(np.clip(col, 100, 400))
+        # The track trailing toward larger rows: the weld advances up the image (its rows
+        # flipped: turned by 180 degrees and mirrored).
+        flipped = below > above
+        row, col = int(np.clip(row, 100, 400)), int(np.clip(col, 100, 400))
         cam = CameraGeometry(width_px=512, height_px=512, beam_row_px=row, beam_col_px=col,
-                             p1_row_px=row + 45)
+                             p1_ahead_px=45, advance="up" if flipped else "down",
+                             mirror=flipped)
         res = _measurer(config, cam).measure(frame)
         assert not res.valid, f"{name}: {res}"
         assert np.isnan(res.deviation_mm) and res.reason

@@ -34,6 +34,7 @@ import cv2
 import numpy as np
 
 from gap_tracking.camera.kernels import compose, expose
+from gap_tracking.camera.mounting import Mounting
 from gap_tracking.camera.noise import Ar1
 from gap_tracking.config import CameraGeometry, RendererParams
 from gap_tracking.fastrandom import NORMAL_LUT32, random_u16
@@ -89,16 +90,18 @@ class Occlusion:
 
 
 class IrCameraRenderer:
-    """Render (H, W) uint8 frames for a given beam-to-gap deviation.
+    """Render (H, W) uint8 frames for a given beam-to-gap deviation, as the camera delivers
+    them: drawn in the weld frame and turned to the camera's mounting.
 
     Args:
-        camera: geometry and calibration (the one config).
+        camera: geometry, mounting and calibration (the one config).
         params: physics-shaped renderer parameters.
         seed: seed of the weld's random process (keyhole, spatter, plume, shot noise).
     """
 
     def __init__(self, camera: CameraGeometry, params: RendererParams, seed: int) -> None:
-        self.camera = camera
+        self.mounting = Mounting(camera)
+        camera = self.camera = self.mounting.weld_geometry
         self.params = params
         h, w = camera.height_px, camera.width_px
         mm = camera.mm_per_px
@@ -155,7 +158,8 @@ class IrCameraRenderer:
     # ----------------------------------------------------------------- dynamic
     def render(self, deviation_mm: float, occlusion: Occlusion | None = None,
                weld: Weld | None = None) -> np.ndarray:
-        """Render one frame, (H, W) uint8, for the true deviation (gap - beam, mm)."""
+        """Render one frame, (H, W) uint8 as delivered, for the true deviation (gap - beam,
+        mm)."""
         return self.finish(self.draw(occlusion, weld), deviation_mm)
 
     def draw(self, occlusion: Occlusion | None = None, weld: Weld | None = None) -> FrameDraws:
@@ -179,13 +183,15 @@ class IrCameraRenderer:
                           droplets, noise, weld=weld)
 
     def finish(self, d: FrameDraws, deviation_mm: float) -> np.ndarray:
-        """The frame of draws ``d`` for the true deviation (mm), (H, W) uint8."""
+        """The frame of draws ``d`` for the true deviation (mm), (H, W) uint8 as delivered."""
         whole = (0, self.camera.height_px, 0, self.camera.width_px)
-        return self._expose(self._radiance(d, deviation_mm, whole), whole, d)
+        return self.mounting.from_weld(self._expose(self._radiance(d, deviation_mm, whole),
+                                                    whole, d))
 
     def background(self, d: FrameDraws) -> np.ndarray:
-        """The frame of draws ``d`` without the ridge and the keyhole, (H, W) uint8: every
-        pixel the deviation cannot change is final; ``finish_background`` does the rest."""
+        """The frame of draws ``d`` without the ridge and the keyhole, in the weld frame
+        (uint8): every pixel the deviation cannot change is final; ``finish_background``
+        does the rest."""
         amp, gu, gv = d.plume
         whole = (0, self.camera.height_px, 0, self.camera.width_px)
         radiance = compose(self._pool, self.camera.height_px, gu, gv, np.float32(amp), gu, gv)
@@ -212,7 +218,7 @@ class IrCameraRenderer:
         r0, r1, c0, c1 = rect
         out = background.copy()
         out[r0:r1, c0:c1] = self._expose(self._radiance(d, deviation_mm, rect), rect, d)
-        return out
+        return self.mounting.from_weld(out)
 
     def _dynamic_rect(self, d: FrameDraws, deviation_mm: float) -> tuple[int, int, int, int]:
         """(row0, row1, col0, col1) holding every pixel the deviation changes in frame ``d``."""

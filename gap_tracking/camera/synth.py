@@ -55,13 +55,31 @@ def widen(image: np.ndarray, bit_depth: int, rng: np.random.Generator) -> np.nda
     return (image.astype(np.uint16) << shift) | low
 
 
+# A colour sensor behind an NIR filter: how much of the NIR signal its green and blue
+# pixels pass beside the red (the rest of the light is filtered out).
+NIR_IN_GREEN = 0.45
+NIR_IN_BLUE = 0.20
+
+
+def as_bgr8(image: np.ndarray) -> np.ndarray:
+    """An (H, W) uint8 NIR frame as a colour sensor behind an NIR filter gives it in bgr8,
+    (H, W, 3): the NIR in the red channel, dimmer in green and blue."""
+    nir = image.astype(np.float32)
+    return np.stack([np.rint(NIR_IN_BLUE * nir), np.rint(NIR_IN_GREEN * nir), nir],
+                    axis=2).astype(np.uint8)
+
+
 def write_scenario_bag(scenario: Scenario, config: Config, out: str | Path,
                        seed: int | None = None, progress: bool = True,
-                       bit_depth: int = 8) -> int:
+                       bit_depth: int = 8, colour: bool = False) -> int:
     """Render ``scenario`` into a rosbag2 MCAP bag (images + ground truth); returns frames.
-    ``bit_depth`` 8 writes mono8; 9-16 writes mono16 frames of that many bits (``widen``)."""
+    ``bit_depth`` 8 writes mono8; 9-16 writes mono16 frames of that many bits (``widen``);
+    ``colour`` writes bgr8 (``as_bgr8``). The frames are turned to the camera's mounting
+    (``config.camera``)."""
     if not 8 <= bit_depth <= 16:
         raise ValueError(f"bit_depth must be 8-16, got {bit_depth}")
+    if colour and bit_depth != 8:
+        raise ValueError(f"a bgr8 camera has 8 bits, got bit_depth {bit_depth}")
     frame_id = config.camera.frame_id
     types = {topics.IMAGE: topics.IMAGE_TYPE, topics.GROUND_TRUTH: topics.POINT_TYPE}
     frames = synthesize(scenario, config, seed)
@@ -71,6 +89,8 @@ def write_scenario_bag(scenario: Scenario, config: Config, out: str | Path,
                       unit="frame", disable=not progress, file=sys.stderr):
             image = f.image if bit_depth == 8 else widen(f.image, bit_depth, rng)
             encoding = "mono8" if bit_depth == 8 else "mono16"
+            if colour:
+                image, encoding = as_bgr8(f.image), "bgr8"
             bag.write(topics.IMAGE, f.stamp_ns, wire.image(f.stamp_ns, frame_id, encoding, image))
             bag.write(topics.GROUND_TRUTH, f.stamp_ns,
                       wire.point_stamped(f.stamp_ns, frame_id, f.truth_m))

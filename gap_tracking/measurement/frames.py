@@ -24,8 +24,27 @@ ENCODINGS: dict[str, tuple[type, int]] = {
 }
 
 
+# The index of each colour in an rgb8 / bgr8 pixel.
+_CHANNEL_INDEX = {"rgb8": {"red": 0, "green": 1, "blue": 2},
+                  "bgr8": {"red": 2, "green": 1, "blue": 0}}
+
+
+def colour_to_mono(frame: np.ndarray, encoding: str, channel: str = "gray") -> np.ndarray:
+    """(H, W) uint8 of an (H, W, 3) rgb8 / bgr8 frame: ``channel`` ``gray`` the luma
+    (OpenCV's weights), ``red`` / ``green`` / ``blue`` that colour (a view), ``max``
+    the brightest of the three per pixel. A colour sensor behind an NIR filter sees the
+    NIR mostly in one colour (red, on most): the luma dims the keyhole below saturation."""
+    if channel == "gray":
+        code = cv2.COLOR_RGB2GRAY if encoding == "rgb8" else cv2.COLOR_BGR2GRAY
+        return cv2.cvtColor(frame, code)
+    if channel == "max":
+        return frame.max(axis=2)
+    return frame[:, :, _CHANNEL_INDEX[encoding][channel]]
+
+
 def image_to_array(msg: Any, camera: CameraGeometry | None = None) -> np.ndarray:
-    """(H, W) uint8 or uint16 view/copy of an Image message; colour is converted to gray.
+    """(H, W) uint8 or uint16 view/copy of an Image message, as delivered (not turned to
+    the weld frame); colour gives ``camera.channel`` (the luma without a camera).
 
     Raises FrameError for an unknown encoding, a wrong size (against ``camera``
     when given) or a data buffer that does not match height, width and step.
@@ -51,9 +70,8 @@ def image_to_array(msg: Any, camera: CameraGeometry | None = None) -> np.ndarray
     if itemsize == 2 and bool(msg.is_bigendian) != (np.little_endian is False):
         frame = frame.byteswap()
     if channels == 3:
-        frame = frame.reshape(height, width, 3)
-        code = cv2.COLOR_RGB2GRAY if encoding == "rgb8" else cv2.COLOR_BGR2GRAY
-        return cv2.cvtColor(frame, code)
+        return colour_to_mono(frame.reshape(height, width, 3), encoding,
+                              camera.channel if camera is not None else "gray")
     return frame.reshape(height, width)
 
 

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from gap_tracking.camera.mounting import Mounting
 from gap_tracking.config import CameraGeometry, ReferenceMeasurementParams
 
 
@@ -52,7 +53,11 @@ def keyhole_front_point(frame: np.ndarray, camera: CameraGeometry,
 
 def measure_reference(frame: np.ndarray, camera: CameraGeometry,
                       params: ReferenceMeasurementParams) -> ReferenceResult:
-    """The paper's P1/P2 measurement of one (H, W) uint8 frame."""
+    """The paper's P1/P2 measurement of one (H, W) uint8 frame as the camera delivers it;
+    the columns are the weld frame's."""
+    if not camera.upright:
+        mounting = Mounting(camera)
+        frame, camera = mounting.to_weld(frame), mounting.weld_geometry
     p1 = plateau_peak(frame[camera.p1_row_px])
     p2 = keyhole_front_point(frame, camera, params.keyhole_threshold_dn)
     p = 0.5 * (p1 + p2)

@@ -47,6 +47,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gap_tracking.camera.mounting import Mounting
 from gap_tracking.config import CameraGeometry, MeasurementParams
 from gap_tracking.errors import FrameError
 from gap_tracking.measurement import kernels
@@ -182,10 +183,13 @@ class EdgeStep:
 
 
 class GapMeasurer:
-    """Measure the deviation in (H, W) mono8 / mono16 frames of one camera geometry."""
+    """Measure the deviation in (H, W) mono8 / mono16 frames of one camera, as it delivers
+    them; the pixels it reports are the weld frame's (``camera.mounting``)."""
 
     def __init__(self, camera: CameraGeometry, params: MeasurementParams) -> None:
-        self.camera = camera
+        self.mounting = Mounting(camera)
+        self.delivered = camera
+        camera = self.camera = self.mounting.weld_geometry
         self.params = params
         mm = camera.mm_per_px
         sigma_px = min(params.ridge_width_mm, P1_KERNEL_MAX_FWHM_MM) / 2.3548 / mm
@@ -235,12 +239,14 @@ class GapMeasurer:
         self.edge_step.reset()
 
     def measure(self, frame: np.ndarray) -> Measurement:
-        """Measure one frame, (H, W) uint8 or uint16."""
-        cam = self.camera
+        """Measure one frame, (H, W) uint8 or uint16 as the camera delivers it."""
+        cam = self.delivered
         if frame.ndim != 2 or frame.shape != (cam.height_px, cam.width_px):
             raise FrameError(f"frame is {'x'.join(map(str, frame.shape))}, the config expects "
                              f"{cam.height_px}x{cam.width_px}")
         full = full_scale(frame.dtype, cam.bit_depth)
+        frame = self.mounting.to_weld(frame)
+        cam = self.camera
         p1_col, snr, width, why_no_p1 = self._p1(frame, full)
         p2_col, front_row, area, why_no_p2 = self._p2(frame, full)
         p = self.params

@@ -142,6 +142,7 @@ class LiveViewNode(GapTrackingNode, Node):
             image = wire.read_image(raw)
             frame = image_to_array(image, self.camera)
             m = self.measurer.measure(frame)
+            frame = self.measurer.mounting.to_weld(frame)
         except GapTrackingError as exc:
             self.diag.count("bad_frames")
             self.diag.values["last_error"] = str(exc)
