@@ -56,7 +56,9 @@
     measurement:                 # the production measurement (docs/estimation.md)
       ridge_width_mm: 0.10       # the gap width: the heated ridge's expected width
       band_half_rows: 2
-      search_mm: 0.29            # the P1 peak is looked for within +-0.29 mm of the beam (capture range)
+      search_mm: 0.29            # the P1 peak is looked for within +-0.29 mm of where the ridge was last found
+      track_window: true         # the search window follows the ridge (false: stays on the beam)
+      track_lost_frames: 30      # 30 frames without a ridge: the window goes back to the beam
       min_ridge_snr: 8.0
       min_ridge_contrast: 0.08
       keyhole_level: 0.98

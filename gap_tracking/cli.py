@@ -124,7 +124,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
               f"{format_overview(overview)}")
         return 0
     run = load_run(args.run_bag, args.truth)
-    result = evaluate_run(run, args.from_, args.to)
+    result = evaluate_run(run, args.from_, args.to, args.scored)
     first, last = result["segment"]  # type: ignore[misc]
     if args.plot:
         plot_run(run, first, last, args.plot, title=f"{args.run_bag.name}: frames {first}-{last}")
@@ -132,7 +132,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         print(json.dumps(result))
         return 0
     paper = paper_rows(first, last)
-    print(f"{args.run_bag}: frames {first}-{last} ({result['frames']} frames), errors in mm")
+    both = " where measurement and PF + BP both have a value" if args.scored == "both" else ""
+    print(f"{args.run_bag}: frames {first}-{last} ({result['frames']} frames), errors in "
+          f"mm{both}")
     print(format_table(result["methods"], paper))  # type: ignore[arg-type]
     valid = valid_fractions(run, first, last)
     print("valid frames: " + ", ".join(f"{k} {v:.1%}" for k, v in valid.items()))
@@ -319,6 +321,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--to", type=int, default=None, help="last frame (inclusive)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     p.add_argument("--plot", type=Path, default=None, help="PNG of deviation and error curves")
+    p.add_argument("--scored", choices=("each", "both"), default="each",
+                   help="errors of each method over its own frames (default), or of all over "
+                        "the frames where the measurement and PF + BP both have a value")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("view", help="a run's frames with what the measurement found on them")

@@ -204,7 +204,12 @@ class MeasurementParams(Section):
                                   "width; the width check is relative to it")
     band_half_rows: int = param(2, 0, 50, "rows either side of the P1 row in the P1 band")
     search_mm: float = param(0.29, 0.05, 20.0, "the P1 peak is looked for within +-this of "
-                             "the beam (the capture range)")
+                             "where the ridge was last found (of the beam at first, and "
+                             "when lost): how far the seam may move between frames")
+    track_window: bool = param(True, doc="the P1 search window follows the ridge found "
+                               "(false: it stays centred on the beam)")
+    track_lost_frames: int = param(30, 1, 1000000, "frames without a ridge after which the "
+                                   "search window goes back to the beam")
     min_ridge_snr: float = param(8.0, 0.0, 1000.0, "ridge strength over noise for a valid P1")
     min_ridge_contrast: float = param(0.08, 0.0, 1.0,
                                       "smallest ridge height over its surroundings (x full scale)")

@@ -235,18 +235,37 @@ def format_overview(overview: dict[str, object]) -> str:
     return "\n".join(lines)
 
 
-def evaluate_run(run: RunSeries, first: int | None = None, last: int | None = None
-                 ) -> dict[str, object]:
-    """The ``evaluate --json`` object (README: Command line) for frames [first, last]
-    (1-based)."""
+# How a run's errors are scored: each method over the frames it has a value, or all
+# over the frames where the measurement and the PF + BP estimate both have one (a run
+# with stretches the camera cannot see, where the estimate coasts: the two compare on
+# the same frames; valid fractions stay each method's own).
+SCORED = ("each", "both")
+
+
+def evaluate_run(run: RunSeries, first: int | None = None, last: int | None = None,
+                 scored: str = "each") -> dict[str, object]:
+    """The ``evaluate --json`` object for frames [first, last] (1-based), the errors
+    ``scored`` as ``SCORED`` says."""
+    if scored not in SCORED:
+        raise ValueError(f"scored must be one of {SCORED}, got {scored!r}")
     first, last = segment_slice(len(run.stamps_ns), first, last)
     sl = slice(first - 1, last)
+    both = np.ones(len(run.stamps_ns), bool)
+    if scored == "both":
+        for name in ("measured", "pf_bp"):
+            if name in run.methods:
+                both &= np.isfinite(run.methods[name])
     methods = {}
     for name, values in run.methods.items():
         stats = error_stats(values[sl], run.truth_mm[sl])
+        if scored == "both":
+            stats = {**error_stats(np.where(both, values, np.nan)[sl], run.truth_mm[sl]),
+                     "valid_fraction": stats["valid_fraction"]}
         methods[name] = {k: stats[k] for k in STAT_KEYS + ("valid_fraction",)}
     out: dict[str, object] = {"frames": last - first + 1, "segment": [first, last],
                               "methods": methods}
+    if scored != "each":
+        out["scored"] = scored
     if run.head_mm is not None:
         t_s = (run.stamps_ns - run.stamps_ns[0]) * 1e-9
         out["closed_loop"] = closed_loop_figures(run.truth_mm[sl], t_s[sl])

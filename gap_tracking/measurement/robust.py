@@ -11,6 +11,13 @@ around the keyhole.
   plume's slow gradients; the peak is refined to sub-pixel by a parabola through its three
   samples. Its strength over the response's robust noise (MAD) is the SNR;
   below ``min_ridge_snr`` there is no ridge.
+* **The search window follows the seam.** The band spans +-``search_mm`` of
+  where the ridge was found last (``track_window``; of the beam at first and
+  after ``track_lost_frames`` frames without a ridge), kept inside the frame,
+  as a commercial tracker moves its region of interest. A peak on the window's
+  edge is no peak: the response still rises there, the ridge lies beyond (the
+  window moves toward it, the frame gives no P1). A gap outside the window is
+  invalid, never wrong.
 * **P2 (keyhole front point).** Pixels at or above ``keyhole_level`` of full
   scale in the patch; the 8-connected region holding the beam pixel is the
   keyhole (none, or smaller than ``keyhole_min_px``: no keyhole); the centroid
@@ -53,6 +60,10 @@ from gap_tracking.errors import FrameError
 from gap_tracking.measurement import kernels
 from gap_tracking.measurement.frames import full_scale
 
+ON_THE_EDGE = "P1 peak on the search window's edge (the gap lies beyond it)"
+# A peak this close (response samples) to the window's edge is on it: a ridge just
+# beyond the edge peaks a sample or two inside, pulled by its half outside.
+EDGE_MARGIN_PX = 2
 NOISE_FLOOR = 0.5 / 255.0  # the smallest noise assumed: half an 8-bit gray level
 # The P1 kernel is matched to the expected ridge width up to this FWHM: a wider ridge's
 # centre is found as well by its sharpest part, while a wider kernel's surround reaches
@@ -196,9 +207,13 @@ class GapMeasurer:
         self._kernel = _ridge_kernel(sigma_px).astype(np.float64)
         # The band holds the search range and the kernel's reach beyond it on either side,
         # so that the matched filter's response covers +-search_mm, whatever the width.
-        half = int(round(params.search_mm / mm)) + len(self._kernel) // 2
-        self._c0 = max(camera.beam_col_px - half, 0)
-        self._c1 = min(camera.beam_col_px + half + 1, camera.width_px)
+        # (and EDGE_MARGIN_PX more: a peak within +-search_mm is never on the edge).
+        half = int(round(params.search_mm / mm)) + EDGE_MARGIN_PX + len(self._kernel) // 2
+        self._span = min(2 * half + 1, camera.width_px)  # the band's columns
+        self._window_half = half
+        self._track_col: float | None = None  # where the ridge was last found (weld px)
+        self._lost = 0  # frames since then
+        self._c0, self._c1 = self._window(float(camera.beam_col_px))  # the band's columns
         self._r0 = max(camera.p1_row_px - params.band_half_rows, 0)
         self._r1 = min(camera.p1_row_px + params.band_half_rows + 1, camera.height_px)
         self._kernel_norm = float(np.sqrt(np.sum(self._kernel ** 2)))
@@ -235,8 +250,35 @@ class GapMeasurer:
         self._kc1 = min(camera.beam_col_px + n + 1, camera.width_px)
 
     def reset(self) -> None:
-        """Forget what earlier frames taught (the plates' step): a new weld."""
+        """Forget what earlier frames taught (the plates' step, where the seam was): a new
+        weld."""
         self.edge_step.reset()
+        self._track_col, self._lost = None, 0
+        self._c0, self._c1 = self._window(float(self.camera.beam_col_px))
+
+    def _window(self, centre_col: float) -> tuple[int, int]:
+        """The band's columns [c0, c1) centred on ``centre_col``, kept inside the frame."""
+        c0 = int(round(centre_col)) - self._window_half
+        c0 = min(max(c0, 0), self.camera.width_px - self._span)
+        return c0, c0 + self._span
+
+    @property
+    def window_centre_px(self) -> float:
+        """The weld-frame column the next frame's P1 search is centred on."""
+        return 0.5 * (self._c0 + self._c1 - 1)
+
+    def _follow(self, p1_col: float, ridge: bool) -> None:
+        """Centre the next search on the ridge found (``ridge``) at ``p1_col``; back on
+        the beam after ``track_lost_frames`` frames without one."""
+        p = self.params
+        if ridge and p.track_window:
+            self._track_col, self._lost = p1_col, 0
+        else:
+            self._lost += 1
+            if self._lost >= p.track_lost_frames:
+                self._track_col = None
+        centre = self.camera.beam_col_px if self._track_col is None else self._track_col
+        self._c0, self._c1 = self._window(centre)
 
     def measure(self, frame: np.ndarray) -> Measurement:
         """Measure one frame, (H, W) uint8 or uint16 as the camera delivers it."""
@@ -248,6 +290,9 @@ class GapMeasurer:
         frame = self.mounting.to_weld(frame)
         cam = self.camera
         p1_col, snr, width, why_no_p1 = self._p1(frame, full)
+        # A ridge on the window's edge moves the window (the seam lies that way), though
+        # it is no measurement.
+        self._follow(p1_col, why_no_p1 in ("", ON_THE_EDGE))
         p2_col, front_row, area, why_no_p2 = self._p2(frame, full)
         p = self.params
         p1 = cam.col_to_deviation_mm(p1_col) if not why_no_p1 else math.nan
@@ -301,6 +346,10 @@ class GapMeasurer:
                                            self._width_sigmas)
             width = 2.3548 * sigma_px * self.camera.mm_per_px
         why = self._why_no_ridge(snr, width)
+        if not why and not (self._half + EDGE_MARGIN_PX <= col
+                            <= self._half + self._resp_n - 1 - EDGE_MARGIN_PX):
+            # The response still rising at the window's edge: the ridge lies beyond it.
+            why = ON_THE_EDGE
         if self.edge_step.frames and math.isfinite(col):
             if not why:
                 h = kernels.step_height(self._resp, self._resp_n, self._half, col,

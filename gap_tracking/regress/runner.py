@@ -115,7 +115,7 @@ def case_key(case: Case, code: str) -> str:
     """The cache key of a case's metrics."""
     source = bag_digest(case.bag) if case.bag is not None else f"{case.scenario}:{case.seed}"
     parts = [code, case.mode, source, _file_digest(case.config), _file_digest(case.weights),
-             str(case.bp), str(case.first), str(case.last)]
+             str(case.bp), str(case.first), str(case.last), case.scored]
     return hashlib.blake2b("|".join(parts).encode()).hexdigest()[:40]
 
 
@@ -183,7 +183,7 @@ def run_metrics(run: Path, case: Case) -> dict[str, float]:
                                          run_latency_ms, run_overview)
     metrics: dict[str, float] = {}
     if has_truth(run):
-        result = evaluate_run(load_run(run), case.first, case.last)
+        result = evaluate_run(load_run(run), case.first, case.last, case.scored)
         for method, stats in result["methods"].items():  # type: ignore[union-attr]
             metrics.update({f"{method}.{k}": float(v) for k, v in stats.items()})
     overview = run_overview(run)

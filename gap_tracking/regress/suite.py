@@ -18,6 +18,8 @@
       - scenario: step                          # rendered by the suite itself (cached)
         seed: 3001
         from: 501                               # frames 501.. (1-based, inclusive)
+        scored: both    # errors over the frames where measurement and PF + BP both have a
+                        # value (default each: every method over its own frames)
 
 Paths are relative to the suite file. A case's ``expect`` overrides the
 defaults metric by metric (``null`` drops a default bound). Everything is
@@ -38,10 +40,10 @@ import yaml
 
 from gap_tracking import topics
 from gap_tracking.errors import GapTrackingError, SuiteError
-from gap_tracking.evaluation import METHOD_TOPICS, STAT_KEYS
+from gap_tracking.evaluation import METHOD_TOPICS, SCORED, STAT_KEYS
 
 MODES = ("offline", "lockstep")
-DEFAULT_KEYS = {"mode", "config", "weights", "bp", "from", "to", "expect"}
+DEFAULT_KEYS = {"mode", "config", "weights", "bp", "from", "to", "scored", "expect"}
 CASE_KEYS = DEFAULT_KEYS | {"name", "bag", "scenario", "seed"}
 BOUND_KEYS = {"min", "max", "of"}
 
@@ -125,6 +127,7 @@ class Case:
     first: int | None = None
     last: int | None = None
     expect: tuple[Bound, ...] = field(default_factory=tuple)
+    scored: str = "each"
 
     @property
     def source(self) -> str:
@@ -233,6 +236,9 @@ def _case(base: Path, index: int, raw: Any, defaults: Mapping[str, Any]) -> Case
     first, last = _frame(where, "from", spec.get("from")), _frame(where, "to", spec.get("to"))
     if first is not None and last is not None and first > last:
         raise SuiteError(f"{where}: from {first} > to {last}")
+    scored = spec.get("scored", "each")
+    if scored not in SCORED:
+        raise SuiteError(f"{where}: scored must be one of {', '.join(SCORED)}, got {scored!r}")
     expect_raw = dict(defaults.get("expect") or {})
     case_expect = raw.get("expect") or {}
     if not isinstance(case_expect, dict):
@@ -242,7 +248,8 @@ def _case(base: Path, index: int, raw: Any, defaults: Mapping[str, Any]) -> Case
                    for one in (s if isinstance(s, list) and s else [s]))
     if not bounds:
         raise SuiteError(f"{where}: expects nothing (give expect: in the case or defaults)")
-    case = Case(name, mode, bag, scenario, seed, config, weights, bp, first, last, bounds)
+    case = Case(name, mode, bag, scenario, seed, config, weights, bp, first, last, bounds,
+                scored)
     _check_available(case, where)
     return case
 
