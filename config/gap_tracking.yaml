@@ -95,9 +95,10 @@
       vibration_std_mm: 0.015
       vibration_damping: 0.005
       find_vibration: true       # none configured: look for one in the measurements (diagnostics: vibration_hz)
-      vibration_min_hz: 8.0
+      vibration_min_hz: 8.0      # and at least where a mode makes 2 cycles a look (2 kHz, 256 frames: 15.6 Hz)
       vibration_max_hz: 200.0
       vibration_snr: 50.0        # peak power / the band's median power
+      vibration_min_amplitude_ratio: 0.25  # a mode below 0.25x the measurement noise std is not modelled
       vibration_window_frames: 256  # the looks that keep a mode found
       vibration_first_window_frames: 80  # quick looks (least-squares sinusoids, every 8 frames) find one sooner
       recover_sigma: 10.0

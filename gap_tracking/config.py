@@ -263,10 +263,14 @@ class FilterParams(Section):
     vibration_damping: float = param(0.005, 1e-4, 1.0, "damping ratio of that mode")
     find_vibration: bool = param(True, doc="find a vibration mode in the measurements and "
                                            "add it to the model (when none is configured)")
-    vibration_min_hz: float = param(8.0, 0.1, 10000.0, "lowest frequency searched")
+    vibration_min_hz: float = param(8.0, 0.1, 10000.0, "lowest frequency searched (and at "
+                                    "least where a mode makes two cycles in a look)")
     vibration_max_hz: float = param(200.0, 0.1, 10000.0, "highest frequency searched")
     vibration_snr: float = param(50.0, 2.0, 1e9, "a spectral peak this many times the band's "
                                                  "median power counts")
+    vibration_min_amplitude_ratio: float = param(0.25, 0.0, 100.0, "a mode found is "
+                                                 "modelled when its amplitude is at least "
+                                                 "this x the measurement's noise std")
     vibration_window_frames: int = param(256, 16, 65536, "frames per look that keeps a "
                                          "vibration mode found (and may find one)")
     vibration_first_window_frames: int = param(80, 16, 65536, "frames per quick look "

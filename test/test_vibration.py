@@ -42,6 +42,8 @@ def test_a_vibration_on_a_seam_is_found_with_its_frequency_amplitude_and_phase(
     up); the fit's trend and oscillator states at that frame match the signal's."""
     if looks.get("quick") and hz < 19.0:
         pytest.skip("below 1.5 cycles in a quick look's window: the longer looks' band")
+    if looks.get("window") == 128 and hz < 2.0 / (128 * PERIOD):
+        pytest.skip("below 2 cycles in a short look's window: a curve fits it as well")
     rng = np.random.default_rng(1)
     t = np.arange(2000) * PERIOD
     seam = 0.3 * np.sin(2 * math.pi * 1.5 * t)
@@ -289,6 +291,66 @@ def test_the_default_estimator_finds_the_robots_vibration_and_then_halves_the_er
         for _ in other.track(iter_bag_frames(scenario_bag(name, seed), config.camera)):
             pass
         assert other.estimator.vibration is None, name
+
+
+def test_a_mode_too_small_against_the_noise_is_not_modelled(config: Config) -> None:
+    """40 Hz of 0.0025 mm under 0.012 mm of noise (0.21x): an 8192-frame look finds it;
+    below vibration_min_amplitude_ratio (0.25) x the noise it is not modelled (too
+    small to help the filter, likelier a chance peak), with the ratio 0 it is."""
+    import dataclasses
+
+    from gap_tracking.estimation.estimator import GapEstimator
+    rng = np.random.default_rng(5)
+    t = np.arange(12000) * PERIOD
+    y = 0.0025 * np.sin(2 * math.pi * 40.0 * t) + rng.normal(0, 0.012, t.size)
+    modelled = {}
+    for ratio in (0.25, 0.0):
+        est = GapEstimator(dataclasses.replace(config.filter, vibration_window_frames=8192,
+                                               vibration_min_amplitude_ratio=ratio), PERIOD)
+        for k, v in enumerate(y):
+            est.update(int(1e9 + k * 1e6), float(v))
+        modelled[ratio] = est.vibration
+    assert modelled[0.25] is None
+    found = modelled[0.0]
+    assert found is not None and found.hz == pytest.approx(40.0, abs=0.1)
+    assert found.amplitude_mm < 0.25 * found.noise_mm
+
+
+@pytest.mark.parametrize("scenario, seed", [("sine", 2001), ("step", 2002),
+                                            ("paper_ramp", 2003)])
+def test_a_2_khz_camera_finds_no_mode_on_a_seam_without_vibration(
+        config: Config, scenario: str, seed: int) -> None:
+    """At 2000 frames/s a 256-frame look spans 0.128 s: a curved seam's 1.5 Hz fits a
+    slow sinusoid there as well as a cubic does (a 9 Hz, 0.024 mm mode on sine 2001,
+    found and dropped 0.14 s later). A look searches only where a mode makes two cycles
+    in it (15.6 Hz up), and none is found; the robot's 25 Hz still is."""
+    import dataclasses
+
+    from gap_tracking.camera.scenarios import get_scenario
+    from gap_tracking.camera.synth import synthesize
+    fast = dataclasses.replace(config, camera=dataclasses.replace(config.camera,
+                                                                  frame_rate_hz=2000.0))
+    tracker = FrameTracker(fast, None)
+    ever = False
+    for _ in tracker.track(synthesize(get_scenario(scenario), fast, seed)):
+        ever |= tracker.estimator.vibration is not None
+    assert not ever and tracker.estimator.vibrations_lost == 0
+    assert tracker.estimator.finder.min_hz == pytest.approx(2.0 / (256 / 2000.0))
+
+
+def test_a_2_khz_camera_finds_the_robots_vibration(config: Config) -> None:
+    import dataclasses
+
+    from gap_tracking.camera.scenarios import get_scenario
+    from gap_tracking.camera.synth import synthesize
+    fast = dataclasses.replace(config, camera=dataclasses.replace(config.camera,
+                                                                  frame_rate_hz=2000.0))
+    tracker = FrameTracker(fast, None)
+    for tf in tracker.track(synthesize(get_scenario("vibration"), fast, 2001)):
+        if tf.frame.index == 1000:
+            break
+    mode = tracker.estimator.vibration
+    assert mode is not None and mode.hz == pytest.approx(25.0, abs=0.5)
 
 
 def _weights(config: Config):

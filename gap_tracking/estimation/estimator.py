@@ -260,14 +260,18 @@ class GapEstimator:
         (``VibrationFinder.sees``). When
         ``VIBRATION_MISSES`` longer looks in a row no longer see the mode (it has died
         out, or it was a transient of the loop after all), or none has seen it for
-        ``VIBRATION_UNSEEN_S``, the mode is dropped."""
+        ``VIBRATION_UNSEEN_S``, the mode is dropped. A mode whose amplitude is below
+        ``vibration_min_amplitude_ratio`` x the fit's residual std (the measurement's
+        noise) is not modelled: too small to matter, it is likelier a chance peak."""
         value = measured_mm + head_mm
         looks = self.finder.looks
         mode = self.finder.add(value)
         if self.vibration is None:
             first = self.first_look.add(value) if self.first_look is not None else None
-            if mode is not None or first is not None:
-                self._add_vibration(mode or first, stamp_ns, head_mm)
+            candidate = mode or first
+            if candidate is not None and candidate.amplitude_mm \
+                    >= self.params.vibration_min_amplitude_ratio * candidate.noise_mm:
+                self._add_vibration(candidate, stamp_ns, head_mm)
             return
         if (stamp_ns - self._seen_ns) * 1e-9 > VIBRATION_UNSEEN_S:
             self._drop_vibration()

@@ -7,8 +7,7 @@ than the raw measurement. With the mode in the model (``GapStateModel``,
 ``vibration_hz``) it is followed, but a user must know the frequency.
 
 ``VibrationFinder`` finds it: over the last ``window`` frames it removes a
-trend (the seam's own path, slow next to a vibration: a cubic when the band's
-lowest frequency makes two cycles in the window, else a quadratic), takes the
+trend (the seam's own path, slow next to a vibration: a cubic), takes the
 Hann-windowed power spectrum and looks for a peak in
 [``min_hz``, ``max_hz``] that stands ``snr`` times above the band's median
 power. A white measurement noise puts a bin that high about once in
@@ -63,8 +62,8 @@ import numpy as np
 
 from gap_tracking.errors import ConfigError
 
-# The spectrum's trend is a cubic when the band's lowest frequency makes this many cycles
-# in a look's window (256 frames of 1 ms from 8 Hz: 2.05), else a quadratic.
+# A look's band starts where a sinusoid makes this many cycles in its window (256 frames
+# of 1 ms: 7.8 Hz; of 0.5 ms: 15.6 Hz): slower, a curved seam's cubic trend fits it too.
 DETREND_CUBIC_CYCLES = 2.0
 FLANK_RATIO = 10.0  # a peak over the power four bins to either side (a sinusoid: > 100)
 # The two halves of a window, each fitted alone: a vibration keeps amplitude and phase
@@ -101,6 +100,7 @@ class VibrationMode:
     o1_mm: float
     o2_mm: float
     snr: float
+    noise_mm: float = math.nan  # the fit's residual std (the measurement's noise)
 
 
 class _Looks:
@@ -157,6 +157,14 @@ class VibrationFinder(_Looks):
         self.period_s = period_s
         self.snr, self.confirm = snr, confirm
         freqs = np.fft.rfftfreq(window, period_s)
+        # A sinusoid makes DETREND_CUBIC_CYCLES in the window to be told from the seam's
+        # curve (one cycle of a 256-frame look at 2000 frames/s is 8 Hz: a curved seam
+        # fits it as well): the band starts there at the lowest.
+        min_hz = max(min_hz, DETREND_CUBIC_CYCLES / (window * period_s))
+        if min_hz >= max_hz:
+            raise ConfigError(f"vibration search band up to {max_hz:g} Hz: a {window}-frame "
+                              f"look makes {DETREND_CUBIC_CYCLES:g} cycles from {min_hz:g} Hz "
+                              f"only (a longer vibration_window_frames searches lower)")
         # A bin below min_hz too: a mode just above it may peak there; its refined
         # frequency must then lie in the band.
         self._band = np.flatnonzero((freqs >= min_hz - freqs[1]) & (freqs <= max_hz))
@@ -168,11 +176,10 @@ class VibrationFinder(_Looks):
         self._hann = np.hanning(window)
         self._t = (np.arange(window) - (window - 1)) * period_s  # the newest frame at t = 0
         self._trend = np.vander(self._t, 3)
-        # The spectrum's trend: a cubic where the band's lowest frequency makes
-        # DETREND_CUBIC_CYCLES in the window (it then takes little of the band out), else
-        # the quadratic. A curved seam's path leaves less power at the lowest bins.
-        cubic = min_hz * window * period_s >= DETREND_CUBIC_CYCLES
-        self._detrend = np.vander(self._t, 4 if cubic else 3)
+        # The spectrum's trend: a cubic (the band's lowest frequency makes
+        # DETREND_CUBIC_CYCLES in the window, so it takes little of the band out). A curved
+        # seam's path leaves less power at the lowest bins.
+        self._detrend = np.vander(self._t, 4)
         self._detrend_pinv = np.linalg.pinv(self._detrend)  # the fit when every frame is valid
         self._streak = 0
         self._last_bin = -10
@@ -293,11 +300,12 @@ def _minimum_offset(a: float, b: float, c: float) -> float:
 def _mode(hz: float, t: np.ndarray, trend: np.ndarray, y: np.ndarray, ok: np.ndarray,
           snr: float) -> VibrationMode:
     """The mode of the sinusoid at ``hz`` fitted with the trend, at the newest frame."""
-    fit, _ = fit_sinusoids(np.array([hz]), t, trend, y, ok)
+    fit, rss = fit_sinusoids(np.array([hz]), t, trend, y, ok)
     alpha, beta = float(fit[0, 3]), float(fit[0, 4])
+    noise = math.sqrt(max(float(rss[0]), 0.0) / max(int(ok.sum()) - 5, 1))
     # At t = 0: o1 = alpha cos 0 + beta sin 0; o2 = alpha sin 0 - beta cos 0.
     return VibrationMode(hz, math.hypot(alpha, beta), float(fit[0, 2]), float(fit[0, 1]),
-                         alpha, -beta, snr)
+                         alpha, -beta, snr, noise)
 
 
 def fit_sinusoids(hz: np.ndarray, t: np.ndarray, trend: np.ndarray, y: np.ndarray,
