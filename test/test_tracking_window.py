@@ -31,8 +31,8 @@ def wandering_seam() -> np.ndarray:
                            np.linspace(0.6, -0.6, 600), np.full(200, -0.6)])
 
 
-def test_the_window_follows_a_seam_beyond_the_search_range(config: Config,
-                                                          wandering_seam: np.ndarray) -> None:
+def test_the_window_follows_a_seam_beyond_the_search_range(
+        config: Config, wandering_seam: np.ndarray) -> None:
     err, _ = _errors(config, wandering_seam, track=True)
     far = np.abs(wandering_seam) > config.measurement.search_mm
     valid = np.isfinite(err)
