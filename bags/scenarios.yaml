@@ -21,7 +21,7 @@
 #     measurement invalid) and the estimate coasts through them: scored over the
 #     frames where the measurement and the estimate both have a value
 #     (scored: both), the PF beside the measurement on the same frames.
-#   - narrowing: for 0.4 s there is no gap (a third of the frames invalid).
+#   - narrowing: for 0.4 s there is no gap (a quarter of the frames invalid).
 # (The ridge-width limits were chosen on tacks, mismatch and narrowing's default
 # seeds 61, 71, 81.)
 defaults:

@@ -72,7 +72,7 @@
       allow_p1_only: true
       allow_p2_only: false
       min_ridge_width_ratio: 0.3 # a P1 peak narrower than 0.3 x ridge_width_mm: a spatter streak
-      max_ridge_width_ratio: 3.0 # wider than 3 x: a tack weld or a bead on the P1 row, a closed gap
+      max_ridge_width_ratio: 2.0 # wider than 2 x: a tack weld or a bead on the P1 row, a closed gap
       edge_step_frames: 300      # the plates' brightness step (edge mismatch) averaged over 300 frames; 0 = off
 
 /gap_estimator:

@@ -226,7 +226,7 @@ class MeasurementParams(Section):
     allow_p2_only: bool = param(False, doc="use P2 alone when the ridge is missing")
     min_ridge_width_ratio: float = param(0.3, 0.0, 1.0, "a P1 peak narrower than this x "
                                          "ridge_width_mm is no gap (a spatter streak)")
-    max_ridge_width_ratio: float = param(3.0, 1.0, 100.0, "a P1 peak wider than this x "
+    max_ridge_width_ratio: float = param(2.0, 1.0, 100.0, "a P1 peak wider than this x "
                                          "ridge_width_mm is no gap (a tack weld or a bead "
                                          "on the P1 row, a closed gap's glow)")
     edge_step_frames: int = param(300, 0, 1000000, "frames the plates' brightness step "

@@ -187,53 +187,55 @@ def ridge_width(profile: np.ndarray, centre: int, templates: np.ndarray, sigmas:
     """The ridge's std (px) at sample ``centre`` of the profile: of the Gaussians of std
     ``sigmas`` (px, ascending; ``templates[s]`` is Gaussian s sampled at -h..h, h =
     ``templates.shape[1] // 2``) centred there, each fitted by least squares with a
-    linear baseline over the window (clipped to the profile), the std that fits best,
-    refined by a parabola through the residuals in log std. NaN when the window holds
-    fewer than 7 samples or no fit has a positive height."""
+    quadratic baseline (the pool's glow curves across the row) over the window
+    (clipped to the profile), the std that fits best, refined by a parabola through the
+    residuals in log std. NaN when the window holds fewer than 7 samples or no fit has a
+    positive height."""
     h = templates.shape[1] // 2
     lo = max(centre - h, 0)
     hi = min(centre + h + 1, profile.size)
     n = hi - lo
     if n < 7 or sigmas.size < 3:
         return np.nan
-    # Normal equations of y = a + b x + c g(x): the sums without g once, those with g
-    # per std.
-    s1 = sx = sxx = sy = sxy = syy = 0.0
+    # Normal equations of y = a + b x + c x^2 + d g(x): the sums without g once, those
+    # with g per std.
+    m = np.zeros((4, 4))
+    rhs = np.zeros(4)
+    syy = 0.0
     for i in range(lo, hi):
         x = float(i - centre)
-        y = profile[i]
-        s1 += 1.0
-        sx += x
-        sxx += x * x
-        sy += y
-        sxy += x * y
+        y = float(profile[i])
+        p = 1.0
+        for j in range(3):
+            rhs[j] += p * y
+            q = 1.0
+            for k in range(3):
+                m[j, k] += p * q
+                q *= x
+            p *= x
         syy += y * y
     res = np.full(sigmas.size, np.inf)
     for s in range(sigmas.size):
-        sg = sxg = sgg = sgy = 0.0
+        for j in range(4):
+            m[j, 3] = 0.0
+        rhs[3] = 0.0
+        sgg = 0.0
         for i in range(lo, hi):
             x = float(i - centre)
             g = templates[s, i - centre + h]
-            sg += g
-            sxg += x * g
+            m[0, 3] += g
+            m[1, 3] += x * g
+            m[2, 3] += x * x * g
             sgg += g * g
-            sgy += g * profile[i]
-        # Cramer's rule on the symmetric 3x3 system (no allocation in the loop).
-        c00 = sxx * sgg - sxg * sxg
-        c01 = sxg * sg - sx * sgg
-        c02 = sx * sxg - sxx * sg
-        det = s1 * c00 + sx * c01 + sg * c02
-        if abs(det) < 1e-9:
+            rhs[3] += g * profile[i]
+        m[3, 0], m[3, 1], m[3, 2], m[3, 3] = m[0, 3], m[1, 3], m[2, 3], sgg
+        if abs(np.linalg.det(m)) < 1e-12:
             continue
-        c11 = s1 * sgg - sg * sg
-        c12 = sx * sg - s1 * sxg
-        c22 = s1 * sxx - sx * sx
-        a = (c00 * sy + c01 * sxy + c02 * sgy) / det
-        b = (c01 * sy + c11 * sxy + c12 * sgy) / det
-        c = (c02 * sy + c12 * sxy + c22 * sgy) / det
-        if c <= 0.0:
+        coef = np.linalg.solve(m, rhs)
+        if coef[3] <= 0.0:
             continue
-        res[s] = syy - (a * sy + b * sxy + c * sgy)  # the fit's residual sum of squares
+        res[s] = syy - (coef[0] * rhs[0] + coef[1] * rhs[1] + coef[2] * rhs[2]
+                        + coef[3] * rhs[3])  # the fit's residual sum of squares
     best = int(np.argmin(res))
     if not np.isfinite(res[best]):
         return np.nan

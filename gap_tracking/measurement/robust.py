@@ -34,11 +34,12 @@ around the keyhole.
   over the last frames from the response's odd part around the peak
   (``EdgeStep``), and the peak is found again with the step's response taken
   out. The measurer then remembers frames: ``reset`` it for a new weld.
-* **Width.** Gaussians of FWHM 0.2-8x ``ridge_width_mm``, each with a linear
-  baseline, are fitted by least squares to the band profile within
+* **Width.** Gaussians of FWHM 0.2-8x ``ridge_width_mm``, each with a quadratic
+  baseline (the pool's glow curves across the row), are fitted by least squares to
+  the band profile within
   +-0.4 mm (or 2.5x ``ridge_width_mm``, if wider) of the P1 peak; the best
-  one's FWHM is the ridge's width, the gap's width as the camera sees it
-  (blur included). A peak wider than ``max_ridge_width_ratio`` x
+  one's FWHM is the ridge's width, the gap's width as the camera sees it. A peak
+  wider than ``max_ridge_width_ratio`` x
   ``ridge_width_mm`` (the gap width the config expects) is no gap: a tack weld
   bridging the gap on the P1 row, a bead, or a closed gap's glow; one
   narrower than ``min_ridge_width_ratio`` x it is a spatter streak. Either
