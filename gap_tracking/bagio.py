@@ -181,12 +181,15 @@ def _one_line(exc: BaseException) -> str:
     return text[0] if text else type(exc).__name__
 
 
-def read_truth_mm(path: str | Path) -> dict[int, float]:
-    """Ground truth of a bag: {header stamp (ns): true deviation (mm)}."""
+def read_truth_mm(path: str | Path, topic: str = topics.GROUND_TRUTH) -> dict[int, float]:
+    """Ground truth of a bag: {header stamp (ns): true deviation (mm)} (``topic``
+    GROUND_TRUTH_WIDTH: the true width, mm; {} when the bag has none)."""
     with BagReader(path) as bag:
-        bag.require(topics.GROUND_TRUTH, topics.POINT_TYPE)
+        if topic != topics.GROUND_TRUTH and topic not in bag.topics:
+            return {}
+        bag.require(topic, topics.POINT_TYPE)
         out: dict[int, float] = {}
-        for m in bag.messages([topics.GROUND_TRUTH]):
+        for m in bag.messages([topic]):
             msg = m.decode()
             out[stamp_ns_of(msg)] = float(msg.point.y) * 1e3
         return out

@@ -112,6 +112,7 @@ class RunSeries:
     methods: dict[str, np.ndarray]
     head_mm: np.ndarray | None
     width_mm: np.ndarray | None = None  # /gap/width, where the run has it
+    truth_width_mm: np.ndarray | None = None  # the gap's true width, where known
 
 
 def _value_mm(msg: object, msgtype: str) -> float:
@@ -147,28 +148,48 @@ def load_run(run_bag: str | Path, truth_bag: str | Path | None = None) -> RunSer
         hs = np.array(sorted(series[topics.HEAD_POSITION]), dtype=np.int64)
         hv = np.array([series[topics.HEAD_POSITION][int(s)] for s in hs])
         head = np.interp(stamps, hs, hv)
-    width = None
+    width = truth_width = None
     if series.get(topics.GAP_WIDTH):
         width = np.array([series[topics.GAP_WIDTH].get(int(s), np.nan) for s in stamps])
-    return RunSeries(stamps, np.array([truth[int(s)] for s in stamps]), methods, head, width)
+        known = read_truth_mm(truth_bag or run_bag, topics.GROUND_TRUTH_WIDTH)
+        if known:
+            truth_width = np.array([known.get(int(s), np.nan) for s in stamps])
+    return RunSeries(stamps, np.array([truth[int(s)] for s in stamps]), methods, head, width,
+                     truth_width)
 
 
-def width_figures(width_mm: np.ndarray) -> dict[str, float] | None:
+def width_figures(width_mm: np.ndarray, truth_mm: np.ndarray | None = None
+                  ) -> dict[str, float] | None:
     """The gap's width over a run (mm): median, 5 % and 95 % percentiles over the frames
-    that show it, and the fraction that do; None when no frame does."""
-    shown = width_mm[np.isfinite(width_mm)]
+    that show it, and the fraction that do; with the true width (``truth_mm``), the
+    median true width and the measured - true error's median and p95 of its absolute
+    value over the frames that show it. None when no frame does."""
+    ok = np.isfinite(width_mm)
+    shown = width_mm[ok]
     if not shown.size:
         return None
     p5, median, p95 = np.percentile(shown, [5, 50, 95])
-    return {"median_mm": float(median), "p5_mm": float(p5), "p95_mm": float(p95),
-            "shown_fraction": shown.size / width_mm.size}
+    out = {"median_mm": float(median), "p5_mm": float(p5), "p95_mm": float(p95),
+           "shown_fraction": shown.size / width_mm.size}
+    if truth_mm is not None and np.isfinite(truth_mm[ok]).any():
+        both = ok & np.isfinite(truth_mm)
+        err = width_mm[both] - truth_mm[both]
+        out.update({"truth_median_mm": float(np.median(truth_mm[both])),
+                    "error_median_mm": float(np.median(err)),
+                    "error_p95_abs_mm": float(np.percentile(np.abs(err), 95))})
+    return out
 
 
 def format_width(figures: dict[str, float]) -> str:
     """One line of ``width_figures``."""
-    return (f"gap width (the ridge's FWHM): median {figures['median_mm']:.3f} mm, 5-95 % "
+    line = (f"gap width (the ridge's FWHM): median {figures['median_mm']:.3f} mm, 5-95 % "
             f"{figures['p5_mm']:.3f}-{figures['p95_mm']:.3f} mm, on "
             f"{figures['shown_fraction']:.1%} of the frames")
+    if "error_median_mm" in figures:
+        line += (f"; against the true width (median {figures['truth_median_mm']:.3f} mm): "
+                 f"error median {figures['error_median_mm']:+.4f} mm, p95 |error| "
+                 f"{figures['error_p95_abs_mm']:.4f} mm")
+    return line
 
 
 def has_truth(run_bag: str | Path) -> bool:
@@ -270,7 +291,8 @@ def evaluate_run(run: RunSeries, first: int | None = None, last: int | None = No
         t_s = (run.stamps_ns - run.stamps_ns[0]) * 1e-9
         out["closed_loop"] = closed_loop_figures(run.truth_mm[sl], t_s[sl])
     if run.width_mm is not None:
-        out["gap_width"] = width_figures(run.width_mm[sl])
+        out["gap_width"] = width_figures(
+            run.width_mm[sl], run.truth_width_mm[sl] if run.truth_width_mm is not None else None)
     return out
 
 

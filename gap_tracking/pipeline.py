@@ -109,6 +109,10 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
     types = {t: topics.TYPES[t] for t in (topics.MEASUREMENT, topics.GAP_WIDTH,
                                           topics.ESTIMATE_PF, topics.ESTIMATE,
                                           topics.GROUND_TRUTH, topics.CMD_OFFSET)}
+    with open_image_bag(bag) as reader:
+        width_truth = reader.topics.get(topics.GROUND_TRUTH_WIDTH) == topics.POINT_TYPE
+    if width_truth:
+        types[topics.GROUND_TRUTH_WIDTH] = topics.POINT_TYPE
     if config.filter.run_kf:
         types[topics.ESTIMATE_KF] = topics.POSE_COV_TYPE
     if reference:
@@ -147,6 +151,10 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
                 writer.write(topics.GROUND_TRUTH, s, point(s, frame_id, t.frame.truth_m))
             n += 1
             invalid += not t.measurement.valid
+        if width_truth:  # the gap's true width, as the image bag has it
+            with open_image_bag(bag) as reader:
+                for m in reader.messages([topics.GROUND_TRUTH_WIDTH]):
+                    writer.write(topics.GROUND_TRUTH_WIDTH, m.log_time_ns, m.raw)
     elapsed = time.perf_counter() - started
     found = tracker.estimator.vibration
     return {"frames": n, "invalid_measurements": invalid, "seconds": elapsed,

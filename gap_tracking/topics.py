@@ -9,6 +9,8 @@ so on; ``/diagnostics`` and ``/clock`` stay global, as ROS 2 tools expect them.
 
 IMAGE = "/camera/ir/image_raw"
 GROUND_TRUTH = "/gap/ground_truth"
+# The gap's true width (PointStamped, y m) of each frame: rendered bags carry it.
+GROUND_TRUTH_WIDTH = "/gap/ground_truth_width"
 MEASUREMENT = "/gap/measurement"
 # The ridge's width on the P1 row (PointStamped, y m; NaN where the frame shows no
 # gap's ridge): the gap's width as the camera sees it.
@@ -33,6 +35,7 @@ TWIST_TYPE = "geometry_msgs/msg/TwistStamped"
 TYPES = {
     IMAGE: IMAGE_TYPE,
     GROUND_TRUTH: POINT_TYPE,
+    GROUND_TRUTH_WIDTH: POINT_TYPE,
     MEASUREMENT: POINT_TYPE,
     GAP_WIDTH: POINT_TYPE,
     ESTIMATE: POSE_COV_TYPE,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,7 +16,7 @@ import pytest
 from conftest import BagFactory
 from gap_tracking.camera.replay import iter_bag_frames
 from gap_tracking.camera.scenarios import get_scenario
-from gap_tracking.camera.synth import synthesize
+from gap_tracking.camera.synth import synthesize, write_scenario_bag
 from gap_tracking.config import Config
 from gap_tracking.measurement.robust import EdgeStep, GapMeasurer
 from gap_tracking.pipeline import FrameTracker
@@ -149,3 +150,24 @@ def test_a_brighter_plate_no_longer_pulls_the_measurement(
     rmse = [np.sqrt(np.nanmean([(m.deviation_mm - t) ** 2 for m, t in r if m.valid]))
             for r in (plain, corrected)]
     assert rmse[1] < 1.01 * rmse[0]
+
+
+@pytest.mark.parametrize("gap_mm", [0.05, 0.10, 0.20])
+def test_the_gap_width_is_measured_against_the_true_width(
+        config: Config, gap_mm: float, tmp_path: Path) -> None:
+    """``sine`` rendered with a gap of 0.05 / 0.10 / 0.20 mm (an unseen seed), the config
+    told the width: the bag carries the true width, ``evaluate`` reports the width's
+    error, and /gap/width's median is within 0.02 mm of the truth."""
+    from gap_tracking.evaluation import evaluate_run, load_run
+    from gap_tracking.pipeline import run_offline
+    scene = dataclasses.replace(
+        config, renderer=dataclasses.replace(config.renderer, gap_width_mm=gap_mm),
+        measurement=dataclasses.replace(config.measurement, ridge_width_mm=gap_mm))
+    bag, run = tmp_path / "bag", tmp_path / "run"
+    write_scenario_bag(get_scenario("sine"), scene, bag, seed=2003, progress=False)
+    run_offline(bag, run, scene, None, progress=False, reference=False)
+    width = evaluate_run(load_run(run))["gap_width"]
+    assert width["truth_median_mm"] == pytest.approx(gap_mm)
+    assert abs(width["error_median_mm"]) <= 0.02
+    assert width["median_mm"] == pytest.approx(gap_mm + width["error_median_mm"], abs=2e-3)
+    assert width["shown_fraction"] > 0.95

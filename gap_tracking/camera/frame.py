@@ -10,12 +10,14 @@ import numpy as np
 @dataclass(frozen=True)
 class Frame:
     """A frame: index in its stream, header stamp (ns), (H, W) image, and the true
-    deviation ``truth_m`` (m, as the ground-truth message carries it; NaN: none known)."""
+    deviation ``truth_m`` and gap width ``truth_width_m`` (m, as the ground-truth
+    messages carry them; NaN: none known)."""
 
     index: int
     stamp_ns: int
     image: np.ndarray
     truth_m: float
+    truth_width_m: float = float("nan")
 
     @property
     def truth_mm(self) -> float:

@@ -270,6 +270,12 @@ class IrCameraRenderer:
         self._add_spatter(radiance, rect, d.droplets)
         return radiance
 
+    def gap_width_mm(self, weld: Weld | None) -> float:
+        """The gap's true width (mm) in a frame of ``weld`` (0 where it is closed)."""
+        if weld is None or weld.gap_width_mm is None:
+            return self.params.gap_width_mm
+        return max(weld.gap_width_mm, 0.0)
+
     def _width_mm(self, d: FrameDraws) -> float:
         """The gap's width in frame ``d`` (at least 5 um: the ridge's profile stays finite)."""
         w = d.weld

@@ -41,9 +41,10 @@ def synthesize(scenario: Scenario, config: Config, seed: int | None = None
     truth = true_deviation_mm(scenario, config, seed)
     rate = config.camera.frame_rate_hz
     for k in range(scenario.n_frames):
-        image = renderer.render(float(truth[k]), scenario.occlusion_at(k),
-                                scenario.weld_at(k, rate))
-        yield Frame(k, frame_stamp_ns(k, rate), image, float(truth[k]) * MM)
+        weld = scenario.weld_at(k, rate)
+        image = renderer.render(float(truth[k]), scenario.occlusion_at(k), weld)
+        yield Frame(k, frame_stamp_ns(k, rate), image, float(truth[k]) * MM,
+                    renderer.gap_width_mm(weld) * MM)
 
 
 def widen(image: np.ndarray, bit_depth: int, rng: np.random.Generator) -> np.ndarray:
@@ -72,7 +73,8 @@ def as_bgr8(image: np.ndarray) -> np.ndarray:
 def write_scenario_bag(scenario: Scenario, config: Config, out: str | Path,
                        seed: int | None = None, progress: bool = True,
                        bit_depth: int = 8, colour: bool = False) -> int:
-    """Render ``scenario`` into a rosbag2 MCAP bag (images + ground truth); returns frames.
+    """Render ``scenario`` into a rosbag2 MCAP bag (images, ground truth, the gap's true
+    width); returns frames.
     ``bit_depth`` 8 writes mono8; 9-16 writes mono16 frames of that many bits (``widen``);
     ``colour`` writes bgr8 (``as_bgr8``). The frames are turned to the camera's mounting
     (``config.camera``)."""
@@ -81,7 +83,8 @@ def write_scenario_bag(scenario: Scenario, config: Config, out: str | Path,
     if colour and bit_depth != 8:
         raise ValueError(f"a bgr8 camera has 8 bits, got bit_depth {bit_depth}")
     frame_id = config.camera.frame_id
-    types = {topics.IMAGE: topics.IMAGE_TYPE, topics.GROUND_TRUTH: topics.POINT_TYPE}
+    types = {topics.IMAGE: topics.IMAGE_TYPE, topics.GROUND_TRUTH: topics.POINT_TYPE,
+             topics.GROUND_TRUTH_WIDTH: topics.POINT_TYPE}
     frames = synthesize(scenario, config, seed)
     rng = np.random.default_rng(scenario.seed if seed is None else seed)
     with BagWriter(out, types) as bag:
@@ -94,4 +97,6 @@ def write_scenario_bag(scenario: Scenario, config: Config, out: str | Path,
             bag.write(topics.IMAGE, f.stamp_ns, wire.image(f.stamp_ns, frame_id, encoding, image))
             bag.write(topics.GROUND_TRUTH, f.stamp_ns,
                       wire.point_stamped(f.stamp_ns, frame_id, f.truth_m))
+            bag.write(topics.GROUND_TRUTH_WIDTH, f.stamp_ns,
+                      wire.point_stamped(f.stamp_ns, frame_id, f.truth_width_m))
     return scenario.n_frames
