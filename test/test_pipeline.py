@@ -53,9 +53,11 @@ def test_evaluate_json_is_exactly_the_documented_object(ramp_run: Path) -> None:
     doc = json.loads(proc.stdout)
     assert set(doc) == {"frames", "segment", "methods", "gap_width"}
     assert doc["frames"] == 500 and doc["segment"] == [501, 1000]
-    width = doc["gap_width"]  # the renderer's 0.10 mm gap, blur included
-    assert set(width) == {"median_mm", "p5_mm", "p95_mm", "shown_fraction"}
-    assert 0.09 < width["p5_mm"] < width["median_mm"] < width["p95_mm"] < 0.18
+    width = doc["gap_width"]  # the renderer's 0.10 mm gap, its true width in the bag
+    assert set(width) == {"median_mm", "p5_mm", "p95_mm", "shown_fraction",
+                          "truth_median_mm", "error_median_mm", "error_p95_abs_mm"}
+    assert 0.09 < width["p5_mm"] < width["median_mm"] < width["p95_mm"] < 0.14
+    assert width["truth_median_mm"] == 0.1 and abs(width["error_median_mm"]) < 0.02
     assert width["shown_fraction"] > 0.95
     assert {"measured", "pf", "pf_bp", "kf"} <= set(doc["methods"])
     for stats in doc["methods"].values():
