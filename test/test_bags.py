@@ -40,7 +40,7 @@ def test_synth_cli_writes_the_paper_ramp(tmp_path: Path) -> None:
 
 def test_independent_mcap_reader_decodes_the_bag(scenario_bag: BagFactory,
                                                  config: Config) -> None:
-    counts = {topics.IMAGE: 0, topics.GROUND_TRUTH: 0}
+    counts = {topics.IMAGE: 0, topics.GROUND_TRUTH: 0, topics.GROUND_TRUTH_WIDTH: 0}
     first = None
     with _mcap_file(scenario_bag("paper_ramp")).open("rb") as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
@@ -50,7 +50,10 @@ def test_independent_mcap_reader_decodes_the_bag(scenario_bag: BagFactory,
                 first = msg
             elif channel.topic == topics.GROUND_TRUTH and counts[topics.GROUND_TRUTH] == 1:
                 assert msg.point.y == pytest.approx(-0.278e-3, abs=2e-5)
-    assert counts == {topics.IMAGE: 1000, topics.GROUND_TRUTH: 1000}
+            elif channel.topic == topics.GROUND_TRUTH_WIDTH:
+                assert msg.point.y == pytest.approx(config.renderer.gap_width_mm * 1e-3)
+    assert counts == {topics.IMAGE: 1000, topics.GROUND_TRUTH: 1000,
+                      topics.GROUND_TRUTH_WIDTH: 1000}
     assert first.encoding == "mono8"
     assert (first.height, first.width) == (config.camera.height_px, config.camera.width_px)
     assert len(first.data) == first.height * first.step
