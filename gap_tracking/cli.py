@@ -149,6 +149,37 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    """Propose a new camera's block from a bag of it, or check a config against a bag."""
+    import yaml
+
+    from gap_tracking.camera.calibrate import check, propose
+    if args.check is not None:
+        config = load_config(args.check)
+        result = check(args.bag, config, args.frames)
+        print(f"{args.bag} with {args.check}: {result.frames} frames, "
+              f"{result.valid_fraction:.1%} valid, keyhole at the beam in "
+              f"{result.keyhole_fraction:.1%}, ridge SNR median {result.ridge_snr_median:.1f}")
+        for reason, n in result.reasons:
+            print(f"  {n} frames: {reason}")
+        print("fits" if result.fits else f"does not fit (needs {0.9:.0%} valid with a keyhole)")
+        return 0 if result.fits else 1
+    if args.out is None:
+        raise ConfigError("calibrate needs --out CAM.yaml (or --check CAM.yaml)")
+    if args.out.exists():
+        raise ConfigError(f"{args.out} exists: not overwritten")
+    proposal = propose(args.bag, load_config(args.config), args.mm_per_px, args.frames)
+    for line in proposal.findings:
+        print(f"  {line}")
+    for line in proposal.warnings:
+        print(f"warning: {line}")
+    args.out.write_text("# gap-tracking calibrate " + str(args.bag) + ": the camera block "
+                        "found; check it (gap-tracking calibrate BAG --check THIS)\n"
+                        + yaml.safe_dump(proposal.overlay(), sort_keys=False))
+    print(f"wrote {args.out}")
+    return 0
+
+
 def cmd_view(args: argparse.Namespace) -> int:
     """Annotated frames of a run: a video (or PNG sequence) and a contact sheet."""
     from gap_tracking.view import view_frames, write_sheet, write_video
@@ -340,6 +371,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_config(p)
     p.set_defaults(func=cmd_view)
+
+    p = sub.add_parser("calibrate", help="a new camera's block from a bag of its first "
+                       "seconds, or --check a config against a bag")
+    p.add_argument("bag", type=Path, help="a bag of the first seconds of a weld")
+    p.add_argument("--out", type=Path, default=None, help="the camera overlay to write (YAML)")
+    p.add_argument("--mm-per-px", type=float, default=None,
+                   help="your calibration (mm per pixel); the image cannot tell it")
+    p.add_argument("--frames", type=int, default=1000, help="frames read (default 1000)")
+    p.add_argument("--check", type=Path, default=None, metavar="CAM.yaml",
+                   help="measure the bag with this config and say whether it fits (exit 1: "
+                        "it does not)")
+    _add_config(p)
+    p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("train", help="train the BP compensator")
     p.add_argument("bags", type=Path, nargs="+")

@@ -42,9 +42,9 @@ def colour_to_mono(frame: np.ndarray, encoding: str, channel: str = "gray") -> n
     return frame[:, :, _CHANNEL_INDEX[encoding][channel]]
 
 
-def image_to_array(msg: Any, camera: CameraGeometry | None = None) -> np.ndarray:
-    """(H, W) uint8 or uint16 view/copy of an Image message, as delivered (not turned to
-    the weld frame); colour gives ``camera.channel`` (the luma without a camera).
+def image_pixels(msg: Any, camera: CameraGeometry | None = None) -> np.ndarray:
+    """(H, W) uint8 / uint16 or, for rgb8 / bgr8, (H, W, 3) uint8 view/copy of an Image
+    message's pixels, as delivered (``image_to_array`` takes one channel of colour).
 
     Raises FrameError for an unknown encoding, a wrong size (against ``camera``
     when given) or a data buffer that does not match height, width and step.
@@ -69,10 +69,20 @@ def image_to_array(msg: Any, camera: CameraGeometry | None = None) -> np.ndarray
     frame = np.ascontiguousarray(rows).view(dtype)
     if itemsize == 2 and bool(msg.is_bigendian) != (np.little_endian is False):
         frame = frame.byteswap()
-    if channels == 3:
-        return colour_to_mono(frame.reshape(height, width, 3), encoding,
+    return frame.reshape(height, width, 3) if channels == 3 else frame.reshape(height, width)
+
+
+def image_to_array(msg: Any, camera: CameraGeometry | None = None) -> np.ndarray:
+    """(H, W) uint8 or uint16 view/copy of an Image message, as delivered (not turned to
+    the weld frame); colour gives ``camera.channel`` (the luma without a camera).
+
+    Raises FrameError as ``image_pixels`` does.
+    """
+    frame = image_pixels(msg, camera)
+    if frame.ndim == 3:
+        return colour_to_mono(frame, str(msg.encoding),
                               camera.channel if camera is not None else "gray")
-    return frame.reshape(height, width)
+    return frame
 
 
 def bits_of(dtype: np.dtype, bit_depth: int = 0) -> int:
