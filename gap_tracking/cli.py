@@ -118,12 +118,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from gap_tracking.evaluation import (evaluate_run, format_overview, format_table,
                                          format_width, has_truth, load_run, paper_rows,
                                          plot_run, run_overview, valid_fractions)
-    if args.truth is None and not has_truth(args.run_bag):  # a real weld: no error figures
-        overview = run_overview(args.run_bag)
+    seam = _seam(args)
+    if seam is None and args.truth is None and not has_truth(args.run_bag):
+        overview = run_overview(args.run_bag)  # a real weld: no error figures
         print(json.dumps(overview) if args.json else f"{args.run_bag}: "
               f"{format_overview(overview)}")
         return 0
-    run = load_run(args.run_bag, args.truth)
+    known = seam.deviation_mm(args.truth or args.run_bag) if seam is not None else None
+    run = load_run(args.run_bag, args.truth, known)
     result = evaluate_run(run, args.from_, args.to, args.scored)
     first, last = result["segment"]  # type: ignore[misc]
     if args.plot:
@@ -216,13 +218,40 @@ def cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+def _seam(args: argparse.Namespace):  # -> SeamPath | None
+    """The seam path ``--seam-line`` / ``--seam-csv`` give (None: the bag's truth)."""
+    from gap_tracking.seam_path import SeamPath
+    if args.seam_line is not None and args.seam_csv is not None:
+        raise ConfigError("give --seam-line or --seam-csv, not both")
+    if args.seam_line is not None:
+        return SeamPath.parse_line(args.seam_line, args.weld_speed)
+    if args.seam_csv is not None:
+        return SeamPath.from_csv(args.seam_csv, args.weld_speed)
+    return None
+
+
+def _add_seam(p: argparse.ArgumentParser) -> None:
+    from gap_tracking.seam_path import PAPER_SPEED_MM_S
+    p.add_argument("--seam-line", default=None, metavar="ANGLE_DEG,OFFSET_MM",
+                   help="the truth is a straight seam at this angle to the path (+: toward + "
+                        "deviation) and this deviation at the first frame (a real weld)")
+    p.add_argument("--seam-csv", type=Path, default=None,
+                   help="the truth is this seam: rows distance_mm,lateral_mm along the weld")
+    p.add_argument("--weld-speed", type=float, default=PAPER_SPEED_MM_S, metavar="MM_S",
+                   help=f"welding speed along the seam (default {PAPER_SPEED_MM_S:.2f}: "
+                        f"2.5 m/min)")
+
+
 def cmd_train(args: argparse.Namespace) -> int:
-    """Train the BP compensator on bags that carry ground truth."""
+    """Train the BP compensator on bags that carry ground truth (or on a known seam)."""
     from gap_tracking.pipeline import training_rows
     config = load_config(args.config)
     features = args.features.split(",")
     data = training_rows(args.bags, config, features, args.from_, args.to,
-                         measurement=args.measurement)
+                         measurement=args.measurement, seam=_seam(args))
+    if not len(data.y_mm):
+        raise ConfigError("no frame of the bags has a true deviation: give the seam "
+                          "(--seam-line or --seam-csv) for bags without /gap/ground_truth")
     record = {"training_bags": [str(b) for b in args.bags],
               "frames": [args.from_ or 1, args.to or "end"],
               "command": "gap-tracking " + " ".join(sys.argv[1:])}
@@ -355,6 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scored", choices=("each", "both"), default="each",
                    help="errors of each method over its own frames (default), or of all over "
                         "the frames where the measurement and PF + BP both have a value")
+    _add_seam(p)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("view", help="a run's frames with what the measurement found on them")
@@ -400,6 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--not-odd", action="store_true",
                    help="do not impose mirror symmetry (odd network)")
     p.add_argument("--bound-mm", type=float, default=0.05, help="clip of the correction")
+    _add_seam(p)
     p.add_argument("--measurement", choices=MEASUREMENTS, default="robust",
                    help="what the filter is fed while training (as offline --measurement)")
     _add_config(p)

@@ -121,13 +121,16 @@ def _value_mm(msg: object, msgtype: str) -> float:
     return float(msg.point.y) * 1e3  # type: ignore[attr-defined]
 
 
-def load_run(run_bag: str | Path, truth_bag: str | Path | None = None) -> RunSeries:
-    """Read a run bag (offline or recorded) and align every method on the ground truth."""
+def load_run(run_bag: str | Path, truth_bag: str | Path | None = None,
+             truth_mm: dict[int, float] | None = None) -> RunSeries:
+    """Read a run bag (offline or recorded) and align every method on the ground truth:
+    ``truth_mm`` ({stamp ns: mm}, a known seam's) if given, else ``truth_bag``'s, else
+    the run bag's own."""
     with BagReader(run_bag) as bag:
         available = bag.topics
         wanted = [t for t in METHOD_TOPICS.values() if t in available]
         wanted += [t for t in (topics.HEAD_POSITION, topics.GAP_WIDTH) if t in available]
-        if truth_bag is None:
+        if truth_bag is None and truth_mm is None:
             bag.require(topics.GROUND_TRUTH, topics.POINT_TYPE)
             wanted.append(topics.GROUND_TRUTH)
         if not any(t in available for t in METHOD_TOPICS.values()):
@@ -137,7 +140,8 @@ def load_run(run_bag: str | Path, truth_bag: str | Path | None = None) -> RunSer
         for m in bag.messages(wanted):
             msg = m.decode()
             series[m.topic][stamp_ns_of(msg)] = _value_mm(msg, m.msgtype)
-    truth = read_truth_mm(truth_bag) if truth_bag is not None else series[topics.GROUND_TRUTH]
+    truth = truth_mm if truth_mm is not None else read_truth_mm(truth_bag) \
+        if truth_bag is not None else series[topics.GROUND_TRUTH]
     if not truth:
         raise BagError(f"{truth_bag or run_bag}: ground truth holds no messages")
     stamps = np.array(sorted(truth), dtype=np.int64)

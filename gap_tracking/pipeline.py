@@ -33,6 +33,7 @@ from gap_tracking.measurement import MEASUREMENTS
 from gap_tracking.measurement.frames import to_mono8
 from gap_tracking.measurement.reference import measure_reference
 from gap_tracking.measurement.robust import GapMeasurer, Measurement
+from gap_tracking.seam_path import SeamPath
 from gap_tracking.units import MM
 
 
@@ -193,8 +194,9 @@ class TrainingSet:
 
 def training_rows(bags: Sequence[str | Path], config: Config, features: Sequence[str],
                   first: int | None = None, last: int | None = None,
-                  measurement: str = "robust") -> TrainingSet:
-    """The training set of bags with ground truth, the filter fed ``measurement``
+                  measurement: str = "robust", seam: SeamPath | None = None) -> TrainingSet:
+    """The training set of bags with ground truth (or, ``seam`` given, of bags whose
+    truth is that seam path: ``SeamPath.deviation_mm``), the filter fed ``measurement``
     (``FrameTracker``).
 
     ``first``/``last`` (1-based, inclusive) select frames of every bag; the PF
@@ -205,13 +207,16 @@ def training_rows(bags: Sequence[str | Path], config: Config, features: Sequence
         tracker = FrameTracker(config, None, measurement=measurement)
         feats = FeatureTracker(features)
         innovations.append([])
+        truth = seam.deviation_mm(bag) if seam is not None else None
         for t in tracker.track(iter_bag_frames(bag, config.camera)):
             x = feats(t.estimate.view)
             innovations[-1].append(t.estimate.view.measured_mm - t.estimate.view.pf_prior_mm)
             k = t.frame.index + 1
+            true_mm = t.frame.truth_mm if truth is None \
+                else truth.get(t.frame.stamp_ns, math.nan)
             if (first is None or k >= first) and (last is None or k <= last) \
-                    and math.isfinite(t.frame.truth_mm):
+                    and math.isfinite(true_mm):
                 xs.append(x)
-                ys.append(t.frame.truth_mm - t.estimate.pf_mm)
+                ys.append(true_mm - t.estimate.pf_mm)
     return TrainingSet(list(features), np.array(xs).reshape(len(xs), len(features)),
                        np.array(ys), innovations, first, last)
