@@ -1,10 +1,11 @@
 # The regression suite of our own scenarios: every scenario, two seeds each.
 #   gap-tracking regress bags/scenarios.yaml          (make regress; make test runs it too)
 #
-# Seeds 3001 and 3002 were never used to tune or train anything (tuning: the
-# scenarios' default seeds 11-51; BP training: paper_ramp seed 11, frames 1-500;
-# renderer calibration: 12-15; more tuning seeds: 24-25, 34-35, 44-45, 52-55,
-# 62-65, 72-75, 84-85, docs/estimation.md; unseen-seed tests: 2001-2003). Each case is
+# Seeds 6001 and 6002 were never used to tune, train or choose anything
+# (tuning: the scenarios' default seeds 11-51; BP training: paper_ramp seed 11,
+# frames 1-500; renderer calibration: 12-15; more tuning and checking seeds:
+# 24-25, 34-35, 44-45, 52-55, 62-65, 72-75, 84-85, 2001-2003, 3001-3007,
+# 4001-4006, docs/estimation.md; the paper-noise test: 5001-5005). Each case is
 # rendered by the suite itself, so the suite needs no bag files.
 #
 # Bounds are our accuracy targets: the PF + BP estimate at most half the raw
@@ -33,11 +34,11 @@ defaults:
     pf_bp.valid_fraction: {min: 0.95}
     command.max_abs_offset_mm: {max: 0.5}
 cases:
-  - {scenario: paper_ramp, seed: 3001}
-  - {scenario: paper_ramp, seed: 3002}
+  - {scenario: paper_ramp, seed: 6001}
+  - {scenario: paper_ramp, seed: 6002}
   - scenario: paper_ramp
-    seed: 3001
-    name: paper_ramp-3001-table3
+    seed: 6001
+    name: paper_ramp-6001-table3
     from: 501
     to: 1000
     expect: &table3
@@ -45,44 +46,44 @@ cases:
       pf_bp.max_mm: {max: 0.0298}
       pf_bp.mean_abs_mm: {max: 0.0133}
       pf_bp.variance_mm2: {max: 2.729e-4}
-  - {scenario: paper_ramp, seed: 3002, name: paper_ramp-3002-table3, from: 501, to: 1000,
+  - {scenario: paper_ramp, seed: 6002, name: paper_ramp-6002-table3, from: 501, to: 1000,
      expect: *table3}
-  - {scenario: sine, seed: 3001}
-  - {scenario: sine, seed: 3002}
-  - {scenario: step, seed: 3001}
-  - {scenario: step, seed: 3002}
+  - {scenario: sine, seed: 6001}
+  - {scenario: sine, seed: 6002}
+  - {scenario: step, seed: 6001}
+  - {scenario: step, seed: 6002}
   # Through the node graph, frame k+1 after estimate k: equals the offline case, drops nothing.
   - scenario: step
-    seed: 3001
-    name: step-3001-lockstep
+    seed: 6001
+    name: step-6001-lockstep
     mode: lockstep
     expect: {frames.dropped: {max: 0}}
   - scenario: vibration
-    seed: 3001
+    seed: 6001
     expect: &unmodelled          # the mode found, not configured: the whole run
       pf_bp.rmse_mm: [{max: 0.55, of: measured.rmse_mm}, {max: 1.02, of: pf.rmse_mm}]
       pf.rmse_mm: {max: 0.6, of: measured.rmse_mm}
-  - {scenario: vibration, seed: 3002, expect: *unmodelled}
-  - {scenario: vibration, seed: 3001, name: vibration-3001-after-500, from: 501}
-  - {scenario: vibration, seed: 3002, name: vibration-3002-after-500, from: 501}
-  - {scenario: vibration, seed: 3001, name: vibration-3001-25hz-mode,
+  - {scenario: vibration, seed: 6002, expect: *unmodelled}
+  - {scenario: vibration, seed: 6001, name: vibration-6001-after-500, from: 501}
+  - {scenario: vibration, seed: 6002, name: vibration-6002-after-500, from: 501}
+  - {scenario: vibration, seed: 6001, name: vibration-6001-25hz-mode,
      config: ../config/robot_25hz_mode.yaml}
-  - {scenario: vibration, seed: 3002, name: vibration-3002-25hz-mode,
+  - {scenario: vibration, seed: 6002, name: vibration-6002-25hz-mode,
      config: ../config/robot_25hz_mode.yaml}
-  - {scenario: dropout, seed: 3001}
-  - {scenario: dropout, seed: 3002}
+  - {scenario: dropout, seed: 6001}
+  - {scenario: dropout, seed: 6002}
   - scenario: tacks
-    seed: 3001
+    seed: 6001
     scored: both                 # the tacks hide the gap: scored where both have a value
     expect: &tacks
       measured.valid_fraction: {min: 0.93}
-  - {scenario: tacks, seed: 3002, scored: both, expect: *tacks}
+  - {scenario: tacks, seed: 6002, scored: both, expect: *tacks}
   # The brighter plate's step is taken out of the ridge's centre: to the target.
-  - {scenario: mismatch, seed: 3001}
-  - {scenario: mismatch, seed: 3002}
+  - {scenario: mismatch, seed: 6001}
+  - {scenario: mismatch, seed: 6002}
   - scenario: narrowing
-    seed: 3001
+    seed: 6001
     expect: &closed              # a third of the run has no gap to measure
       measured.valid_fraction: {min: 0.6}
       pf_bp.valid_fraction: {min: 0.6}
-  - {scenario: narrowing, seed: 3002, expect: *closed}
+  - {scenario: narrowing, seed: 6002, expect: *closed}

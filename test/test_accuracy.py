@@ -17,6 +17,9 @@ from gap_tracking.pipeline import FrameTracker, training_rows
 
 FEATURES = ["pf_estimate"]  # the CLI's default
 VIBRATION_CELL = REPO / "config" / "robot_25hz_mode.yaml"
+# Seeds never used to tune, train or choose anything (bags/scenarios.yaml lists the
+# tuning and checking seeds): the suite's 6001-6002 and one more.
+UNSEEN_SEEDS = [6001, 6002, 6003]
 
 
 def _errors(bag: Path, config: Config, comp: BpCompensator | None, first: int = 1
@@ -56,7 +59,7 @@ def test_paper_protocol_retrained_here(scenario_bag: BagFactory, config: Config)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [2001, 2002, 2003])
+@pytest.mark.parametrize("seed", UNSEEN_SEEDS)
 def test_paper_protocol_on_unseen_seeds(scenario_bag: BagFactory, config: Config,
                                         seed: int) -> None:
     comp = BpCompensator.load(REPO / "config" / "bp_compensator.json")
@@ -67,11 +70,12 @@ def test_paper_protocol_on_unseen_seeds(scenario_bag: BagFactory, config: Config
 @pytest.mark.parametrize("name", ["sine", "step", "vibration", "dropout"])
 def test_every_scenario_halves_the_measurement_error(scenario_bag: BagFactory, name: str
                                                      ) -> None:
-    """Compensator trained on another seed of the scenario, never on the evaluated bag."""
+    """Compensator trained on another seed of the scenario, evaluated on a seed never used
+    in tuning."""
     config = load_config(VIBRATION_CELL if name == "vibration" else None)
     train_bag = scenario_bag(name, get_scenario(name).seed + 100)
     comp = training_rows([train_bag], config, FEATURES).train(mse_goal=1e-3, weight_decay=0.01)
-    stats = _errors(scenario_bag(name), config, comp)
+    stats = _errors(scenario_bag(name, UNSEEN_SEEDS[0]), config, comp)
     assert stats["pf_bp"]["rmse_mm"] <= 0.5 * stats["measured"]["rmse_mm"]
     # BP that never hurts, the bound of every case in bags/scenarios.yaml (dropout seed 51,
     # Rao-Blackwellised PF: 1.0015x)
@@ -80,17 +84,19 @@ def test_every_scenario_halves_the_measurement_error(scenario_bag: BagFactory, n
 
 
 PAPER_MEASUREMENT = REPO / "config" / "paper_measurement.yaml"
+PAPER_NOISE_TEST_SEEDS = [5001, 5002, 5003, 5004, 5005]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [3001, 3002])
+@pytest.mark.parametrize("seed", PAPER_NOISE_TEST_SEEDS)
 def test_the_chain_on_the_papers_measurement_beats_the_papers_pf_bp(
         scenario_bag: BagFactory, tmp_path: Path, seed: int) -> None:
     """The paper's comparison at the paper's input noise, as a user runs it: train on frames
     1-500 and run the chain on the paper's measurement (--measurement reference, the
-    config/paper_measurement.yaml overlay, chosen on seeds 11, 21, 31); on frames 501-1000
-    of seeds never used in tuning PF + BP beats the paper's PF + BP row on all four of its
-    statistics, and /gap/measurement is the paper's measurement."""
+    config/paper_measurement.yaml overlay, chosen on seeds 11, 21, 31 and 4001-4006); on
+    frames 501-1000 of each of five seeds never used in tuning PF + BP beats the paper's
+    PF + BP row on all four of its statistics, and /gap/measurement is the paper's
+    measurement."""
     import json
 
     from conftest import run_cli

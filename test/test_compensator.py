@@ -119,6 +119,24 @@ def _gate(ref: float = 0.002):
     return InnovationGate(ref, 32, 300.0, 1.3, 1.6, 4.0)
 
 
+def test_an_odd_network_learnt_on_one_side_of_the_beam_holds_on_the_other() -> None:
+    """A bias proportional to the deviation (the keyhole's point leaning toward the gap),
+    with a constant part (a rounding) and slow noise, learnt where the gap lies on one
+    side only (the ramp's frames 1-500): on the other side the correction keeps the
+    slope it was taught (normalised about 0, the mirrored inputs are no saturated units:
+    about the training mean it kept 0.055 of 0.08)."""
+    rng = np.random.default_rng(7)
+    x = np.linspace(-0.30, -0.01, 500)[:, None] + rng.normal(0, 0.005, (500, 1))
+    slow = np.zeros(500)
+    for k in range(1, 500):
+        slow[k] = 0.95 * slow[k - 1] + rng.normal(0, 0.002)
+    y = 0.004 + 0.08 * x[:, 0] + slow
+    comp = train_compensator(x, y, ["pf_estimate"], seed=0, max_iter=3000, mse_goal=1e-3,
+                             weight_decay=0.01)
+    far_side = np.array([[0.05], [0.10], [0.20]])
+    assert np.allclose(comp.correction_batch(far_side), 0.08 * far_side[:, 0], rtol=0.15)
+
+
 def test_the_gate_opens_on_innovations_like_the_training_frames_and_closes_on_others() -> None:
     """White innovations whose slow part is the reference's: the full correction, after the
     gate has seen them (it starts closed); a slow wave added (a filter lagging a curved

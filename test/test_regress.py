@@ -194,7 +194,7 @@ def test_our_scenario_suite_passes_and_a_second_run_comes_from_the_cache(tmp_pat
     assert (suite_el.get("tests"), suite_el.get("failures")) == (str(len(cases)), "0")
     metrics = _metrics(first)
     # Through the node graph in lock-step: exactly the offline figures.
-    offline, graph = metrics["step-3001"], metrics["step-3001-lockstep"]
+    offline, graph = metrics["step-6001"], metrics["step-6001-lockstep"]
     for key in ("measured.rmse_mm", "pf.rmse_mm", "pf_bp.rmse_mm",
                 "command.max_abs_offset_mm"):
         assert graph[key] == offline[key], key

@@ -363,7 +363,13 @@ def train_compensator(x: np.ndarray, y_mm: np.ndarray, features: Sequence[str], 
     hidden = 2 * p + 1 if hidden is None else hidden
     n_val = int(round(val_fraction * len(x)))
     xt, yt = x[: len(x) - n_val], y_mm[: len(x) - n_val]
-    x_mean, x_std = xt.mean(axis=0), xt.std(axis=0)
+    if odd:
+        # Centred on 0, the mirror of the training inputs lies where the sigmoids are
+        # still near linear: the odd network then extrapolates to the other side of
+        # the beam as it fits this one, not from saturated units.
+        x_mean, x_std = np.zeros(p), np.sqrt(np.mean(xt ** 2, axis=0))
+    else:
+        x_mean, x_std = xt.mean(axis=0), xt.std(axis=0)
     x_std[x_std <= 0] = 1.0
     y_std = float(yt.std()) or 1.0
 
