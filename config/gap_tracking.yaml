@@ -48,6 +48,7 @@
       dsnu_dn: 1.5
       dark_dn: 6.0
       camera_seed: 7
+      exposure_gain: 1.0         # gain x exposure time, relative (an auto-exposure step: 0.8, 1.2)
 
 /gap_measurement:
   ros__parameters:

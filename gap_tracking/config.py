@@ -187,6 +187,8 @@ class RendererParams(Section):
     dsnu_dn: float = param(1.5, 0.0, 100.0, "fixed-pattern offset non-uniformity (DN)")
     dark_dn: float = param(6.0, 0.0, 255.0, "dark level (DN)")
     camera_seed: int = param(7, 0, 2**31 - 1, "seed of this camera's fixed-pattern noise")
+    exposure_gain: float = param(1.0, 0.01, 100.0, "the sensor's gain x exposure time, "
+                                 "relative (an auto-exposure step: 0.8, 1.2)")
 
 
 @dataclass(frozen=True)
@@ -212,8 +214,12 @@ class MeasurementParams(Section):
                                    "search window goes back to the beam")
     min_ridge_snr: float = param(8.0, 0.0, 1000.0, "ridge strength over noise for a valid P1")
     min_ridge_contrast: float = param(0.08, 0.0, 1.0,
-                                      "smallest ridge height over its surroundings (x full scale)")
-    keyhole_level: float = param(0.98, 0.1, 1.0, "fraction of full scale that is keyhole")
+                                      "smallest ridge height over its surroundings (x the "
+                                      "exposure level: the keyhole core's, full scale when it "
+                                      "saturates)")
+    keyhole_level: float = param(0.98, 0.1, 1.0, "fraction of the exposure level (the "
+                                 "keyhole core's median, full scale when it saturates) that "
+                                 "is keyhole")
     keyhole_min_px: int = param(30, 1, 100000, "smallest keyhole region (pixels)")
     keyhole_patch_mm: float = param(0.45, 0.05, 10.0, "half-size of the keyhole patch")
     tip_rows: int = param(2, 1, 50, "foremost keyhole rows averaged into the front point")

@@ -41,10 +41,11 @@ from gap_tracking.camera.replay import open_image_bag
 from gap_tracking.config import CameraGeometry, Config, MeasurementParams
 from gap_tracking.errors import BagError
 from gap_tracking.measurement.frames import colour_to_mono, full_scale, image_pixels
-from gap_tracking.measurement.robust import GapMeasurer
+from gap_tracking.measurement.robust import KEYHOLE_CORE_PX, GapMeasurer
 
 PAPER_P1_AHEAD_MM = 0.40  # the paper's P1 row lies 0.40 mm (45 px of 0.0088 mm) ahead
 SATURATED = 0.98  # of full scale: a keyhole pixel (the measurement's keyhole_level)
+RELATIVE_LEVEL_RANGE = (0.5, 0.95)  # keyhole_level of a keyhole that does not saturate
 CORE_SHARE = 0.9  # a pixel saturated in this share of the frames is the keyhole's core
 # A frame fits a config when this share of frames is valid and has a keyhole at the beam.
 FITS_SHARE = 0.9
@@ -146,10 +147,12 @@ def _channel(frames: Frames) -> tuple[str, str]:
 def _keyhole(mono: np.ndarray, full: float) -> tuple[int, int, float, float]:
     """The keyhole's pixel (row, column), the share of frames in which it is saturated, and
     the level (x full scale) taken as saturated."""
-    peaks = mono.reshape(len(mono), -1).max(axis=1)
+    # The keyhole rides with the head, spatter and noise do not stay: the brightest of
+    # the per-pixel medians over the frames is the keyhole's level.
+    top = float(np.median(mono, axis=0).max())
     level = SATURATED
-    if np.median(peaks) < SATURATED * full:  # the keyhole does not saturate: take its top
-        level = 0.95 * float(np.median(peaks)) / full
+    if top < SATURATED * full:  # the keyhole does not saturate: take most of its top
+        level = 0.85 * top / full
     hot = mono >= level * full
     share = hot.mean(axis=0)
     core = (share >= CORE_SHARE).astype(np.uint8)
@@ -163,6 +166,20 @@ def _keyhole(mono: np.ndarray, full: float) -> tuple[int, int, float, float]:
     col, row = centroids[biggest]
     r, c = int(round(row)), int(round(col))
     return r, c, float(share[r, c]), level
+
+
+def _relative_keyhole_level(mono: np.ndarray, row: int, col: int) -> float:
+    """keyhole_level for a keyhole that does not saturate: the measurement takes it as a
+    fraction of the keyhole core's level (the median of the 5 x 5 pixels at the beam
+    pixel); 4 of the core's noise (MAD) below it, so that noise leaves no holes."""
+    k = KEYHOLE_CORE_PX
+    core = mono[:, max(row - k, 0):row + k + 1, max(col - k, 0):col + k + 1]
+    core = core.reshape(len(mono), -1).astype(np.float64)
+    level = np.median(core, axis=1)
+    noise = 1.4826 * np.median(np.abs(core - level[:, None]), axis=1)
+    ok = level > 0
+    rel = float(np.median(noise[ok] / level[ok])) if ok.any() else 0.0
+    return float(np.clip(1.0 - 4.0 * rel, *RELATIVE_LEVEL_RANGE))
 
 
 def _advance(mean: np.ndarray, hot: np.ndarray, row: int, col: int) -> tuple[str, float]:
@@ -198,7 +215,7 @@ def propose(bag: str | Path, base: Config, mm_per_px: float | None = None,
         if frames.pixels.ndim == 4 else frames.pixels
     full = full_scale(mono.dtype, bits)
     row, col, share, level = _keyhole(mono, full)
-    findings.append(f"keyhole at row {row}, column {col}: saturated there in {share:.0%} of "
+    findings.append(f"keyhole at row {row}, column {col}: at its level there in {share:.0%} of "
                     f"the frames")
     mean = mono.astype(np.float32).mean(axis=0)
     advance, sure = _advance(mean, (mono >= level * full).mean(axis=0) > 0.1, row, col)
@@ -230,8 +247,10 @@ def propose(bag: str | Path, base: Config, mm_per_px: float | None = None,
                     f"of the keyhole")
     measurement: dict[str, Any] = {}
     if level != SATURATED:
-        measurement["keyhole_level"] = round(level, 3)
-        findings.append(f"keyhole_level {level:.3f}: the keyhole does not saturate")
+        relative = _relative_keyhole_level(mono, row, col)
+        measurement["keyhole_level"] = round(relative, 3)
+        findings.append(f"keyhole_level {relative:.3f}: the keyhole does not saturate (its "
+                        f"top {level:.2f} of full scale); the level is of its core's")
     params = dataclasses.replace(base.measurement, **measurement)
     width = _ridge_width_mm(mono, camera, params)
     if math.isfinite(width):

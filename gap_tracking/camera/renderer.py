@@ -110,8 +110,8 @@ class IrCameraRenderer:
         self._pool = self._static_pool()
 
         fixed = np.random.default_rng(params.camera_seed)
-        self._gain = (FULL_SCALE_DN * (1.0 + params.prnu * fixed.standard_normal((h, w)))
-                      ).astype(np.float32)
+        self._gain = (FULL_SCALE_DN * params.exposure_gain
+                      * (1.0 + params.prnu * fixed.standard_normal((h, w)))).astype(np.float32)
         self._offset = (params.dark_dn + params.dsnu_dn * fixed.standard_normal((h, w))
                         ).astype(np.float32)
 

@@ -18,8 +18,13 @@ around the keyhole.
   edge is no peak: the response still rises there, the ridge lies beyond (the
   window moves toward it, the frame gives no P1). A gap outside the window is
   invalid, never wrong.
-* **P2 (keyhole front point).** Pixels at or above ``keyhole_level`` of full
-  scale in the patch; the 8-connected region holding the beam pixel is the
+* **Levels follow the exposure.** The keyhole and ridge levels are fractions
+  of the keyhole core's level (the median of the 5 x 5 pixels at the beam
+  pixel): full scale where the keyhole saturates, as it does on most cameras;
+  where it does not, a gain or exposure step scales the level with the frame,
+  and the same frames stay valid. Never below a quarter of full scale.
+* **P2 (keyhole front point).** Pixels at or above ``keyhole_level`` of that
+  level in the patch; the 8-connected region holding the beam pixel is the
   keyhole (none, or smaller than ``keyhole_min_px``: no keyhole); the centroid
   of its pixels on its ``tip_rows`` foremost rows is the front point.
 * **Fusion.** Inverse-variance weights from ``p1_std_mm`` and ``p2_std_mm``;
@@ -60,6 +65,9 @@ from gap_tracking.config import CameraGeometry, MeasurementParams
 from gap_tracking.errors import FrameError
 from gap_tracking.measurement import kernels
 from gap_tracking.measurement.frames import full_scale
+
+KEYHOLE_CORE_PX = 2  # the keyhole core: the (2k + 1)^2 pixels at the beam pixel
+MIN_EXPOSURE_LEVEL = 0.25  # of full scale: the least the keyhole core's level is taken as
 
 ON_THE_EDGE = "P1 peak on the search window's edge (the gap lies beyond it)"
 # A peak this close (response samples) to the window's edge is on it: a ridge just
@@ -287,14 +295,15 @@ class GapMeasurer:
         if frame.ndim != 2 or frame.shape != (cam.height_px, cam.width_px):
             raise FrameError(f"frame is {'x'.join(map(str, frame.shape))}, the config expects "
                              f"{cam.height_px}x{cam.width_px}")
-        full = full_scale(frame.dtype, cam.bit_depth)
         frame = self.mounting.to_weld(frame)
         cam = self.camera
-        p1_col, snr, width, why_no_p1 = self._p1(frame, full)
+        full = full_scale(frame.dtype, cam.bit_depth)
+        level = self._exposure_level(frame, full)
+        p1_col, snr, width, why_no_p1 = self._p1(frame, full, level)
         # A ridge on the window's edge moves the window (the seam lies that way), though
         # it is no measurement.
         self._follow(p1_col, why_no_p1 in ("", ON_THE_EDGE))
-        p2_col, front_row, area, why_no_p2 = self._p2(frame, full)
+        p2_col, front_row, area, why_no_p2 = self._p2(frame, level)
         p = self.params
         p1 = cam.col_to_deviation_mm(p1_col) if not why_no_p1 else math.nan
         p2 = cam.col_to_deviation_mm(p2_col) if not why_no_p2 else math.nan
@@ -315,6 +324,16 @@ class GapMeasurer:
             reason = f"{why_no_p2}; {why_no_p1}"
         return Measurement(math.nan, math.nan, p1, p2, snr, reason, *found)
 
+    def _exposure_level(self, frame: np.ndarray, full: float) -> float:
+        """The level the keyhole and ridge levels are fractions of: the keyhole core's
+        (the median of the ``KEYHOLE_CORE_PX`` block at the beam pixel), full scale
+        where it saturates; a gain or exposure step scales it as it scales the frame.
+        Never below ``MIN_EXPOSURE_LEVEL`` x full scale (a dark beam pixel is no
+        keyhole, the levels stay where a keyhole would be)."""
+        r, c, k = self.camera.beam_row_px, self.camera.beam_col_px, KEYHOLE_CORE_PX
+        core = frame[max(r - k, 0):r + k + 1, max(c - k, 0):c + k + 1]
+        return max(float(np.median(core)), MIN_EXPOSURE_LEVEL * full)
+
     def _why_no_ridge(self, snr: float, width_mm: float) -> str:
         """Why the P1 peak is not the gap's ridge ("" when it is)."""
         p = self.params
@@ -328,7 +347,8 @@ class GapMeasurer:
             return f"P1 peak {width_mm:.3f} mm wide: no gap's ridge (a spatter streak)"
         return ""
 
-    def _p1(self, frame: np.ndarray, full: float) -> tuple[float, float, float, str]:
+    def _p1(self, frame: np.ndarray, full: float, level: float
+            ) -> tuple[float, float, float, str]:
         """Sub-pixel column of the ridge on the P1 band, its SNR (0 when ambiguous), its
         width (mm; NaN when too weak to be fitted) and why it is no gap's ridge ("" when
         it is)."""
@@ -337,7 +357,7 @@ class GapMeasurer:
                                                       self._resp)
         noise = max(noise, NOISE_FLOOR * full) * self._kernel_norm
         snr = peak / noise
-        if peak < self.params.min_ridge_contrast * full * self._kernel_gain:
+        if peak < self.params.min_ridge_contrast * level * self._kernel_gain:
             snr = 0.0  # too faint to be the heated gap, whatever the noise
         if second > self.params.ambiguity_ratio * peak:
             snr = 0.0  # a second peak almost as strong elsewhere: spatter on the row
@@ -363,13 +383,13 @@ class GapMeasurer:
                                                 step, self._step_table, self._step_x0)
         return self._c0 + col, snr, width, why
 
-    def _p2(self, frame: np.ndarray, full: float) -> tuple[float, float, int, str]:
+    def _p2(self, frame: np.ndarray, level: float) -> tuple[float, float, int, str]:
         """Sub-pixel column and row of the keyhole's front point and the keyhole's area
         (px), or a reason why there is none."""
         p, cam = self.params, self.camera
         patch = frame[self._kr0:self._kr1, self._kc0:self._kc1]
         area, bottom, col = kernels.keyhole_front(
-            patch, p.keyhole_level * full, cam.beam_row_px - self._kr0,
+            patch, p.keyhole_level * level, cam.beam_row_px - self._kr0,
             cam.beam_col_px - self._kc0, p.tip_rows)
         row = float(self._kr0 + bottom - 1) if area else math.nan
         at = self._kc0 + col
