@@ -83,3 +83,62 @@ def test_calibrate_writes_an_overlay_that_check_passes_and_a_wrong_one_fails(
     again = subprocess.run(CLI + ["calibrate", str(bag), "--out", str(found)],
                            capture_output=True, text=True)
     assert again.returncode == 2 and "exists" in again.stderr
+
+
+# Two cameras nobody tuned for, with their own physics: (scene overlay, its mm/px, the
+# extra line of the block a user writes by hand, the scenario filmed, seed, synth flags).
+NEW_CAMERAS = {
+    "2 kHz mono16 12-bit, advancing right, mirrored": (
+        {"camera": {"width_px": 256, "height_px": 208, "frame_rate_hz": 2000.0,
+                    "mm_per_px": 0.0080, "beam_row_px": 110, "beam_col_px": 150,
+                    "advance": "right", "mirror": True, "p1_ahead_px": 50}},
+        {"pool_peak": 0.8, "ridge_peak": 0.55, "gap_width_mm": 0.08,
+         "keyhole_radius_mm": 0.12, "spatter_rate": 0.5, "read_noise_dn": 1.5,
+         "camera_seed": 33},
+        True, "sine", 7201, ["--bit-depth", "12"]),
+    "bgr8, advancing up, its own optics": (
+        {"camera": {"width_px": 288, "height_px": 240, "mm_per_px": 0.0105,
+                    "beam_row_px": 150, "beam_col_px": 130, "advance": "up",
+                    "p1_ahead_px": 38}},
+        {"pool_peak": 0.6, "ridge_peak": 0.42, "gap_width_mm": 0.13, "tip_lean": 0.8,
+         "read_noise_dn": 3.0, "exposure_gain": 0.9, "camera_seed": 21},
+        False, "tacks", 7101, ["--colour"]),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NEW_CAMERAS)
+def test_a_new_camera_set_up_as_the_readme_says_tracks(tmp_path: Path, name: str) -> None:
+    """calibrate on a ramp from the camera, the mirror written by hand (an image cannot
+    tell it), train on that ramp's frames, then a weld of another shape: >= 90 % valid,
+    PF + BP <= 0.5x the measurement's RMSE and <= 0.01 mm, the measurement's p99 |error|
+    <= 0.04 mm. (Measured: 2 kHz 0.36x on sine, bgr8 0.44x on tacks.)"""
+    import json
+    camera, renderer, mirror, scenario, seed, flags = NEW_CAMERAS[name]
+    scene = tmp_path / "scene.yaml"
+    scene.write_text(yaml.safe_dump({"/**": {"ros__parameters": camera},
+                                     "/camera_replay": {"ros__parameters":
+                                                        {"renderer": renderer}}}))
+
+    def cli(*args: object) -> str:
+        return subprocess.run(CLI + [str(a) for a in args], capture_output=True, text=True,
+                              check=True).stdout
+
+    ramp, weld, run = tmp_path / "ramp", tmp_path / "weld", tmp_path / "run"
+    cli("synth", "--config", scene, "--scenario", "paper_ramp", "--seed", seed, "--out",
+        ramp, *flags)
+    cli("synth", "--config", scene, "--scenario", scenario, "--seed", seed + 1, "--out",
+        weld, *flags)
+    block = tmp_path / "cam.yaml"
+    cli("calibrate", ramp, "--mm-per-px", camera["camera"]["mm_per_px"], "--out", block)
+    if mirror:
+        block.write_text(block.read_text().replace("mirror: false", "mirror: true"))
+    weights = tmp_path / "w.json"
+    cli("train", ramp, "--out", weights, "--config", block)
+    cli("offline", weld, "--out", run, "--weights", weights, "--config", block, "--quiet")
+    scored = ["--scored", "both"] if scenario == "tacks" else []
+    methods = json.loads(cli("evaluate", run, "--json", *scored))["methods"]
+    measured, ours = methods["measured"], methods["pf_bp"]
+    assert measured["valid_fraction"] >= 0.90
+    assert ours["rmse_mm"] <= 0.5 * measured["rmse_mm"] and ours["rmse_mm"] <= 0.01
+    assert measured["p99_abs_mm"] <= 0.04

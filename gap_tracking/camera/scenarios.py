@@ -20,10 +20,13 @@ from gap_tracking.camera.noise import coloured_noise
 from gap_tracking.camera.renderer import Occlusion, Weld
 from gap_tracking.errors import ScenarioError
 
-SeamFn = Callable[[np.ndarray, int], np.ndarray]  # (frame index k, n_frames) -> seam mm
+# (frame index k, n_frames, frame rate Hz) -> seam mm. A seam in space is one in time
+# (the weld's speed): a curve in Hz is the same curve whatever the camera's frame rate;
+# the paper's ramp and the scripted events are written per frame.
+SeamFn = Callable[[np.ndarray, int, float], np.ndarray]
 
 
-def eq11_ramp(k: np.ndarray, n: int) -> np.ndarray:
+def eq11_ramp(k: np.ndarray, n: int, rate_hz: float = 1000.0) -> np.ndarray:
     """Paper Eq. 11 over n frames: T = 0.556 / n * k - 0.278 mm."""
     return 0.556 / n * k - 0.278
 
@@ -48,9 +51,8 @@ class Scenario:
     travel_mm_s: float = 40.0          # welding speed: how fast a tack comes toward the beam
 
     def seam_mm(self, rate_hz: float) -> np.ndarray:
-        """Seam lateral position per frame, (n_frames,) mm."""
-        del rate_hz  # seams are written per frame or per second inside ``seam``
-        return self.seam(np.arange(self.n_frames, dtype=float), self.n_frames)
+        """Seam lateral position per frame, (n_frames,) mm, for a camera at ``rate_hz``."""
+        return self.seam(np.arange(self.n_frames, dtype=float), self.n_frames, rate_hz)
 
     def robot_error_mm(self, rate_hz: float, seed: int) -> np.ndarray:
         """Robot path error per frame, (n_frames,) mm: coloured jitter plus vibration."""
@@ -70,7 +72,7 @@ class Scenario:
             return None
         width = None
         if self.gap_width is not None:
-            width = float(self.gap_width(np.array([float(k)]), self.n_frames)[0])
+            width = float(self.gap_width(np.array([float(k)]), self.n_frames, rate_hz)[0])
         tack_u, offset = math.nan, 0.0
         travel = self.travel_mm_s / rate_hz
         for at, off in self.tacks:
@@ -87,15 +89,15 @@ class Scenario:
         return None
 
 
-def _sine(amplitude_mm: float, freq_hz: float, rate_hz: float = 1000.0) -> SeamFn:
-    return lambda k, n: amplitude_mm * np.sin(2.0 * math.pi * freq_hz * k / rate_hz)
+def _sine(amplitude_mm: float, freq_hz: float) -> SeamFn:
+    return lambda k, n, rate_hz: amplitude_mm * np.sin(2.0 * math.pi * freq_hz * k / rate_hz)
 
 
 def _step(height_mm: float, at_frame: int) -> SeamFn:
-    return lambda k, n: np.where(k >= at_frame, height_mm, 0.0)
+    return lambda k, n, rate_hz: np.where(k >= at_frame, height_mm, 0.0)
 
 
-def _narrowing(k: np.ndarray, n: int) -> np.ndarray:
+def _narrowing(k: np.ndarray, n: int, rate_hz: float = 1000.0) -> np.ndarray:
     """A gap of 0.15 mm closing to nothing over frames 500-1000, closed until 1300,
     opening to 0.10 mm by 1600."""
     return np.interp(k, [0, 500, 1000, 1300, 1600, n], [0.15, 0.15, 0.0, 0.0, 0.10, 0.10])
@@ -107,7 +109,8 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
              "Reproduces Tables 2-3 (frames 1-500 train, 501-1000 validate).",
              eq11_ramp, seed=11),
     Scenario("sine", 3000,
-             "Curved seam: 0.3 mm amplitude at 1.5 Hz for 3 s (lag versus noise).",
+             "Curved seam: 0.3 mm amplitude at 1.5 Hz for 3000 frames (3 s at 1 kHz; lag "
+             "versus noise).",
              _sine(0.3, 1.5), seed=21),
     Scenario("step", 2000,
              "0.15 mm step at 0.8 s (a tack or a fixture misalignment): transient response.",
