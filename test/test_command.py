@@ -6,10 +6,12 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gap_tracking.camera.scenarios import get_scenario
 from gap_tracking.closed_loop import LoopTiming, beam_on_gap, run_closed_loop
-from gap_tracking.command.controller import OffsetController, SeamRate, frame_age_s
+from gap_tracking.command.controller import Command, OffsetController, SeamRate, frame_age_s
 from gap_tracking.config import CommandParams, Config
 from gap_tracking.estimation.estimator import load_compensator
 from gap_tracking.servo.feedback import HeadHistory
@@ -237,19 +239,85 @@ def test_a_stale_frame_is_not_steered_by() -> None:
     assert cmd.state in ("tracking", "deadband") and cmd.offset_mm == pytest.approx(0.3, abs=1e-3)
 
 
-def test_tracking_resumes_at_once_after_the_watchdog_ran_ahead_of_the_frames() -> None:
-    """Lock-step (frame time) stalled on the wall clock: the watchdog's ticks carried the
-    clock 0.3 s past the frames; the frames that come after still move the setpoint."""
-    c = OffsetController(CommandParams(deadband_mm=0.0))
-    for k in range(50):
-        c.update_path(0.1, k * MS)
-    for q in range(1, 61):  # 60 wall-clock watchdog ticks, 5 ms apart
+def test_frames_behind_the_clock_move_nothing_and_a_tick_that_stops_short_resumes_at_once(
+        ) -> None:
+    """One clock, the frames': ticks carried it 0.3 s past the frames (a lock-step run
+    stalled on the wall clock), so the frames behind it move nothing (on their clock the
+    setpoint would have jumped) until their stamps pass it. The node ticks a run in frame
+    time only as far as braking needs (``braking_s``): then the frames after move at once."""
+    def tracked() -> OffsetController:
+        c = OffsetController(CommandParams(deadband_mm=0.0))
+        for k in range(50):
+            c.update_path(0.1, k * MS)
+        return c
+
+    c = tracked()
+    for q in range(1, 61):  # 60 watchdog ticks, 5 ms apart
         c.tick(0.049 + 0.005 * q)
     held = c.offset_mm
+    moves = [c.update_path(0.3, k * MS).offset_mm for k in range(50, 500)]
+    assert all(x == held for x in moves[:299])  # stamps 50-348 ms: behind the clock
+    assert moves[-1] == pytest.approx(0.3, abs=1e-3)
+    c = tracked()
+    for _ in range(60):
+        c.tick(0.049 + c.braking_s())
     moves = [c.update_path(0.3, k * MS).offset_mm for k in range(50, 150)]
-    assert moves[10] > held + 0.005       # moving within 10 frames, not after 300
+    assert moves[10] > held + 0.005  # moving within 10 frames
     assert moves[-1] == pytest.approx(0.3, abs=1e-3)
     assert all(b >= a - 1e-9 for a, b in zip(moves, moves[1:]))  # and never back
+
+
+AGES_MS = st.sampled_from([0.0, 0.0, 1.0, 3.0, 20.0, 60.0, 2000.0])  # 60: stale; 2000: replay
+STAMP_STEPS_MS = st.sampled_from([1, 1, 1, 2, 0, -1, -3, 40, 150])  # 0, < 0: duplicate, back
+EVENT = st.one_of(
+    st.tuples(st.just("frame"), STAMP_STEPS_MS, AGES_MS,
+              st.one_of(st.floats(-0.6, 0.6), st.just(math.nan),
+                        st.sampled_from([1e6, -1e6, 5.0, math.inf]))),
+    st.tuples(st.just("tick"), st.sampled_from([0, 1, 5, 30, 120]), st.just(0.0),
+              st.just(0.0)))
+
+
+@settings(max_examples=200, deadline=None)
+@given(events=st.lists(EVENT, min_size=10, max_size=400), law=st.sampled_from(["path",
+                                                                              "deviation"]))
+def test_on_the_frames_clock_the_limits_hold_through_every_state(events: list,
+                                                                   law: str) -> None:
+    """Random streams: NaN and huge estimates, duplicate, reversed, late and stale frames,
+    watchdog ticks between them (their times never going back, as the node gives them).
+    A frame no newer than the newest one seen changes nothing; between any two commands
+    the setpoint moves at most max_velocity_mm_s x the clock's advance and its velocity
+    changes at most max_accel_mm_s2 x it, through tracking, holding, watchdog, stale."""
+    p = CommandParams(deadband_mm=0.0)
+    c = OffsetController(p)
+    head = HeadHistory()
+    stamp = send = 1_000 * MS
+    clock = None  # the frames' clock: the newest stamp or tick time so far (s)
+    newest = None
+    last = Command(0.0, 0.0, "waiting")
+    for kind, step, age_ms, value in events:
+        if kind == "frame":
+            stamp += step * MS
+            send = max(send, stamp + int(age_ms * MS))
+            head.add(stamp, c.offset_mm)
+            age = frame_age_s(stamp, send)
+            cmd = c.update_path(value, stamp, age) if law == "path" else \
+                c.update(value, stamp, head, age)
+            if newest is not None and stamp <= newest:
+                assert cmd == last  # changes nothing
+                continue
+            newest = stamp
+            at = stamp * 1e-9
+        else:
+            send += step * MS
+            at = max(send, newest or 0) * 1e-9
+            cmd = c.tick(at)
+        advance = 0.0 if clock is None else max(at - clock, 0.0)
+        clock = at if clock is None else max(clock, at)
+        assert abs(cmd.velocity_mm_s) <= p.max_velocity_mm_s + 1e-9
+        assert abs(cmd.offset_mm) <= p.max_offset_mm + 1e-12
+        assert abs(cmd.offset_mm - last.offset_mm) <= p.max_velocity_mm_s * advance + 1e-9
+        assert abs(cmd.velocity_mm_s - last.velocity_mm_s) <= p.max_accel_mm_s2 * advance + 1e-6
+        last = cmd
 
 
 # -------------------------------------------------------------- servo model

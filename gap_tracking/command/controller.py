@@ -39,6 +39,15 @@ watchdog: the setpoint brakes to a stop inside the acceleration limit and
 holds; after ``watchdog_s`` without a valid estimate the state says
 "watchdog". Whatever the input (NaN, huge, alternating, late), the outputs
 stay inside the limits.
+
+The law runs on one clock, the frames': the stamps of the frames and the times
+``tick`` is given (which the caller keeps on the frames' clock), never going
+back. A frame no newer than the newest one seen changes nothing (its command
+is the last one); a frame older than the clock (a tick ran ahead of it) moves
+nothing until the stamps pass the clock. So between any two commands the
+setpoint moves at most ``max_velocity_mm_s`` x the clock's advance, its
+velocity changes at most ``max_accel_mm_s2`` x it, through every state
+(tracking, holding, watchdog, stale, disabled).
 """
 
 from __future__ import annotations
@@ -151,31 +160,38 @@ class OffsetController:
         self.integral_mm_s = 0.0
         self.seam_rate_mm_s = 0.0
         self.last_good_s: float | None = None
-        self.last_s: float | None = None
-        self.last_frame_s: float | None = None
+        self.last_s: float | None = None  # the clock (s, the frames')
         self.state = "waiting"
         self.rate.reset()
         self._frames: deque[tuple[int, float]] = deque(maxlen=MAX_PENDING_FRAMES)
         self._last_seen: tuple[int, float] | None = None
+        self.newest_frame_ns: int | None = None  # the newest frame's stamp
+        self.last_command = Command(0.0, offset_mm, self.state)
+
+    def braking_s(self) -> float:
+        """The longest the setpoint takes to stop from any speed (s)."""
+        p = self.params
+        return p.max_velocity_mm_s / p.max_accel_mm_s2 + 2.0 * SUBSTEP_S
+
+    def _is_old(self, stamp_ns: int) -> bool:
+        """A frame no newer than the newest one seen (a duplicate, one out of order):
+        nothing to act on. Else it becomes the newest."""
+        if self.newest_frame_ns is not None and stamp_ns <= self.newest_frame_ns:
+            return True
+        self.newest_frame_ns = stamp_ns
+        return False
+
+    def _out(self, cmd: Command) -> Command:
+        self.last_command = cmd
+        return cmd
 
     # ------------------------------------------------------------ limits
     def _dt(self, now_s: float) -> float:
+        """How far the clock advances to ``now_s`` (s; 0 for a time behind it), at most
+        MAX_STEP_S of it integrated; the clock never goes back."""
         dt = 0.0 if self.last_s is None else max(0.0, min(now_s - self.last_s, MAX_STEP_S))
         self.last_s = now_s if self.last_s is None else max(self.last_s, now_s)
         return dt
-
-    def _frame_dt(self, stamp_s: float) -> float:
-        """``_dt`` for a frame. The watchdog's ticks run on the wall clock and may carry the
-        clock past the frames' stamps (a lock-step or slowed-down run keeps its frames in
-        frame time): a frame newer than every frame before it but older than the ticked
-        clock restarts the clock at its stamp, with no motion of its own, so tracking
-        resumes at once instead of freezing until the stamps catch up."""
-        newest = self.last_frame_s
-        self.last_frame_s = stamp_s if newest is None else max(newest, stamp_s)
-        if newest is not None and self.last_s is not None and newest < stamp_s < self.last_s:
-            self.last_s = stamp_s
-            return 0.0
-        return self._dt(stamp_s)
 
     def _stop_speed(self, distance_mm: float, dt: float) -> float:
         """The highest speed (mm/s) from which steps of ``dt`` braking at the acceleration
@@ -223,13 +239,15 @@ class OffsetController:
         leaves (s, ``frame_age_s``). The estimator's own path-frame estimate (the head
         position it used + its deviation), so no feedback is needed here."""
         stamp_s = stamp_ns * 1e-9
+        if self._is_old(stamp_ns):
+            return self.last_command
         if self.is_stale(age_s):
-            return self._stale(stamp_s)
+            return self._out(self._stale(stamp_s))
         if not self._accepts(path_mm, stamp_s):
-            return self._idle(stamp_s)
-        dt = self._frame_dt(stamp_s)
+            return self._out(self._idle(stamp_s))
+        dt = self._dt(stamp_s)
         self.seam_rate_mm_s = self._seam_rate(stamp_s, path_mm)
-        return self._track(path_mm, 0, age_s, dt)
+        return self._out(self._track(path_mm, 0, age_s, dt))
 
     def update(self, deviation_mm: float, stamp_ns: int, head: HeadHistory | None = None,
                age_s: float = 0.0) -> Command:
@@ -238,11 +256,13 @@ class OffsetController:
         when this command leaves (s, ``frame_age_s``)."""
         p = self.params
         stamp_s = stamp_ns * 1e-9
+        if self._is_old(stamp_ns):
+            return self.last_command
         if self.is_stale(age_s):
-            return self._stale(stamp_s)
+            return self._out(self._stale(stamp_s))
         if not self._accepts(deviation_mm, stamp_s):
-            return self._idle(stamp_s)
-        dt = self._frame_dt(stamp_s)
+            return self._out(self._idle(stamp_s))
+        dt = self._dt(stamp_s)
         error = 0.0 if abs(deviation_mm) <= p.deadband_mm else deviation_mm
         self._frames.append((stamp_ns, error))
         seen = self._seam_points(head) if head is not None else None
@@ -253,9 +273,9 @@ class OffsetController:
             limit = p.max_velocity_mm_s
             self.integral_mm_s = max(-limit, min(limit, self.integral_mm_s))  # anti-windup
             self._move(p.kp_per_s * error + self.integral_mm_s, dt)
-            return Command(self.velocity_mm_s, self.offset_mm, self.state)
+            return self._out(Command(self.velocity_mm_s, self.offset_mm, self.state))
         seen_ns, g = seen
-        return self._track(g, stamp_ns - seen_ns, age_s, dt)
+        return self._out(self._track(g, stamp_ns - seen_ns, age_s, dt))
 
     def _seam_rate(self, t_s: float, g_mm: float) -> float:
         """The fitted seam rate, no faster than ``max_seam_rate_mm_s``: a step in the seam
@@ -328,8 +348,9 @@ class OffsetController:
         return self._last_seen
 
     def tick(self, now_s: float) -> Command:
-        """No valid estimate now: brake to a stop inside the limits and hold the offset;
-        the state turns "watchdog" once ``watchdog_s`` passed without a valid estimate."""
+        """No valid estimate at ``now_s`` (on the frames' clock): brake to a stop inside the
+        limits and hold the offset; the state turns "watchdog" once ``watchdog_s`` passed
+        without a valid estimate."""
         self._move(0.0, self._dt(now_s))
         self.integral_mm_s = 0.0
         if self.last_good_s is None:
@@ -338,4 +359,4 @@ class OffsetController:
             self.state = "watchdog"
         else:
             self.state = "holding"
-        return Command(self.velocity_mm_s, self.offset_mm, self.state)
+        return self._out(Command(self.velocity_mm_s, self.offset_mm, self.state))

@@ -90,6 +90,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
             "command.twist_position_gain_per_s": p.twist_position_gain_per_s})
         self.head = HeadHistory()
         self.last_stamp = 0
+        self.frames_on_clock = True  # the last frame was stamped on this node's clock
         # When the newest valid estimate's frame was exposed (monotonic s): its receipt
         # time less its age, so delivery delays never lengthen the watchdog's time.
         self.last_good_wall: float | None = None
@@ -220,6 +221,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
                     "time: motion stopped, offset held")
         self.frame_watchdog = cmd.state == "watchdog"
         self.last_stamp = stamp
+        self.frames_on_clock = on_clock(stamp, now_ns)
         self._publish(cmd, stamp)
         self.pub_sent.publish(wire.time_reference(stamp, self.params.command_frame_id,
                                                   time.time_ns(), "offset_command"))
@@ -297,7 +299,12 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
                     self.diag.count("watchdog_trips")
                     self.get_logger().warning(
                         f"no valid estimate for {quiet:.3f} s: motion stopped, offset held")
-            cmd = self.controller.tick(self.last_stamp / NS + quiet)
+            # The law's clock is the frames'. Frames stamped on this node's clock: the
+            # quiet time is theirs too. Frames in frame time (a replay, lock-step): the
+            # tick takes that clock only as far as braking needs, so the frames that
+            # come after are not behind it (they would move nothing until they passed it).
+            ahead = quiet if self.frames_on_clock else min(quiet, self.controller.braking_s())
+            cmd = self.controller.tick(self.last_stamp / NS + ahead)
             if ended:
                 cmd = Command(cmd.velocity_mm_s, cmd.offset_mm, "end of stream")
             self._publish(cmd, self.last_stamp)
