@@ -278,10 +278,10 @@ EVENT = st.one_of(
 
 
 @settings(max_examples=200, deadline=None)
-@given(events=st.lists(EVENT, min_size=10, max_size=400), law=st.sampled_from(["path",
-                                                                              "deviation"]))
+@given(events=st.lists(EVENT, min_size=10, max_size=400),
+       law=st.sampled_from(["path", "deviation"]))
 def test_on_the_frames_clock_the_limits_hold_through_every_state(events: list,
-                                                                   law: str) -> None:
+                                                                 law: str) -> None:
     """Random streams: NaN and huge estimates, duplicate, reversed, late and stale frames,
     watchdog ticks between them (their times never going back, as the node gives them).
     A frame no newer than the newest one seen changes nothing; between any two commands
