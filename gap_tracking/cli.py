@@ -22,6 +22,17 @@ EXIT_BAD_INPUT = 2
 DEFAULT_FEATURES = "pf_estimate"
 
 
+def _positive_int(text: str) -> int:
+    """An integer >= 1 (argparse type): exit 2 naming the value otherwise."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
 def _add_config(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, default=None,
                    help="parameter YAML overlaid on the default config/gap_tracking.yaml")
@@ -273,13 +284,20 @@ def cmd_bench(args: argparse.Namespace) -> int:
     if args.soak:
         from gap_tracking.graph_bench import format_soak, run_soak
         from gap_tracking.launch import deployment_groups
-        deployment_groups(args.deployment)  # a bad layout is refused before anything runs
-        soak = run_soak(args.soak, args.deployment, args.realtime, progress=not args.json)
+        deployment = args.deployment or "cell"
+        deployment_groups(deployment)  # a bad layout is refused before anything runs
+        soak = run_soak(args.soak, deployment, args.realtime, progress=not args.json)
         print(json.dumps(soak) if args.json else format_soak(soak))
         return 0 if "error" not in soak else 1
     if args.graph:
-        from gap_tracking.graph_bench import format_graph_bench, run_graph_bench
-        graph = run_graph_bench(loops=args.loops, progress=not args.json)
+        from gap_tracking.graph_bench import MODES, format_graph_bench, run_graph_bench
+        from gap_tracking.launch import deployment_groups
+        modes = MODES
+        if args.deployment:  # one mode only, as launch takes it
+            deployment_groups(args.deployment)
+            modes = (args.deployment + (" --realtime" if args.realtime else ""),)
+        graph = run_graph_bench(loops=args.loops, modes=modes, repeat=args.repeat,
+                                progress=not args.json)
         print(json.dumps(graph) if args.json else format_graph_bench(graph))
         return 0
     from gap_tracking.bench import format_bench, run_bench
@@ -514,13 +532,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--soak", type=float, default=0.0, metavar="MINUTES",
                    help="a real-time replay this long, recorded: drops, RSS at start and "
                         "end, latency per minute")
-    p.add_argument("--deployment", default="cell", metavar="MODE|LAYOUT",
+    p.add_argument("--deployment", default=None, metavar="MODE|LAYOUT",
                    help="--soak: how the nodes share processes, as for launch (default cell: "
                         "measurement, estimator and command in one, camera and servo in "
-                        "another)")
-    p.add_argument("--realtime", action="store_true", help="--soak: as launch --realtime")
+                        "another); --graph: this deployment only (default: every mode)")
+    p.add_argument("--realtime", action="store_true",
+                   help="--soak, --graph --deployment: as launch --realtime")
     p.add_argument("--loops", type=int, default=10,
                    help="--graph: seconds of replay (1000-frame loops of paper_ramp)")
+    p.add_argument("--repeat", type=_positive_int, default=1, metavar="N",
+                   help="--graph: run each deployment N times back to back and print each "
+                        "run and the worst")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     _add_config(p)
     p.set_defaults(func=cmd_bench)

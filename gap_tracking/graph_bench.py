@@ -14,8 +14,13 @@ launcher in a subprocess, as a user starts them:
   exposure-to-command latency the command node measured.
 
 For both, the CPU time (user + system, from /proc) and the peak resident
-memory of every process of the run. Figures are this machine's: a
-benchmark, not a test.
+memory of every process of the run. Beside each replay, the machine's own
+floor: a bare loop waking every 1 ms for ``FLOOR_S`` under the scheduling
+the tracker's processes get in that mode, measured just before the replay
+(``realtime.wakeup_floor``): how late the machine itself wakes a process.
+``repeat`` runs each mode that many times back to back, and the report
+gives each run and the worst (a run is judged by its worst). Figures are
+this machine's: a benchmark, not a test.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import math
 import os
 import random
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -37,6 +43,7 @@ import numpy as np
 # Deployment modes (``launch --deployment``), each optionally with the launcher's own flags.
 MODES = ("per-node", "cell", "cell --realtime", "single", "single --realtime")
 POLL_S = 0.1
+FLOOR_S = 5.0  # the wake-up floor beside each replay: 5 000 wake-ups
 SOAK_SETTLE_S = 20.0  # a soak's "start" memory: this long after the launch began
 TICKS = os.sysconf("SC_CLK_TCK")
 
@@ -151,6 +158,7 @@ def bench_replay(bag: Path, mode: str, loops: int, work: Path) -> dict[str, Any]
         out["error"] = run.stdout[-800:]
         return out
     lat, _, _ = run_latency_ms(run_bag)
+    shutil.rmtree(run_bag)  # figures taken: the next run of this mode records anew
     out.update(frames=int(dropped.group(1)), dropped=int(dropped.group(2)),
                latency=_percentiles(lat),
                p99_per_second_ms=[float(np.percentile(lat[i:i + 1000], 99))
@@ -175,6 +183,40 @@ def bench_closed_loop(mode: str) -> dict[str, Any]:
                         "max_ms": float(lat.group(4))},
                p99_per_second_ms=[float(x) for x in lat.group(5).split()])
     return out
+
+
+def bench_wakeup_floor(mode: str, seconds: float = FLOOR_S) -> dict[str, Any]:
+    """The machine's wake-up floor (``realtime.wakeup_floor``) under the scheduling the
+    critical path gets in ``mode`` (``launch.scheduling``), in a process of its own."""
+    import json
+
+    from gap_tracking.launch import scheduling
+    spec = scheduling("gap_measurement", "--realtime" in mode.split())
+    out = subprocess.run([sys.executable, "-m", "gap_tracking.realtime", "floor",
+                          str(seconds), *([spec] if spec else [])],
+                         capture_output=True, text=True, timeout=seconds + 60)
+    if out.returncode != 0:
+        return {"error": out.stderr[-300:]}
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def worst_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The worst of repeated runs of one kind: the highest latency p99 and max, the most
+    frames dropped, the lowest beam on gap, the highest floor p99; failed runs counted."""
+    ok = [r for r in runs if "error" not in r]
+    worst: dict[str, Any] = {"runs": len(runs), "failed": len(runs) - len(ok)}
+    if not ok:
+        return worst
+    worst["p99_ms"] = max(r["latency"]["p99_ms"] for r in ok)
+    worst["max_ms"] = max(r["latency"]["max_ms"] for r in ok)
+    if all("dropped" in r for r in ok):
+        worst["dropped"] = max(r["dropped"] for r in ok)
+    if all("beam_on_gap" in r for r in ok):
+        worst["beam_on_gap"] = min(r["beam_on_gap"] for r in ok)
+    floors = [r["floor"]["p99_ms"] for r in ok if "p99_ms" in r.get("floor", {})]
+    if floors:
+        worst["floor_p99_ms"] = max(floors)
+    return worst
 
 
 def bench_messaging_floor(seconds: float = 5.0) -> dict[str, float]:
@@ -254,24 +296,33 @@ def format_soak(r: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def run_graph_bench(loops: int = 10, modes: tuple[str, ...] = MODES,
-                    progress: bool = True) -> dict[str, Any]:
-    """Every mode, replay and closed loop; the report of ``format_graph_bench``."""
+def run_graph_bench(loops: int = 10, modes: tuple[str, ...] = MODES, repeat: int = 1,
+                    progress: bool = True, floor_s: float = FLOOR_S) -> dict[str, Any]:
+    """Every mode ``repeat`` times back to back, each time the wake-up floor, the replay
+    and the closed loop; the report of ``format_graph_bench``."""
     from gap_tracking.camera.scenarios import get_scenario
     from gap_tracking.camera.synth import write_scenario_bag
     from gap_tracking.config import load_config
-    report: dict[str, Any] = {"loops": loops, "modes": {},
+    report: dict[str, Any] = {"loops": loops, "repeat": repeat, "modes": {},
                               "messaging_floor": bench_messaging_floor()}
     with tempfile.TemporaryDirectory(prefix="gap_tracking_graph_bench_") as tmp:
         work = Path(tmp)
         bag = work / "paper_ramp"
         write_scenario_bag(get_scenario("paper_ramp"), load_config(), bag, progress=False)
         for i, mode in enumerate(modes, 1):
-            if progress:
-                print(f"[{i}/{len(modes)}] {mode}: replay of {loops} s, then closed loop ...",
-                      file=sys.stderr, flush=True)
-            report["modes"][mode] = {"replay": bench_replay(bag, mode, loops, work),
-                                     "closed_loop": bench_closed_loop(mode)}
+            runs: dict[str, list[dict[str, Any]]] = {"replay": [], "closed_loop": []}
+            for k in range(1, repeat + 1):
+                if progress:
+                    print(f"[{i}/{len(modes)}] {mode}, run {k}/{repeat}: floor {floor_s:g} s, "
+                          f"replay of {loops} s, then closed loop ...", file=sys.stderr,
+                          flush=True)
+                floor = bench_wakeup_floor(mode, floor_s)
+                for kind, run in (("replay", bench_replay(bag, mode, loops, work)),
+                                  ("closed_loop", bench_closed_loop(mode))):
+                    run["floor"] = floor
+                    runs[kind].append(run)
+            report["modes"][mode] = {kind: {"runs": r, "worst": worst_of(r)}
+                                     for kind, r in runs.items()}
     return report
 
 
@@ -281,29 +332,54 @@ def format_graph_bench(report: dict[str, Any]) -> str:
     lines = [f"messaging floor, 1000 messages/s between two processes, no work: publisher "
              f"{f['pub_cpu_share']:.0%} of a core, subscriber {f['sub_cpu_share']:.0%} "
              f"({f['taken']} taken)"]
-    for mode, runs in report["modes"].items():
+    for mode, kinds in report["modes"].items():
         lines.append(f"deployment {mode}")
-        for kind, r in runs.items():
-            if "error" in r:
-                lines.append(f"  {kind}: FAILED (exit {r['returncode']}): {r['error'][-300:]}")
-                continue
-            lat = r["latency"]
-            head = (f"  {kind}: latency p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} "
-                    f"ms, max {lat['max_ms']:.2f} ms")
-            if kind == "replay":
-                head += f"; {r['frames']} frames, {r['dropped']} dropped"
-            else:
-                head += (f"; beam on gap {r['beam_on_gap']:.2%}, "
-                         f"{'kept' if r['kept_real_time'] else 'did NOT keep'} real time")
-            lines.append(head)
-            lines.append("    p99 per second (ms): " +
-                         " ".join(f"{v:.1f}" for v in r["p99_per_second_ms"]))
-            shares = [u["streaming_cpu_share"] for u in r["processes"].values()]
-            for name, use in sorted(r["processes"].items()):
-                lines.append(f"    {name:<48} CPU {use['cpu_s']:6.2f} s in a "
-                             f"{r['wall_s']:.0f} s launch, {use['streaming_cpu_share']:4.0%} "
-                             f"of a core while streaming, peak RSS {use['rss_mb']:6.0f} MB")
-            if all(math.isfinite(x) for x in shares):
-                lines.append(f"    all processes while streaming: {sum(shares):.0%} of a core "
-                             f"({os.cpu_count()} cores)")
+        for kind, both in kinds.items():
+            runs = both["runs"]
+            for k, r in enumerate(runs, 1):
+                lines.extend(_format_run(kind if len(runs) == 1 else f"{kind} {k}", r))
+            if len(runs) > 1:
+                lines.append(f"  {kind}: worst of {len(runs)}: " + _format_worst(both["worst"]))
     return "\n".join(lines)
+
+
+def _format_worst(w: dict[str, Any]) -> str:
+    if "p99_ms" not in w:
+        return f"all {w['runs']} failed"
+    out = f"p99 {w['p99_ms']:.2f} ms, max {w['max_ms']:.2f} ms"
+    if "floor_p99_ms" in w:
+        out += f" (floor p99 {w['floor_p99_ms']:.2f} ms)"
+    if "dropped" in w:
+        out += f", {w['dropped']} dropped"
+    if "beam_on_gap" in w:
+        out += f", beam on gap {w['beam_on_gap']:.2%}"
+    return out + (f"; {w['failed']} runs FAILED" if w["failed"] else "")
+
+
+def _format_run(kind: str, r: dict[str, Any]) -> list[str]:
+    """One run's lines."""
+    if "error" in r:
+        return [f"  {kind}: FAILED (exit {r['returncode']}): {r['error'][-300:]}"]
+    lat = r["latency"]
+    head = (f"  {kind}: latency p50 {lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} "
+            f"ms, max {lat['max_ms']:.2f} ms")
+    floor = r.get("floor", {})
+    if "p99_ms" in floor:
+        head += (f" (the machine's floor, the same scheduling: wake-up p99 "
+                 f"{floor['p99_ms']:.2f} ms, max {floor['max_ms']:.2f} ms)")
+    if "frames" in r:
+        head += f"; {r['frames']} frames, {r['dropped']} dropped"
+    else:
+        head += (f"; beam on gap {r['beam_on_gap']:.2%}, "
+                 f"{'kept' if r['kept_real_time'] else 'did NOT keep'} real time")
+    lines = [head, "    p99 per second (ms): " +
+             " ".join(f"{v:.1f}" for v in r["p99_per_second_ms"])]
+    shares = [u["streaming_cpu_share"] for u in r["processes"].values()]
+    for name, use in sorted(r["processes"].items()):
+        lines.append(f"    {name:<48} CPU {use['cpu_s']:6.2f} s in a "
+                     f"{r['wall_s']:.0f} s launch, {use['streaming_cpu_share']:4.0%} "
+                     f"of a core while streaming, peak RSS {use['rss_mb']:6.0f} MB")
+    if all(math.isfinite(x) for x in shares):
+        lines.append(f"    all processes while streaming: {sum(shares):.0%} of a core "
+                     f"({os.cpu_count()} cores)")
+    return lines

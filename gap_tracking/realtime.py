@@ -44,3 +44,45 @@ def apply_scheduling(spec: str) -> str:
 
 
 MCL_CURRENT, MCL_FUTURE = 1, 2  # <sys/mman.h>
+
+
+def wakeup_floor(seconds: float, period_s: float = 0.001) -> dict[str, float]:
+    """The machine's own floor under this process's scheduling: a bare loop waking every
+    ``period_s`` on absolute deadlines for ``seconds``, how late each wake-up was (ms:
+    p50, p99, p99.9, max; and the wake-ups). What no graph on this machine can beat."""
+    import time
+
+    import numpy as np
+    n = max(1, int(round(seconds / period_s)))
+    late = np.empty(n)
+    deadline = time.monotonic() + period_s
+    for k in range(n):
+        pause = deadline - time.monotonic()
+        if pause > 0:
+            time.sleep(pause)
+        late[k] = max(time.monotonic() - deadline, 0.0)
+        deadline += period_s
+    ms = late * 1e3
+    return {"wakeups": n, "p50_ms": float(np.percentile(ms, 50)),
+            "p99_ms": float(np.percentile(ms, 99)), "p999_ms": float(np.percentile(ms, 99.9)),
+            "max_ms": float(ms.max())}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m gap_tracking.realtime floor SECONDS [SPEC]``: the wake-up floor under
+    scheduling SPEC (``apply_scheduling``), one JSON line."""
+    import json
+    args = sys.argv[1:] if argv is None else argv
+    if len(args) not in (2, 3) or args[0] != "floor":
+        print("usage: python -m gap_tracking.realtime floor SECONDS [fifo:P|nice:N]",
+              file=sys.stderr)
+        return 2
+    not_applied = apply_scheduling(args[2] if len(args) == 3 else "")
+    out: dict[str, object] = dict(wakeup_floor(float(args[1])))
+    out["scheduling"] = args[2] if len(args) == 3 and not not_applied else "normal"
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -93,3 +93,50 @@ def test_bench_decode_estimate(benchmark, path: str) -> None:
     decode = (lambda b: deserialize_message(b, PoseWithCovarianceStamped).pose.pose.position.y) \
         if path == "rclpy" else (lambda b: wire.read_pose_y(b)[2])
     assert benchmark(decode, raw) == 1e-4
+
+
+def test_the_wakeup_floor_is_measured_under_the_scheduling_asked() -> None:
+    """The machine's floor: 300 wake-ups 1 ms apart, how late each was; under SCHED_FIFO
+    where this process may use it (root here), or said to be normal."""
+    import subprocess
+    import sys
+    for spec in ("", "fifo:10"):
+        out = subprocess.run([sys.executable, "-m", "gap_tracking.realtime", "floor", "0.3",
+                              *([spec] if spec else [])], capture_output=True, text=True,
+                             check=True).stdout
+        floor = json.loads(out)
+        assert floor["wakeups"] == 300
+        assert 0.0 <= floor["p50_ms"] <= floor["p99_ms"] <= floor["p999_ms"] <= floor["max_ms"]
+        assert floor["scheduling"] in ((spec or "normal"), "normal")
+    bad = subprocess.run([sys.executable, "-m", "gap_tracking.realtime", "flor", "1"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "usage" in bad.stderr
+
+
+def test_the_worst_of_repeated_runs_is_each_figure_at_its_worst() -> None:
+    from gap_tracking.graph_bench import worst_of
+
+    def run(p99: float, mx: float, dropped: int, floor: float) -> dict:
+        return {"latency": {"p50_ms": 0.5, "p99_ms": p99, "max_ms": mx}, "dropped": dropped,
+                "floor": {"p99_ms": floor}}
+    failed = {"error": "x", "returncode": 1}
+    worst = worst_of([run(1.1, 3.0, 0, 0.05), run(2.9, 2.0, 4, 0.4), failed])
+    assert worst == {"runs": 3, "failed": 1, "p99_ms": 2.9, "max_ms": 3.0, "dropped": 4,
+                     "floor_p99_ms": 0.4}
+    loop = worst_of([{"latency": {"p99_ms": 1.0, "max_ms": 2.0}, "beam_on_gap": 0.995},
+                     {"latency": {"p99_ms": 0.9, "max_ms": 1.0}, "beam_on_gap": 0.97}])
+    assert loop["beam_on_gap"] == 0.97 and "dropped" not in loop
+
+
+@pytest.mark.slow
+@pytest.mark.graph
+def test_bench_graph_repeats_a_deployment_and_gives_the_worst() -> None:
+    """``bench --graph --deployment single --loops 1 --repeat 2``: each run with the
+    machine's floor beside it, then the worst of the two."""
+    out = run_cli("bench", "--graph", "--deployment", "single", "--loops", "1", "--repeat",
+                  "2", check=True, timeout=900).stdout
+    assert "deployment single" in out
+    for kind in ("replay 1", "replay 2", "closed_loop 1", "closed_loop 2"):
+        assert f"  {kind}: latency" in out, kind
+    assert out.count("the machine's floor, the same scheduling") == 4
+    assert "replay: worst of 2: p99" in out and "closed_loop: worst of 2: p99" in out
