@@ -965,4 +965,4 @@ def test_the_estimator_node_says_which_vibration_it_found(scenario_bag: BagFacto
     assert abs(float(final[1]) - 25.0) < 0.2 and abs(float(final[2]) - 0.02) < 0.003
     assert int(final[3]) < 100  # the quick looks
     graph, off = load_run(tmp_path / "graph"), load_run(tmp_path / "offline")
-    assert np.array_equal(graph.methods["pf_bp"], off.methods["pf_bp"])
+    assert np.array_equal(graph.methods["pf_bp"], off.methods["pf_bp"], equal_nan=True)
