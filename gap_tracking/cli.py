@@ -501,7 +501,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "lock-step)")
     p.add_argument("--realtime", action="store_true",
                    help="SCHED_FIFO + mlockall for the nodes (needs root or CAP_SYS_NICE; "
-                        "README, Real time)")
+                        "docs/benchmarks.md)")
     p.add_argument("--verbose", action="store_true", help="print every node log line")
     _add_config(p)
     p.set_defaults(func=cmd_launch)

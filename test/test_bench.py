@@ -60,7 +60,7 @@ def test_bench_cli_reports_figures_and_targets() -> None:
 
 # The nodes' wire path against rclpy's message objects, per message: what the
 # raw subscriptions and byte publishing save on each of the ~12 messages a
-# frame costs the graph (README, "Real time").
+# frame costs the graph (docs/benchmarks.md, "The graph on the wall clock").
 def _rclpy_pose_bytes(stamp_ns: int, y_m: float, var_m2: float) -> bytes:
     from geometry_msgs.msg import PoseWithCovarianceStamped
     from rclpy.serialization import serialize_message

@@ -108,7 +108,7 @@ def test_paced_replay_drops_no_frame(scenario_bag: BagFactory, tmp_path: Path,
     """Paced replay (not lock-step) at 250 frames/s, 2000 frames, stamps continued.
 
     Real time (1000 frames/s) is a benchmark on the machine at hand
-    (``gap-tracking bench --graph``, README "Real time"), not a test: here
+    (``gap-tracking bench --graph``, docs/benchmarks.md), not a test: here
     the graph must lose nothing when it has the time, in both modes.
     """
     args = ["--bag", str(scenario_bag("paper_ramp")), "--loop", "2", "--rate", "0.25",
@@ -135,7 +135,7 @@ def test_real_time_1000_fps_for_10_s_drops_no_frame(scenario_bag: BagFactory,
     """The issue's acceptance run: rate 1.0, 10 000 frames, one process per node.
 
     Every frame sent must have its measurement and its estimate in the bag.
-    Latency is reported (README, "Real time"), not asserted: it is the
+    Latency is reported (docs/benchmarks.md), not asserted: it is the
     machine's, while losing a frame is the graph's fault. On a machine too slow
     to run six processes at 1000 frames/s on two cores the test is skipped, with
     the figure that says so.
@@ -220,7 +220,7 @@ def test_closed_loop_keeps_the_beam_on_the_gap(tmp_path: Path, scenario: str,
     assert not _procs_on(domain), "processes left behind"
     doc = json.loads(run_cli("evaluate", tmp_path / "cl", "--json", check=True).stdout)
     # The 0.15 mm step: 99.0-99.1 % (the setpoint's velocity and acceleration limits and
-    # the axis' dead time and lag take 18 frames; README, "Closed loop").
+    # the axis' dead time and lag take 18 frames; docs/benchmarks.md).
     assert doc["closed_loop"]["beam_on_gap_fraction"] >= (0.985 if scenario == "step" else 0.99)
     if scenario == "vibration":
         assert doc["closed_loop"]["max_abs_deviation_mm"] < 0.05
@@ -302,7 +302,7 @@ def test_closed_loop_on_the_wall_clock_keeps_the_beam_on_the_gap(
     worst = re.search(r"max \|deviation\| ([\d.]+) mm", proc.stdout)
     assert worst is not None, proc.stdout[-2000:]
     if real_time_capable(chain_frames_per_s) or "did NOT keep real time" not in proc.stdout:
-        # 100 % in each of eight runs here (README, "Closed loop"); 0.24 % before the loop
+        # 100 % in each of eight runs here (docs/benchmarks.md); 0.24 % before the loop
         # ran on one clock. (A machine measured slow, loaded when measured, may still
         # keep real time: then it is held to the same.)
         assert float(beam.group(2)) >= 99.0, proc.stdout[-2000:]
@@ -413,7 +413,7 @@ rclpy.try_shutdown()
 
 
 # The victim in a process of its own, every other node (the command node among them) in
-# one more: the loop keeps real time on 2 cores (one process per node does not: README).
+# one more: the loop keeps real time on 2 cores (one per node does not: docs/benchmarks.md).
 KILLED = ["gap_measurement", "gap_estimator", "camera_replay", "servo_sim"]
 
 
@@ -462,7 +462,7 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
     counts, late = (out.splitlines() + [""])[:2]
     n_est, n_cmd, held, moved_for_s, moving = counts.split()
     # About 2 s of tracking (> 500 estimates on a machine that takes every frame; 411
-    # once on one that skips what it cannot take within 10 ms: README, "Closed loop").
+    # once on one that skips what it cannot take within 10 ms: docs/benchmarks.md).
     assert int(n_est) > 200 and int(n_cmd) > 200
     assert int(moving) > 50, err[-3000:]             # the head was tracking
     assert held == "1"                               # the robot was left at rest

@@ -556,7 +556,7 @@ def topic_counts(items: Sequence[str]) -> dict[str, int]:
 def make_executor() -> Any:
     """The executor of a node process: rclpy's EventsExecutor by default.
 
-    Measured here on the whole graph at 1000 frames/s (README, "Real time"):
+    Measured here on the whole graph at 1000 frames/s (docs/benchmarks.md):
     the SingleThreadedExecutor's per-callback cost made the graph fall
     behind and drop frames; the EventsExecutor keeps up.
     ``GAP_TRACKING_EXECUTOR=single`` picks the SingleThreadedExecutor.

@@ -15,7 +15,7 @@ With ``mcap`` it also writes what it serves to a Foxglove MCAP (the overlays
 of a recorded run at 30 frames a second, beside the recorder's ROS 2 bag).
 
 It runs in a process of its own at nice 19; the critical path pays one more
-reader of each topic (README, "Seeing what the tracker sees", measures it).
+reader of each topic (docs/views.md measures it).
 """
 
 from __future__ import annotations
