@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import struct
 from collections import deque
 from pathlib import Path
 from typing import Iterator
@@ -58,10 +59,11 @@ def iter_bag_frames(path: str | Path, camera: CameraGeometry) -> Iterator[Frame]
     """
     with open_image_bag(path) as bag:
         for index, (stamp, image, truth) in enumerate(paired_messages(bag)):
-            try:
-                pixels = image_to_array(image.decode(), camera)
-            except FrameError as exc:
-                raise FrameError(f"{bag.path}: frame {index} (stamp {stamp} ns): {exc}") \
+            try:  # the pixels a view into the message's bytes, as the nodes read them
+                pixels = image_to_array(wire.read_image(image.raw), camera)
+            except (FrameError, struct.error) as exc:
+                why = exc if isinstance(exc, FrameError) else "truncated image message"
+                raise FrameError(f"{bag.path}: frame {index} (stamp {stamp} ns): {why}") \
                     from None
-            y = float(truth.decode().point.y) if truth is not None else float("nan")
+            y = wire.read_point_stamped(truth.raw)[2] if truth is not None else float("nan")
             yield Frame(index, stamp, pixels, y)

@@ -247,3 +247,39 @@ def ridge_width(profile: np.ndarray, centre: int, templates: np.ndarray, sigmas:
             step = 0.5 * (np.log(sigmas[best + 1]) - np.log(sigmas[best - 1]))
             log_s += 0.5 * (a - c) / denom * step
     return np.exp(log_s)
+
+
+@njit(cache=True, nogil=True)
+def region_front(frame: np.ndarray, level: int, row0: int, col0: int, seen: np.ndarray,
+                 queue: np.ndarray) -> tuple[int, int, int]:
+    """The 8-connected region of pixels >= ``level`` holding (row0, col0) in ``frame``,
+    by a breadth-first fill (its cost is the region's, not the frame's): its foremost
+    (largest) row and the first and last column of its pixels on that row; (-1, -1, -1)
+    when the seed is below level. The same region as ``cv2.connectedComponents``'
+    label of the seed. ``seen`` (H, W) bool all False and ``queue`` (H * W,) int64 are
+    work buffers; ``seen`` is left all False again."""
+    h, w = frame.shape
+    if frame[row0, col0] < level:
+        return -1, -1, -1
+    queue[0] = row0 * w + col0
+    seen[row0, col0] = True
+    head, tail = 0, 1
+    front, first, last = row0, col0, col0
+    while head < tail:
+        r, c = divmod(queue[head], w)
+        head += 1
+        if r > front:
+            front, first, last = r, c, c
+        elif r == front:
+            first, last = min(first, c), max(last, c)
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < h and 0 <= cc < w and not seen[rr, cc] and frame[rr, cc] >= level:
+                    seen[rr, cc] = True
+                    queue[tail] = rr * w + cc
+                    tail += 1
+    for k in range(tail):
+        r, c = divmod(queue[k], w)
+        seen[r, c] = False
+    return front, first, last

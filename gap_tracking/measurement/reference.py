@@ -15,11 +15,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from gap_tracking.camera.mounting import Mounting
 from gap_tracking.config import CameraGeometry, ReferenceMeasurementParams
+from gap_tracking.measurement import kernels
 
 
 @dataclass(frozen=True)
@@ -39,16 +39,22 @@ def plateau_peak(profile: np.ndarray) -> float:
 
 def keyhole_front_point(frame: np.ndarray, camera: CameraGeometry,
                         threshold_dn: int) -> float:
-    """Column of the foremost row of the saturated region holding the beam pixel (NaN if none)."""
-    mask = (frame >= threshold_dn).astype(np.uint8)
-    if not mask[camera.beam_row_px, camera.beam_col_px]:
+    """Column of the foremost row of the saturated region holding the beam pixel (NaN if
+    none): the centre of that row's pixels of the region."""
+    h, w = frame.shape
+    buffers = _BUFFERS.get((h, w))
+    if buffers is None:
+        buffers = _BUFFERS[(h, w)] = (np.zeros((h, w), dtype=np.bool_),
+                                      np.empty(h * w, dtype=np.int64))
+    front, first, last = kernels.region_front(frame, threshold_dn, camera.beam_row_px,
+                                              camera.beam_col_px, *buffers)
+    if front < 0:
         return float("nan")
-    _, labels = cv2.connectedComponents(mask, connectivity=8)
-    blob = labels == labels[camera.beam_row_px, camera.beam_col_px]
-    rows = np.flatnonzero(blob.any(axis=1))
-    front = rows[-1]
-    cols = np.flatnonzero(blob[front])
-    return float(cols[0] + cols[-1]) / 2.0
+    return float(first + last) / 2.0
+
+
+# Work buffers of the region fill, one pair per image size (a frame's worth each).
+_BUFFERS: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
 
 
 def measure_reference(frame: np.ndarray, camera: CameraGeometry,
