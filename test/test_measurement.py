@@ -45,6 +45,35 @@ def test_better_than_the_papers_reference(config: Config) -> None:
     assert np.sqrt(np.nanmean(np.square(ours))) < 0.6 * np.sqrt(np.nanmean(np.square(ref)))
 
 
+def test_the_papers_keyhole_point_is_the_front_of_opencvs_connected_region(
+        config: Config) -> None:
+    """The reference's keyhole front point (a fill from the beam pixel) against OpenCV's
+    labelling of the whole frame: the same column on every frame, at the keyhole's
+    level and at lower ones whose regions reach far across the frame; a saturated
+    frame (the region is the frame) and a dark one (no region) too."""
+    from gap_tracking.measurement.reference import keyhole_front_point
+    cam = config.camera
+
+    def opencv(frame: np.ndarray, level: int) -> float:
+        mask = (frame >= level).astype(np.uint8)
+        if not mask[cam.beam_row_px, cam.beam_col_px]:
+            return float("nan")
+        _, labels = cv2.connectedComponents(mask, connectivity=8)
+        blob = labels == labels[cam.beam_row_px, cam.beam_col_px]
+        front = np.flatnonzero(blob.any(axis=1))[-1]
+        cols = np.flatnonzero(blob[front])
+        return float(cols[0] + cols[-1]) / 2.0
+
+    r = IrCameraRenderer(cam, config.renderer, 12)
+    frames = [r.render(float(d), Occlusion("spatter") if k % 7 == 0 else None)
+              for k, d in enumerate(np.linspace(-0.3, 0.3, 60))]
+    shape = (cam.height_px, cam.width_px)
+    frames += [np.full(shape, 255, np.uint8), np.zeros(shape, np.uint8)]
+    for level in (250, 200, 100, 30):
+        ours = [keyhole_front_point(f, cam, level) for f in frames]
+        assert np.array_equal(ours, [opencv(f, level) for f in frames], equal_nan=True), level
+
+
 def test_occluded_frames_say_no_valid_gap(config: Config) -> None:
     r = IrCameraRenderer(config.camera, config.renderer, 10)
     m = _measurer(config)
