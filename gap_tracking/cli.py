@@ -223,7 +223,7 @@ def cmd_view(args: argparse.Namespace) -> int:
                             title=f"{args.run_bag.name}: frames {first}-{last}")
         print(f"view: sheet of frames {', '.join(map(str, shown))} -> {args.sheet}")
     if args.mcap is not None:
-        from gap_tracking.view import write_foxglove_mcap
+        from gap_tracking.foxglove_view import write_foxglove_mcap
         n = write_foxglove_mcap(frames, config.camera, args.mcap)
         print(f"view: {n} Foxglove messages (image, annotations, deviation) -> {args.mcap}")
     return 0

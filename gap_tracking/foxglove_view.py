@@ -18,10 +18,12 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from gap_tracking import view
 from gap_tracking.camera.mounting import weld_geometry
 from gap_tracking.config import CameraGeometry
 from gap_tracking.measurement.robust import Measurement
@@ -53,7 +55,6 @@ class FrameMessages:
     pixels drawn on them are the weld frame's (the weld advancing down)."""
 
     def __init__(self, camera: CameraGeometry, frame_id: str | None = None) -> None:
-        from gap_tracking import view
         self.camera = weld_geometry(camera)
         self.frame_id = frame_id or camera.frame_id
         self.colours = {"p1": view.P1_ROW, "ridge": view.RIDGE, "front": view.FRONT,
@@ -149,3 +150,24 @@ class FoxgloveChannels:
             self.annotations.log(build.annotations(stamp_ns, m, measured_mm, estimate_mm,
                                                    truth_mm), **t)
         self.deviation.log(build.deviation(index, m, measured_mm, estimate_mm, truth_mm), **t)
+
+
+def write_foxglove_mcap(frames: list[view.ViewFrame], camera: CameraGeometry,
+                        out: Path) -> int:
+    """An MCAP the Foxglove app opens with the overlays (``foxglove_view``): each frame's
+    image, annotations and deviations, logged at the frame's stamp; messages written."""
+    import foxglove
+    from foxglove.mcap import MCAPWriteOptions
+    context = foxglove.Context()
+    # Uncompressed chunks: any MCAP reader opens it without a zstd codec (the frames'
+    # sensor noise barely compresses anyway).
+    writer = foxglove.open_mcap(str(out), context=context,
+                                writer_options=MCAPWriteOptions(compression=None))
+    try:
+        channels, build = FoxgloveChannels(context), FrameMessages(camera)
+        for f in frames:
+            channels.log(build, f.index, f.stamp_ns, f.image, f.measurement, f.measured_mm,
+                         f.estimate_mm, f.truth_mm, log_time_ns=f.stamp_ns)
+    finally:
+        writer.close()
+    return 3 * len(frames)

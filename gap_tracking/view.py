@@ -333,25 +333,3 @@ def write_sheet(frames: list[ViewFrame], camera: CameraGeometry, out: Path,
     if not cv2.imwrite(str(out), sheet):
         raise GapTrackingError(f"{out}: cannot write the contact sheet (a .png path?)")
     return [frames[i].index + 1 for i in picks]
-
-
-def write_foxglove_mcap(frames: list[ViewFrame], camera: CameraGeometry, out: Path) -> int:
-    """An MCAP the Foxglove app opens with the overlays (``foxglove_view``): each frame's
-    image, annotations and deviations, logged at the frame's stamp; messages written."""
-    import foxglove
-
-    from gap_tracking.foxglove_view import FoxgloveChannels, FrameMessages
-    from foxglove.mcap import MCAPWriteOptions
-    context = foxglove.Context()
-    # Uncompressed chunks: any MCAP reader opens it without a zstd codec (the frames'
-    # sensor noise barely compresses anyway).
-    writer = foxglove.open_mcap(str(out), context=context,
-                                writer_options=MCAPWriteOptions(compression=None))
-    try:
-        channels, build = FoxgloveChannels(context), FrameMessages(camera)
-        for f in frames:
-            channels.log(build, f.index, f.stamp_ns, f.image, f.measurement, f.measured_mm,
-                         f.estimate_mm, f.truth_mm, log_time_ns=f.stamp_ns)
-    finally:
-        writer.close()
-    return 3 * len(frames)
