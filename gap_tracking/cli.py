@@ -34,8 +34,10 @@ def _positive_int(text: str) -> int:
 
 
 def _add_config(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", type=Path, default=None,
-                   help="parameter YAML overlaid on the default config/gap_tracking.yaml")
+    p.add_argument("--config", type=Path, default=None, action="append",
+                   help="parameter YAML overlaid on the default config/gap_tracking.yaml; "
+                        "repeatable, each overlaid in turn (a camera block, then an "
+                        "estimator overlay)")
 
 
 def cmd_synth(args: argparse.Namespace) -> int:

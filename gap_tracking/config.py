@@ -16,7 +16,7 @@ import math
 import sys
 from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping, TypeVar
+from typing import Any, Mapping, Sequence, TypeVar, Union
 
 import yaml
 
@@ -509,15 +509,29 @@ def _flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return flat
 
 
-def merged_layers(path: str | Path | None = None,
+ConfigPaths = Union[str, Path, Sequence[Union[str, Path]], None]
+
+
+def _paths(path: ConfigPaths) -> list[Path]:
+    """The overlay files, in order (one path, several, or none)."""
+    if path is None:
+        return []
+    if isinstance(path, (str, Path)):
+        return [Path(path)]
+    return [Path(p) for p in path]
+
+
+def merged_layers(path: ConfigPaths = None,
                   extra: Mapping[str, Mapping[str, Any]] | None = None
                   ) -> dict[str, dict[str, Any]]:
-    """The default config, overlaid by the file ``path`` (any subset of it), then by
-    ``extra``: {node: {flat dotted parameter name: value}}, the later layer winning."""
+    """The default config, overlaid by the file(s) ``path`` (each any subset of it, in
+    order), then by ``extra``: {node: {flat dotted parameter name: value}}, the later
+    layer winning."""
     default = default_config_path()
     layers: list[Mapping[str, Mapping[str, Any]]] = [read_yaml(default)]
-    if path is not None and Path(path).resolve() != default.resolve():
-        layers.append(read_yaml(Path(path)))
+    for overlay in _paths(path):
+        if overlay.resolve() != default.resolve():
+            layers.append(read_yaml(overlay))
     layers.append(extra or {})
     merged: dict[str, dict[str, Any]] = {}
     for layer in layers:
@@ -526,8 +540,9 @@ def merged_layers(path: str | Path | None = None,
     return merged
 
 
-def load_config(path: str | Path | None = None) -> Config:
-    """Load the default config, then overlay ``path`` (any subset of it)."""
+def load_config(path: ConfigPaths = None) -> Config:
+    """Load the default config, then overlay ``path`` (any subset of it; several files:
+    each in turn, the later winning). Its ``source`` is the last file."""
     merged = merged_layers(path)
     default = default_config_path()
     sections: dict[str, Any] = {}
@@ -536,7 +551,8 @@ def load_config(path: str | Path | None = None) -> Config:
         values = {k[len(prefix) + 1:]: v for k, v in params.items() if k.startswith(prefix + ".")}
         cls = {f.name: f for f in fields(Config)}[attr].default_factory  # type: ignore[misc]
         sections[attr] = _build(cls, values, f"{node}:{prefix}")  # type: ignore[arg-type]
-    return Config(**sections, source=str(path or default))
+    overlays = _paths(path)
+    return Config(**sections, source=str(overlays[-1] if overlays else default))
 
 
 def resolve_beside(config: Config | None, name: str) -> Path:

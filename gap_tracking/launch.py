@@ -40,7 +40,8 @@ from typing import Any
 import yaml
 
 from gap_tracking import graph, topics
-from gap_tracking.config import SECTIONS, Config, load_config, merged_layers, resolve_beside
+from gap_tracking.config import (SECTIONS, Config, ConfigPaths, load_config, merged_layers,
+                                 resolve_beside)
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.realtime import SCHED_ENV
 
@@ -158,7 +159,7 @@ def node_params(cfg: Config, node: str, run: dict[str, Any]) -> dict[str, Any]:
     return {**flat, **run}
 
 
-def write_params(config_path: Path | None, extra: dict[str, dict[str, Any]], out: Path,
+def write_params(config_path: ConfigPaths, extra: dict[str, dict[str, Any]], out: Path,
                  namespace: str = "") -> Path:
     """Merge the default config, the user's overlay and this run's settings into one file
     (node sections under ``namespace``, so they still match the nodes' full names)."""

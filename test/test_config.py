@@ -63,6 +63,27 @@ def test_overlay_changes_only_what_it_names(tmp_path: Path) -> None:
     assert cfg.camera.mm_per_px == pytest.approx(0.0088)
 
 
+def test_overlays_apply_in_turn_and_the_cli_takes_several(tmp_path: Path) -> None:
+    """A camera block, then an estimator overlay: both apply, the later wins where both
+    set a value; ``--config A --config B`` is the same (offline runs with both)."""
+    from conftest import run_cli
+    cam, est = tmp_path / "cam.yaml", tmp_path / "est.yaml"
+    cam.write_text("/**:\n  ros__parameters:\n    camera:\n      p1_ahead_px: 40\n"
+                   "/gap_estimator:\n  ros__parameters:\n    filter:\n"
+                   "      meas_std_mm: 0.02\n")
+    est.write_text("/gap_estimator:\n  ros__parameters:\n    filter:\n"
+                   "      meas_std_mm: 0.04\n      find_vibration: false\n")
+    cfg = load_config([cam, est])
+    assert cfg.camera.p1_ahead_px == 40 and cfg.filter.meas_std_mm == 0.04
+    assert not cfg.filter.find_vibration and cfg.source == str(est)
+    assert load_config([est, cam]).filter.meas_std_mm == 0.02
+    bag = tmp_path / "bag"
+    run_cli("synth", "--scenario", "step", "--out", bag, check=True)
+    proc = run_cli("offline", bag, "--out", tmp_path / "run", "--quiet", "--config", cam,
+                   "--config", est)
+    assert proc.returncode == 0, proc.stderr
+
+
 def test_the_old_p1_row_is_refused_with_its_successor(tmp_path: Path) -> None:
     user = tmp_path / "user.yaml"
     user.write_text("/**:\n  ros__parameters:\n    camera:\n      p1_row_px: 240\n")
