@@ -73,13 +73,16 @@ def test_the_colour_channel_that_carries_the_nir_is_read(config: Config) -> None
         view = wire.read_image(wire.image(1, "cam", "bgr8", bgr))
         got = image_to_array(view, dataclasses.replace(cam, channel=channel))
         assert np.array_equal(got, expect), channel
-    # The luma dims the saturated keyhole below the keyhole level: no frame is valid.
+    # The luma dims the saturated keyhole below 98 % of full scale; the levels follow the
+    # keyhole core's level, so the gap is measured in it too, where the red channel has it.
     gray = image_to_array(wire.read_image(wire.image(1, "cam", "bgr8", bgr)), cam)
     assert gray.max() < 0.98 * 255
-    assert not GapMeasurer(cam, config.measurement).measure(gray).valid
     red = image_to_array(wire.read_image(wire.image(1, "cam", "bgr8", bgr)),
                          dataclasses.replace(cam, channel="red"))
-    assert GapMeasurer(cam, config.measurement).measure(red).valid
+    in_red = GapMeasurer(cam, config.measurement).measure(red)
+    in_gray = GapMeasurer(cam, config.measurement).measure(gray)
+    assert in_red.valid and in_gray.valid
+    assert abs(in_gray.deviation_mm - in_red.deviation_mm) < 0.01
 
 
 def _figures(config: Config, bag: Path, run: Path) -> tuple[dict, dict, np.ndarray]:

@@ -33,7 +33,8 @@ def colour_to_mono(frame: np.ndarray, encoding: str, channel: str = "gray") -> n
     """(H, W) uint8 of an (H, W, 3) rgb8 / bgr8 frame: ``channel`` ``gray`` the luma
     (OpenCV's weights), ``red`` / ``green`` / ``blue`` that colour (a view), ``max``
     the brightest of the three per pixel. A colour sensor behind an NIR filter sees the
-    NIR mostly in one colour (red, on most): the luma dims the keyhole below saturation."""
+    NIR mostly in one colour (red, on most): the luma dims the keyhole below saturation
+    (the measurement's levels follow it; the paper's absolute threshold does not)."""
     if channel == "gray":
         code = cv2.COLOR_RGB2GRAY if encoding == "rgb8" else cv2.COLOR_BGR2GRAY
         return cv2.cvtColor(frame, code)
