@@ -184,3 +184,15 @@ def test_a_bit_depth_the_frame_cannot_hold(config: Config) -> None:
         m.measure(np.zeros((config.camera.height_px, config.camera.width_px), np.uint8))
     with pytest.raises(ConfigError, match="bit_depth"):
         replace(config.camera, bit_depth=4)
+
+
+def test_the_block_median_is_numpys() -> None:
+    """The keyhole core's level (``kernels.block_median``) equals np.median of the block,
+    cut to the frame at its edges and corners (an even count there too)."""
+    from gap_tracking.measurement import kernels
+    rng = np.random.default_rng(0)
+    for dtype in (np.uint8, np.uint16):
+        frame = rng.integers(0, 255, (40, 50)).astype(dtype)
+        for r, c in ((0, 0), (1, 49), (20, 25), (39, 0), (39, 49), (2, 2)):
+            block = frame[max(r - 2, 0):r + 3, max(c - 2, 0):c + 3]
+            assert kernels.block_median(frame, r, c, 2) == float(np.median(block))

@@ -283,3 +283,28 @@ def region_front(frame: np.ndarray, level: int, row0: int, col0: int, seen: np.n
         r, c = divmod(queue[k], w)
         seen[r, c] = False
     return front, first, last
+
+
+@njit(cache=True, nogil=True)
+def block_median(frame: np.ndarray, row: int, col: int, k: int) -> float:
+    """Median of the (2k + 1)^2 pixels around (row, col), cut to the frame (the mean of
+    the two middle values for an even count): ``np.median`` of the block, a
+    microsecond instead of tens."""
+    h, w = frame.shape
+    r0, r1 = max(row - k, 0), min(row + k + 1, h)
+    c0, c1 = max(col - k, 0), min(col + k + 1, w)
+    n = (r1 - r0) * (c1 - c0)
+    buf = np.empty(n)
+    m = 0
+    for r in range(r0, r1):
+        for c in range(c0, c1):
+            v = float(frame[r, c])
+            j = m
+            while j > 0 and buf[j - 1] > v:  # insertion sort: 25 values
+                buf[j] = buf[j - 1]
+                j -= 1
+            buf[j] = v
+            m += 1
+    if n % 2:
+        return buf[n // 2]
+    return 0.5 * (buf[n // 2 - 1] + buf[n // 2])

@@ -330,9 +330,9 @@ class GapMeasurer:
         where it saturates; a gain or exposure step scales it as it scales the frame.
         Never below ``MIN_EXPOSURE_LEVEL`` x full scale (a dark beam pixel is no
         keyhole, the levels stay where a keyhole would be)."""
-        r, c, k = self.camera.beam_row_px, self.camera.beam_col_px, KEYHOLE_CORE_PX
-        core = frame[max(r - k, 0):r + k + 1, max(c - k, 0):c + k + 1]
-        return max(float(np.median(core)), MIN_EXPOSURE_LEVEL * full)
+        core = kernels.block_median(frame, self.camera.beam_row_px, self.camera.beam_col_px,
+                                    KEYHOLE_CORE_PX)
+        return max(core, MIN_EXPOSURE_LEVEL * full)
 
     def _why_no_ridge(self, snr: float, width_mm: float) -> str:
         """Why the P1 peak is not the gap's ridge ("" when it is)."""
