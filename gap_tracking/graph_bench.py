@@ -14,7 +14,7 @@ launcher in a subprocess, as a user starts them:
   exposure-to-command latency the command node measured.
 
 For both, the CPU time (user + system, from /proc) and the peak resident
-memory of every process of the run. Beside each replay, the machine's own
+memory of every process of the run. Beside each run, the machine's own
 floor: a bare loop waking every 1 ms for ``FLOOR_S`` under the scheduling
 the tracker's processes get in that mode, measured just before the replay
 (``realtime.wakeup_floor``): how late the machine itself wakes a process.
