@@ -102,6 +102,7 @@
       vibration_min_amplitude_ratio: 0.25  # a mode below 0.25x the measurement noise std is not modelled
       vibration_window_frames: 256  # the looks that keep a mode found
       vibration_first_window_frames: 80  # quick looks (least-squares sinusoids, every 8 frames) find one sooner
+      vibration_delay_frames: 8  # a mode found / refined / lost at frame k is applied at k + 8 (the node looks in a worker process)
       recover_sigma: 10.0
       recover_frames: 5
       max_abs_measurement_mm: 5.0  # beyond it a measurement is none (NaN)

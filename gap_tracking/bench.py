@@ -228,32 +228,52 @@ def bench_vibration(config: Config, frames: int) -> dict[str, float]:
     return out
 
 
+def _until(when: float) -> None:
+    """Wait until perf_counter() reaches ``when`` (sleep, then spin the last 0.3 ms)."""
+    ahead = when - time.perf_counter()
+    if ahead > 3e-4:
+        time.sleep(ahead - 3e-4)
+    while time.perf_counter() < when:
+        pass
+
+
 def bench_estimator_tail(config: Config, frames: int) -> dict[str, float]:
-    """The estimator's cost per frame as a node runs it (no Kalman baseline), its tail
-    included: a 1.5 Hz seam under noise with a 25 Hz, 0.02 mm vibration and 1 % of the
-    frames without a measurement, so the mode is found and the searches that keep and
-    refine it run. A frame's cost beyond the camera's period is a frame the tracker is
-    late on."""
+    """The estimator's cost per frame as a node runs it (no Kalman baseline, the
+    vibration looks in their worker process), its tail included: a 1.5 Hz seam under
+    noise with a 25 Hz, 0.02 mm vibration and 1 % of the frames without a measurement,
+    so the mode is found and the searches that keep and refine it run. A frame's cost
+    beyond the camera's period is a frame the tracker is late on. Frames come at the
+    camera's rate (the worker keeps up with a camera, not with a loop run flat out).
+    Beside it the same with the looks inline, on the frame path (as offline runs
+    them)."""
     period = config.camera.period_s
     k = np.arange(frames)
     y = _stream(frames, seed=7) + 0.02 * np.sin(2 * np.pi * 25.0 * k * period)
     y[np.random.default_rng(7).random(frames) < 0.01] = np.nan
     comp, _ = load_compensator(config)
-    est = GapEstimator(dataclasses.replace(config.filter, run_kf=False), period, comp,
-                       config.compensator)
-    est.update(1, float(y[0]))  # warm-up: the compiled kernels
-    costs = np.empty(frames - 1)
-    for i in range(1, frames):
-        start = time.perf_counter()
-        est.update(1 + round(i * period * 1e9), float(y[i]))
-        costs[i - 1] = time.perf_counter() - start
-    if est.vibration is None and est.vibrations_lost == 0:  # the costly case not measured
-        raise RuntimeError("bench_estimator_tail: the estimator found no vibration mode")
-    costs *= 1e6
-    return {"estimator_us_per_frame_p50": float(np.median(costs)),
-            "estimator_us_per_frame_p99": float(np.percentile(costs, 99)),
-            "estimator_us_per_frame_max": float(costs.max()),
-            "estimator_share_of_frames_over_period": float(np.mean(costs > period * 1e6))}
+    out: dict[str, float] = {}
+    for name, apart in (("estimator", True), ("estimator_inline", False)):
+        est = GapEstimator(dataclasses.replace(config.filter, run_kf=False), period, comp,
+                           config.compensator, looks_apart=apart)
+        est.update(1, float(y[0]))  # warm-up: the compiled kernels
+        costs = np.empty(frames - 1)
+        begun = time.perf_counter()
+        for i in range(1, frames):
+            _until(begun + i * period)  # frames as a camera sends them
+            start = time.perf_counter()
+            est.update(1 + round(i * period * 1e9), float(y[i]))
+            costs[i - 1] = time.perf_counter() - start
+        if est.vibration is None and est.vibrations_lost == 0:  # the costly case not measured
+            raise RuntimeError("bench_estimator_tail: the estimator found no vibration mode")
+        if apart:
+            out["estimator_frames_waiting_for_looks"] = est.looks.waits if est.looks else 0
+        est.close()
+        costs *= 1e6
+        out.update({f"{name}_us_per_frame_p50": float(np.median(costs)),
+                    f"{name}_us_per_frame_p99": float(np.percentile(costs, 99)),
+                    f"{name}_us_per_frame_max": float(costs.max()),
+                    f"{name}_share_of_frames_over_period": float(np.mean(costs > period * 1e6))})
+    return out
 
 
 def bench_offline(config: Config, frames: int) -> dict[str, float]:

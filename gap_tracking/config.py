@@ -282,6 +282,11 @@ class FilterParams(Section):
     vibration_first_window_frames: int = param(80, 16, 65536, "frames per quick look "
                                                "(least-squares sinusoids, one every 8 "
                                                "frames) that finds a vibration mode first")
+    vibration_delay_frames: int = param(8, 0, 4096, "a vibration mode found, refined or "
+                                        "lost at frame k is applied at frame k + this, in "
+                                        "every run; the node runs the looks in a process "
+                                        "of their own (0: inline, on the frame that "
+                                        "decides)")
     recover_sigma: float = param(10.0, 1.0, 1e6, "a measurement this many spreads off is lost")
     recover_frames: int = param(5, 1, 100000, "re-draw the particles after this many lost frames")
     max_abs_measurement_mm: float = param(5.0, 0.0, 1000.0,

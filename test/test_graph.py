@@ -39,19 +39,25 @@ def _launch(*args: str, timeout: float = 300) -> tuple[subprocess.CompletedProce
     return proc, domain
 
 
-@pytest.mark.parametrize("deployment", ["per-node", "single"])
+@pytest.mark.parametrize("deployment, scenario", [("per-node", "paper_ramp"),
+                                                  ("single", "paper_ramp"),
+                                                  ("single", "vibration")])
 def test_lockstep_replay_matches_offline_frame_by_frame(scenario_bag: BagFactory,
-                                                        tmp_path: Path, deployment: str) -> None:
+                                                        tmp_path: Path, deployment: str,
+                                                        scenario: str) -> None:
     """Bit for bit, through DDS between processes and through the in-process delivery.
     The measurement learns from the frames it has seen (the plates' step): the node's
-    warm-up frames must not teach it."""
-    bag = scenario_bag("paper_ramp")
+    warm-up frames must not teach it. On ``vibration`` the node's looks run in their
+    worker process, offline's inline: the mode is found, refined and applied at the same
+    frames."""
+    bag = scenario_bag(scenario)
     proc, _ = _launch("--bag", str(bag), "--lockstep", "--deployment", deployment,
                       "--record", str(tmp_path / "graph"))
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     run_cli("offline", bag, "--out", tmp_path / "offline", "--quiet", check=True)
     graph, offline = load_run(tmp_path / "graph"), load_run(tmp_path / "offline")
-    missing = np.flatnonzero(~np.isfinite(graph.methods["pf_bp"])) + 1
+    missing = np.flatnonzero(~np.isfinite(graph.methods["pf_bp"])
+                             & np.isfinite(offline.methods["pf_bp"])) + 1
     assert missing.size == 0, f"frames without a recorded estimate: {missing[:20]} ..."
     assert "0 dropped" in proc.stdout
     assert np.array_equal(graph.stamps_ns, offline.stamps_ns)
@@ -64,7 +70,7 @@ def test_lockstep_replay_matches_offline_frame_by_frame(scenario_bag: BagFactory
     # adds its end-of-stream commands, at the last frame's stamp.
     assert _commands_by_frame(tmp_path / "graph") == _commands_by_frame(tmp_path / "offline")
     doc = json.loads(run_cli("evaluate", tmp_path / "graph", "--json", check=True).stdout)
-    assert doc["frames"] == 1000
+    assert doc["frames"] == graph.stamps_ns.size >= 1000
 
 
 def _commands_by_frame(run: Path) -> dict[int, float]:

@@ -26,18 +26,10 @@ from gap_tracking.estimation.model import GapStateModel
 from gap_tracking.estimation.filter_base import PfEstimate
 from gap_tracking.estimation.particle_filter import ParticleFilter
 from gap_tracking.estimation.rao_blackwell import RaoBlackwellParticleFilter
-from gap_tracking.estimation.vibration import QuickLook, VibrationFinder, VibrationMode
+from gap_tracking.estimation.vibration import VibrationFinder, VibrationMode
+from gap_tracking.estimation.vibration_tracker import (Change, DeferredLooks, VibrationEvent,
+                                                       advanced, tracker_for)
 
-# Looks in a row (one every 32 frames) that must no longer see a mode found before it is
-# dropped from the model: 0.26 s at 1000 frames/s.
-VIBRATION_MISSES = 8
-# A mode no look has seen for this long is dropped (s): when frames are skipped
-# (the tracker behind a wall-clock camera) the spectra, which need 80 % of their window,
-# may not look at all, and quick looks, which need half, may have found it.
-VIBRATION_UNSEEN_S = 1.0
-# Frames between two fits of a mode the quick looks found while the longer looks' window
-# fills (the mode's frequency, refined as the window grows).
-YOUNG_MODE_EVERY = 16
 # The acceleration noise following the seam (``accel_follow_ratio``): the seam's
 # acceleration is taken every ACCEL_EVERY frames, its mean square smoothed over
 # ACCEL_SMOOTH_FRAMES; the model is changed when the noise it wants differs by 20 %.
@@ -104,11 +96,14 @@ class GapEstimator:
         compensator: trained BP network, or None for PF only.
         gate: how the correction is gated (``InnovationGate``); None or ``gate`` off, or
             weights without an innovation reference: the correction is always applied.
+        looks_apart: run the vibration looks in a worker process (``DeferredLooks``), as
+            behind a live camera; the estimates are the same bit for bit.
     """
 
     def __init__(self, params: FilterParams, period_s: float,
                  compensator: BpCompensator | None = None,
-                 gate: CompensatorParams | None = None) -> None:
+                 gate: CompensatorParams | None = None, looks_apart: bool = False
+                 ) -> None:
         if not (math.isfinite(period_s) and period_s > 0):
             raise ConfigError(f"period_s must be > 0, got {period_s!r}")
         self.params = params
@@ -116,8 +111,13 @@ class GapEstimator:
         self.model = GapStateModel.from_params(params, period_s)
         self.compensator = compensator
         self.features = FeatureTracker(compensator.features if compensator else [])
-        self.finder: VibrationFinder | None = None
-        self.first_look: QuickLook | None = None
+        # The vibration mode's life: its looks run in a process apart (looks_apart) or
+        # inline, their changes applied vibration_delay_frames later either way (None:
+        # nothing to find).
+        self.looks: DeferredLooks | None = None
+        if tracker_for(params, period_s) is not None:
+            self.looks = DeferredLooks(params, period_s, params.vibration_delay_frames,
+                                       looks_apart)
         self.vibration: VibrationMode | None = None  # the mode found (None: none found)
         self.vibration_found_ns: int | None = None
         self.gate: InnovationGate | None = None
@@ -139,11 +139,8 @@ class GapEstimator:
         self.model = self._seam_model()
         self.vibration = self.vibration_found_ns = None
         self.vibrations_lost = 0  # modes found, then no longer seen and dropped
-        self._misses = 0  # looks in a row that no longer saw the mode found
-        self._seen_ns = 0  # when a look last saw it
-        self.finder = self._vibration_finder(p.vibration_window_frames)
-        self.first_look = self._first_look()
-        self.refiner: VibrationFinder | None = None  # refines the mode found
+        if self.looks is not None:
+            self.looks.reset()
         self.pf = FILTERS[p.algorithm](
             self.model, p.n_particles, np.random.default_rng(p.seed), resampling=p.resampling,
             ess_threshold=p.ess_threshold, init_range_mm=p.init_range_mm,
@@ -172,32 +169,17 @@ class GapEstimator:
         last = self._last_valid_ns
         return last is not None and stamp_ns - last <= self.params.coast_s * 1e9
 
-    def _vibration_finder(self, window: int, every: int = 32, confirm: int = 2
-                          ) -> VibrationFinder | None:
-        """A finder over the configured band, cut to 90 % of half the frame rate (a slower
-        camera sees less of it); None when it is off, a mode is configured, or nothing of
-        the band is left."""
-        p = self.params
-        max_hz = min(p.vibration_max_hz, 0.45 / self.period_s)
-        if not p.find_vibration or p.vibration_hz > 0 or p.vibration_min_hz >= max_hz:
-            return None
-        try:
-            return VibrationFinder(self.period_s, window, every, p.vibration_min_hz, max_hz,
-                                   p.vibration_snr, confirm)
-        except ConfigError:  # the band holds too few bins of this window: nothing to find
-            return None
+    def close(self) -> None:
+        """End the vibration looks' worker process, if any (the estimator still runs,
+        without finding a mode)."""
+        if self.looks is not None:
+            self.looks.close()
+            self.looks = None
 
-    def _first_look(self) -> QuickLook | None:
-        """Quick looks, short least-squares fits every 8 frames, to find a mode sooner (the
-        finder's longer looks keep it); None when there is no finder or the window is too
-        short for any of the finder's band."""
-        if self.finder is None:
-            return None
-        try:
-            return QuickLook(self.period_s, self.params.vibration_first_window_frames, 8,
-                             self.finder.min_hz, self.finder.max_hz)
-        except ConfigError:
-            return None
+    @property
+    def finder(self) -> VibrationFinder | None:
+        """The vibration tracker's longer looks (None: nothing to find)."""
+        return self.looks.tracker.finder if self.looks is not None else None
 
     def _seam_model(self) -> GapStateModel:
         """The configured model (no vibration mode) at the acceleration noise in use."""
@@ -229,11 +211,25 @@ class GapEstimator:
         return replace(self.model, vibration_hz=mode.hz,
                        vibration_std_mm=mode.amplitude_mm / math.sqrt(2.0))
 
-    def _add_vibration(self, mode: VibrationMode, stamp_ns: int, head_mm: float) -> None:
-        """Go on with the mode in the model, started where the fit (path frame) puts it at
-        this frame: the trend less the head as the seam deviation, its slope as the rate,
-        the sinusoid as the oscillator."""
+    def _apply(self, event: VibrationEvent, stamp_ns: int, head_mm: float) -> None:
+        """A change the vibration tracker decided at an earlier frame, applied at this one
+        (``stamp_ns``, the head at ``head_mm``)."""
+        if event.change is Change.LOST:
+            self.model = self._seam_model()  # back to the configured model
+            self.pf.drop_vibration(self.model)
+            self.vibration = self.vibration_found_ns = None
+            self.vibrations_lost += 1
+            return
+        mode = event.mode
         self.model = self._model_with(mode)
+        if event.change is Change.REFINED and self.vibration is not None:
+            self.pf.retune(self.model)  # frequency and amplitude; the state kept
+            self.vibration = mode
+            return
+        # Found: go on with the mode in the model, started where the fit (path frame),
+        # carried to this frame, puts it: the trend less the head as the seam deviation,
+        # its slope as the rate, the sinusoid as the oscillator.
+        mode = advanced(mode, (stamp_ns - event.stamp_ns) * 1e-9)
         spread_mm = self.model.meas_std_mm
         deviation = mode.trend_mm - head_mm
         state = np.array([deviation, mode.trend_rate_mm_s, deviation, mode.o1_mm, mode.o2_mm])
@@ -241,76 +237,6 @@ class GapEstimator:
                            0.25 * mode.amplitude_mm, 0.25 * mode.amplitude_mm])
         self.pf.adopt(self.model, state, spread)
         self.vibration, self.vibration_found_ns = mode, stamp_ns
-        self._seen_ns = stamp_ns
-        self._misses = 0
-        # From now on, looks four times as long refine the frequency (a quarter of the
-        # first look's bin width), the particles kept.
-        self.refiner = self._vibration_finder(4 * self.params.vibration_window_frames,
-                                              every=128, confirm=1)
-
-    def _look_for_vibration(self, measured_mm: float, stamp_ns: int, head_mm: float) -> None:
-        """One frame for the finders, in the path frame (the head's own moves are known).
-        A mode the quick looks (``vibration_first_window_frames``, every 8 frames; they
-        run only while no mode is modelled) or the longer ones
-        (``vibration_window_frames``) find is added to the model. Until the longer
-        looks' window is full, the mode fitted to all it holds refines the frequency
-        every ``YOUNG_MODE_EVERY`` frames; then each longer look that sees the mode sets
-        it, until the refining looks (four times as long) take over. A longer look sees
-        the mode when it finds it again or its spectrum still shows the mode's peak
-        (``VibrationFinder.sees``). When
-        ``VIBRATION_MISSES`` longer looks in a row no longer see the mode (it has died
-        out, or it was a transient of the loop after all), or none has seen it for
-        ``VIBRATION_UNSEEN_S``, the mode is dropped. A mode whose amplitude is below
-        ``vibration_min_amplitude_ratio`` x the fit's residual std (the measurement's
-        noise) is not modelled: too small to matter, it is likelier a chance peak."""
-        value = measured_mm + head_mm
-        looks = self.finder.looks
-        mode = self.finder.add(value)
-        if self.vibration is None:
-            first = self.first_look.add(value) if self.first_look is not None else None
-            candidate = mode or first
-            if candidate is not None and candidate.amplitude_mm \
-                    >= self.params.vibration_min_amplitude_ratio * candidate.noise_mm:
-                self._add_vibration(candidate, stamp_ns, head_mm)
-            return
-        if (stamp_ns - self._seen_ns) * 1e-9 > VIBRATION_UNSEEN_S:
-            self._drop_vibration()
-            return
-        held = self.finder.held
-        if held < self.finder.window and held % YOUNG_MODE_EVERY == 0:
-            young = self.finder.refine(self.vibration)  # its window still filling
-            if young is not None:
-                self._retune_vibration(young)
-        refined = self.refiner.add(value) if self.refiner is not None else None
-        if refined is not None and abs(refined.hz - self.vibration.hz) > 0.002 * refined.hz:
-            self._retune_vibration(refined)
-        if self.finder.looks == looks:
-            return
-        found = mode is not None and abs(mode.hz - self.vibration.hz) <= 2 * self.finder.bin_hz
-        seen = found or self.finder.sees(self.vibration.hz)
-        if seen:
-            self._seen_ns = stamp_ns
-        if found and self.refiner is not None and self.refiner.looks == 0 \
-                and abs(mode.hz - self.vibration.hz) > 0.002 * mode.hz:
-            self._retune_vibration(mode)  # a longer look than the one that found it
-        self._misses = 0 if seen else self._misses + 1
-        if self._misses >= VIBRATION_MISSES:
-            self._drop_vibration()
-
-    def _drop_vibration(self) -> None:
-        """Back to the configured model: the mode is no longer seen."""
-        self.model = self._seam_model()
-        self.pf.drop_vibration(self.model)
-        self.vibration = self.vibration_found_ns = None
-        self.vibrations_lost += 1
-        self.refiner = None
-        self.first_look = self._first_look()  # its looks start over from here
-
-    def _retune_vibration(self, mode: VibrationMode) -> None:
-        """A longer look refined the mode: its frequency and amplitude, the state kept."""
-        self.model = self._model_with(mode)
-        self.pf.retune(self.model)
-        self.vibration = mode
 
     def _reacquire(self, measured_mm: float, stamp_ns: int) -> float:
         """The measurement the filter takes (NaN: none). After ``coast_s`` unobserved, the
@@ -411,14 +337,16 @@ class GapEstimator:
         if pf.updated and self.params.coast_curve_frames > 0:
             self._rates.append((stamp_ns * 1e-9, pf.rate_mm_s))
         self._follow_acceleration()
-        if self.finder is not None:
+        if self.looks is not None:
             # The finders' windows are frames at the camera's rate: a frame that never
             # came (dropped on the wall clock, the tracker behind) is a frame without a
             # measurement, or the spectrum would be of unevenly spaced samples.
             missed = min(round(dt / self.period_s) - 1, 4 * self.params.vibration_window_frames)
             for _ in range(max(missed, 0)):
-                self._look_for_vibration(math.nan, stamp_ns, head_mm)
-            self._look_for_vibration(measured_mm, stamp_ns, head_mm)
+                self.looks.feed(math.nan, stamp_ns, head_mm)
+            self.looks.feed(measured_mm, stamp_ns, head_mm)
+            for event in self.looks.due():
+                self._apply(event, stamp_ns, head_mm)
         view = FilterView(pf.mean_mm, math.sqrt(pf.var_mm2), pf.rate_mm_s, pf.prior_mean_mm,
                           measured_mm)
         correction, share = 0.0, 1.0

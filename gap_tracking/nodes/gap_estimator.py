@@ -88,7 +88,10 @@ class GapEstimatorNode(GapTrackingNode, Node):
         for k in range(200):
             y = math.nan if 40 <= k < 60 else (0.05 * math.sin(k / 20) if k < 120 else 0.4)
             warm.update(1 + k * 1_000_000, y, 0.001 * k)
-        self.estimator = GapEstimator(params, camera.period_s, compensator, comp_params)
+        # The vibration looks in a worker process, off the frame path (their answers are
+        # applied filter.vibration_delay_frames later, as offline).
+        self.estimator = GapEstimator(params, camera.period_s, compensator, comp_params,
+                                      looks_apart=True)
         self.head = HeadHistory()
         self.head_mm = 0.0  # the last head position used (the fallback before any feedback)
         self.path_frame_id = declare_read_only(
@@ -179,6 +182,8 @@ class GapEstimatorNode(GapTrackingNode, Node):
             self.diag.values["bp_share"] = f"{e.bp_share:.2f}"
         if self.estimator.vibration is not self.vibration_said:
             self._say_vibration()
+        if self.estimator.looks is not None:
+            self.diag.values["vibration_waits"] = self.estimator.looks.waits
         self.diag.latency(time.perf_counter() - t0)
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response
@@ -190,8 +195,11 @@ class GapEstimatorNode(GapTrackingNode, Node):
         return response
 
     def on_drained(self) -> None:
-        """The inputs skipped as too old, if any."""
+        """The inputs skipped as too old, if any; the looks' worker ended."""
         self.age.report()
+        self.diag.values["vibration_waits"] = self.estimator.looks.waits \
+            if self.estimator.looks is not None else 0
+        self.estimator.close()
 
 
 def main(args: list[str] | None = None) -> int:

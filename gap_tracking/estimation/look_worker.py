@@ -1,0 +1,224 @@
+"""The vibration looks' worker process and the shared memory the frame path talks to it by.
+
+The frame path makes no system call for it: a frame is a row written into a
+ring in shared memory, the worker's progress and its events are read from
+there. The worker polls the ring every ``POLL_S`` (it sleeps on its socket to
+the estimator, so it also sees at once when the estimator closes it or dies),
+gives way to the frame path (SCHED_BATCH, nice ``WORKER_NICE``) and runs its
+numerical libraries on one thread. A pipe message per frame instead cost the
+frame path 20-75 us a frame (p99 0.2-0.3 ms) on a 2-core VM: waking another
+process is a cross-core interrupt.
+
+Layout (one memfd, little-endian records): a header of int64 words (the
+estimator's ``fed``, ``taken``, ``epoch``, ``stop`` on one cache line, the worker's
+``done``, ``posted`` on the next), the frames ring (``RING`` records: epoch,
+frame, stamp; mm, head mm), the events ring (``EVENTS`` records: epoch, frame,
+stamp, change; head and the mode's eight numbers). ``done`` is
+``epoch << 40 | (frame + 1)``, one aligned 64-bit store, never read torn. A row
+is written before the counter that publishes it; x86's stores stay in order,
+and the reader also checks each row's own epoch and frame.
+"""
+
+from __future__ import annotations
+
+import math
+import mmap
+import os
+import pickle
+import select
+import socket
+import struct
+import subprocess
+import sys
+import time
+
+POLL_S = 5e-4  # the worker looks for new frames this often
+WORKER_NICE = 10  # it runs when the frame path does not want the core
+RING = 4096  # frames the ring holds (the worker may be this far behind)
+EVENTS = 256  # events the ring holds
+# The worker's numerical libraries on one thread: a BLAS thread of its own on the other
+# core would take it from the frame path in the middle of a look.
+ONE_THREAD = {name: "1" for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                                     "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")}
+# The header: what the estimator writes (fed, taken, epoch, stop) on one cache line, what
+# the worker writes (done, posted) on the next.
+FED, TAKEN, EPOCH, STOP, DONE, POSTED = 0, 8, 16, 24, 64, 72
+WORD = struct.Struct("<q")
+FRAME = struct.Struct("<qqqdd")  # epoch, frame, stamp ns, mm, head mm
+EVENT = struct.Struct("<qqqqddddddddd")  # epoch, frame, stamp, change, head, the mode's 8
+CHANGES = ("found", "refined", "lost")  # an event's change, by its code
+FRAMES_AT = 128
+EVENTS_AT = FRAMES_AT + RING * FRAME.size
+SIZE = EVENTS_AT + EVENTS * EVENT.size
+
+
+class Shared:
+    """The header and both rings over one shared mapping."""
+
+    def __init__(self, fd: int) -> None:
+        self.map = mmap.mmap(fd, SIZE)
+
+    def get(self, at: int) -> int:
+        """A header word."""
+        return WORD.unpack_from(self.map, at)[0]
+
+    def put(self, at: int, value: int) -> None:
+        """Set a header word."""
+        WORD.pack_into(self.map, at, value)
+
+
+def done_word(epoch: int, frame: int) -> int:
+    """``done`` for ``frame`` of ``epoch`` taken."""
+    return (epoch << 40) | (frame + 1)
+
+
+class LookWorker:
+    """The estimator's side: starts the worker, hands it frames, reads back its progress
+    and events (``(epoch, frame, stamp, change, head, mode numbers)``)."""
+
+    def __init__(self, params, period_s: float) -> None:
+        fd = os.memfd_create("gap-tracking-looks")
+        os.ftruncate(fd, SIZE)
+        self.shared = Shared(fd)
+        self.shared.put(FED, -1)  # no frame yet (the mapping starts as zeros)
+        ours, theirs = socket.socketpair()
+        # A fresh interpreter (no DDS or compiled threads forked); it ends when the
+        # socket closes, with this process at the latest.
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", __name__, str(theirs.fileno()), str(fd)],
+            pass_fds=(theirs.fileno(), fd), stdin=subprocess.DEVNULL,
+            env={**os.environ, **ONE_THREAD})
+        theirs.close()
+        os.close(fd)
+        self.sock = ours
+        spec = pickle.dumps((params, period_s))
+        ours.sendall(len(spec).to_bytes(8, "little") + spec)
+        if ours.recv(16) != b"ready":  # its imports and first looks done before a frame
+            raise RuntimeError("the vibration looks' worker process did not start")
+        self.epoch = 0
+        self.taken = 0  # events read
+
+    def push(self, frame: int, measured_mm: float, stamp_ns: int, head_mm: float) -> None:
+        """Hand one frame over (the row, then the counter that publishes it)."""
+        s = self.shared
+        FRAME.pack_into(s.map, FRAMES_AT + (frame % RING) * FRAME.size, self.epoch, frame,
+                        stamp_ns, measured_mm, head_mm)
+        s.put(FED, frame)
+
+    def behind(self, frame: int) -> None:
+        """Wait, if need be, until the ring has room for ``frame``."""
+        if frame - self.done() >= RING:
+            self.wait(frame - RING)
+
+    def done(self) -> int:
+        """The last frame of this epoch the worker has taken (-1: none)."""
+        word = self.shared.get(DONE)
+        return (word & ((1 << 40) - 1)) - 1 if word >> 40 == self.epoch else -1
+
+    def events(self) -> list[tuple]:
+        """The events posted since the last call, of this epoch."""
+        s, out = self.shared, []
+        posted = s.get(POSTED)
+        if self.taken == posted:
+            return out
+        while self.taken < posted:
+            epoch, frame, stamp, change, *numbers = EVENT.unpack_from(
+                s.map, EVENTS_AT + (self.taken % EVENTS) * EVENT.size)
+            if epoch == self.epoch:
+                out.append((frame, stamp, CHANGES[change], *numbers))
+            self.taken += 1
+        s.put(TAKEN, self.taken)  # the worker may post over what has been read
+        return out
+
+    def wait(self, frame: int) -> None:
+        """Until the worker has taken ``frame`` (it is behind)."""
+        while self.done() < frame:
+            if self.process.poll() is not None:
+                raise RuntimeError("the vibration looks' worker process has ended")
+            time.sleep(1e-4)
+
+    def reset(self) -> None:
+        """A new epoch: frames from 0 again; what the worker still posts of the old one
+        is ignored."""
+        self.epoch += 1
+        self.shared.put(FED, -1)
+        self.shared.put(EPOCH, self.epoch)
+
+    def close(self) -> None:
+        """End the worker."""
+        self.shared.put(STOP, 1)
+        self.sock.close()
+        try:
+            self.process.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+
+
+def _yield_to_the_frame_path() -> None:
+    """SCHED_BATCH at nice ``WORKER_NICE``, whatever scheduling it inherited (a SCHED_FIFO
+    tracker's child is SCHED_FIFO too): else, on 2 cores, the frame path waking for a
+    frame may find the worker in the middle of a look on its core."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+    except (AttributeError, OSError):
+        pass
+    try:
+        os.nice(WORKER_NICE - os.nice(0))
+    except OSError:
+        pass
+
+
+def _read(sock: socket.socket, n: int) -> bytes:
+    """Exactly ``n`` bytes (EOF before: the estimator has gone)."""
+    data = b""
+    while len(data) < n:
+        chunk = sock.recv(n - len(data))
+        if not chunk:
+            raise SystemExit(0)
+        data += chunk
+    return data
+
+
+def serve(sock: socket.socket, shared: Shared) -> None:
+    """The worker: the tracker of the parameters sent, fed from the ring, its events
+    posted, until the socket closes or ``stop`` is set."""
+    from gap_tracking.estimation.vibration_tracker import Change, tracker_for, warm_up
+    _yield_to_the_frame_path()
+    tracker = tracker_for(*pickle.loads(_read(sock, int.from_bytes(_read(sock, 8), "little"))))
+    warm_up(tracker)
+    sock.sendall(b"ready")
+    codes = {Change.FOUND: 0, Change.REFINED: 1, Change.LOST: 2}
+    m = shared.map
+    epoch, nxt, posted = 0, 0, 0
+    while not shared.get(STOP):
+        if shared.get(EPOCH) != epoch:  # the estimator started over
+            epoch, nxt = shared.get(EPOCH), 0
+            tracker.reset()
+        taken = False
+        while nxt <= shared.get(FED) and shared.get(EPOCH) == epoch:
+            e, frame, stamp, measured_mm, head_mm = FRAME.unpack_from(
+                m, FRAMES_AT + (nxt % RING) * FRAME.size)
+            if e != epoch or frame != nxt:
+                break  # not written yet (or a new epoch's): look again
+            for ev in tracker.feed(measured_mm, stamp, head_mm):
+                while posted - shared.get(TAKEN) >= EVENTS and not shared.get(STOP):
+                    time.sleep(POLL_S)  # the ring is full of events not yet read
+                mode = ev.mode
+                numbers = (mode.hz, mode.amplitude_mm, mode.trend_mm, mode.trend_rate_mm_s,
+                           mode.o1_mm, mode.o2_mm, mode.snr, mode.noise_mm) \
+                    if mode is not None else (math.nan,) * 8
+                EVENT.pack_into(m, EVENTS_AT + (posted % EVENTS) * EVENT.size, epoch,
+                                ev.frame, ev.stamp_ns, codes[ev.change], ev.head_mm, *numbers)
+                posted += 1
+                shared.put(POSTED, posted)
+            shared.put(DONE, done_word(epoch, nxt))
+            nxt += 1
+            taken = True
+        if not taken and select.select([sock], [], [], POLL_S)[0]:
+            if not sock.recv(1):
+                return  # the estimator has closed the socket, or has gone
+
+
+if __name__ == "__main__":
+    serve(socket.socket(fileno=int(sys.argv[1])), Shared(int(sys.argv[2])))
