@@ -4,7 +4,7 @@ The frame path makes no system call for it: a frame is a row written into a
 ring in shared memory, the worker's progress and its events are read from
 there. The worker polls the ring every ``POLL_S`` (it sleeps on its socket to
 the estimator, so it also sees at once when the estimator closes it or dies),
-gives way to the frame path (SCHED_BATCH, nice ``WORKER_NICE``) and runs its
+gives way to the frame path (``_yield_to_the_frame_path``) and runs its
 numerical libraries on one thread. A pipe message per frame instead cost the
 frame path 20-75 us a frame (p99 0.2-0.3 ms) on a 2-core VM: waking another
 process is a cross-core interrupt.
@@ -33,7 +33,8 @@ import sys
 import time
 
 POLL_S = 5e-4  # the worker looks for new frames this often
-WORKER_NICE = 10  # it runs when the frame path does not want the core
+WORKER_NICE = 5  # it gives way to the frame path when both want a core
+WORKER_FIFO_PRIORITY = 1  # ... behind a real-time tracker
 RING = 4096  # frames the ring holds (the worker may be this far behind)
 EVENTS = 256  # events the ring holds
 # The worker's numerical libraries on one thread: a BLAS thread of its own on the other
@@ -156,11 +157,14 @@ class LookWorker:
 
 
 def _yield_to_the_frame_path() -> None:
-    """SCHED_BATCH at nice ``WORKER_NICE``, whatever scheduling it inherited (a SCHED_FIFO
-    tracker's child is SCHED_FIFO too): else, on 2 cores, the frame path waking for a
-    frame may find the worker in the middle of a look on its core."""
+    """Below the frame path, above the rest: behind a SCHED_FIFO tracker (it inherits
+    that) SCHED_FIFO at priority ``WORKER_FIFO_PRIORITY``, the lowest (a normal process
+    would starve behind the graph's real-time threads and make the frame path wait at
+    k + D); else nice ``WORKER_NICE``."""
     try:
-        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+        if os.sched_getscheduler(0) == os.SCHED_FIFO:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(WORKER_FIFO_PRIORITY))
+            return
     except (AttributeError, OSError):
         pass
     try:

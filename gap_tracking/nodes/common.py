@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gc
 import math
+from array import array
 import os
 import sys
 import time
@@ -11,6 +12,7 @@ from collections import deque
 from dataclasses import MISSING, fields, replace
 from typing import Any, Callable, Mapping, Sequence, TypeVar
 
+import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -32,6 +34,9 @@ from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.units import MM, NS
 
 T = TypeVar("T")
+# A node keeps this many compute-time samples of a run for its closing summary (10 min at
+# 2000 frames/s: 9.6 MB).
+RUN_STAGE_SAMPLES = 1_200_000
 
 # QoS, chosen on purpose:
 # - The camera stream is RELIABLE with a 1000-deep queue (1 s of frames): replays
@@ -187,6 +192,8 @@ class Diagnostics:
         self._last_counts: dict[str, int] = {}
         self._last_s = time.monotonic()
         self._latency: list[float] = []
+        self._stage: list[float] = []  # the node's own compute time per message (s)
+        self._run_stage = array("d")  # ... every sample of the run, for stage_summary()
         self._said_s: dict[str, float] = {}  # say(): when each key was last logged
         self.last_input_s = time.monotonic()
         self._had_input = False
@@ -260,6 +267,25 @@ class Diagnostics:
         if math.isfinite(seconds) and len(self._latency) < 100_000:
             self._latency.append(seconds)
 
+    def stage(self, seconds: float) -> None:
+        """Record the node's own compute time for one message: from taking it to having
+        its result, before publishing (a message delivered in-process runs the next
+        node inside the publish)."""
+        if len(self._stage) < 100_000:
+            self._stage.append(seconds)
+        if len(self._run_stage) < RUN_STAGE_SAMPLES:
+            self._run_stage.append(seconds)
+
+    def stage_summary(self) -> str | None:
+        """The node's own compute time per message over the whole run (p50, p99, max),
+        one line; None when it computed none."""
+        if not self._run_stage:
+            return None
+        ms = np.asarray(self._run_stage) * 1e3
+        return (f"stage time ({self.name}): p50 {np.percentile(ms, 50):.3f} ms, p99 "
+                f"{np.percentile(ms, 99):.3f} ms, max {ms.max():.3f} ms over {ms.size} "
+                "messages (its own compute; the latency line has the frame's whole trip)")
+
     def publish(self) -> None:
         """Publish the status (counters, rates since the last one, latency percentiles)."""
         now = time.monotonic()
@@ -279,7 +305,14 @@ class Diagnostics:
             kv.append(KeyValue(key="latency_p50_ms", value=f"{1e3 * lat[len(lat) // 2]:.3f}"))
             kv.append(KeyValue(key="latency_p99_ms",
                                value=f"{1e3 * lat[int(0.99 * (len(lat) - 1))]:.3f}"))
+            kv.append(KeyValue(key="latency_max_ms", value=f"{1e3 * lat[-1]:.3f}"))
             self._latency.clear()
+        if self._stage:
+            st = np.asarray(self._stage) * 1e3
+            kv += [KeyValue(key="stage_p50_ms", value=f"{np.percentile(st, 50):.3f}"),
+                   KeyValue(key="stage_p99_ms", value=f"{np.percentile(st, 99):.3f}"),
+                   KeyValue(key="stage_max_ms", value=f"{st.max():.3f}")]
+            self._stage.clear()
         kv += [KeyValue(key=k, value=str(v)) for k, v in sorted(self.values.items())]
         status.values = kv
         msg = DiagnosticArray(status=[status])
@@ -659,6 +692,9 @@ def run_nodes(factories: Sequence[Callable[[], GapTrackingNode]],
             executor.spin_once(timeout_sec=0.05)
         for n in nodes:
             n.on_drained()
+            line = n.diag.stage_summary() if hasattr(n, "diag") else None
+            if line:
+                n.get_logger().info(line)
         # A reliable writer that goes away takes what its readers have not yet
         # acknowledged with it (a lagging recorder lost the last 100 ms of frames):
         # wait until every message sent has reached every matched reader.

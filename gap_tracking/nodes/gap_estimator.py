@@ -165,6 +165,7 @@ class GapEstimatorNode(GapTrackingNode, Node):
             self.diag.values["last_error"] = str(exc)
             self.diag.say("rejected", "error", f"measurement rejected: {exc}")
             return
+        self.diag.stage(time.perf_counter() - t0)
         self.pub.publish(_pose(stamp, frame_id, e.estimate_mm, e.estimate_var_mm2))
         self.pub_path.publish(wire.point_stamped(stamp, self.path_frame_id, e.path_mm * MM))
         if self.pub_pf is not None:
@@ -197,8 +198,10 @@ class GapEstimatorNode(GapTrackingNode, Node):
     def on_drained(self) -> None:
         """The inputs skipped as too old, if any; the looks' worker ended."""
         self.age.report()
-        self.diag.values["vibration_waits"] = self.estimator.looks.waits \
-            if self.estimator.looks is not None else 0
+        if self.estimator.looks is not None:
+            waits = self.diag.values["vibration_waits"] = self.estimator.looks.waits
+            self.get_logger().info(f"vibration mode looks (their worker process): {waits} "
+                                   "frames waited for them")
         self.estimator.close()
 
 

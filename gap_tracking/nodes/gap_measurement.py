@@ -100,6 +100,7 @@ class GapMeasurementNode(GapTrackingNode, Node):
             self.diag.say("bad_frame", "error", f"bad frame: {exc}")
             if stamp is None and len(raw) >= 12:
                 stamp = wire.stamp_of(raw)
+        self.diag.stage(time.perf_counter() - t0)
         if stamp is not None:  # NaN for a bad frame, so lock-step and the filter go on
             self.pub.publish(wire.point_stamped(stamp, frame_id, y))
             self.width_pub.publish(wire.point_stamped(stamp, frame_id, width))

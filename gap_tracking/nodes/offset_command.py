@@ -183,6 +183,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
     def _command(self, raw: bytes, reader: Callable[[bytes], tuple[int, str, float]],
                  law: Callable[[float, int, float], Command]) -> None:
         """Read one frame's value (m), run the law on it (mm), publish the command."""
+        t0 = time.perf_counter()
         msg = self.diag.read(reader, raw)
         if msg is None:
             return
@@ -222,6 +223,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         self.frame_watchdog = cmd.state == "watchdog"
         self.last_stamp = stamp
         self.frames_on_clock = on_clock(stamp, now_ns)
+        self.diag.stage(time.perf_counter() - t0)
         self._publish(cmd, stamp)
         self.pub_sent.publish(wire.time_reference(stamp, self.params.command_frame_id,
                                                   time.time_ns(), "offset_command"))
