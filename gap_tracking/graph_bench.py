@@ -145,12 +145,19 @@ def _percentiles(ms: np.ndarray) -> dict[str, float]:
             "max_ms": float(ms.max())}
 
 
+def _scheduled(mode: str) -> list[str]:
+    """A mode's launch arguments: without ``--realtime``, ``--no-realtime`` (launch
+    schedules real-time by default where it may)."""
+    words = mode.split()
+    return words if "--realtime" in words else words + ["--no-realtime"]
+
+
 def bench_replay(bag: Path, mode: str, loops: int, work: Path) -> dict[str, Any]:
     """The recorded real-time replay of ``bag`` in one deployment mode."""
     from gap_tracking.evaluation import run_latency_ms
     run_bag = work / f"replay_{mode.replace(' ', '_')}"
     run = run_launch(["--bag", str(bag), "--loop", str(loops), "--rate", "1",
-                      "--record", str(run_bag), "--deployment", *mode.split()])
+                      "--record", str(run_bag), "--deployment", *_scheduled(mode)])
     out: dict[str, Any] = {"returncode": run.returncode, "wall_s": run.wall_s,
                            "processes": {k: vars(v) for k, v in run.processes.items()}}
     dropped = re.search(r"(\d+) frames sent, .* (-?\d+) dropped", run.stdout)
@@ -168,7 +175,7 @@ def bench_replay(bag: Path, mode: str, loops: int, work: Path) -> dict[str, Any]
 
 def bench_closed_loop(mode: str) -> dict[str, Any]:
     """``sine`` in closed loop on the system clock in one deployment mode (not recorded)."""
-    run = run_launch(["--scenario", "sine", "--deployment", *mode.split()])
+    run = run_launch(["--scenario", "sine", "--deployment", *_scheduled(mode)])
     out: dict[str, Any] = {"returncode": run.returncode, "wall_s": run.wall_s,
                            "processes": {k: vars(v) for k, v in run.processes.items()}}
     beam = re.search(r"beam on gap ([\d.]+)%", run.stdout)
@@ -258,7 +265,8 @@ def run_soak(minutes: float, deployment: str = "cell", realtime: bool = False,
                   file=sys.stderr, flush=True)
         run = run_launch(["--bag", str(bag), "--loop", str(loops), "--rate", "1",
                           "--record", str(work / "run"), "--timeout", str(loops + 300),
-                          "--deployment", deployment] + (["--realtime"] if realtime else []),
+                          "--deployment", deployment,
+                          "--realtime" if realtime else "--no-realtime"],
                          timeout_s=loops + 600,
                          settle_s=SOAK_SETTLE_S)
         out: dict[str, Any] = {"seconds": loops, "deployment": deployment, "realtime": realtime,

@@ -530,4 +530,23 @@ def launch_main(args: Any) -> int:
                                "at rate 1; add --lockstep for another rate")
     deployment_groups(args.deployment)
     load_config(args.config)  # refuse a bad config before starting anything
+    print(realtime_line(args), flush=True)
     return Launcher(args).run()
+
+
+def realtime_line(args: Any) -> str:
+    """Settle ``args.realtime`` (None: on where this process may use SCHED_FIFO) and say
+    how the run is scheduled, one line."""
+    from gap_tracking.realtime import realtime_refused
+    refused = realtime_refused(RT_PRIORITY)
+    if args.realtime is None:
+        args.realtime = refused is None
+        if refused:
+            return f"launch: normal scheduling: {refused}"
+        return (f"launch: real-time scheduling by default (SCHED_FIFO {RT_PRIORITY}, memory "
+                "locked) for the tracker; --no-realtime turns it off")
+    if not args.realtime:
+        return "launch: normal scheduling (--no-realtime)"
+    if refused:
+        return f"launch: --realtime asked, but {refused}; the nodes say what they could apply"
+    return f"launch: real-time scheduling (SCHED_FIFO {RT_PRIORITY}, memory locked)"

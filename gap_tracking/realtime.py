@@ -46,6 +46,23 @@ def apply_scheduling(spec: str) -> str:
 MCL_CURRENT, MCL_FUTURE = 1, 2  # <sys/mman.h>
 
 
+def realtime_refused(priority: int) -> str | None:
+    """Why this process may not run SCHED_FIFO at ``priority`` (None: it may: root or
+    CAP_SYS_NICE, or an rtprio limit that high). Tried on the calling thread, which is
+    put back on normal scheduling at once; a container without the capability refuses
+    root too."""
+    try:
+        before = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        os.sched_setscheduler(0, before[0], before[1])
+    except AttributeError:
+        return "no SCHED_FIFO on this system"
+    except OSError as exc:
+        return f"SCHED_FIFO {priority} refused ({exc.strerror}: needs root, CAP_SYS_NICE " \
+               "or an rtprio limit)"
+    return None
+
+
 def wakeup_floor(seconds: float, period_s: float = 0.001) -> dict[str, float]:
     """The machine's own floor under this process's scheduling: a bare loop waking every
     ``period_s`` on absolute deadlines for ``seconds``, how late each wake-up was (ms:

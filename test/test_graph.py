@@ -972,3 +972,65 @@ def test_the_estimator_node_says_which_vibration_it_found(scenario_bag: BagFacto
     assert int(final[3]) < 100  # the quick looks
     graph, off = load_run(tmp_path / "graph"), load_run(tmp_path / "offline")
     assert np.array_equal(graph.methods["pf_bp"], off.methods["pf_bp"], equal_nan=True)
+
+
+DROP_SYS_NICE = """
+import ctypes, os, sys
+# Drop CAP_SYS_NICE from the bounding set: what follows, root or not, may not use
+# SCHED_FIFO (the rtprio limit is 0 here), as on a machine that does not allow it.
+if ctypes.CDLL(None, use_errno=True).prctl(24, 23, 0, 0, 0) != 0:  # PR_CAPBSET_DROP
+    sys.exit("cannot drop CAP_SYS_NICE")
+os.execv(sys.executable, [sys.executable, *sys.argv[1:]])
+"""
+
+
+def _scheduled(domain: int, node: str) -> tuple[int, int, list[tuple[int, int]]]:
+    """(policy, priority) of the process running ``node``, and of its children."""
+    pid = _node_pid(domain, node)
+    assert pid is not None
+    kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    return (os.sched_getscheduler(pid), os.sched_getparam(pid).sched_priority,
+            [(os.sched_getscheduler(int(k)), os.sched_getparam(int(k)).sched_priority)
+             for k in kids])
+
+
+@pytest.mark.parametrize("allowed", [True, False])
+def test_launch_runs_the_tracker_real_time_by_default_where_it_may(
+        scenario_bag: BagFactory, allowed: bool) -> None:
+    """Where the launcher may use SCHED_FIFO (root here) the tracker's process runs it
+    without being asked, and the vibration looks' worker at the lowest real-time
+    priority; the first line says so. Where it may not (CAP_SYS_NICE dropped), normal
+    scheduling, said in the first line, and the run goes on."""
+    from gap_tracking.launch import RT_PRIORITY
+    if allowed and not _realtime_allowed():
+        pytest.skip("SCHED_FIFO is not allowed to this test's process")
+    domain = _domain()
+    cli = CLI if allowed else [sys.executable, "-c", DROP_SYS_NICE, *CLI[1:]]
+    proc = subprocess.Popen([*cli, "launch", "--bag", str(scenario_bag("vibration")),
+                             "--domain-id", str(domain)], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, cwd=REPO,
+                            env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+    try:
+        seen = _until_replay_started(proc)
+        assert "replay started" in seen[-1], "".join(seen)[-3000:]
+        policy, priority, children = _scheduled(domain, "gap_estimator")
+        out = "".join(seen) + proc.communicate(timeout=120)[0]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, out[-3000:]
+    first = out.splitlines()[0]
+    if allowed:
+        assert "real-time scheduling by default" in first and "--no-realtime" in first
+        assert (policy, priority) == (os.SCHED_FIFO, RT_PRIORITY)
+        assert children == [(os.SCHED_FIFO, 1)]  # the vibration looks' worker
+    else:
+        assert first.startswith("launch: normal scheduling: SCHED_FIFO 40 refused"), first
+        assert policy == os.SCHED_OTHER and children == [(os.SCHED_OTHER, 0)]
+    assert not _procs_on(domain), "processes left behind"
+
+
+def _realtime_allowed() -> bool:
+    from gap_tracking.realtime import realtime_refused
+    return realtime_refused(40) is None
