@@ -9,6 +9,8 @@ one encoder set for the wire and the bags).
 
 from __future__ import annotations
 
+import mmap
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -99,7 +101,7 @@ class BagMessage:
     topic: str
     log_time_ns: int
     msgtype: str
-    raw: bytes
+    raw: bytes | memoryview  # a view into the mapped file from ``messages_in_place``
 
     def decode(self) -> Any:
         """Deserialize the CDR bytes."""
@@ -174,6 +176,83 @@ class BagReader:
             raise
         except Exception as exc:  # noqa: BLE001 - a truncated or corrupt chunk
             raise BagError(f"{self.path}: bag is truncated or corrupt: {_one_line(exc)}") from None
+
+    def messages_in_place(self, wanted: Iterable[str]) -> Iterator[BagMessage]:
+        """As ``messages``, each message's bytes a view into the file, mapped and never
+        copied, where the bag is one MCAP file of uncompressed chunks one after the other
+        in time (as this package and ``ros2 bag record`` write by default): reading an
+        image then costs what reading its header does. Else as ``messages``. The views
+        keep the mapping alive as long as they live."""
+        plan = _chunk_plan(self.path)
+        if plan is None:
+            yield from self.messages(wanted)
+            return
+        path, chunks, channels = plan
+        kinds = self.topics
+        ids = {cid: (topic, kinds[topic]) for cid, topic in channels.items()
+               if topic in set(wanted)}
+        with open(path, "rb") as f:
+            view = memoryview(mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ))
+        try:
+            for offset in chunks:
+                yield from _chunk_messages(view, offset, ids)
+        except (struct.error, IndexError, ValueError) as exc:
+            raise BagError(f"{self.path}: bag is truncated or corrupt: {_one_line(exc)}") \
+                from None
+
+
+# MCAP records (https://mcap.dev/spec): an opcode byte, a u64 length, the body.
+MCAP_MESSAGE, MCAP_CHUNK = 0x05, 0x06
+_U64 = struct.Struct("<Q")
+_CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression len
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+
+
+def _chunk_plan(folder: Path) -> tuple[Path, list[int], dict[int, str]] | None:
+    """(the MCAP file, its chunks' offsets in order, channel id -> topic) of a bag that
+    ``messages_in_place`` can map; None for any other (several files, no summary, a
+    compressed chunk, chunks that overlap in time)."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+    files = sorted(folder.glob("*.mcap")) if folder.is_dir() else []
+    if len(files) != 1:
+        return None
+    try:
+        with open(files[0], "rb") as f:
+            summary = make_reader(f).get_summary()
+    except (McapError, OSError, ValueError, struct.error):
+        return None
+    if summary is None or not summary.chunk_indexes:
+        return None
+    chunks = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    if any(c.compression for c in chunks) or any(
+            b.message_start_time < a.message_end_time for a, b in zip(chunks, chunks[1:])):
+        return None
+    return (files[0], [c.chunk_start_offset for c in chunks],
+            {cid: ch.topic for cid, ch in summary.channels.items()})
+
+
+def _chunk_messages(view: memoryview, offset: int, ids: dict[int, tuple[str, str]]
+                    ) -> Iterator[BagMessage]:
+    """The messages of the wanted channels (``ids``: id -> (topic, type)) in the
+    uncompressed chunk record at ``offset``, their bytes views of ``view``."""
+    if view[offset] != MCAP_CHUNK:
+        raise ValueError(f"no chunk record at offset {offset}")
+    head = offset + 9
+    compression_len = _CHUNK_HEAD.unpack_from(view, head)[4]
+    at = head + _CHUNK_HEAD.size + compression_len
+    end = at + 8 + _U64.unpack_from(view, at)[0]
+    at += 8
+    while at < end:
+        op, length = view[at], _U64.unpack_from(view, at + 1)[0]
+        body = at + 9
+        at = body + length
+        if op != MCAP_MESSAGE:
+            continue
+        channel, _, log_time, _ = _MESSAGE_HEAD.unpack_from(view, body)
+        if channel in ids:
+            topic, msgtype = ids[channel]
+            yield BagMessage(topic, log_time, msgtype, view[body + _MESSAGE_HEAD.size:at])
 
 
 def _one_line(exc: BaseException) -> str:

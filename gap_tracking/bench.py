@@ -301,6 +301,26 @@ def bench_offline(config: Config, frames: int) -> dict[str, float]:
             "offline_us_per_frame": elapsed / len(images) * 1e6, "bp_us_per_frame": bp_us}
 
 
+def bench_bag_to_result(config: Config) -> dict[str, float]:
+    """``offline`` from a bag on disk to a run bag (``sine``, 3000 frames; the
+    rendering not timed, the kernels loaded before the clock): with ``--results-only``
+    (what the tracker publishes and the truth) and as ``offline`` records by default
+    (the paper's reference measurement and the Kalman baseline beside every frame)."""
+    import tempfile
+
+    from gap_tracking.pipeline import run_offline
+    comp, _ = load_compensator(config)
+    out: dict[str, float] = {}
+    with tempfile.TemporaryDirectory(prefix="gap-bench-bag-") as tmp:
+        bag = Path(tmp) / "bag"
+        write_scenario_bag(get_scenario("sine"), config, bag, progress=False)
+        for name, only in (("bag_to_result", True), ("offline_default", False)):
+            summary = run_offline(bag, Path(tmp) / name, config, comp, progress=False,
+                                  results_only=only)
+            out[f"{name}_frames_per_s"] = summary["frames_per_s"]
+    return out
+
+
 def bench_regress(bags: int) -> dict[str, float]:
     """``regress`` throughput: ``bags`` rendered step bags (2000 frames each, rendering
     not timed), offline, no cache; one worker, then two local worker processes."""
@@ -343,6 +363,7 @@ def run_bench(config: Config, quick: bool = False, progress: bool = True) -> dic
               ("estimator per frame, its tail",
                lambda: bench_estimator_tail(config, 2000 if quick else 6000)),
               ("offline cores", lambda: bench_offline(config, 1000 if quick else 3000)),
+              ("bag to result", lambda: bench_bag_to_result(config)),
               ("regression suite throughput", lambda: bench_regress(2 if quick else 6))]
     for i, (name, fn) in enumerate(stages, 1):
         if progress:
@@ -353,6 +374,8 @@ def run_bench(config: Config, quick: bool = False, progress: bool = True) -> dic
     for peer in ("pfilter_pf_step_us_1000", "particles_pf_step_us_1000"):
         if results.get(peer):
             ratios[f"{peer.split('_')[0]}_over_ours"] = results[peer] / ours
+    ratios["bag_to_result_over_chain_in_memory"] = (results["bag_to_result_frames_per_s"]
+                                                    / results["offline_frames_per_s"])
     ratios["regress_2w_over_1w_bags_per_s"] = (results["regress_bags_per_s_2w"]
                                                / results["regress_bags_per_s_1w"])
     ratios["measurement_over_without_edge_step"] = (
@@ -378,8 +401,8 @@ def format_bench(report: dict[str, Any]) -> str:
     for key, value in report["results"].items():
         text = "not installed" if value is None else f"{value:,.2f}"
         lines.append(f"  {key:<44} {text}")
-    lines.append("ratios (peer time / our time; regress: two workers' bags/s over one's; "
-                 "measurement: with the plates' step over without; a spectrum's look and "
+    lines.append("ratios (peer time / our time; bag to result over the chain in memory; "
+                 "regress: two workers' bags/s over one's; measurement: with the plates' step over without; a spectrum's look and "
                  "the estimator's 99th-percentile frame over the camera's frame period)")
     for key, value in report["ratios"].items():
         lines.append(f"  {key:<44} {value:,.2f}x")

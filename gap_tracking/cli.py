@@ -115,7 +115,7 @@ def cmd_offline(args: argparse.Namespace) -> int:
     config = load_config(args.config)
     comp = _compensator(config, args.weights, args.no_bp)
     summary = run_offline(args.bag, args.out, config, comp, progress=not args.quiet,
-                          measurement=args.measurement)
+                          measurement=args.measurement, results_only=args.results_only)
     print(f"offline: {summary['frames']} frames ({summary['invalid_measurements']} without a "
           f"valid gap) in {summary['seconds']:.2f} s = {summary['frames_per_s']:.0f} frames/s "
           f"-> {args.out}")
@@ -390,6 +390,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--measurement", choices=MEASUREMENTS, default="robust",
                    help="what the filter is fed: robust (the production measurement, as "
                         "the nodes) or reference (the paper's method, its noise)")
+    p.add_argument("--results-only", action="store_true",
+                   help="record what the tracker publishes and the bag's truth only: not "
+                        "the paper's reference measurement beside every frame nor the Kalman "
+                        "baseline (a bag library at the chain's speed)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_config(p)
     p.set_defaults(func=cmd_offline)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Sequence
 
@@ -35,6 +35,7 @@ from gap_tracking.measurement.reference import measure_reference
 from gap_tracking.measurement.robust import GapMeasurer, Measurement
 from gap_tracking.seam_path import SeamPath
 from gap_tracking.units import MM
+from gap_tracking.warm_up import warm_estimator, warm_measurer
 
 
 @dataclass(frozen=True)
@@ -101,10 +102,16 @@ def _frame_count(bag: str | Path) -> int:
 
 def run_offline(bag: str | Path, out: str | Path, config: Config,
                 compensator: BpCompensator | None, progress: bool = True,
-                reference: bool = True, measurement: str = "robust") -> dict[str, float]:
+                reference: bool = True, measurement: str = "robust",
+                results_only: bool = False) -> dict[str, float]:
     """Run the pipeline over ``bag`` and record its topics to the MCAP bag ``out``;
     ``measurement`` (``FrameTracker``) is what /gap/measurement carries and the filter
-    is fed."""
+    is fed. ``results_only``: what the tracker publishes (measurement, width, estimates,
+    command) and the bag's truth, without the paper's reference measurement beside
+    every frame nor the Kalman baseline (together they cost more than the chain)."""
+    if results_only:
+        reference = False
+        config = replace(config, filter=replace(config.filter, run_kf=False))
     total = _frame_count(bag)
     frame_id = config.camera.frame_id
     types = {t: topics.TYPES[t] for t in (topics.MEASUREMENT, topics.GAP_WIDTH,
@@ -124,6 +131,9 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
     frames = iter_bag_frames(bag, config.camera)
     n = invalid = 0
     first_ns = None
+    warming = time.perf_counter()  # the kernels loaded before the clock, as a node does
+    warm_measurer(GapMeasurer(config.camera, config.measurement), config.camera)
+    warm_estimator(config.filter, config.camera.period_s, compensator, config.compensator)
     started = time.perf_counter()
     with BagWriter(out, types) as writer:
         for t in tqdm(tracker.track(frames), total=total, unit="frame", desc="offline",
@@ -159,6 +169,7 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
     elapsed = time.perf_counter() - started
     found = tracker.estimator.vibration
     return {"frames": n, "invalid_measurements": invalid, "seconds": elapsed,
+            "warm_up_seconds": started - warming,
             "frames_per_s": n / elapsed if elapsed > 0 else math.inf,
             "vibration_hz": found.hz if found else math.nan,
             "vibration_amplitude_mm": found.amplitude_mm if found else math.nan,

@@ -45,13 +45,16 @@ def test_bench_cli_reports_figures_and_targets() -> None:
                 "vibration_quick_look_us_per_frame", "vibration_quick_look_us_per_look",
                 "vibration_spectrum_us_per_frame", "vibration_spectrum_us_per_look",
                 "estimator_us_per_frame_p50", "estimator_us_per_frame_p99",
-                "estimator_us_per_frame_max"):
+                "estimator_us_per_frame_max", "estimator_inline_us_per_frame_p99",
+                "bag_to_result_frames_per_s", "offline_default_frames_per_s"):
         assert doc["results"][key] > 0
     assert doc["results"]["estimator_us_per_frame_p50"] \
         <= doc["results"]["estimator_us_per_frame_p99"] \
         <= doc["results"]["estimator_us_per_frame_max"]
     assert 0.0 <= doc["results"]["estimator_share_of_frames_over_period"] <= 1.0
     assert doc["ratios"]["estimator_p99_over_frame_period"] > 0
+    assert doc["ratios"]["bag_to_result_over_chain_in_memory"] > 0
+    assert doc["results"]["estimator_frames_waiting_for_looks"] >= 0
     assert doc["ratios"]["measurement_over_without_edge_step"] > 0
     assert doc["ratios"]["vibration_spectrum_look_over_frame_period"] > 0
     assert set(doc["targets"]) == {"pf_step_us_1000", "pf_step_us_10000",

@@ -29,15 +29,17 @@ def open_image_bag(path: str | Path) -> BagReader:
     return bag
 
 
-def paired_messages(bag: BagReader) -> Iterator[tuple[int, BagMessage, BagMessage | None]]:
+def paired_messages(bag: BagReader, in_place: bool = False
+                    ) -> Iterator[tuple[int, BagMessage, BagMessage | None]]:
     """Each image message of the bag with the ground-truth message of its header stamp:
     (stamp ns, image, truth or None). None when the bag has no ground truth, or none of
-    that stamp came within ``TRUTH_WAIT_NS`` (log time) of the image."""
+    that stamp came within ``TRUTH_WAIT_NS`` (log time) of the image. ``in_place``: the
+    messages' bytes views into the mapped file (``BagReader.messages_in_place``)."""
     has_truth = bag.topics.get(topics.GROUND_TRUTH) == topics.POINT_TYPE
     wanted = [topics.IMAGE] + ([topics.GROUND_TRUTH] if has_truth else [])
     truth: dict[int, BagMessage] = {}
     waiting: deque[tuple[int, BagMessage]] = deque()
-    for m in bag.messages(wanted):
+    for m in (bag.messages_in_place if in_place else bag.messages)(wanted):
         stamp = wire.stamp_of(m.raw)
         if m.topic == topics.GROUND_TRUTH:
             truth[stamp] = m
@@ -58,8 +60,8 @@ def iter_bag_frames(path: str | Path, camera: CameraGeometry) -> Iterator[Frame]
     an image of a wrong encoding or size.
     """
     with open_image_bag(path) as bag:
-        for index, (stamp, image, truth) in enumerate(paired_messages(bag)):
-            try:  # the pixels a view into the message's bytes, as the nodes read them
+        for index, (stamp, image, truth) in enumerate(paired_messages(bag, in_place=True)):
+            try:  # the pixels a view into the mapped file, never copied
                 pixels = image_to_array(wire.read_image(image.raw), camera)
             except (FrameError, struct.error) as exc:
                 why = exc if isinstance(exc, FrameError) else "truncated image message"

@@ -37,6 +37,7 @@ from gap_tracking.nodes.common import (STATE_QOS, STREAM_QOS, Diagnostics, Frame
                                        declare_section, run_nodes)
 from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.units import MM
+from gap_tracking.warm_up import warm_estimator
 
 # A refined vibration mode is logged again once its frequency moved this share (1 %).
 REFINED_LOG_SHARE = 0.01
@@ -84,10 +85,7 @@ class GapEstimatorNode(GapTrackingNode, Node):
         params = replace(params, run_kf=params.run_kf and self.publish_filters)
         # Every code path once before the first frame (kernels load on first use):
         # tracking, a jump, frames without a measurement, a track loss and its recovery.
-        warm = GapEstimator(params, camera.period_s, compensator, comp_params)
-        for k in range(200):
-            y = math.nan if 40 <= k < 60 else (0.05 * math.sin(k / 20) if k < 120 else 0.4)
-            warm.update(1 + k * 1_000_000, y, 0.001 * k)
+        warm_estimator(params, camera.period_s, compensator, comp_params)
         # The vibration looks in a worker process, off the frame path (their answers are
         # applied filter.vibration_delay_frames later, as offline).
         self.estimator = GapEstimator(params, camera.period_s, compensator, comp_params,

@@ -16,43 +16,19 @@ from __future__ import annotations
 import math
 import time
 
-import numpy as np
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from gap_tracking import topics, wire
-from gap_tracking.camera.renderer import IrCameraRenderer
-from gap_tracking.config import CameraGeometry, MeasurementParams, RendererParams
+from gap_tracking.config import CameraGeometry, MeasurementParams
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.measurement.frames import image_to_array
 from gap_tracking.measurement.robust import GapMeasurer
+from gap_tracking.warm_up import warm_measurer
 from gap_tracking.nodes.common import (CAMERA_QOS, STREAM_QOS, Diagnostics, FrameAgeGuard,
                                        GapTrackingNode, Readiness, declare_section, run_nodes)
 from gap_tracking.units import MM
-
-
-def warm_up(measurer: GapMeasurer, camera: CameraGeometry) -> None:
-    """Run every code path of the measurement once before the first frame.
-
-    The compiled kernels load (or compile) on first use, tens of ms each, and
-    once more for each kind of array they meet: a frame read in place from a
-    message is a read-only array, another kind than a rendered one. So frames
-    of the synthetic camera (valid gaps, both sides) and a dark one go through
-    the node's own path, as messages, in each gray encoding the camera's bit
-    depth allows (mono16 scaled to it).
-    """
-    renderer = IrCameraRenderer(camera, RendererParams(), seed=0)
-    frames = [renderer.render(d) for d in (0.0, 0.1, -0.1, 0.3)]
-    frames.append(np.zeros((camera.height_px, camera.width_px), np.uint8))
-    bits = camera.bit_depth or 16
-    for frame in frames:
-        encodings = [("mono16", frame.astype(np.uint16) << (bits - 8))]
-        if camera.bit_depth <= 8:
-            encodings.append(("mono8", frame))
-        for encoding, pixels in encodings:
-            raw = wire.image(0, camera.frame_id, encoding, pixels)
-            measurer.measure(image_to_array(wire.read_image(raw), camera))
 
 
 class GapMeasurementNode(GapTrackingNode, Node):
@@ -63,8 +39,7 @@ class GapMeasurementNode(GapTrackingNode, Node):
         self.camera = declare_section(self, "camera", CameraGeometry)
         params = declare_section(self, "measurement", MeasurementParams)
         self.measurer = GapMeasurer(self.camera, params)
-        warm_up(self.measurer, self.camera)
-        self.measurer.reset()  # the warm-up frames are no weld's
+        warm_measurer(self.measurer, self.camera)
         self.diag = Diagnostics(self, "gap measurement", self.camera.frame_id)
         self.age = FrameAgeGuard(self, self.diag, "frames")
         self.ready = Readiness(self, "gap_measurement")

@@ -156,7 +156,12 @@ def _run_offline(case: Case, bag: Path, run: Path) -> None:
             config = replace(config, compensator=replace(
                 config.compensator, weights=str(case.weights), fallback_to_pf=False))
         comp, _ = load_compensator(config)
-    run_offline(bag, run, config, comp, progress=False)
+    # The paper's reference measurement and the Kalman baseline only where a bound
+    # asks for them: without, a case runs at the chain's speed.
+    extras = ("reference.", "kf.")
+    results_only = not any(b.metric.startswith(extras) or (b.of or "").startswith(extras)
+                           for b in case.expect)
+    run_offline(bag, run, config, comp, progress=False, results_only=results_only)
 
 
 def _run_lockstep(case: Case, bag: Path, run: Path) -> None:
