@@ -402,8 +402,9 @@ def format_bench(report: dict[str, Any]) -> str:
         text = "not installed" if value is None else f"{value:,.2f}"
         lines.append(f"  {key:<44} {text}")
     lines.append("ratios (peer time / our time; bag to result over the chain in memory; "
-                 "regress: two workers' bags/s over one's; measurement: with the plates' step over without; a spectrum's look and "
-                 "the estimator's 99th-percentile frame over the camera's frame period)")
+                 "regress: two workers' bags/s over one's; measurement: with the plates' "
+                 "step over without; a spectrum's look and the estimator's 99th-percentile "
+                 "frame over the camera's frame period)")
     for key, value in report["ratios"].items():
         lines.append(f"  {key:<44} {value:,.2f}x")
     lines.append("targets")
