@@ -326,6 +326,7 @@ def cmd_regress(args: argparse.Namespace) -> int:
         if out is not None and not out.parent.is_dir():
             raise GapTrackingError(f"{out}: folder {out.parent} does not exist")
     cache = None if args.no_cache else (args.cache or default_cache_dir())
+    tqdm.monitor_interval = 0  # no monitor thread: local workers fork from this process
     bar = tqdm(total=len(suite.cases), unit="case", desc="regress", file=sys.stderr,
                disable=args.quiet)
     failed = 0

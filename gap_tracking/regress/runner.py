@@ -259,6 +259,26 @@ class Cache:
         tmp.replace(path)
 
 
+def _start_method() -> str:
+    """How local workers start. ``fork`` from this process with the cores imported and
+    their kernels loaded, when it runs no other thread (nothing can be forked
+    mid-flight): each worker then starts at once, where a fresh interpreter (``spawn``,
+    the fallback) takes ~3 s to import and load them, which on 2 workers of a short
+    suite cost more than the second worker gained."""
+    import threading
+    if sys.platform != "linux" or threading.active_count() > 1:
+        return "spawn"
+    from gap_tracking.config import load_config
+    from gap_tracking.warm_up import warm_estimator, warm_measurer
+    from gap_tracking.estimation.estimator import load_compensator
+    from gap_tracking.measurement.robust import GapMeasurer
+    config = load_config()
+    warm_measurer(GapMeasurer(config.camera, config.measurement), config.camera)
+    warm_estimator(config.filter, config.camera.period_s, load_compensator(config)[0],
+                   config.compensator)
+    return "fork"
+
+
 def _dispatch(cases: list[Case], workers: int, scheduler: str | None, cache_dir: Path,
               code: str) -> Iterator[CaseResult]:
     """Run cases, yielding each result as it finishes."""
@@ -283,9 +303,8 @@ def _dispatch(cases: list[Case], workers: int, scheduler: str | None, cache_dir:
         return
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed as done
-    # spawn: a fresh interpreter per worker, no threads (torch, numba) forked mid-flight.
     with ProcessPoolExecutor(max_workers=workers,
-                             mp_context=multiprocessing.get_context("spawn")) as pool:
+                             mp_context=multiprocessing.get_context(_start_method())) as pool:
         pending = [pool.submit(run_case, case, cache_dir, code) for case in cases]
         for f in done(pending):
             yield f.result()
