@@ -225,6 +225,7 @@ class Launcher:
             if self.args.verbose or ("progress " in line or "replay " in line
                                      or "live view on" in line
                                      or "latency" in line or "vibration mode" in line
+                                     or "stage time" in line or "tail causes" in line
                                      or "older than max_frame_age_s" in line
                                      or "error" in line.lower() or "warn" in line.lower()):
                 print(f"[{child.name}] {line}", flush=True)
@@ -535,12 +536,18 @@ def launch_main(args: Any) -> int:
 
 
 def realtime_line(args: Any) -> str:
-    """Settle ``args.realtime`` (None: on where this process may use SCHED_FIFO) and say
-    how the run is scheduled, one line."""
+    """Settle ``args.realtime`` (None: on for a run on the wall clock where this process
+    may use SCHED_FIFO; a lock-step or ``--rate 0`` run has no deadline) and say how the
+    run is scheduled, one line."""
     from gap_tracking.realtime import realtime_refused
     refused = realtime_refused(RT_PRIORITY)
     if args.realtime is None:
-        args.realtime = refused is None
+        paced = not args.lockstep and args.rate > 0
+        args.realtime = refused is None and paced
+        if not paced:  # no deadline: FIFO would only starve the recorder and the view
+            return ("launch: normal scheduling (lock-step: no deadline to keep)" if
+                    args.lockstep else "launch: normal scheduling (--rate 0: as fast as "
+                    "possible, no deadline to keep)")
         if refused:
             return f"launch: normal scheduling: {refused}"
         return (f"launch: real-time scheduling by default (SCHED_FIFO {RT_PRIORITY}, memory "

@@ -85,6 +85,58 @@ def wakeup_floor(seconds: float, period_s: float = 0.001) -> dict[str, float]:
             "max_ms": float(ms.max())}
 
 
+class TailAccount:
+    """What a process spent outside its own work while it streamed, the tail's usual
+    causes: the garbage collector's passes (each one timed, by generation), page faults
+    (minor: memory touched for the first time; major: read from disk) and context
+    switches (involuntary: the scheduler took the core away) between ``start`` and
+    ``stop``; ``line`` says it in one line."""
+
+    def __init__(self) -> None:
+        self._t0 = 0.0
+        self.passes = [0, 0, 0]  # collections per generation
+        self.gc_ms: list[float] = []
+        self._usage = None
+        self.usage: dict[str, int] = {}
+
+    def _on_gc(self, phase: str, info: dict) -> None:
+        import time
+        if phase == "start":
+            self._t0 = time.perf_counter()
+        else:
+            self.passes[info["generation"]] += 1
+            self.gc_ms.append((time.perf_counter() - self._t0) * 1e3)
+
+    def start(self) -> None:
+        """Begin counting."""
+        import gc
+        import resource
+        self._usage = resource.getrusage(resource.RUSAGE_SELF)
+        gc.callbacks.append(self._on_gc)
+
+    def stop(self) -> None:
+        """End counting."""
+        import gc
+        import resource
+        if self._on_gc in gc.callbacks:
+            gc.callbacks.remove(self._on_gc)
+        if self._usage is not None:
+            now, then = resource.getrusage(resource.RUSAGE_SELF), self._usage
+            self.usage = {k: getattr(now, f"ru_{k}") - getattr(then, f"ru_{k}")
+                          for k in ("minflt", "majflt", "nvcsw", "nivcsw")}
+
+    def line(self) -> str:
+        """One line: the passes, their total and longest time, the faults, the
+        switches."""
+        gc_part = (f"gc {sum(self.passes)} passes (generation 2: {self.passes[2]}), "
+                   f"{sum(self.gc_ms):.1f} ms in all, longest {max(self.gc_ms):.2f} ms"
+                   if self.gc_ms else "gc 0 passes")
+        u = self.usage
+        return (f"tail causes while streaming: {gc_part}; page faults {u.get('minflt', 0)} "
+                f"minor, {u.get('majflt', 0)} major; context switches {u.get('nvcsw', 0)} "
+                f"voluntary, {u.get('nivcsw', 0)} involuntary")
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m gap_tracking.realtime floor SECONDS [SPEC]``: the wake-up floor under
     scheduling SPEC (``apply_scheduling``), one JSON line."""

@@ -143,3 +143,27 @@ def test_bench_graph_repeats_a_deployment_and_gives_the_worst() -> None:
         assert f"  {kind}: latency" in out, kind
     assert out.count("the machine's floor, the same scheduling") == 4
     assert "replay: worst of 2: p99" in out and "closed_loop: worst of 2: p99" in out
+
+
+def test_the_tail_account_times_the_collectors_passes_and_counts_faults() -> None:
+    """Passes of the garbage collector made while counting are timed, by generation;
+    memory touched for the first time shows as minor page faults."""
+    import gc
+
+    import numpy as np
+
+    from gap_tracking.realtime import TailAccount
+    tail = TailAccount()
+    tail.start()
+    for _ in range(3):
+        a = []
+        a.append(a)  # a cycle only the collector frees
+        gc.collect()
+    np.ones(8_000_000).sum()  # 64 MB touched
+    tail.stop()
+    gc.collect()  # after stop: not counted
+    assert tail.passes[2] == 3 and len(tail.gc_ms) == 3 and min(tail.gc_ms) >= 0.0
+    assert tail.usage["minflt"] > 0  # fewer than 64 MB / 4 kB where huge pages back it
+    line = tail.line()
+    assert line.startswith("tail causes while streaming: gc 3 passes (generation 2: 3)")
+    assert "page faults" in line and "involuntary" in line

@@ -1028,7 +1028,23 @@ def test_launch_runs_the_tracker_real_time_by_default_where_it_may(
     else:
         assert first.startswith("launch: normal scheduling: SCHED_FIFO 40 refused"), first
         assert policy == os.SCHED_OTHER and children == [(os.SCHED_OTHER, 0)]
+    # Each stage's own time and each process's tail causes, said at the end.
+    assert re.search(r"stage time \(gap_estimator: .*\): p50 [\d.]+ ms, p99 [\d.]+ ms, max",
+                     out), out[-3000:]
+    assert re.search(r"tail causes while streaming: gc \d+ passes", out), out[-3000:]
     assert not _procs_on(domain), "processes left behind"
+
+
+def test_a_lockstep_replay_is_not_scheduled_real_time(scenario_bag: BagFactory) -> None:
+    """Lock-step has no deadline to keep: real-time scheduling would only starve the
+    recorder and the view behind processes that never wait."""
+    from gap_tracking.cli import build_parser
+    from gap_tracking.launch import realtime_line
+    bag = str(scenario_bag("paper_ramp"))
+    for argv, said in ((["--lockstep"], "lock-step"), (["--rate", "0"], "as fast as")):
+        args = build_parser().parse_args(["launch", "--bag", bag, *argv])
+        line = realtime_line(args)
+        assert args.realtime is False and said in line, line
 
 
 def _realtime_allowed() -> bool:

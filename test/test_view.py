@@ -256,7 +256,10 @@ def test_the_live_view_serves_frames_overlays_and_deviations_to_a_foxglove_clien
     domain = fresh_domain()
     mcap = tmp_path / "live.mcap"
     launch = subprocess.Popen([*CLI, "launch", "--scenario", "sine", "--view", str(port),
-                               "--view-mcap", str(mcap), "--domain-id", str(domain)],
+                               "--view-mcap", str(mcap), "--domain-id", str(domain),
+                               # the view's frames, not the tracker's priority: real-time
+                               # (the default) leaves the view what the loop does not use
+                               "--no-realtime"],
                               stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT, text=True, cwd=REPO)
     try:

@@ -29,7 +29,7 @@ from std_msgs.msg import Header
 
 from gap_tracking import graph, topics, wire
 from gap_tracking.errors import ConfigError, GapTrackingError
-from gap_tracking.realtime import SCHED_ENV, apply_scheduling
+from gap_tracking.realtime import SCHED_ENV, TailAccount, apply_scheduling
 from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.units import MM, NS
 
@@ -683,7 +683,10 @@ def run_nodes(factories: Sequence[Callable[[], GapTrackingNode]],
         # collector's sight, so a full collection never walks it mid-stream.
         gc.collect()
         gc.freeze()
+        tail = TailAccount()
+        tail.start()
         spin(executor, lambda: _STOP[0])
+        tail.stop()
         for n in nodes:
             n.on_stop()
         deadline = time.monotonic() + DRAIN_MAX_S
@@ -695,6 +698,9 @@ def run_nodes(factories: Sequence[Callable[[], GapTrackingNode]],
             line = n.diag.stage_summary() if hasattr(n, "diag") else None
             if line:
                 n.get_logger().info(line)
+        if nodes:
+            nodes[0].get_logger().info(f"{'+'.join(n.get_name() for n in nodes)}: "
+                                       f"{tail.line()}")
         # A reliable writer that goes away takes what its readers have not yet
         # acknowledged with it (a lagging recorder lost the last 100 ms of frames):
         # wait until every message sent has reached every matched reader.
