@@ -507,9 +507,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also publish /gap/estimate_pf and /gap/estimate_kf (always in "
                         "lock-step)")
     p.add_argument("--realtime", action=argparse.BooleanOptionalAction, default=None,
-                   help="SCHED_FIFO + mlockall for the tracker's processes (default: on where "
-                        "the process may: root, CAP_SYS_NICE or an rtprio limit; the first "
-                        "line says which); --no-realtime: normal scheduling")
+                   help="SCHED_FIFO + mlockall for the tracker's processes (needs root, "
+                        "CAP_SYS_NICE or an rtprio limit; the first line says whether this "
+                        "machine allows it); default and --no-realtime: normal scheduling")
     p.add_argument("--verbose", action="store_true", help="print every node log line")
     _add_config(p)
     p.set_defaults(func=cmd_launch)

@@ -536,24 +536,16 @@ def launch_main(args: Any) -> int:
 
 
 def realtime_line(args: Any) -> str:
-    """Settle ``args.realtime`` (None: on for a run on the wall clock where this process
-    may use SCHED_FIFO; a lock-step or ``--rate 0`` run has no deadline) and say how the
-    run is scheduled, one line."""
+    """Settle ``args.realtime`` (None: off) and say how the run is scheduled, one line:
+    with ``--realtime``, whether this process may use SCHED_FIFO; without, whether it
+    could."""
     from gap_tracking.realtime import realtime_refused
     refused = realtime_refused(RT_PRIORITY)
-    if args.realtime is None:
-        paced = not args.lockstep and args.rate > 0
-        args.realtime = refused is None and paced
-        if not paced:  # no deadline: FIFO would only starve the recorder and the view
-            return ("launch: normal scheduling (lock-step: no deadline to keep)" if
-                    args.lockstep else "launch: normal scheduling (--rate 0: as fast as "
-                    "possible, no deadline to keep)")
-        if refused:
-            return f"launch: normal scheduling: {refused}"
-        return (f"launch: real-time scheduling by default (SCHED_FIFO {RT_PRIORITY}, memory "
-                "locked) for the tracker; --no-realtime turns it off")
-    if not args.realtime:
-        return "launch: normal scheduling (--no-realtime)"
+    asked = bool(args.realtime)
+    args.realtime = asked
+    if not asked:
+        could = "not allowed here" if refused else "allowed here"
+        return f"launch: normal scheduling (--realtime: SCHED_FIFO {RT_PRIORITY}, {could})"
     if refused:
         return f"launch: --realtime asked, but {refused}; the nodes say what they could apply"
     return f"launch: real-time scheduling (SCHED_FIFO {RT_PRIORITY}, memory locked)"

@@ -995,19 +995,19 @@ def _scheduled(domain: int, node: str) -> tuple[int, int, list[tuple[int, int]]]
 
 
 @pytest.mark.parametrize("allowed", [True, False])
-def test_launch_runs_the_tracker_real_time_by_default_where_it_may(
+def test_launch_realtime_runs_the_tracker_fifo_where_it_may(
         scenario_bag: BagFactory, allowed: bool) -> None:
-    """Where the launcher may use SCHED_FIFO (root here) the tracker's process runs it
-    without being asked, and the vibration looks' worker at the lowest real-time
-    priority; the first line says so. Where it may not (CAP_SYS_NICE dropped), normal
-    scheduling, said in the first line, and the run goes on."""
+    """``--realtime`` where the launcher may use SCHED_FIFO (root here): the tracker's
+    process runs it, and the vibration looks' worker at the lowest real-time priority;
+    the first line says so. Where it may not (CAP_SYS_NICE dropped): normal scheduling,
+    said in the first line, and the run goes on."""
     from gap_tracking.launch import RT_PRIORITY
     if allowed and not _realtime_allowed():
         pytest.skip("SCHED_FIFO is not allowed to this test's process")
     domain = _domain()
     cli = CLI if allowed else [sys.executable, "-c", DROP_SYS_NICE, *CLI[1:]]
     proc = subprocess.Popen([*cli, "launch", "--bag", str(scenario_bag("vibration")),
-                             "--domain-id", str(domain)], stdout=subprocess.PIPE,
+                             "--domain-id", str(domain), "--realtime"], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, cwd=REPO,
                             env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
     try:
@@ -1022,11 +1022,11 @@ def test_launch_runs_the_tracker_real_time_by_default_where_it_may(
     assert proc.returncode == 0, out[-3000:]
     first = out.splitlines()[0]
     if allowed:
-        assert "real-time scheduling by default" in first and "--no-realtime" in first
+        assert first == f"launch: real-time scheduling (SCHED_FIFO {RT_PRIORITY}, memory locked)"
         assert (policy, priority) == (os.SCHED_FIFO, RT_PRIORITY)
         assert children == [(os.SCHED_FIFO, 1)]  # the vibration looks' worker
     else:
-        assert first.startswith("launch: normal scheduling: SCHED_FIFO 40 refused"), first
+        assert first.startswith("launch: --realtime asked, but SCHED_FIFO 40 refused"), first
         assert policy == os.SCHED_OTHER and children == [(os.SCHED_OTHER, 0)]
     # Each stage's own time and each process's tail causes, said at the end.
     assert re.search(r"stage time \(gap_estimator: .*\): p50 [\d.]+ ms, p99 [\d.]+ ms, max",
@@ -1035,16 +1035,18 @@ def test_launch_runs_the_tracker_real_time_by_default_where_it_may(
     assert not _procs_on(domain), "processes left behind"
 
 
-def test_a_lockstep_replay_is_not_scheduled_real_time(scenario_bag: BagFactory) -> None:
-    """Lock-step has no deadline to keep: real-time scheduling would only starve the
-    recorder and the view behind processes that never wait."""
+def test_without_realtime_the_first_line_says_whether_it_would_be_allowed(
+        scenario_bag: BagFactory) -> None:
+    """Normal scheduling unless asked (a lock-step replay's processes never wait: real-time
+    ones starved the recorder); the line says whether ``--realtime`` would take here."""
     from gap_tracking.cli import build_parser
     from gap_tracking.launch import realtime_line
     bag = str(scenario_bag("paper_ramp"))
-    for argv, said in ((["--lockstep"], "lock-step"), (["--rate", "0"], "as fast as")):
+    for argv in (["--lockstep"], [], ["--no-realtime"]):
         args = build_parser().parse_args(["launch", "--bag", bag, *argv])
         line = realtime_line(args)
-        assert args.realtime is False and said in line, line
+        assert args.realtime is False and line.startswith("launch: normal scheduling"), line
+        assert ("allowed here" if _realtime_allowed() else "not allowed here") in line
 
 
 def _realtime_allowed() -> bool:
