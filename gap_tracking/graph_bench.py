@@ -146,8 +146,8 @@ def _percentiles(ms: np.ndarray) -> dict[str, float]:
 
 
 def _scheduled(mode: str) -> list[str]:
-    """A mode's launch arguments: without ``--realtime``, ``--no-realtime`` (launch
-    schedules real-time by default where it may)."""
+    """A mode's launch arguments, its scheduling said either way: without
+    ``--realtime``, ``--no-realtime``."""
     words = mode.split()
     return words if "--realtime" in words else words + ["--no-realtime"]
 
