@@ -20,6 +20,8 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <!-- Python libraries with a rosdep rule for Ubuntu 24.04 (noble), Jazzy's platform.
        numba, torch, rosbags and mcap have none there (rosdistro rosdep/python.yaml:
        python3-numba is bionic/focal only, python3-pytorch-pip is end-of-life, the

@@ -14,6 +14,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml") + glob("config/*.json"))),
+        (f"share/{PACKAGE}/launch", sorted(glob("launch/*.launch.py"))),
     ],
     python_requires=">=3.10",
     install_requires=[
@@ -49,6 +50,7 @@ setup(
             "recorder = gap_tracking.nodes.recorder:main",
             "live_view = gap_tracking.nodes.live_view:main",
             "all_in_one = gap_tracking.nodes.all_in_one:main",
+            "tracker = gap_tracking.nodes.tracker:main",
         ],
     },
 )

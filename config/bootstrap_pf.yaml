@@ -4,7 +4,7 @@
 # (acceleration 100 mm/s^2, noise scale 0.02 mm) and re-draws a few particles around the
 # measurement each frame (jump_prob, "sensor resetting"). Overlay:
 #   gap-tracking offline BAG --out RUN --config config/bootstrap_pf.yaml
-/gap_estimator:
+/**/gap_estimator:
   ros__parameters:
     filter:
       algorithm: bootstrap

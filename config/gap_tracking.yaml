@@ -1,5 +1,6 @@
 # gap_tracking — the one config: geometry, calibration and every core's parameters.
-# ROS 2 parameter layout: pass it to any node with `--ros-args --params-file`.
+# ROS 2 parameter layout: pass it to any node with `--ros-args --params-file`. The node keys
+# (/**/gap_estimator) match the node in any namespace (`-r __ns:=/cell1`).
 # The ROS-free cores (renderer, measurement, filters, evaluation) read this same file.
 # Units are in the names: _px pixels, _mm millimetres on the workpiece, _hz, _dn gray levels.
 
@@ -17,9 +18,10 @@
       p1_ahead_px: 45            # P1 profile 45 px ahead of the keyhole: the paper's row 245
       channel: gray              # rgb8/bgr8: gray, red, green, blue or max carries the NIR
       frame_id: ir_camera_optical_frame
+      hardware_id: ir_camera     # the camera's device name in /diagnostics
       bit_depth: 0               # bits a mono16 camera fills (10, 12: low bits); 0 = the encoding's (8 / 16)
 
-/camera_replay:
+/**/camera_replay:
   ros__parameters:
     renderer:                    # the synthetic NIR camera (docs/renderer.md)
       pool_peak: 0.70
@@ -50,7 +52,7 @@
       camera_seed: 7
       exposure_gain: 1.0         # gain x exposure time, relative (an auto-exposure step: 0.8, 1.2)
 
-/gap_measurement:
+/**/gap_measurement:
   ros__parameters:
     reference:                   # the paper's measurement, kept as the reference method
       keyhole_threshold_dn: 250
@@ -76,7 +78,7 @@
       max_ridge_width_ratio: 2.0 # wider than 2 x: a tack weld or a bead on the P1 row, a closed gap
       edge_step_frames: 300      # the plates' brightness step (edge mismatch) averaged over 300 frames; 0 = off
 
-/gap_estimator:
+/**/gap_estimator:
   ros__parameters:
     filter:                      # particle filter on Eq. 13-15 (docs/estimation.md)
       algorithm: rao_blackwell   # each particle a Kalman filter (docs/estimation.md); bootstrap = the paper's
@@ -125,7 +127,7 @@
       gate_tau_frames: 300.0
       gate_spike_ratio: 4.0      # a transient (a step, a re-acquisition) stops it at once
 
-/offset_command:
+/**/offset_command:
   ros__parameters:
     autostart: false             # a lifecycle node: the launcher sets true (README: offset_command)
     command:                     # gains and limits are live: ros2 param set works mid-run
@@ -148,8 +150,9 @@
       publish_twist: true
       publish_offset: true
       command_frame_id: tool0
+      hardware_id: welding_head  # the axis the commands drive, in /diagnostics
 
-/servo_sim:
+/**/servo_sim:
   ros__parameters:
     servo:                       # simulated lateral axis (README: servo_sim)
       dead_time_s: 0.004

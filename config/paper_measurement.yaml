@@ -12,7 +12,7 @@
 #   gap-tracking offline BAG --measurement reference \
 #       --config config/paper_measurement.yaml --weights W.json --out RUN
 
-/gap_estimator:
+/**/gap_estimator:
   ros__parameters:
     filter:
       meas_std_mm: 0.04          # the paper measurement's spread (0.03 mm std, heavy tails)

@@ -6,7 +6,7 @@
 # gap_tracking.yaml.
 #   gap-tracking offline BAG --out RUN --config config/robot_25hz_mode.yaml
 
-/gap_estimator:
+/**/gap_estimator:
   ros__parameters:
     filter:
       vibration_hz: 25.0

@@ -102,6 +102,8 @@ class CameraGeometry(Section):
                          "signal: gray (the luma), red, green, blue, max (of the three)",
                          choices=CHANNELS)
     frame_id: str = param("ir_camera_optical_frame", doc="header.frame_id of the images")
+    hardware_id: str = param("ir_camera", doc="the camera's device name: the hardware_id of "
+                             "the /diagnostics about its frames")
     bit_depth: int = param(0, 0, 16, "bits the camera fills in a 16-bit frame (10, 12: the low "
                            "bits of mono16); 0: the encoding's own, 8 or 16")
 
@@ -390,6 +392,8 @@ class CommandParams(Section):
     publish_twist: bool = param(True, doc="publish /welding_head/cmd_twist (TwistStamped)")
     publish_offset: bool = param(True, doc="publish /welding_head/cmd_offset (PointStamped)")
     command_frame_id: str = param("tool0", doc="frame_id of the command messages")
+    hardware_id: str = param("welding_head", doc="the axis the commands drive: the "
+                             "hardware_id of the command node's /diagnostics")
 
 
 @dataclass(frozen=True)
@@ -467,8 +471,11 @@ def _build(cls: type[T], values: Mapping[str, Any], where: str) -> T:
 
 def default_config_path() -> Path:
     """The installed (share/gap_tracking/config) or in-repo default config file."""
+    here = Path(__file__).resolve()
     candidates = [Path(sys.prefix) / "share" / PACKAGE / "config" / DEFAULT_CONFIG_NAME,
-                  Path(__file__).resolve().parent.parent / "config" / DEFAULT_CONFIG_NAME]
+                  here.parent.parent / "config" / DEFAULT_CONFIG_NAME]  # the source tree
+    if len(here.parents) > 4:  # PREFIX/lib/pythonX.Y/site-packages/gap_tracking/config.py
+        candidates.append(here.parents[4] / "share" / PACKAGE / "config" / DEFAULT_CONFIG_NAME)
     try:
         from ament_index_python.packages import get_package_share_directory
         candidates.insert(0, Path(get_package_share_directory(PACKAGE)) / "config"
@@ -499,8 +506,15 @@ def read_yaml(path: Path) -> dict[str, Any]:
     for node, body in doc.items():
         if not isinstance(body, dict) or "ros__parameters" not in body:
             raise ConfigError(f"config file {path}: node {node!r} has no ros__parameters")
-        out[str(node)] = _flatten(body["ros__parameters"] or {})
+        out.setdefault(node_key(str(node)), {}).update(_flatten(body["ros__parameters"] or {}))
     return out
+
+
+def node_key(key: str) -> str:
+    """A parameter file's node key as the config reads it: ``/**/gap_estimator`` (that node
+    in any namespace, as the shipped files write it, so ``-r __ns:=/cell1`` still matches)
+    and ``/gap_estimator`` are one node; ``/**`` stays every node."""
+    return key[3:] if key.startswith("/**/") else key
 
 
 def _flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -391,9 +391,14 @@ class Launcher:
             estimator["compensator.fallback_to_pf"] = False
         else:  # the node has no config file to look beside: the path the config means
             estimator["compensator.weights"] = str(resolve_beside(cfg, cfg.compensator.weights))
+        # The replay's frames reach the measurement (and the recorder) losslessly when this
+        # launcher runs it, or in lock-step; a cell's own camera driver is met with the
+        # sensor-data profile, whatever its reliability.
+        lossless = "camera_replay" in self.nodes or a.lockstep
+        image_qos = {"camera_qos": "reliable" if lossless else "sensor_data"}
         out: dict[str, dict[str, Any]] = {
             "/camera_replay": cam,
-            "/gap_measurement": {"max_frame_age_s": max_age_s},
+            "/gap_measurement": {"max_frame_age_s": max_age_s, **image_qos},
             "/gap_estimator": estimator,
             "/offset_command": command,
             "/servo_sim": {"servo.clock": "system" if closed and not a.lockstep else "stamps"}}
@@ -410,7 +415,8 @@ class Launcher:
             from gap_tracking.nodes.recorder import DEFAULT_TOPICS
             wanted = [t for t in DEFAULT_TOPICS if t not in silent and
                       (closed or t not in (topics.HEAD_POSITION, topics.PATH_POSITION))]
-            out["/recorder"] = {"output": str(Path(a.record).resolve()), "topics": wanted}
+            out["/recorder"] = {"output": str(Path(a.record).resolve()), "topics": wanted,
+                                **image_qos}
             for t in wanted:
                 readers.setdefault(t, []).append("recorder")
         if a.view is not None:

@@ -76,25 +76,31 @@ def test_two_graphs_on_one_domain_under_two_namespaces_do_not_cross(
 
 
 CELL_PROBE = """
-import json, sys, time
+import json, math, sys, time
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import Image
 from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.config import load_config
 
-ns, deviation_mm = sys.argv[1], float(sys.argv[2])
+ns, deviation_mm, driver = sys.argv[1], float(sys.argv[2]), sys.argv[3]
 rclpy.init()
 node = rclpy.create_node("cell_probe")  # the camera driver and the robot interface
-cmds, root_cmds, names = [], [], set()
+cmds, root_cmds, names, measured = [], [], set(), []
+node.create_subscription(PointStamped, f"/{ns}/gap/measurement",
+                         lambda m: measured.append(not math.isnan(m.point.y)), 1000)
 node.create_subscription(PointStamped, f"/{ns}/welding_head/cmd_offset",
                          lambda m: cmds.append(m.point.y), 1000)
 node.create_subscription(PointStamped, "/welding_head/cmd_offset",
                          lambda m: root_cmds.append(m.point.y), 1000)
 node.create_subscription(DiagnosticArray, "/diagnostics",
                          lambda m: names.update(s.name for s in m.status), 10)
-pub = node.create_publisher(Image, f"/{ns}/camera/ir/image_raw", 1000)
+# A driver's publisher as it comes: the sensor-data profile (BEST_EFFORT, 5 deep), or
+# RELIABLE with a deep queue.
+qos = qos_profile_sensor_data if driver == "best_effort" else QoSProfile(depth=1000)
+pub = node.create_publisher(Image, f"/{ns}/camera/ir/image_raw", qos)
 end = time.monotonic() + 30.0
 while pub.get_subscription_count() < 1 and time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.05)
@@ -114,18 +120,21 @@ end = time.monotonic() + 2.0
 while time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.05)
 print(json.dumps({"cmds": len(cmds), "last_mm": cmds[-1] * 1e3 if cmds else None,
-                  "root": len(root_cmds), "names": sorted(names)}), flush=True)
+                  "root": len(root_cmds), "names": sorted(names),
+                  "measured": sum(measured)}), flush=True)
 node.destroy_node()
 rclpy.try_shutdown()
 """
 
 
+@pytest.mark.parametrize("driver", ["best_effort", "reliable"])
 def test_the_cells_part_of_the_graph_runs_beside_a_camera_and_a_robot_until_stopped(
-        tmp_path: Path) -> None:
-    """``launch --nodes measurement,estimator,command --namespace``: a plain rclpy process
-    (the camera driver and the robot interface) feeds live frames and gets setpoints on the
-    namespaced topics, nothing on the root ones; diagnostics carry the namespace; SIGINT
-    ends every process with exit 0."""
+        tmp_path: Path, driver: str) -> None:
+    """``launch --nodes measurement,estimator,command --namespace``, no parameter file: a
+    plain rclpy process (the camera driver, publishing BEST_EFFORT with the sensor-data
+    profile or RELIABLE, stamping on the system clock, and the robot interface) has >= 90 %
+    of its 600 frames measured and gets setpoints on the namespaced topics, nothing on the
+    root ones; diagnostics carry the namespace; SIGINT ends every process with exit 0."""
     domain = fresh_domain()
     launch = subprocess.Popen(
         [*CLI, "launch", "--nodes", "gap_measurement,gap_estimator,offset_command",
@@ -133,9 +142,9 @@ def test_the_cells_part_of_the_graph_runs_beside_a_camera_and_a_robot_until_stop
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO)
     try:
         env_probe = subprocess.run(
-            [sys.executable, "-c", CELL_PROBE, "cell3", "0.1"], capture_output=True, text=True,
-            timeout=120, env={**os.environ, "ROS_DOMAIN_ID": str(domain),
-                              "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
+            [sys.executable, "-c", CELL_PROBE, "cell3", "0.1", driver], capture_output=True,
+            text=True, timeout=120, env={**os.environ, "ROS_DOMAIN_ID": str(domain),
+                                         "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
         assert launch.poll() is None, "the launcher stopped before it was told to"
         out = _interrupt(launch)
     finally:
@@ -145,6 +154,7 @@ def test_the_cells_part_of_the_graph_runs_beside_a_camera_and_a_robot_until_stop
     got = json.loads(env_probe.stdout.strip().splitlines()[-1])
     assert launch.returncode == 0, out[-3000:]
     assert "running until SIGINT / SIGTERM" in out and "in namespace /cell3" in out
+    assert got["measured"] >= 540, got  # 90 % of the 600 frames
     assert got["cmds"] >= 300 and got["root"] == 0
     assert abs(got["last_mm"] - 0.1) < 0.05, got  # the head is sent onto the gap
     assert "cell3/offset_command: offset command" in got["names"]

@@ -11,26 +11,94 @@ REPO = Path(__file__).resolve().parent.parent
 COLCON = Path(sys.executable).parent / "colcon"
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(not COLCON.exists(), reason="colcon-common-extensions not installed")
-def test_colcon_build_installs_console_scripts(tmp_path: Path) -> None:
-    src = tmp_path / "src" / "gap_tracking"
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A colcon workspace with this package in src/, built once (install/ beside it)."""
+    if not COLCON.exists():
+        pytest.skip("colcon-common-extensions not installed")
+    ws = tmp_path_factory.mktemp("ws")
+    src = ws / "src" / "gap_tracking"
     src.mkdir(parents=True)
     for name in ("package.xml", "setup.py", "setup.cfg"):
         shutil.copy(REPO / name, src / name)
-    for name in ("resource", "config", "gap_tracking"):
+    for name in ("resource", "config", "launch", "gap_tracking"):
         shutil.copytree(REPO / name, src / name,
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
     proc = subprocess.run([str(COLCON), "build", "--event-handlers", "console_direct-"],
-                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
+                          cwd=ws, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return ws
+
+
+@pytest.mark.slow
+def test_colcon_build_installs_console_scripts(workspace: Path) -> None:
+    """Every executable, the config and launch files, the ament index marker."""
+    tmp_path = workspace
     lib = tmp_path / "install" / "gap_tracking" / "lib" / "gap_tracking"
     for script in ("gap-tracking", "camera_replay", "gap_measurement", "gap_estimator",
-                   "offset_command", "servo_sim", "recorder"):
+                   "offset_command", "servo_sim", "recorder", "tracker"):
         assert (lib / script).is_file(), script
     share = tmp_path / "install" / "gap_tracking" / "share" / "gap_tracking"
     assert (share / "package.xml").is_file()
     assert (share / "config" / "gap_tracking.yaml").is_file()
+    assert (share / "config" / "tracker.yaml").is_file()
+    assert (share / "launch" / "cell.launch.py").is_file()
     marker = tmp_path / "install" / "gap_tracking" / "share" / "ament_index" / \
         "resource_index" / "packages" / "gap_tracking"
     assert marker.is_file()
+
+
+NAMES_PROBE = """
+import sys, time, rclpy
+rclpy.init()
+node = rclpy.create_node("cell_tool")
+want = {("gap_measurement", "/cell9"), ("gap_estimator", "/cell9"),
+        ("offset_command", "/cell9")}
+def state():
+    return (int(want <= set(node.get_node_names_and_namespaces())),
+            node.count_subscribers("/cell9/camera/ir/image_raw"),
+            node.count_publishers("/cell9/welding_head/cmd_offset"))
+end = time.monotonic() + 60
+while min(state()) < 1 and time.monotonic() < end:  # nodes, then their endpoints
+    rclpy.spin_once(node, timeout_sec=0.1)
+print(*state(), flush=True)
+"""
+
+
+@pytest.mark.slow
+def test_ros2_run_tracker_after_colcon_build_starts_the_cells_three_nodes(
+        workspace: Path) -> None:
+    """What ``ros2 run gap_tracking tracker`` runs, the installed script, with the installed
+    parameter files and a namespace: another process sees measurement, estimator and
+    command in /cell9, the camera topic read and the command topic written; SIGINT ends
+    it with exit 0."""
+    import os
+    import signal
+    from conftest import fresh_domain
+    prefix = workspace / "install" / "gap_tracking"
+    share = prefix / "share" / "gap_tracking" / "config"
+    site = next(prefix.glob("lib/python3*/site-packages"))
+    env = dict(os.environ, ROS_DOMAIN_ID=str(fresh_domain()),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONPATH=f"{site}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
+               # what sourcing install/setup.bash sets, as before ros2 run
+               AMENT_PREFIX_PATH=f"{prefix}{os.pathsep}{os.environ.get('AMENT_PREFIX_PATH', '')}")
+    tracker = subprocess.Popen(
+        [str(prefix / "lib" / "gap_tracking" / "tracker"), "--ros-args", "--params-file",
+         str(share / "gap_tracking.yaml"), "--params-file", str(share / "tracker.yaml"),
+         "-r", "__ns:=/cell9"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True)
+    try:
+        probe = subprocess.run([sys.executable, "-c", NAMES_PROBE], env=env,
+                               capture_output=True, text=True, timeout=120)
+        assert tracker.poll() is None, tracker.communicate()[0][-3000:]
+        tracker.send_signal(signal.SIGINT)
+        out = tracker.communicate(timeout=60)[0]
+    finally:
+        if tracker.poll() is None:
+            tracker.kill()
+            tracker.wait()
+    assert probe.returncode == 0, probe.stderr[-2000:]
+    seen, subs, pubs = map(int, probe.stdout.split())
+    assert seen == 1 and subs >= 1 and pubs >= 1, out[-3000:]
+    assert tracker.returncode == 0, out[-3000:]

@@ -21,9 +21,41 @@ def test_yaml_and_dataclass_defaults_agree() -> None:
 
 
 def test_yaml_uses_ros_parameter_layout() -> None:
+    """Every node's section under a key that matches the node in any namespace."""
     doc = yaml.safe_load(default_config_path().read_text())
     for node, _prefix in SECTIONS.values():
-        assert "ros__parameters" in doc[node]
+        key = node if node == "/**" else f"/**{node}"
+        assert "ros__parameters" in doc[key]
+
+
+def test_the_shipped_node_keys_reach_a_node_in_a_namespace_as_ros2_run_starts_it(
+        tmp_path: Path) -> None:
+    """rcl itself (``--ros-args -r __ns:=/cell1 --params-file``, as after ``ros2 run``)
+    gives a node in /cell1 the shipped file's values: its own section's and the camera's;
+    the config reads ``/**/gap_estimator`` and ``/gap_estimator`` as one node."""
+    import rclpy
+    from rclpy.context import Context
+    overlay = tmp_path / "overlay.yaml"
+    overlay.write_text("/**/gap_estimator:\n  ros__parameters:\n    filter:\n"
+                       "      n_particles: 64\n/gap_estimator:\n  ros__parameters:\n"
+                       "    filter:\n      jump_prob: 0.004\n")
+    context = Context()
+    rclpy.init(args=["--ros-args", "-r", "__ns:=/cell1", "--params-file",
+                     str(default_config_path()), "--params-file", str(overlay)],
+               context=context)
+    try:
+        node = rclpy.create_node("gap_estimator", context=context,
+                                 automatically_declare_parameters_from_overrides=True)
+        assert node.get_fully_qualified_name() == "/cell1/gap_estimator"
+        assert node.get_parameter("filter.n_particles").value == 64
+        assert node.get_parameter("filter.algorithm").value == "rao_blackwell"
+        assert node.get_parameter("camera.width_px").value == 320
+        assert not node.has_parameter("command.watchdog_s")  # another node's section
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    cfg = load_config(overlay)
+    assert (cfg.filter.n_particles, cfg.filter.jump_prob) == (64, 0.004)
 
 
 def test_geometry_is_the_papers() -> None:

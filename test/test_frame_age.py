@@ -97,8 +97,10 @@ def test_a_live_tracker_skips_frames_older_than_max_frame_age() -> None:
     """Frames stamped now are measured; frames 0.9 s old are skipped and counted; frames
     10 s old too, with an error line that names the cause (a camera stamping on another
     clock). The estimator skips old measurements the same way."""
-    probe, alive, logs = probe_beside_nodes(["gap_measurement", "gap_estimator"],
-                                            ["-p", f"max_frame_age_s:={MAX_AGE_S}"], PROBE)
+    params = ["-p", f"max_frame_age_s:={MAX_AGE_S}",
+              "-p", "camera_qos:=reliable"]  # every frame counted: none may be lost
+    probe, alive, logs = probe_beside_nodes(["gap_measurement", "gap_estimator"], params,
+                                            PROBE)
     assert probe.returncode == 0, probe.stderr[-2000:]
     assert all(alive), logs
     fresh, stale, stale_count, est_fresh, est_stale, est_count = map(int, probe.stdout.split())

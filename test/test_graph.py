@@ -386,10 +386,12 @@ node = rclpy.create_node("robot_side")
 offsets, estimates = [], []
 # When each message was written (its DDS source timestamp, system clock, s): what the
 # tracker did when, whatever the delivery delays on a loaded machine and the order in
-# which this loop takes its two queues.
+# which this loop takes its two queues. A command carries its frame's stamp (the
+# exposure, on the same clock): the newest frame the command node had acted on.
 node.create_subscription(PointStamped, "/welding_head/cmd_offset",
-                         lambda m, info: offsets.append((info["source_timestamp"] * 1e-9,
-                                                         m.point.y)),
+                         lambda m, info: offsets.append((
+                             info["source_timestamp"] * 1e-9,
+                             m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.point.y)),
                          QoSProfile(depth=5000))
 node.create_subscription(PoseWithCovarianceStamped, "/gap/estimate",
                          lambda m, info: estimates.append(info["source_timestamp"] * 1e-9),
@@ -404,15 +406,18 @@ while time.monotonic() < end:  # until the commands have stopped for 2 s
         last = time.monotonic()
     if last is not None and time.monotonic() - last > 2.0:
         break
-t_est = max(estimates)
+# The newest frame acted on. Not the last estimate this side heard: a process killed
+# with -9 takes with it what it had written but not yet delivered to every reader (this
+# side missed the estimator's last 75-150 ms in 2 runs of 4 on a loaded machine).
+t_frame = max(s for _, s, _ in offsets)
 # The robot moves while its setpoint changes: the last command that moved it.
-moves = [t for (t, y), (_, y0) in zip(offsets[1:], offsets) if y != y0]
-moved_for = max(max(moves, default=0.0) - t_est, 0.0)
-held = offsets[-1][1] == offsets[-2][1]
+moves = [t for (t, _, y), (_, _, y0) in zip(offsets[1:], offsets) if y != y0]
+moved_for = max(max(moves, default=0.0) - t_frame, 0.0)
+held = offsets[-1][2] == offsets[-2][2]
 print(len(estimates), len(offsets), int(held), moved_for, len(moves), flush=True)
-# The first 40 commands written after the last estimate: ms after it, the offset (um).
-print(" ".join(f"{(t - t_est) * 1e3:.1f}:{y * 1e6:.1f}"
-               for t, y in [(t, y) for t, y in offsets if t > t_est][:40]), flush=True)
+# The first 40 commands written after that frame's exposure: ms after it, offset (um).
+print(" ".join(f"{(t - t_frame) * 1e3:.1f}:{y * 1e6:.1f}"
+               for t, y in [(t, y) for t, _, y in offsets if t > t_frame][:40]), flush=True)
 node.destroy_node()
 rclpy.try_shutdown()
 """
@@ -434,8 +439,8 @@ def _alone(victim: str) -> str:
 def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: str) -> None:
     """kill -9 a node's process while the head is tracking (sine, closed loop on the wall
     clock): the launcher names it and exits 1; the robot side's setpoint ends held, and no
-    command moves it later than the watchdog time and one check period after the last
-    estimate; the recording opens in both readers."""
+    command moves it later than the watchdog time and the braking after the newest frame
+    the command node acted on; the recording opens in both readers."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
     domain = _domain()
@@ -472,27 +477,24 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
     assert int(n_est) > 200 and int(n_cmd) > 200
     assert int(moving) > 50, err[-3000:]             # the head was tracking
     assert held == "1"                               # the robot was left at rest
-    # No motion commanded later than the watchdog time after the last estimate was
-    # written, + the braking (at most max_velocity / max_accel, in steps of the watchdog's
-    # check period) + 75 ms for the command node's timer to run on a loaded machine (its
-    # process runs every other node too; with 20 ms, 100 ms was seen once in a fresh clone;
-    # the bound catches a watchdog that keeps steering, not a timer that runs late). The
-    # watchdog counts from the newest valid frame's exposure, which comes before the
-    # estimate's write, so the estimate's delivery adds nothing (it had, when the watchdog
-    # counted from the estimate's receipt: 80 ms once on a loaded CI machine). Braking
-    # from the sine's speeds takes less than one integration step: the last move is the
-    # last tracking command, or the watchdog's first.
+    # No motion commanded later than the watchdog time after the newest frame the command
+    # node acted on (the watchdog counts from that frame's exposure), + the braking (at
+    # most max_velocity / max_accel, in steps of the watchdog's check period) + 75 ms for
+    # the command node's timer to run on a loaded machine (its process runs every other
+    # node too; the bound catches a watchdog that keeps steering, not a timer that runs
+    # late). Braking from the sine's speeds takes less than one integration step: the last
+    # move is the last tracking command, or the watchdog's first.
     p = CommandParams()
     braking_s = math.ceil(p.max_velocity_mm_s / p.max_accel_mm_s2 * WATCHDOG_CHECK_HZ) \
         / WATCHDOG_CHECK_HZ
     # What the command node said (the watchdog's trip, its stop), for a failure's message.
     told = [line for line in (launch_out + err).splitlines() if "offset_command" in line]
     assert float(moved_for_s) <= WATCHDOG_S + braking_s + 0.075, \
-        "\n".join([f"commands after the last estimate (ms: um): {late}", *told[-20:]])
-    print(f"commands after the last estimate (ms: um): {late}")
+        "\n".join([f"commands after the newest frame acted on (ms: um): {late}", *told[-20:]])
+    print(f"commands after the newest frame acted on (ms: um): {late}")
     print("\n".join(told[-12:]))
     print(f"{n_est} estimates, {moving} moves; motion commanded until "
-          f"{float(moved_for_s) * 1e3:.1f} ms after the last estimate")
+          f"{float(moved_for_s) * 1e3:.1f} ms after the newest frame acted on")
     time.sleep(0.5)
     assert not _procs_on(domain)
     with BagReader(tmp_path / "run") as bag:         # rosbags
@@ -705,17 +707,17 @@ rclpy.try_shutdown()
 """
 
 
-def test_a_best_effort_camera_feeds_the_graph_through_a_qos_override() -> None:
-    """A camera driver publishing with the sensor-data profile (BEST_EFFORT) does not match
-    the measurement's RELIABLE subscription; the standard parameter
-    qos_overrides./camera/ir/image_raw.subscription.reliability makes it, and frames are
-    measured."""
+@pytest.mark.parametrize("params", [
+    [], ["-p", "qos_overrides./camera/ir/image_raw.subscription.depth:=20"]])
+def test_a_best_effort_camera_feeds_the_measurement_as_started_alone(params: list) -> None:
+    """A camera driver publishing with the sensor-data profile (BEST_EFFORT) feeds the
+    measurement started on its own (as ``ros2 run``), with no parameter (its camera
+    subscription is the sensor-data kind), and with a standard QoS override parameter on
+    top (qos_overrides./camera/ir/image_raw.subscription.*): its frames are measured."""
     from gap_tracking.config import load_config
     camera = load_config().camera
-    probe = _probe_beside_node(
-        "gap_tracking.nodes.gap_measurement",
-        ["-p", "qos_overrides./camera/ir/image_raw.subscription.reliability:=best_effort"],
-        SENSOR_DATA_CAMERA, str(camera.height_px), str(camera.width_px))
+    probe = _probe_beside_node("gap_tracking.nodes.gap_measurement", params,
+                               SENSOR_DATA_CAMERA, str(camera.height_px), str(camera.width_px))
     assert probe.returncode == 0, probe.stderr[-2000:]
     assert int(probe.stdout.split()[-1]) >= 150  # of 200 frames, best effort on localhost
 

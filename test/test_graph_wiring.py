@@ -140,3 +140,51 @@ def test_the_nodes_get_the_weights_the_users_config_means(tmp_path: Path) -> Non
     default = _run_params("--scenario", "sine")["/gap_estimator"]["compensator.weights"]
     assert Path(default) == resolve_beside(None, "bp_compensator.json") and \
         Path(default).is_file()
+
+
+def test_the_tracker_file_and_the_launch_file_say_what_the_launcher_does() -> None:
+    """config/tracker.yaml sets exactly what ``launch --nodes gap_measurement,gap_estimator,
+    offset_command`` sets (its readiness handshake, the weights' absolute path and the
+    command the simulated axis obeys aside), and launch/cell.launch.py names only what
+    exists: the ``tracker`` executable among the console scripts, parameter files of
+    config/ (installed by setup.py, as the launch file itself), and arguments that are the
+    launcher's options."""
+    import argparse
+    import ast
+    import glob
+    import re
+    from gap_tracking.cli import build_parser
+    from gap_tracking.config import read_yaml
+    from gap_tracking.nodes.tracker import TRACKER_NODES
+    run = _run_params("--nodes", ",".join(TRACKER_NODES))
+    aside = ("expect_readers", "expect_writers", "compensator.weights",
+             "command.publish_twist", "command.publish_offset")
+    launcher = {node: {k: v for k, v in run[f"/{node}"].items() if k not in aside}
+                for node in TRACKER_NODES}
+    tracker = read_yaml(Path(REPO) / "config" / "tracker.yaml")
+    assert tracker == {f"/{node}": params for node, params in launcher.items()}
+    setup = (Path(REPO) / "setup.py").read_text()
+    scripts = dict(re.findall(r'"([\w-]+) = (gap_tracking[\w.]+):main"', setup))
+    assert scripts["tracker"] == "gap_tracking.nodes.tracker"
+    source = Path(REPO) / "launch" / "cell.launch.py"
+    assert str(source.relative_to(REPO)) in glob.glob("launch/*.launch.py", root_dir=REPO)
+    tree = ast.parse(source.read_text())
+    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)]
+
+    def name(call: ast.Call) -> str:
+        return getattr(call.func, "id", getattr(call.func, "attr", ""))
+    nodes = [c for c in calls if name(c) == "Node"]
+    assert len(nodes) == 1
+    kw = {k.arg: k.value for k in nodes[0].keywords}
+    assert ast.literal_eval(kw["package"]) == "gap_tracking"
+    assert ast.literal_eval(kw["executable"]) in scripts
+    assert "name" not in kw  # it would rename every node of the process
+    files = {n.value for n in ast.walk(tree)
+             if isinstance(n, ast.Constant) and str(n.value).endswith(".yaml")}
+    assert files == {"gap_tracking.yaml", "tracker.yaml"}
+    assert all((Path(REPO) / "config" / f).is_file() for f in files)
+    arguments = {ast.literal_eval(c.args[0]) for c in calls if name(c) == "DeclareLaunchArgument"}
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    options = {o for a in sub.choices["launch"]._actions for o in a.option_strings}
+    as_options = {"namespace": "--namespace", "camera": "--config"}
+    assert arguments == set(as_options) and set(as_options.values()) <= options

@@ -8,13 +8,13 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-SOURCES = sorted((REPO / "gap_tracking").rglob("*.py"))
+SOURCES = sorted((REPO / "gap_tracking").rglob("*.py")) + sorted((REPO / "launch").glob("*.py"))
 
 
 @pytest.mark.lint
 def test_flake8() -> None:
-    proc = subprocess.run([sys.executable, "-m", "flake8", "gap_tracking", "test", "setup.py"],
-                          cwd=REPO, capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, "-m", "flake8", "gap_tracking", "test", "launch",
+                           "setup.py"], cwd=REPO, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 

@@ -46,6 +46,9 @@ def test_every_ros_package_the_code_imports_is_declared() -> None:
 def test_no_ros_package_is_declared_that_nothing_imports() -> None:
     """A declared ROS dependency nothing uses is a stale line (rosdep would install it)."""
     imported = _ros_packages(_imports(REPO / "gap_tracking") | _imports(REPO / "test"))
+    # launch/cell.launch.py's: ros2 launch is not on the package index here, so these are
+    # not installed to be recognised; they are ROS packages all the same.
+    imported |= _imports(REPO / "launch") & {"launch", "launch_ros"}
     ros_declared = {d for d in _declared("depend", "exec_depend", "test_depend")
                     if not d.startswith("python3-") and not d.startswith("ament_")
                     and d not in ROSDEP_KEYS_FOR_NOBLE}

@@ -101,7 +101,7 @@ class Proposal:
         cam = {f.name: getattr(self.camera, f.name) for f in dataclasses.fields(self.camera)}
         doc: dict[str, Any] = {"/**": {"ros__parameters": {"camera": cam}}}
         if self.measurement:
-            doc["/gap_measurement"] = {"ros__parameters": {"measurement": self.measurement}}
+            doc["/**/gap_measurement"] = {"ros__parameters": {"measurement": self.measurement}}
         return doc
 
 

@@ -16,9 +16,11 @@ from gap_tracking.estimation.model import (R_ACCEL, R_DOF, R_DT, R_ESS, R_JUMP_L
                                            R_RECOVER, R_SCALE, R_SCHEME, R_VIBRATION)
 from gap_tracking.estimation.resampling import resample_by_code
 
-# Reassociation lets LLVM vectorise the reductions; NaN and Inf stay honoured
-# (no "nnan"/"ninf"), because a NaN measurement means "predict only".
-FAST = {"reassoc", "nsz", "arcp", "contract", "afn"}
+# No fastmath on any kernel: with any of its flags, the code a process compiles and
+# the same kernel loaded from numba's cache by another process differ in the last bit
+# (1e-19 m on 85 of the paper ramp's 1000 estimates), so a lock-step run would equal an
+# offline one only if both had found the cache in the same state. It bought nothing
+# measurable at the default 100 Rao-Blackwellised particles (docs/estimation.md).
 
 
 @njit(cache=True, nogil=True)
@@ -69,7 +71,7 @@ def deviation(x: np.ndarray, rec: np.ndarray) -> np.ndarray:
     return x[0]
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True)
 def normalised_moments(w: np.ndarray, total: float, dev: np.ndarray, rate: np.ndarray
                        ) -> tuple[float, float, float, float, np.ndarray]:
     """Divide the unnormalised weights w (in place) by their sum ``total``; return the
@@ -89,7 +91,7 @@ def normalised_moments(w: np.ndarray, total: float, dev: np.ndarray, rate: np.nd
     return mean, var, mean_rate, 1.0 / sq, w
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True)
 def moments(logw: np.ndarray, dev: np.ndarray, rate: np.ndarray
             ) -> tuple[float, float, float, float, np.ndarray]:
     """Weighted mean and variance of dev, mean of rate, ESS, and the normalised weights."""
@@ -103,7 +105,7 @@ def moments(logw: np.ndarray, dev: np.ndarray, rate: np.ndarray
     return normalised_moments(w, total, dev, rate)
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True)
 def uniform_moments(dev: np.ndarray, rate: np.ndarray) -> tuple[float, float, float, float]:
     """``moments`` when every weight is 1/N (right after resampling): no exponentials."""
     n = dev.size
@@ -115,7 +117,7 @@ def uniform_moments(dev: np.ndarray, rate: np.ndarray) -> tuple[float, float, fl
     return mean, var / n, rate.mean(), float(n)
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True)
 def weigh(logw: np.ndarray, dev: np.ndarray, rate: np.ndarray, y: float, scale: float,
           dof: float) -> tuple[float, float, float, float, np.ndarray]:
     """Add log p(y | dev) (Student-t with dof > 0, else Gaussian), renormalise the
@@ -142,7 +144,7 @@ def weigh(logw: np.ndarray, dev: np.ndarray, rate: np.ndarray, y: float, scale: 
     return normalised_moments(w, total, dev, rate)
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True)
 def weigh_from_uniform(dev: np.ndarray, rate: np.ndarray, y: float, scale: float,
                        dof: float) -> tuple[float, float, float, float, np.ndarray]:
     """``weigh`` when every prior weight is 1/N (the paper's resample-every-frame case).
@@ -194,7 +196,7 @@ def take_columns(x: np.ndarray, idx: np.ndarray) -> np.ndarray:
     return out
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True)
 def filter_step(x: np.ndarray, logw: np.ndarray, uniform: bool, bits: np.ndarray,
                 lut: np.ndarray, u: np.ndarray, head: float, y: float, rec: np.ndarray):
     """One whole PF step: propagate, weigh (if y is finite), resample on the ESS rule;

@@ -14,11 +14,10 @@ from numba import njit
 
 from gap_tracking.estimation.model import (R_DOF, R_ESS, R_JUMP_LEVEL, R_JUMP_MM, R_RECOVER,
                                            R_SCALE, R_SCHEME)
-from gap_tracking.estimation.particle_kernels import FAST
 from gap_tracking.estimation.resampling import resample_by_code
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True)
 def predict(x: np.ndarray, p: np.ndarray, a: np.ndarray, q: np.ndarray, h: np.ndarray,
             jump_bits: np.ndarray, head: float, rec: np.ndarray, dev: np.ndarray,
             s0: np.ndarray) -> None:
@@ -63,7 +62,7 @@ def predict(x: np.ndarray, p: np.ndarray, a: np.ndarray, q: np.ndarray, h: np.nd
         s0[i] = var
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True)
 def weighted_moments(w: np.ndarray, dev: np.ndarray, s: np.ndarray, rate: np.ndarray
                      ) -> tuple[float, float, float, float]:
     """Mean and variance (within-particle ``s`` plus between-particle spread) of the
@@ -82,7 +81,7 @@ def weighted_moments(w: np.ndarray, dev: np.ndarray, s: np.ndarray, rate: np.nda
     return mean, max(var, 0.0), mean_rate, 1.0 / sq
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True)
 def normalised(logw: np.ndarray) -> np.ndarray:
     """The weights exp(logw) / sum, with logw renormalised in place."""
     top = logw.max()
@@ -98,7 +97,7 @@ def normalised(logw: np.ndarray) -> np.ndarray:
     return w
 
 
-@njit(cache=True, nogil=True, fastmath=FAST)
+@njit(cache=True, nogil=True)
 def update(x: np.ndarray, p: np.ndarray, logw: np.ndarray, h: np.ndarray, dev: np.ndarray,
            s0: np.ndarray, precision: np.ndarray, y: float, scale: float, dof: float) -> None:
     """The Kalman update of every particle with measurement y, its noise variance

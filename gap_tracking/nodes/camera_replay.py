@@ -126,7 +126,7 @@ class CameraReplayNode(GapTrackingNode, Node):
         else:
             self._prepare_closed_loop()
 
-        self.diag = Diagnostics(self, "frame source", self.camera.frame_id)
+        self.diag = Diagnostics(self, "frame source", self.camera.hardware_id)
         self.ready = Readiness(self, "camera_replay",
                                {"mode": self.mode, "lockstep": self.lockstep})
         self.pub_image = self.ready.publisher(Image, topics.IMAGE, CAMERA_QOS)

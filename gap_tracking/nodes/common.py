@@ -47,6 +47,29 @@ RUN_STAGE_SAMPLES = 1_200_000
 CAMERA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
+# - A live camera's stream (``camera_qos: sensor_data``, the measurement's default when
+#   it is started on its own or beside a cell's driver): BEST_EFFORT, as REP 2003 asks of
+#   a sensor's consumers, so it matches a driver that publishes either way; 100 deep
+#   (0.1 s at 1000 frames/s), what a stall may leave behind (frames older than
+#   max_frame_age_s are skipped anyway). The launcher asks for CAMERA_QOS when it runs
+#   the replay itself (its lossless path: lock-step, regressions).
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                        reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
+CAMERA_QOS_CHOICES = {"sensor_data": SENSOR_QOS, "reliable": CAMERA_QOS}
+
+
+def camera_qos(node: Any) -> QoSProfile:
+    """The camera subscription's profile, by the node's ``camera_qos`` parameter."""
+    choice = declare_read_only(
+        node, "camera_qos", "sensor_data", "the camera subscription: sensor_data "
+        "(BEST_EFFORT, matches any driver) or reliable (lossless, a replay's)").value
+    if choice not in CAMERA_QOS_CHOICES:
+        raise ConfigError(f"camera_qos must be one of {', '.join(CAMERA_QOS_CHOICES)}, "
+                          f"got {choice!r}")
+    return CAMERA_QOS_CHOICES[choice]
+
+
 # - Measurements and estimates: RELIABLE and 5000 deep (5 s of frames; a few
 #   hundred bytes each), so the recorder and a lagging consumer see every
 #   frame's value even when the 2 cores are busy for a while. VOLATILE, so a
@@ -170,10 +193,12 @@ class Diagnostics:
     """About-1-Hz /diagnostics for one node, as diagnostic_updater does them.
 
     One DiagnosticStatus named ``"<node>: <task>"`` with the device it is about as
-    ``hardware_id`` (the camera's or the tool's frame), the counters, their rates,
-    latency percentiles and values. Its level is the node's own (``level``: OK, WARN,
-    ERROR, as the byte constants of DiagnosticStatus), raised to STALE while the node's
-    input, after it had started, has stopped for longer than ``stale_s``.
+    ``hardware_id`` (``camera.hardware_id``, ``command.hardware_id``), the counters, their
+    rates, latency percentiles and values. Its level is the node's own (``level``: OK,
+    WARN, ERROR, as the byte constants of DiagnosticStatus), raised to WARN ("no input for
+    N s", ``input_age_s``) while the node's input, after it had started, has stopped for
+    longer than ``stale_s``. STALE is left to the aggregator: it is what a status that
+    stopped coming is, and this one keeps coming.
     """
 
     def __init__(self, node: Node, task: str, hardware_id: str, period_s: float = 1.0,
@@ -204,7 +229,7 @@ class Diagnostics:
         self.counts[key] = self.counts.get(key, 0) + n
 
     def received(self) -> None:
-        """Note that an input message came (for ``quiet`` and STALE)."""
+        """Note that an input message came (for ``quiet`` and the no-input warning)."""
         self.last_input_s = time.monotonic()
         self._had_input = True
 
@@ -291,12 +316,15 @@ class Diagnostics:
         now = time.monotonic()
         dt = max(now - self._last_s, 1e-9)
         level, message = self.level, self.message
-        if self._had_input and self.quiet(self.stale_s) and level < DiagnosticStatus.STALE:
-            level = DiagnosticStatus.STALE
+        quiet = self._had_input and self.quiet(self.stale_s)
+        if quiet:
+            level = max(level, DiagnosticStatus.WARN)
             message = f"no input for {now - self.last_input_s:.1f} s; {message}"
         status = DiagnosticStatus(level=level, name=self.name, message=message,
                                   hardware_id=self.hardware_id)
         kv = [KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())]
+        if quiet:
+            kv.append(KeyValue(key="input_age_s", value=f"{now - self.last_input_s:.1f}"))
         for k, v in sorted(self.counts.items()):
             rate = (v - self._last_counts.get(k, 0)) / dt
             kv.append(KeyValue(key=f"{k}_rate_hz", value=f"{rate:.1f}"))

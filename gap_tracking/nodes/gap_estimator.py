@@ -58,7 +58,7 @@ class GapEstimatorNode(GapTrackingNode, Node):
         params = declare_section(self, "filter", FilterParams)
         comp_params = declare_section(self, "compensator", CompensatorParams)
         path = resolve_beside(None, comp_params.weights)
-        self.diag = Diagnostics(self, "gap estimation", camera.frame_id)
+        self.diag = Diagnostics(self, "gap estimation", camera.hardware_id)
         compensator, warning = load_compensator_file(comp_params, path)
         if warning:
             self.get_logger().warning(warning)

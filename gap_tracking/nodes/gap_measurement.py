@@ -9,6 +9,9 @@ object is built.
 
 ``max_frame_age_s`` (0: off; ``common.FrameAgeGuard``) is for a live camera:
 a frame older than that when the node takes it is skipped (``stale_frames``).
+``camera_qos``: ``sensor_data`` (default: BEST_EFFORT, so any camera driver
+matches) or ``reliable`` (no frame lost; what ``gap-tracking launch`` asks for
+when it runs the replay itself).
 """
 
 from __future__ import annotations
@@ -26,8 +29,8 @@ from gap_tracking.errors import GapTrackingError
 from gap_tracking.measurement.frames import image_to_array
 from gap_tracking.measurement.robust import GapMeasurer
 from gap_tracking.warm_up import warm_measurer
-from gap_tracking.nodes.common import (CAMERA_QOS, STREAM_QOS, Diagnostics, FrameAgeGuard,
-                                       GapTrackingNode, Readiness, declare_section, run_nodes)
+from gap_tracking.nodes.common import (STREAM_QOS, Diagnostics, FrameAgeGuard, GapTrackingNode,
+                                       Readiness, camera_qos, declare_section, run_nodes)
 from gap_tracking.units import MM
 
 
@@ -40,12 +43,12 @@ class GapMeasurementNode(GapTrackingNode, Node):
         params = declare_section(self, "measurement", MeasurementParams)
         self.measurer = GapMeasurer(self.camera, params)
         warm_measurer(self.measurer, self.camera)
-        self.diag = Diagnostics(self, "gap measurement", self.camera.frame_id)
+        self.diag = Diagnostics(self, "gap measurement", self.camera.hardware_id)
         self.age = FrameAgeGuard(self, self.diag, "frames")
         self.ready = Readiness(self, "gap_measurement")
         self.pub = self.ready.publisher(PointStamped, topics.MEASUREMENT, STREAM_QOS)
         self.width_pub = self.ready.publisher(PointStamped, topics.GAP_WIDTH, STREAM_QOS)
-        self.ready.subscription(Image, topics.IMAGE, self.on_image, CAMERA_QOS)
+        self.ready.subscription(Image, topics.IMAGE, self.on_image, camera_qos(self))
 
     def on_image(self, raw: bytes) -> None:
         """Measure one frame and publish its deviation and the gap's width with the

@@ -61,7 +61,7 @@ class LiveViewNode(GapTrackingNode, Node):
         host = declare_read_only(self, "host", "127.0.0.1", "WebSocket address").value
         port = declare_read_only(self, "port", 8765, "WebSocket port (0: any free)").value
         rate_hz = declare_read_only(self, "rate_hz", 30.0, "frames served per second").value
-        self.diag = Diagnostics(self, "live view", self.camera.frame_id)
+        self.diag = Diagnostics(self, "live view", self.camera.hardware_id)
         # Compile the measurement's kernels now, not in the middle of a run.
         self.measurer.measure(np.zeros((self.camera.height_px, self.camera.width_px),
                                        np.uint8))

@@ -82,7 +82,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         self.lifecycle_state = "unconfigured"
         self.params = declare_section(self, "command", CommandParams)
         self.controller = OffsetController(self.params)
-        self.diag = Diagnostics(self, "offset command", self.params.command_frame_id)
+        self.diag = Diagnostics(self, "offset command", self.params.hardware_id)
         p = self.params
         self.ready = Readiness(self, "offset_command", {
             "command.source": p.source, "command.publish_twist": p.publish_twist,

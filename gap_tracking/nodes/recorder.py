@@ -11,6 +11,7 @@ gap_tracking.topics).
 from __future__ import annotations
 
 import importlib
+import socket
 import time
 
 from rclpy.node import Node
@@ -18,8 +19,8 @@ from rclpy.node import Node
 from gap_tracking import topics
 from gap_tracking.bagio import BagWriter
 from gap_tracking.errors import ConfigError
-from gap_tracking.nodes.common import (CAMERA_QOS, STREAM_QOS, Diagnostics, GapTrackingNode,
-                                       Readiness, declare_read_only, run_nodes)
+from gap_tracking.nodes.common import (STREAM_QOS, Diagnostics, GapTrackingNode, Readiness,
+                                       camera_qos, declare_read_only, run_nodes)
 
 DEFAULT_TOPICS = [topics.GROUND_TRUTH, topics.MEASUREMENT, topics.GAP_WIDTH, topics.ESTIMATE,
                   topics.ESTIMATE_PF,
@@ -49,12 +50,13 @@ class RecorderNode(GapTrackingNode, Node):
         self.writer.__enter__()
         self.counts = {t: 0 for t in wanted}
         # Diagnostics is also what tells, after SIGINT, that the queues are empty.
-        self.diag = Diagnostics(self, "recording", output or "recorder")
+        self.diag = Diagnostics(self, "recording", socket.gethostname())  # the disk's host
         # Readiness from DDS matching (common.Readiness, ``expect_writers``): the
         # replay starts only once every expected writer is matched with our readers.
         self.ready = Readiness(self)
+        image_qos = camera_qos(self)  # a live driver's stream, or the replay's lossless one
         for t in wanted:
-            qos = CAMERA_QOS if t == topics.IMAGE else STREAM_QOS
+            qos = image_qos if t == topics.IMAGE else STREAM_QOS
             self.ready.subscription(message_class(topics.TYPES[t]), t,
                                     lambda raw, t=t: self.on_message(t, raw), qos,
                                     local=False)  # every writer, in any process

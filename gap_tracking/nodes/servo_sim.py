@@ -31,6 +31,7 @@ from gap_tracking.units import MM, NS
 
 KEEPALIVE_S = 0.1
 SERVO_FRAME_ID = "tool0"  # the frame of the reported head position
+SERVO_HARDWARE_ID = "welding_head_sim"  # the simulated axis, in /diagnostics
 
 
 class ServoSimNode(GapTrackingNode, Node):
@@ -41,7 +42,7 @@ class ServoSimNode(GapTrackingNode, Node):
         p = declare_section(self, "servo", ServoParams)
         self.params = p
         self.axis = ServoAxis(p)
-        self.diag = Diagnostics(self, "simulated axis", SERVO_FRAME_ID)
+        self.diag = Diagnostics(self, "simulated axis", SERVO_HARDWARE_ID)
         self.ready = Readiness(self, "servo_sim", {"servo.input": p.input})
         self.last_ns = 0
         self.next_publish_ns = 0
