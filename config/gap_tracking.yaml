@@ -20,6 +20,9 @@
       frame_id: ir_camera_optical_frame
       hardware_id: ir_camera     # the camera's device name in /diagnostics
       bit_depth: 0               # bits a mono16 camera fills (10, 12: low bits); 0 = the encoding's (8 / 16)
+    frames:                      # REP 103 (x forward, y left, z up); docs/architecture.md
+      seam: gap_seam             # deviation, width, estimate, truth: x along the weld, y across the seam
+      base: base_link            # head and path position: y along the robot's lateral correction axis
 
 /**/camera_replay:
   ros__parameters:

@@ -418,6 +418,25 @@ class ServoParams(Section):
                        choices=("stamps", "system"))
 
 
+@dataclass(frozen=True)
+class FrameIds(Section):
+    """The frames the tracker's messages are stamped in (REP 103: x forward, y left, z up).
+
+    ``seam``: fixed to the welding head at the beam's point on the workpiece; x along the
+    weld (the direction of advance), y across the seam (the measured deviation's axis,
+    toward larger columns of the weld-oriented image), z = x cross y, out of the
+    workpiece toward the camera. With the default mounting (advance down, no mirror) it
+    is the camera's optical frame with x and y exchanged and z reversed; docs/architecture.md
+    has it for every mounting. ``base``: the robot's frame whose y is the lateral axis the
+    offset commands act on (the head position and the gap's path position are y in it).
+    """
+
+    seam: str = param("gap_seam", doc="frame of the measured deviation, the gap's width, the "
+                      "estimate and the ground truth (y across the seam)")
+    base: str = param("base_link", doc="frame of the head position and the gap's path "
+                      "position (y along the robot's lateral correction axis)")
+
+
 T = TypeVar("T")
 
 
@@ -426,6 +445,7 @@ class Config:
     """Every section of the config file, validated."""
 
     camera: CameraGeometry = field(default_factory=CameraGeometry)
+    frames: FrameIds = field(default_factory=FrameIds)
     renderer: RendererParams = field(default_factory=RendererParams)
     reference: ReferenceMeasurementParams = field(default_factory=ReferenceMeasurementParams)
     measurement: MeasurementParams = field(default_factory=MeasurementParams)
@@ -439,6 +459,7 @@ class Config:
 # Where each section lives in the ROS parameter file: (node, prefix).
 SECTIONS: dict[str, tuple[str, str]] = {
     "camera": ("/**", "camera"),
+    "frames": ("/**", "frames"),
     "renderer": ("/camera_replay", "renderer"),
     "reference": ("/gap_measurement", "reference"),
     "measurement": ("/gap_measurement", "measurement"),

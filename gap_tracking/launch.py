@@ -449,6 +449,13 @@ class Launcher:
                                     ("expect_readers" in p or "expect_writers" in p)}
                                    | ({"live_view"} if a.view is not None else set()))
         cam["wait_topics"] = [f"{topics.IMAGE}:{len(readers.get(topics.IMAGE, []))}"]
+        if getattr(a, "use_sim_time", False):
+            # Bag time for the whole graph: the replay is the clock (/clock at each frame's
+            # stamp, before the frame); every other node reads it (use_sim_time).
+            cam["publish_clock"] = True
+            for node in [*NODES, "recorder", "live_view"]:
+                if node != "camera_replay" and (node in NODES or f"/{node}" in out):
+                    out.setdefault(f"/{node}", {})["use_sim_time"] = True
         return out
 
 

@@ -113,7 +113,7 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
         reference = False
         config = replace(config, filter=replace(config.filter, run_kf=False))
     total = _frame_count(bag)
-    frame_id = config.camera.frame_id
+    frame_id = config.frames.seam  # deviation, estimate and truth: y across the seam
     types = {t: topics.TYPES[t] for t in (topics.MEASUREMENT, topics.GAP_WIDTH,
                                           topics.ESTIMATE_PF, topics.ESTIMATE,
                                           topics.GROUND_TRUTH, topics.CMD_OFFSET)}

@@ -35,8 +35,12 @@ _D = struct.Struct("<d")
 _D3 = struct.Struct("<3d")
 _D6 = struct.Struct("<6d")
 _POSE = struct.Struct("<7d36d")  # position, orientation, covariance (row-major 6x6)
-_COV_HEAD = (0.0,) * 7  # covariance[0..6]; [7] is the y-y entry
-_COV_TAIL = (0.0,) * 28
+# The estimate's covariance (row-major 6x6: x y z, rotations about x y z): only y-y is
+# estimated; the other axes are unknown, said as ROS messages say it, by a variance far
+# beyond any that could be meant (1e6 m^2, rad^2), not a zero that would claim certainty.
+UNKNOWN_VARIANCE = 1e6
+_COV_HEAD = (UNKNOWN_VARIANCE,) + (0.0,) * 6  # covariance[0..6]; [7] is the y-y entry
+_COV_TAIL = tuple(UNKNOWN_VARIANCE if i % 7 == 0 else 0.0 for i in range(8, 36))
 _IMAGE_DIMS = struct.Struct("<II")
 
 
@@ -89,7 +93,8 @@ def point_stamped(ns: int, frame_id: str, y: float, x: float = 0.0, z: float = 0
 
 def pose_with_covariance_stamped(ns: int, frame_id: str, y: float, var_y: float) -> bytes:
     """geometry_msgs/PoseWithCovarianceStamped: position.y, identity orientation,
-    covariance[7] (the y-y entry) = ``var_y``, the rest zero."""
+    covariance[7] (the y-y entry) = ``var_y``, the other variances ``UNKNOWN_VARIANCE``,
+    no correlations."""
     return _aligned(_header(ns, frame_id), 8) + _POSE.pack(0.0, y, 0.0, 0.0, 0.0, 0.0, 1.0,
                                                            *_COV_HEAD, var_y, *_COV_TAIL)
 

@@ -1054,3 +1054,31 @@ def test_without_realtime_the_first_line_says_whether_it_would_be_allowed(
 def _realtime_allowed() -> bool:
     from gap_tracking.realtime import realtime_refused
     return realtime_refused(40) is None
+
+
+def test_with_use_sim_time_the_graph_runs_on_the_bags_clock(scenario_bag: BagFactory,
+                                                            tmp_path: Path) -> None:
+    """``launch --bag --use-sim-time``: the replay publishes /clock at each frame's stamp and
+    every other node takes it, so the command node's exposure-to-command figures are on bag
+    time (without it the bag's stamps are not on the system clock: no figure), and the
+    recorder logs every message at a bag time, inside the bag's span of stamps."""
+    bag = scenario_bag("paper_ramp")
+    with BagReader(bag) as b:
+        stamps = [wire.stamp_of(m.raw) for m in b.messages([topics.IMAGE])]
+    runs = {}
+    for sim in (False, True):
+        proc, _ = _launch("--bag", str(bag), "--deployment", "single",
+                          "--record", str(tmp_path / f"run{int(sim)}"),
+                          *(["--use-sim-time"] if sim else []))
+        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+        runs[sim] = proc.stdout + proc.stderr
+    assert "no frame stamped on this node's clock" in runs[False]
+    latency = re.search(r"exposure-to-command latency over (\d+) frames: p50 ([\d.]+) ms",
+                        runs[True])
+    assert latency is not None, runs[True][-3000:]
+    # Bag time: each frame's age is how far /clock had moved on when its command left.
+    assert int(latency.group(1)) >= 0.9 * len(stamps) and float(latency.group(2)) < 50
+    with BagReader(tmp_path / "run1") as run:
+        logged = [m.log_time_ns for m in run.messages([topics.CMD_OFFSET, topics.ESTIMATE])]
+    assert len(logged) >= 2 * 0.9 * len(stamps)
+    assert min(stamps) <= min(logged) and max(logged) <= max(stamps) + 10**9

@@ -45,6 +45,8 @@ def test_encoders_match_rclpy(frame_id: str) -> None:
     q.pose.pose.position.y = 3.5e-5
     q.pose.pose.orientation.w = 1.0
     cov = [0.0] * 36
+    for i in (0, 14, 21, 28, 35):  # x, z and the rotations: not estimated, unknown
+        cov[i] = 1e6
     cov[7] = 2.5e-11
     q.pose.covariance = cov
     assert _same(wire.pose_with_covariance_stamped(STAMP, frame_id, 3.5e-5, 2.5e-11), q)

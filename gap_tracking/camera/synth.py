@@ -82,7 +82,7 @@ def write_scenario_bag(scenario: Scenario, config: Config, out: str | Path,
         raise ValueError(f"bit_depth must be 8-16, got {bit_depth}")
     if colour and bit_depth != 8:
         raise ValueError(f"a bgr8 camera has 8 bits, got bit_depth {bit_depth}")
-    frame_id = config.camera.frame_id
+    frame_id, seam = config.camera.frame_id, config.frames.seam  # the images', the truth's
     types = {topics.IMAGE: topics.IMAGE_TYPE, topics.GROUND_TRUTH: topics.POINT_TYPE,
              topics.GROUND_TRUTH_WIDTH: topics.POINT_TYPE}
     frames = synthesize(scenario, config, seed)
@@ -96,7 +96,7 @@ def write_scenario_bag(scenario: Scenario, config: Config, out: str | Path,
                 image, encoding = as_bgr8(f.image), "bgr8"
             bag.write(topics.IMAGE, f.stamp_ns, wire.image(f.stamp_ns, frame_id, encoding, image))
             bag.write(topics.GROUND_TRUTH, f.stamp_ns,
-                      wire.point_stamped(f.stamp_ns, frame_id, f.truth_m))
+                      wire.point_stamped(f.stamp_ns, seam, f.truth_m))
             bag.write(topics.GROUND_TRUTH_WIDTH, f.stamp_ns,
-                      wire.point_stamped(f.stamp_ns, frame_id, f.truth_width_m))
+                      wire.point_stamped(f.stamp_ns, seam, f.truth_width_m))
     return scenario.n_frames

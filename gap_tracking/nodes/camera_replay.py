@@ -55,7 +55,7 @@ from gap_tracking.camera.replay import paired_messages
 from gap_tracking.camera.scenarios import get_scenario
 from gap_tracking.camera.schedule import BUFFER_FRAMES, ReplaySchedule
 from gap_tracking.camera.synth import frame_stamp_ns
-from gap_tracking.config import CameraGeometry, RendererParams
+from gap_tracking.config import CameraGeometry, FrameIds, RendererParams
 from gap_tracking.errors import ConfigError, GapTrackingError
 from gap_tracking.evaluation import CLOSED_LOOP_SETTLE_S, closed_loop_figures
 from gap_tracking.nodes.common import (CAMERA_QOS, END_QOS, STATE_QOS, STREAM_QOS, Diagnostics,
@@ -79,6 +79,7 @@ class CameraReplayNode(GapTrackingNode, Node):
     def __init__(self) -> None:
         super().__init__("camera_replay")
         self.camera = declare_section(self, "camera", CameraGeometry)
+        self.seam_frame = declare_section(self, "frames", FrameIds).seam  # the truth's
         self.renderer_params = declare_section(self, "renderer", RendererParams)
         d = functools.partial(declare_read_only, self)
         self.bag = d("bag", "").value
@@ -410,16 +411,20 @@ class CameraReplayNode(GapTrackingNode, Node):
 
     def _sent(self, stamp: int, sent_ns: int, due_ns: int | None) -> None:
         """After a frame due at due_ns (None: no due time) went out at sent_ns: the
-        schedule told, the send-time probe, /clock, the count."""
+        schedule told, the send-time probe, the count."""
         self.schedule.sent_frame(stamp, time.monotonic_ns(), sent_ns, due_ns)
         if not self.wall_clock:  # on the wall clock the stamp is the exposure time itself
             self.pub_sent.publish(wire.time_reference(stamp, self.camera.frame_id,
                                                       sent_ns, "camera_replay"))
+        self.diag.count("frames")
+
+    def _tick_clock(self, stamp: int) -> None:
+        """With ``publish_clock``: /clock at the frame's stamp, before the frame goes out,
+        so a node on ``use_sim_time`` takes each frame at or after its own time."""
         if self.pub_clock is not None:
             c = Clock()
             c.clock.sec, c.clock.nanosec = stamp // NS, stamp % NS
             self.pub_clock.publish(c)
-        self.diag.count("frames")
 
     def _publish_bag_frames(self) -> Iterator[int]:
         """The first step opens the bag (and reads it into memory): -1; each further one
@@ -430,6 +435,7 @@ class CameraReplayNode(GapTrackingNode, Node):
             yield -1
             for stamp, raw, truth in self._laps(bag, frames):
                 due = self.schedule.due_ns()
+                self._tick_clock(stamp)
                 sent = time.time_ns()  # the probe's time: before the image (and, in this
                 self.pub_image.publish(raw)  # process, the tracking of it) goes out
                 self._sent(stamp, sent, due)
@@ -485,11 +491,12 @@ class CameraReplayNode(GapTrackingNode, Node):
             draws, base = ahead[k]
             ahead[k] = None  # type: ignore[call-overload]  # free it as it is used
             frame = renderer.finish_background(draws, base, truth)
+            self._tick_clock(stamp)
             sent = time.time_ns()
             self.pub_image.publish(wire.image(stamp, cam.frame_id, "mono8", frame))
             self._truths.append(truth)
             self._sent(stamp, sent, due)
-            self.pub_truth.publish(wire.point_stamped(stamp, cam.frame_id, truth * MM))
+            self.pub_truth.publish(wire.point_stamped(stamp, self.seam_frame, truth * MM))
             yield stamp
 
 

@@ -366,9 +366,9 @@ class FrameAgeGuard:
     on another clock; that is logged as such.
     """
 
-    def __init__(self, node: Node, diag: "Diagnostics", what: str) -> None:
+    def __init__(self, node: "GapTrackingNode", diag: "Diagnostics", what: str) -> None:
         max_age_s = float(declare_read_only(
-            node, "max_frame_age_s", 0.0, "live camera (stamps on the system clock): skip "
+            node, "max_frame_age_s", 0.0, "live camera (stamps on the node's clock): skip "
             "an input older than this (s) when it is taken; 0: take every one").value)
         if not (math.isfinite(max_age_s) and max_age_s >= 0):
             raise ConfigError(f"max_frame_age_s must be >= 0, got {max_age_s}")
@@ -382,7 +382,7 @@ class FrameAgeGuard:
         if not self.max_ns or len(raw) < 12:
             return False
         self.taken += 1
-        age_ns = time.time_ns() - wire.stamp_of(raw)
+        age_ns = self.node.now_ns() - wire.stamp_of(raw)
         if age_ns <= self.max_ns:
             return False
         self.skipped += 1
@@ -675,6 +675,30 @@ class GapTrackingNode:
     def drained(self) -> bool:
         """Nothing left to do: no input message for QUIET_S."""
         return self.diag.quiet(QUIET_S)
+
+    def now_ns(self) -> int:
+        """Now on this node's clock (ns): the system clock, or with ``use_sim_time`` the
+        ROS time of /clock (a replay's bag time). The frames' ages, the command node's
+        watchdog and latency figures, the simulated axis and the recorder's log times read
+        it."""
+        if not self.sim_time():
+            return time.time_ns()
+        return self.get_clock().now().nanoseconds  # type: ignore[attr-defined]
+
+    def steady_s(self) -> float:
+        """A clock for intervals (s): monotonic, or with ``use_sim_time`` the ROS time, so
+        a paused replay is no silence."""
+        if not self.sim_time():
+            return time.monotonic()
+        return self.now_ns() * 1e-9
+
+    def sim_time(self) -> bool:
+        """Whether this node runs on /clock (``use_sim_time``, read once)."""
+        known = self.__dict__.get("_sim_time")
+        if known is None:
+            known = bool(self.get_parameter("use_sim_time").value)  # type: ignore[attr-defined]
+            self.__dict__["_sim_time"] = known
+        return known
 
 
 def run_nodes(factories: Sequence[Callable[[], GapTrackingNode]],

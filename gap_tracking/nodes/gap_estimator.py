@@ -28,7 +28,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from gap_tracking import topics, wire
-from gap_tracking.config import (CameraGeometry, CompensatorParams, FilterParams,
+from gap_tracking.config import (CameraGeometry, CompensatorParams, FilterParams, FrameIds,
                                  resolve_beside)
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.estimation.estimator import GapEstimator, load_compensator_file
@@ -92,8 +92,7 @@ class GapEstimatorNode(GapTrackingNode, Node):
                                       looks_apart=True)
         self.head = HeadHistory()
         self.head_mm = 0.0  # the last head position used (the fallback before any feedback)
-        self.path_frame_id = declare_read_only(
-            self, "path_frame_id", "path", "frame_id of /gap/path_position").value
+        self.path_frame_id = declare_section(self, "frames", FrameIds).base
         # Without head feedback the path position is the estimate itself: the head held
         # where it was when the frames were recorded.
         self.pub_path = self.ready.publisher(PointStamped, topics.PATH_POSITION, STREAM_QOS)

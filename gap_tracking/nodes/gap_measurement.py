@@ -24,7 +24,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 
 from gap_tracking import topics, wire
-from gap_tracking.config import CameraGeometry, MeasurementParams
+from gap_tracking.config import CameraGeometry, FrameIds, MeasurementParams
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.measurement.frames import image_to_array
 from gap_tracking.measurement.robust import GapMeasurer
@@ -40,6 +40,7 @@ class GapMeasurementNode(GapTrackingNode, Node):
     def __init__(self) -> None:
         super().__init__("gap_measurement")
         self.camera = declare_section(self, "camera", CameraGeometry)
+        self.seam_frame = declare_section(self, "frames", FrameIds).seam
         params = declare_section(self, "measurement", MeasurementParams)
         self.measurer = GapMeasurer(self.camera, params)
         warm_measurer(self.measurer, self.camera)
@@ -58,10 +59,10 @@ class GapMeasurementNode(GapTrackingNode, Node):
         if self.age.stale(raw):
             return
         y = width = math.nan
-        stamp, frame_id = None, ""
+        stamp = None
         try:
             image = wire.read_image(raw)
-            stamp, frame_id = image.stamp_ns, image.frame_id
+            stamp = image.stamp_ns
             m = self.measurer.measure(image_to_array(image, self.camera))
             self.diag.count("frames")
             if self.measurer.edge_step.frames:
@@ -80,8 +81,8 @@ class GapMeasurementNode(GapTrackingNode, Node):
                 stamp = wire.stamp_of(raw)
         self.diag.stage(time.perf_counter() - t0)
         if stamp is not None:  # NaN for a bad frame, so lock-step and the filter go on
-            self.pub.publish(wire.point_stamped(stamp, frame_id, y))
-            self.width_pub.publish(wire.point_stamped(stamp, frame_id, width))
+            self.pub.publish(wire.point_stamped(stamp, self.seam_frame, y))
+            self.width_pub.publish(wire.point_stamped(stamp, self.seam_frame, width))
         self.diag.latency(time.perf_counter() - t0)
 
     def on_drained(self) -> None:

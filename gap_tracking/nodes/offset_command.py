@@ -91,7 +91,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         self.head = HeadHistory()
         self.last_stamp = 0
         self.frames_on_clock = True  # the last frame was stamped on this node's clock
-        # When the newest valid estimate's frame was exposed (monotonic s): its receipt
+        # When the newest valid estimate's frame was exposed (steady_s): its receipt
         # time less its age, so delivery delays never lengthen the watchdog's time.
         self.last_good_wall: float | None = None
         self.watchdog_active = False
@@ -194,7 +194,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
             self.diag.count("inactive_frames")  # not commanded: the node is not active
             return
         stamp, _, value = msg
-        now_ns = time.time_ns()
+        now_ns = self.now_ns()
         age_s = frame_age_s(stamp, now_ns)
         cmd = law(value / MM, stamp, age_s)
         if cmd.state == "stale":
@@ -206,7 +206,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
                               "frames are fresh again")
             self.stale = True
         elif math.isfinite(value):
-            self.last_good_wall = time.monotonic() - age_s
+            self.last_good_wall = self.steady_s() - age_s
             self.stale = False
             if self.watchdog_active:
                 self.watchdog_active = False
@@ -214,7 +214,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         elif not on_clock(stamp, now_ns) and self.last_good_wall is not None:
             # Frame time: the law has braked and holds on this frame's stamp, as
             # offline; the wall-clock watchdog is for estimates that stop coming.
-            self.last_good_wall = time.monotonic()
+            self.last_good_wall = self.steady_s()
             if cmd.state == "watchdog" and not self.frame_watchdog:
                 self.diag.count("watchdog_trips")
                 self.get_logger().warning(
@@ -226,8 +226,9 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         self.diag.stage(time.perf_counter() - t0)
         self._publish(cmd, stamp)
         self.pub_sent.publish(wire.time_reference(stamp, self.params.command_frame_id,
-                                                  time.time_ns(), "offset_command"))
-        if age_s > 0.0:  # frames on this node's clock: the frame's age as it leaves
+                                                  self.now_ns(), "offset_command"))
+        if self.frames_on_clock:  # the frame's age as its command leaves (0 is one on
+            # bag time: the /clock of its own stamp)
             self.diag.latency(age_s)
             self.ages_s.append(age_s)
             self.age_stamps.append(stamp)
@@ -284,7 +285,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
             return
         if self.last_good_wall is None:
             return
-        quiet = time.monotonic() - self.last_good_wall
+        quiet = self.steady_s() - self.last_good_wall
         remaining = self.params.watchdog_s - quiet
         if not self.watchdog_active and 0.0 < remaining <= 1.0 / WATCHDOG_CHECK_HZ:
             if self._deadline is not None:

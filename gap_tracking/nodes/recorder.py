@@ -1,9 +1,10 @@
 """recorder: chosen topics -> a rosbag2 MCAP bag (readable by rosbags and the mcap reader).
 
 Subscribes to each topic raw (the CDR bytes, never decoded) and writes them
-with the receive time as log time. On SIGINT or SIGTERM the bag is closed
-complete and readable, after recording what was still queued (until
-nothing has come for ``common.QUIET_S``). Parameters: ``output`` (bag
+with the receive time on the node's clock as log time (bag time under
+``use_sim_time``). On SIGINT or SIGTERM the bag is closed complete and
+readable, after recording what was still queued (until nothing has come for
+``common.QUIET_S``). Parameters: ``output`` (bag
 folder, must not exist), ``topics`` (names; their types come from
 gap_tracking.topics).
 """
@@ -12,7 +13,6 @@ from __future__ import annotations
 
 import importlib
 import socket
-import time
 
 from rclpy.node import Node
 
@@ -65,7 +65,7 @@ class RecorderNode(GapTrackingNode, Node):
     def on_message(self, topic: str, raw: bytes) -> None:
         """Write one serialized message."""
         self.diag.received()
-        self.writer.write(topic, time.time_ns(), raw)
+        self.writer.write(topic, self.now_ns(), raw)
         self.counts[topic] += 1
         self.diag.count("messages")
 

@@ -23,14 +23,13 @@ from geometry_msgs.msg import PointStamped, TwistStamped
 from rclpy.node import Node
 
 from gap_tracking import topics, wire
-from gap_tracking.config import ServoParams
+from gap_tracking.config import FrameIds, ServoParams
 from gap_tracking.nodes.common import (ROBOT_QOS, STATE_QOS, Diagnostics, GapTrackingNode,
                                        Readiness, declare_section, run_nodes)
 from gap_tracking.servo.model import ServoAxis
 from gap_tracking.units import MM, NS
 
 KEEPALIVE_S = 0.1
-SERVO_FRAME_ID = "tool0"  # the frame of the reported head position
 SERVO_HARDWARE_ID = "welding_head_sim"  # the simulated axis, in /diagnostics
 
 
@@ -40,6 +39,7 @@ class ServoSimNode(GapTrackingNode, Node):
     def __init__(self) -> None:
         super().__init__("servo_sim")
         p = declare_section(self, "servo", ServoParams)
+        self.base_frame = declare_section(self, "frames", FrameIds).base  # the head position's
         self.params = p
         self.axis = ServoAxis(p)
         self.diag = Diagnostics(self, "simulated axis", SERVO_HARDWARE_ID)
@@ -59,7 +59,7 @@ class ServoSimNode(GapTrackingNode, Node):
         self.ready.subscription(PointStamped, topics.CMD_OFFSET, self.on_command, ROBOT_QOS)
         self.ready.subscription(TwistStamped, topics.CMD_TWIST, self.on_command, ROBOT_QOS)
         self.system_clock = p.clock == "system"
-        self.origin_ns = time.time_ns()  # system clock: axis time is seconds since this
+        self.origin_ns = self.now_ns()  # system clock: axis time is seconds since this
         if self.system_clock:
             self.axis.step(0.0)
             self.create_timer(1.0 / p.publish_rate_hz, self.on_cycle)
@@ -73,7 +73,7 @@ class ServoSimNode(GapTrackingNode, Node):
             return
         t, _, value = msg
         if self.system_clock:
-            self._command((time.time_ns() - self.origin_ns) / NS, value / MM)
+            self._command((self.now_ns() - self.origin_ns) / NS, value / MM)
             self.diag.count("commands")
             return
         self._command(t / NS, value / MM)
@@ -81,7 +81,7 @@ class ServoSimNode(GapTrackingNode, Node):
 
     def on_cycle(self) -> None:
         """System clock: one feedback cycle, the axis advanced to now."""
-        now = time.time_ns()
+        now = self.now_ns()
         self.axis.step((now - self.origin_ns) / NS)
         self.last_ns = now
         self.publish()
@@ -102,7 +102,7 @@ class ServoSimNode(GapTrackingNode, Node):
 
     def publish(self) -> None:
         """Publish the latest position, stamped with the axis time."""
-        self.pub.publish(wire.point_stamped(self.last_ns, SERVO_FRAME_ID,
+        self.pub.publish(wire.point_stamped(self.last_ns, self.base_frame,
                                             self.axis.position_mm * MM))
         self.last_publish_wall = time.monotonic()
         self.diag.values["position_mm"] = f"{self.axis.position_mm:.4f}"
