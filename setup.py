@@ -51,6 +51,7 @@ setup(
             "live_view = gap_tracking.nodes.live_view:main",
             "all_in_one = gap_tracking.nodes.all_in_one:main",
             "tracker = gap_tracking.nodes.tracker:main",
+            "debug_image = gap_tracking.nodes.debug_image:main",
         ],
     },
 )

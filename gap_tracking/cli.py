@@ -510,6 +510,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="SCHED_FIFO + mlockall for the tracker's processes (needs root, "
                         "CAP_SYS_NICE or an rtprio limit; the first line says whether this "
                         "machine allows it); default and --no-realtime: normal scheduling")
+    p.add_argument("--debug-image", action=argparse.BooleanOptionalAction, default=None,
+                   help="also publish /gap/debug_image and /gap/markers (at most 30 Hz, "
+                        "for RViz); default: on with --nodes without camera_replay")
     p.add_argument("--use-sim-time", action="store_true",
                    help="run the graph on bag time: the replay publishes /clock at each "
                         "frame's stamp and every other node takes it (use_sim_time:=true)")

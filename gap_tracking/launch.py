@@ -181,6 +181,11 @@ class Launcher:
         self.stop_requested = False
         self.failed: str | None = None
         self.nodes = select_nodes(args.nodes)
+        # The annotated frame and markers on ROS topics: by default beside the cell's part
+        # of the graph (RViz, foxglove_bridge), not beside a whole simulated graph (one
+        # more reader of every frame: the benches' figures are without it).
+        debug = getattr(args, "debug_image", None)
+        self.debug_image = ("camera_replay" not in self.nodes) if debug is None else debug
         self.namespace = check_namespace(args.namespace)
         whole = self.nodes == NODES
         # The whole graph is self-contained: a domain of its own, on this host only. A part
@@ -274,6 +279,8 @@ class Launcher:
                     self.start("recorder", "gap_tracking.nodes.recorder", params)
                 if a.view is not None:
                     self.start("live_view", "gap_tracking.nodes.live_view", params)
+                if self.debug_image:
+                    self.start("debug_image", "gap_tracking.nodes.debug_image", params)
                 camera = None
                 for group in deployment_groups(a.deployment):
                     group = [n for n in group if n in self.nodes]
@@ -419,10 +426,16 @@ class Launcher:
                                 **image_qos}
             for t in wanted:
                 readers.setdefault(t, []).append("recorder")
+        # The views measure the frame they show again: with the measurement node's own
+        # section (a calibrated camera's keyhole level, ...), so the overlay is its result.
+        measuring = {k: v for k, v in modes["gap_measurement"].items()
+                     if k.startswith("measurement.")}
         if a.view is not None:
             host, port = parse_view(a.view)
-            out["/live_view"] = {"host": host, "port": port,
+            out["/live_view"] = {"host": host, "port": port, **measuring,
                                  "mcap": str(Path(a.view_mcap).resolve()) if a.view_mcap else ""}
+        if self.debug_image:
+            out["/debug_image"] = dict(measuring)
         external = collections.Counter()
         for item in a.wait_for:  # e.g. a robot cell's subscribers
             topic, n = parse_wait_for(item)
@@ -453,9 +466,10 @@ class Launcher:
             # Bag time for the whole graph: the replay is the clock (/clock at each frame's
             # stamp, before the frame); every other node reads it (use_sim_time).
             cam["publish_clock"] = True
-            for node in [*NODES, "recorder", "live_view"]:
-                if node != "camera_replay" and (node in NODES or f"/{node}" in out):
-                    out.setdefault(f"/{node}", {})["use_sim_time"] = True
+            views = [n for n, on in (("recorder", a.record), ("live_view", a.view is not None),
+                                     ("debug_image", self.debug_image)) if on]
+            for node in [n for n in NODES if n != "camera_replay"] + views:
+                out.setdefault(f"/{node}", {})["use_sim_time"] = True
         return out
 
 
@@ -470,7 +484,7 @@ def scheduling(process: str, realtime: bool) -> str:
     simulation, the world around the tracker, run SCHED_FIFO one step below, so the
     recorder and everything else on the machine come after them.
     """
-    if process in ("recorder", "live_view"):  # off the critical path, whatever the mode
+    if process in ("recorder", "live_view", "debug_image"):  # off the critical path, always
         return "nice:19"
     if not realtime:
         return ""

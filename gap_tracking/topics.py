@@ -8,6 +8,7 @@ so on; ``/diagnostics`` and ``/clock`` stay global, as ROS 2 tools expect them.
 """
 
 IMAGE = "/camera/ir/image_raw"
+CAMERA_INFO = "/camera/ir/camera_info"  # a driver's sensor_msgs/CameraInfo, if it sends one
 GROUND_TRUTH = "/gap/ground_truth"
 # The gap's true width (PointStamped, y m) of each frame: rendered bags carry it.
 GROUND_TRUTH_WIDTH = "/gap/ground_truth_width"
@@ -70,6 +71,12 @@ GRAPH_READY = "/gap_tracking/ready"
 # ended cleanly: the command node then stops on purpose, not on a watchdog fault.
 END_OF_STREAM = "/gap_tracking/end_of_stream"
 
+
+# What the measurement found, for RViz and foxglove_bridge (debug_image, at most 30 Hz):
+# the annotated frame (sensor_msgs/Image, bgr8, the weld advancing down) and the measured,
+# estimated and true gap as markers in the seam frame (visualization_msgs/MarkerArray).
+DEBUG_IMAGE = "/gap/debug_image"
+MARKERS = "/gap/markers"
 
 GLOBAL = (DIAGNOSTICS, CLOCK)
 

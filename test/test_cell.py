@@ -79,9 +79,10 @@ CELL_PROBE = """
 import json, math, sys, time
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PointStamped
+from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import Image
+from visualization_msgs.msg import MarkerArray
 from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.config import load_config
 
@@ -91,6 +92,16 @@ node = rclpy.create_node("cell_probe")  # the camera driver and the robot interf
 cmds, root_cmds, names, measured = [], [], set(), []
 node.create_subscription(PointStamped, f"/{ns}/gap/measurement",
                          lambda m: measured.append(not math.isnan(m.point.y)), 1000)
+frames, covariances, debug, markers = set(), [], [], []
+node.create_subscription(PointStamped, f"/{ns}/gap/measurement",
+                         lambda m: frames.add(m.header.frame_id), 1000)
+node.create_subscription(PoseWithCovarianceStamped, f"/{ns}/gap/estimate",
+                         lambda m: covariances.append(list(m.pose.covariance)), 1000)
+node.create_subscription(Image, f"/{ns}/gap/debug_image",
+                         lambda m: debug.append((time.monotonic(), m.encoding, m.width)), 10)
+node.create_subscription(MarkerArray, f"/{ns}/gap/markers",
+                         lambda m: markers.append(sorted(k.ns for k in m.markers
+                                                         if k.action == k.ADD)), 10)
 node.create_subscription(PointStamped, f"/{ns}/welding_head/cmd_offset",
                          lambda m: cmds.append(m.point.y), 1000)
 node.create_subscription(PointStamped, "/welding_head/cmd_offset",
@@ -121,7 +132,11 @@ while time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.05)
 print(json.dumps({"cmds": len(cmds), "last_mm": cmds[-1] * 1e3 if cmds else None,
                   "root": len(root_cmds), "names": sorted(names),
-                  "measured": sum(measured)}), flush=True)
+                  "measured": sum(measured), "frames": sorted(frames),
+                  "covariance": covariances[-1] if covariances else None,
+                  "debug": len(debug), "debug_hz": (len(debug) - 1) / (debug[-1][0] - debug[0][0])
+                  if len(debug) > 1 else 0.0, "debug_encoding": debug[-1][1] if debug else None,
+                  "markers": markers[-1] if markers else None}), flush=True)
 node.destroy_node()
 rclpy.try_shutdown()
 """
@@ -155,6 +170,14 @@ def test_the_cells_part_of_the_graph_runs_beside_a_camera_and_a_robot_until_stop
     assert launch.returncode == 0, out[-3000:]
     assert "running until SIGINT / SIGTERM" in out and "in namespace /cell3" in out
     assert got["measured"] >= 540, got  # 90 % of the 600 frames
+    # REP 103: the deviation is y in the seam frame (x along the weld, y across), not in
+    # the camera's optical frame; the estimate's axes that are not estimated are unknown.
+    assert got["frames"] == ["gap_seam"], got["frames"]
+    cov = got["covariance"]
+    assert cov[7] < 1e-6 and all(cov[i] == 1e6 for i in (0, 14, 21, 28, 35))
+    # The annotated frame and the markers for RViz, at most 30 a second.
+    assert got["debug"] >= 2 and 1.0 <= got["debug_hz"] <= 60.0, got
+    assert got["debug_encoding"] == "bgr8" and got["markers"] is not None, got
     assert got["cmds"] >= 300 and got["root"] == 0
     assert abs(got["last_mm"] - 0.1) < 0.05, got  # the head is sent onto the gap
     assert "cell3/offset_command: offset command" in got["names"]

@@ -1082,3 +1082,42 @@ def test_with_use_sim_time_the_graph_runs_on_the_bags_clock(scenario_bag: BagFac
         logged = [m.log_time_ns for m in run.messages([topics.CMD_OFFSET, topics.ESTIMATE])]
     assert len(logged) >= 2 * 0.9 * len(stamps)
     assert min(stamps) <= min(logged) and max(logged) <= max(stamps) + 10**9
+
+
+CAMERA_INFO_DRIVER = """
+import sys, time, rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo
+rclpy.init()
+node = rclpy.create_node("camera_driver")
+values = {}
+node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: values.update(
+    {(kv.key): kv.value for s in m.status if s.name.startswith("gap_measurement")
+     for kv in s.values}), 100)
+pub = node.create_publisher(CameraInfo, "/camera/ir/camera_info", qos_profile_sensor_data)
+info = CameraInfo(width=int(sys.argv[1]), height=int(sys.argv[2]))
+info.header.frame_id = "ir_camera_optical_frame"
+end = time.monotonic() + 20
+while "camera_info" not in values and time.monotonic() < end:  # a driver sends it on and on
+    pub.publish(info)
+    rclpy.spin_once(node, timeout_sec=0.05)
+print(values.get("camera_info"), values.get("camera_info_mismatch", "0"), flush=True)
+"""
+
+
+@pytest.mark.parametrize("size, mismatch", [((320, 256), False), ((640, 480), True)])
+def test_a_drivers_camera_info_is_checked_against_the_config(size: tuple, mismatch: bool
+                                                             ) -> None:
+    """A driver's sensor_msgs/CameraInfo reaches the measurement's diagnostics (size and
+    frame); one whose size is not the config's camera is an error that names both sizes
+    and what to do, counted, and the node keeps running."""
+    probe, alive, logs = _probe_beside_nodes(["gap_measurement"], [], CAMERA_INFO_DRIVER,
+                                             *map(str, size))
+    assert probe.returncode == 0, probe.stderr[-2000:]
+    assert alive == [True], logs
+    shown, count = probe.stdout.strip().rsplit(" ", 1)
+    assert shown == f"{size[0]}x{size[1]} in 'ir_camera_optical_frame'"
+    assert count == ("1" if mismatch else "0")
+    said = "camera_info says 640x480, the config's camera is 320x256" in logs[0]
+    assert said == mismatch, logs[0][-2000:]

@@ -173,12 +173,12 @@ def test_the_tracker_file_and_the_launch_file_say_what_the_launcher_does() -> No
 
     def name(call: ast.Call) -> str:
         return getattr(call.func, "id", getattr(call.func, "attr", ""))
-    nodes = [c for c in calls if name(c) == "Node"]
-    assert len(nodes) == 1
-    kw = {k.arg: k.value for k in nodes[0].keywords}
-    assert ast.literal_eval(kw["package"]) == "gap_tracking"
-    assert ast.literal_eval(kw["executable"]) in scripts
-    assert "name" not in kw  # it would rename every node of the process
+    nodes = [{k.arg: k.value for k in c.keywords} for c in calls if name(c) == "Node"]
+    assert [ast.literal_eval(kw["executable"]) for kw in nodes] == ["tracker", "debug_image"]
+    for kw in nodes:
+        assert ast.literal_eval(kw["package"]) == "gap_tracking"
+        assert ast.literal_eval(kw["executable"]) in scripts
+        assert "name" not in kw  # it would rename every node of the process
     files = {n.value for n in ast.walk(tree)
              if isinstance(n, ast.Constant) and str(n.value).endswith(".yaml")}
     assert files == {"gap_tracking.yaml", "tracker.yaml"}
@@ -186,5 +186,6 @@ def test_the_tracker_file_and_the_launch_file_say_what_the_launcher_does() -> No
     arguments = {ast.literal_eval(c.args[0]) for c in calls if name(c) == "DeclareLaunchArgument"}
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     options = {o for a in sub.choices["launch"]._actions for o in a.option_strings}
-    as_options = {"namespace": "--namespace", "camera": "--config"}
+    as_options = {"namespace": "--namespace", "camera": "--config",
+                  "debug_image": "--debug-image"}
     assert arguments == set(as_options) and set(as_options.values()) <= options

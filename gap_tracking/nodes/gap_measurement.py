@@ -12,6 +12,10 @@ a frame older than that when the node takes it is skipped (``stale_frames``).
 ``camera_qos``: ``sensor_data`` (default: BEST_EFFORT, so any camera driver
 matches) or ``reliable`` (no frame lost; what ``gap-tracking launch`` asks for
 when it runs the replay itself).
+A driver's /camera/ir/camera_info (sensor_msgs/CameraInfo), if it sends one,
+is checked once a second: its size and frame are in /diagnostics
+(``camera_info``), a size other than the config camera's is an error
+(``camera_info_mismatch``: the geometry is in the config's pixels).
 """
 
 from __future__ import annotations
@@ -19,9 +23,11 @@ from __future__ import annotations
 import math
 import time
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from rclpy.node import Node
-from sensor_msgs.msg import Image
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image
 
 from gap_tracking import topics, wire
 from gap_tracking.config import CameraGeometry, FrameIds, MeasurementParams
@@ -32,6 +38,10 @@ from gap_tracking.warm_up import warm_measurer
 from gap_tracking.nodes.common import (STREAM_QOS, Diagnostics, FrameAgeGuard, GapTrackingNode,
                                        Readiness, camera_qos, declare_section, run_nodes)
 from gap_tracking.units import MM
+
+INFO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.BEST_EFFORT)  # any driver's, the newest
+INFO_CHECK_S = 1.0
 
 
 class GapMeasurementNode(GapTrackingNode, Node):
@@ -50,6 +60,15 @@ class GapMeasurementNode(GapTrackingNode, Node):
         self.pub = self.ready.publisher(PointStamped, topics.MEASUREMENT, STREAM_QOS)
         self.width_pub = self.ready.publisher(PointStamped, topics.GAP_WIDTH, STREAM_QOS)
         self.ready.subscription(Image, topics.IMAGE, self.on_image, camera_qos(self))
+        # A driver's camera_info, checked against the config once a second, off the frame
+        # path: a helper node no executor spins keeps the newest (a driver sends one a frame).
+        import rclpy
+        self.info_node = rclpy.create_node("gap_measurement_camera_info",
+                                           namespace=self.get_namespace())
+        self.info_sub = self.info_node.create_subscription(
+            CameraInfo, topics.relative(topics.CAMERA_INFO), lambda _: None, INFO_QOS)
+        self.info_seen: tuple[int, int, str] | None = None
+        self.create_timer(INFO_CHECK_S, self.check_camera_info)
 
     def on_image(self, raw: bytes) -> None:
         """Measure one frame and publish its deviation and the gap's width with the
@@ -85,9 +104,42 @@ class GapMeasurementNode(GapTrackingNode, Node):
             self.width_pub.publish(wire.point_stamped(stamp, self.seam_frame, width))
         self.diag.latency(time.perf_counter() - t0)
 
+    def check_camera_info(self) -> None:
+        """The newest camera_info, if one came: its size must be the config's (the
+        geometry is in the config's pixels); a frame_id other than camera.frame_id is said."""
+        sub = self.info_sub
+        with sub.handle:
+            taken = sub.handle.take_message(sub.msg_type, False)
+        if taken is None:
+            return
+        info = taken[0]
+        seen = (int(info.width), int(info.height), str(info.header.frame_id))
+        if seen == self.info_seen:
+            return
+        self.info_seen = seen
+        width, height, frame_id = seen
+        self.diag.values["camera_info"] = f"{width}x{height} in {frame_id!r}"
+        want = (self.camera.width_px, self.camera.height_px)
+        if (width, height) != want:
+            self.diag.count("camera_info_mismatch")
+            self.diag.level = DiagnosticStatus.ERROR
+            self.diag.message = "camera_info does not match the config"
+            self.get_logger().error(
+                f"camera_info says {width}x{height}, the config's camera is {want[0]}x{want[1]}"
+                ": its frames will be refused; set camera.width_px / height_px and the beam "
+                "pixel for this camera (gap-tracking calibrate)")
+        elif frame_id != self.camera.frame_id:
+            self.get_logger().warning(
+                f"camera_info's frame {frame_id!r} is not camera.frame_id "
+                f"{self.camera.frame_id!r}: set camera.frame_id to the driver's")
+
     def on_drained(self) -> None:
         """The inputs skipped as too old, if any."""
         self.age.report()
+
+    def on_stop(self) -> None:
+        """Destroy the camera_info helper node."""
+        self.info_node.destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:

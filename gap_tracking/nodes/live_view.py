@@ -20,15 +20,10 @@ reader of each topic (docs/views.md measures it).
 
 from __future__ import annotations
 
-import math
 import time
-from collections import OrderedDict
 
 import numpy as np
-from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Image
 
 from gap_tracking import topics, wire
 from gap_tracking.config import CameraGeometry, MeasurementParams
@@ -38,15 +33,7 @@ from gap_tracking.measurement.frames import image_to_array
 from gap_tracking.measurement.robust import GapMeasurer
 from gap_tracking.nodes.common import (Diagnostics, GapTrackingNode, Readiness, declare_read_only,
                                        declare_section, run_nodes)
-from gap_tracking.units import MM
-
-# The newest frame only, and never a reason for the camera to wait.
-VIEW_IMAGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                            reliability=ReliabilityPolicy.BEST_EFFORT)
-# The newest values of each topic; a shown frame's own value is among them.
-VIEW_VALUES_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=64,
-                             reliability=ReliabilityPolicy.BEST_EFFORT)
-KEEP_STAMPS = 256  # values kept per topic between serves
+from gap_tracking.nodes.frame_tap import FrameTap
 
 
 class LiveViewNode(GapTrackingNode, Node):
@@ -77,63 +64,25 @@ class LiveViewNode(GapTrackingNode, Node):
                 compression=None))
         self.channels = FoxgloveChannels()
         self.build = FrameMessages(self.camera)
-        # Everything arrives on a helper node that no executor spins: DDS keeps the newest
-        # frame (one deep) and the last VALUES_DEPTH values of each topic, and the timer
-        # takes them when it serves; the frames it does not show cost no callback. The
+        # Everything arrives on a helper node that no executor spins (FrameTap). The
         # replay waits until this node is ready (the camera's publisher seen).
-        import rclpy
-        self.frames_node = rclpy.create_node("live_view_frames",
-                                             namespace=self.get_namespace())
-        sub = self.frames_node.create_subscription
-        self.frame_sub = sub(Image, topics.relative(topics.IMAGE), lambda _: None,
-                             VIEW_IMAGE_QOS, raw=True)
-        self.value_subs = {t: sub(kind, topics.relative(t), lambda _: None, VIEW_VALUES_QOS,
-                                  raw=True)
-                           for t, kind in ((topics.MEASUREMENT, PointStamped),
-                                           (topics.ESTIMATE, PoseWithCovarianceStamped),
-                                           (topics.GROUND_TRUTH, PointStamped))}
-        self.values: dict[str, OrderedDict[int, float]] = {t: OrderedDict()
-                                                           for t in self.value_subs}
+        self.tap = FrameTap(self, "live_view_frames")
         self.frames = 0
         self.pending: bytes | None = None
         self.ready = Readiness(self)
-        self.ready.gate = lambda: self.frame_sub.get_publisher_count() > 0
+        self.ready.gate = self.tap.camera_seen
         self.create_timer(1.0 / rate_hz, self.serve)
         self.get_logger().info(f"live view on ws://{host}:{self.server.port}")
         self.diag.values["url"] = f"ws://{host}:{self.server.port}"
-
-    def _take_values(self) -> None:
-        """Every value DDS holds for us since the last serve (mm, by frame stamp)."""
-        for topic, sub in self.value_subs.items():
-            read = wire.read_pose_y if topic == topics.ESTIMATE else wire.read_point_stamped
-            kept = self.values[topic]
-            while True:
-                with sub.handle:
-                    taken = sub.handle.take_message(sub.msg_type, True)
-                if taken is None:
-                    break
-                try:
-                    stamp, _, y = read(taken[0])
-                except GapTrackingError:
-                    self.diag.count("malformed")
-                    continue
-                kept[stamp] = y / MM
-            while len(kept) > KEEP_STAMPS:
-                kept.popitem(last=False)
-
-    def _take_newest(self) -> bytes | None:
-        """The newest frame DDS holds for us (CDR), if one came since the last take."""
-        sub = self.frame_sub
-        with sub.handle:
-            taken = sub.handle.take_message(sub.msg_type, True)
-        return None if taken is None else taken[0]
 
     def serve(self) -> None:
         """Measure the newest frame and send it with its overlays and deviations."""
         # The frame taken at the last serve is shown now: its measurement and estimate,
         # sent a millisecond after the frame, have arrived since.
-        raw, self.pending = self.pending, self._take_newest()
-        self._take_values()
+        raw, self.pending = self.pending, self.tap.take_newest()
+        self.tap.take_values()
+        if self.tap.malformed:
+            self.diag.counts["malformed"] = self.tap.malformed
         if raw is None:
             return
         self.diag.received()
@@ -148,7 +97,7 @@ class LiveViewNode(GapTrackingNode, Node):
             self.diag.values["last_error"] = str(exc)
             return
         stamp = image.stamp_ns
-        get = {t: kept.get(stamp, math.nan) for t, kept in self.values.items()}
+        get = self.tap.at(stamp)
         self.channels.log(self.build, self.frames, stamp, frame, m, get[topics.MEASUREMENT],
                           get[topics.ESTIMATE], get[topics.GROUND_TRUTH])
         self.frames += 1
@@ -160,7 +109,7 @@ class LiveViewNode(GapTrackingNode, Node):
         self.server.stop()
         if self.mcap is not None:
             self.mcap.close()
-        self.frames_node.destroy_node()
+        self.tap.destroy()
 
 
 def main(args: list[str] | None = None) -> int:
