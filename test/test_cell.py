@@ -601,3 +601,99 @@ def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
                   for t in (topics.MEASUREMENT, topics.ESTIMATE, topics.CMD_SENT)}
     for t, got in stamps.items():
         assert len(got) == 2000, (t, len(got))
+
+
+LIFECYCLE_PROBE = """
+import json, sys, time
+import rclpy
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Image
+from gap_tracking.camera.renderer import IrCameraRenderer
+from gap_tracking.config import load_config
+
+ns = sys.argv[1]
+rclpy.init()
+node = rclpy.create_node("lifecycle_manager_probe")  # as a cell's lifecycle manager
+stamps = []
+node.create_subscription(PoseWithCovarianceStamped, f"/{ns}/gap/estimate",
+                         lambda m: stamps.append(m.header.stamp.sec * 10**9
+                                                 + m.header.stamp.nanosec), 1000)
+pub = node.create_publisher(Image, f"/{ns}/camera/ir/image_raw", qos_profile_sensor_data)
+
+def call(client, request):
+    future = client.call_async(request)
+    rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
+    return future.result()
+
+names = ["gap_measurement", "gap_estimator", "offset_command"]
+get = {n: node.create_client(GetState, f"/{ns}/{n}/get_state") for n in names}
+end = time.monotonic() + 60
+while not all(c.service_is_ready() for c in get.values()) and time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.1)
+while pub.get_subscription_count() < 1 and time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+time.sleep(0.5)
+states = {n: call(c, GetState.Request()).current_state.label for n, c in get.items()}
+cfg = load_config()
+renderer = IrCameraRenderer(cfg.camera, cfg.renderer, 9)
+
+def feed(n):
+    sent = []
+    for _ in range(n):
+        frame = renderer.render(0.05)
+        img = Image(height=frame.shape[0], width=frame.shape[1], encoding="mono8",
+                    step=frame.shape[1], data=frame.tobytes())
+        ns_now = time.time_ns()
+        img.header.stamp.sec, img.header.stamp.nanosec = divmod(ns_now, 10**9)
+        pub.publish(img)
+        sent.append(ns_now)
+        rclpy.spin_once(node, timeout_sec=0.002)
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    return sent
+
+before = set(feed(300))
+change = node.create_client(ChangeState, f"/{ns}/gap_estimator/change_state")
+ok = call(change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_DEACTIVATE)))
+after_state = call(get["gap_estimator"], GetState.Request()).current_state.label
+after = set(feed(300))
+estimated = set(stamps)
+print(json.dumps({"states": states, "deactivated": bool(ok.success), "after": after_state,
+                  "before": len(before & estimated), "while_inactive": len(after & estimated)}),
+      flush=True)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+
+def test_a_lifecycle_manager_sees_the_tracker_active_and_can_stop_the_estimates() -> None:
+    """The cell's part (``launch --nodes``), asked from another process as a lifecycle
+    manager would (lifecycle_msgs services): measurement, estimator and command answer
+    ``active``; after ``deactivate`` of the estimator it answers ``inactive`` and publishes
+    no /gap/estimate for the frames that follow, while before it estimated them."""
+    domain = fresh_domain()
+    launch = subprocess.Popen(
+        [*CLI, "launch", "--nodes", "gap_measurement,gap_estimator,offset_command",
+         "--namespace", "cell4", "--domain-id", str(domain), "--discovery", "localhost",
+         "--no-debug-image"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        cwd=REPO)
+    try:
+        probe = subprocess.run(
+            [sys.executable, "-c", LIFECYCLE_PROBE, "cell4"], capture_output=True, text=True,
+            timeout=180, env={**os.environ, "ROS_DOMAIN_ID": str(domain),
+                              "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
+        out = _interrupt(launch)
+    finally:
+        _reap(launch)
+    _wait_gone(domain)
+    assert probe.returncode == 0, probe.stderr[-3000:]
+    got = json.loads(probe.stdout.strip().splitlines()[-1])
+    assert got["states"] == {n: "active" for n in ("gap_measurement", "gap_estimator",
+                                                   "offset_command")}, got
+    assert got["deactivated"] and got["after"] == "inactive", got
+    assert got["before"] >= 200 and got["while_inactive"] == 0, (got, out[-2000:])
+    assert launch.returncode == 0, out[-3000:]

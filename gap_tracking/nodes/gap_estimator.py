@@ -24,7 +24,7 @@ from dataclasses import replace
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode
 from std_srvs.srv import Trigger
 
 from gap_tracking import topics, wire
@@ -33,8 +33,8 @@ from gap_tracking.config import (CameraGeometry, CompensatorParams, FilterParams
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.estimation.estimator import GapEstimator, load_compensator_file
 from gap_tracking.nodes.common import (STATE_QOS, STREAM_QOS, Diagnostics, FrameAgeGuard,
-                                       GapTrackingNode, Readiness, declare_read_only,
-                                       declare_section, run_nodes)
+                                       GapTrackingNode, ManagedWork, Readiness,
+                                       declare_read_only, declare_section, run_nodes)
 from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.units import MM
 from gap_tracking.warm_up import warm_estimator
@@ -49,8 +49,8 @@ def _pose(stamp: int, frame_id: str, y_mm: float, var_mm2: float) -> bytes:
     return wire.pose_with_covariance_stamped(stamp, frame_id, y_mm * MM, var_mm2 * MM * MM)
 
 
-class GapEstimatorNode(GapTrackingNode, Node):
-    """Filters the measurements."""
+class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
+    """Filters the measurements (a managed node: while active)."""
 
     def __init__(self) -> None:
         super().__init__("gap_estimator")
@@ -109,6 +109,8 @@ class GapEstimatorNode(GapTrackingNode, Node):
         self.vibration_logged_hz = math.nan  # ... and the frequency last logged
         self.diag.values["vibration_hz"] = f"{params.vibration_hz:g} (configured)" \
             if params.vibration_hz > 0 else "none found"
+        self.ready.gate = lambda: self.active
+        self.manage("estimating")
 
     def _say_vibration(self) -> None:
         """Report a vibration mode the estimator found, refined or dropped: always in
@@ -151,7 +153,7 @@ class GapEstimatorNode(GapTrackingNode, Node):
         """Filter one measurement and publish the estimates with its header."""
         t0 = time.perf_counter()
         self.diag.received()
-        if self.age.stale(raw):
+        if self.inactive(self.diag) or self.age.stale(raw):
             return
         try:
             stamp, frame_id, y = wire.read_point_stamped(raw)

@@ -25,7 +25,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 
@@ -36,7 +36,8 @@ from gap_tracking.measurement.frames import image_to_array
 from gap_tracking.measurement.robust import GapMeasurer
 from gap_tracking.warm_up import warm_measurer
 from gap_tracking.nodes.common import (STREAM_QOS, Diagnostics, FrameAgeGuard, GapTrackingNode,
-                                       Readiness, camera_qos, declare_section, run_nodes)
+                                       ManagedWork, Readiness, camera_qos, declare_section,
+                                       run_nodes)
 from gap_tracking.units import MM
 
 INFO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -44,8 +45,8 @@ INFO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
 INFO_CHECK_S = 1.0
 
 
-class GapMeasurementNode(GapTrackingNode, Node):
-    """Measures the gap in every frame."""
+class GapMeasurementNode(GapTrackingNode, ManagedWork, LifecycleNode):
+    """Measures the gap in every frame (a managed node: while active)."""
 
     def __init__(self) -> None:
         super().__init__("gap_measurement")
@@ -69,13 +70,15 @@ class GapMeasurementNode(GapTrackingNode, Node):
             CameraInfo, topics.relative(topics.CAMERA_INFO), lambda _: None, INFO_QOS)
         self.info_seen: tuple[int, int, str] | None = None
         self.create_timer(INFO_CHECK_S, self.check_camera_info)
+        self.ready.gate = lambda: self.active
+        self.manage("measuring frames")
 
     def on_image(self, raw: bytes) -> None:
         """Measure one frame and publish its deviation and the gap's width with the
         frame's header."""
         t0 = time.perf_counter()
         self.diag.received()
-        if self.age.stale(raw):
+        if self.inactive(self.diag) or self.age.stale(raw):
             return
         y = width = math.nan
         stamp = None
