@@ -917,7 +917,9 @@ def test_malformed_messages_are_counted_and_the_next_good_frame_is_measured() ->
     keep running; the next good frame is measured as the first one was (the plates'
     step learnt from the first does not move it)."""
     probe, alive, logs = _probe_beside_nodes(
-        ["gap_measurement", "gap_estimator", "offset_command"], [], GARBAGE, timeout=90)
+        ["gap_measurement", "gap_estimator", "offset_command"],
+        ["-p", "camera_qos:=reliable"],  # each malformed frame counted: none may be lost
+        GARBAGE, timeout=90)
     assert probe.returncode == 0, probe.stderr[-2000:]
     assert all(alive), logs
     first, last, bad_frames, rejected, edge_step = probe.stdout.split()
