@@ -35,7 +35,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import yaml
 
@@ -49,6 +49,7 @@ from gap_tracking.realtime import SCHED_ENV
 # The graph's nodes in start order: downstream first, so every reader is up before
 # the frames come (stop_all stops them in the reverse order).
 NODES = ["servo_sim", "offset_command", "gap_estimator", "gap_measurement", "camera_replay"]
+MANAGED = ["gap_measurement", "gap_estimator", "offset_command"]  # lifecycle nodes, upstream first
 # Deployment modes: the processes of a run, each a group of nodes.
 DEPLOYMENTS = {
     "per-node": [[n] for n in NODES],
@@ -136,6 +137,7 @@ class Child:
     name: str
     proc: subprocess.Popen
     tail: collections.deque = field(default_factory=lambda: collections.deque(maxlen=40))
+    transient: bool = False  # it ends on its own when done (the lifecycle manager)
 
 
 def _nest(flat: dict[str, Any]) -> dict[str, Any]:
@@ -186,6 +188,7 @@ class Launcher:
         # more reader of every frame: the benches' figures are without it).
         debug = getattr(args, "debug_image", None)
         self.debug_image = ("camera_replay" not in self.nodes) if debug is None else debug
+        self.lifecycle_managed = "camera_replay" not in self.nodes
         self.namespace = check_namespace(args.namespace)
         whole = self.nodes == NODES
         # The whole graph is self-contained: a domain of its own, on this host only. A part
@@ -206,7 +209,8 @@ class Launcher:
         self.discovery = discovery
 
     # ----------------------------------------------------------- process ops
-    def start(self, name: str, module: str, params: Path, argv: list[str] = ()) -> Child:
+    def start(self, name: str, module: str, params: Path, argv: Sequence[str] = (),
+              transient: bool = False) -> Child:
         """Start ``python -m module ARGV --ros-args --params-file params`` on its
         scheduling class (``scheduling``)."""
         cmd = [sys.executable, "-m", module, *argv, "--ros-args", "--params-file",
@@ -217,7 +221,7 @@ class Launcher:
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True, bufsize=1,
                                 start_new_session=True, preexec_fn=_stop_with_parent)
-        child = Child(name, proc)
+        child = Child(name, proc, transient=transient)
         threading.Thread(target=self._pump, args=(child,), daemon=True).start()
         self.children.append(child)
         return child
@@ -293,6 +297,10 @@ class Launcher:
                         child = self.start(name, "gap_tracking.nodes.group", params, group)
                     if "camera_replay" in group:
                         camera = child
+                managed = [n for n in MANAGED if n in self.nodes]
+                if self.lifecycle_managed and managed:  # as a cell's lifecycle manager would
+                    self.start("lifecycle_manager", "gap_tracking.nodes.lifecycle_manager",
+                               params, managed, transient=True)
                 where = f" in namespace /{self.namespace}" if self.namespace else ""
                 print(f"launch: {len(self.children)} processes on ROS_DOMAIN_ID={self.domain}"
                       f" ({self.discovery} discovery){where}", flush=True)
@@ -333,7 +341,7 @@ class Launcher:
                 return 130 if camera is not None else 0
             for child in self.children:
                 rc = child.proc.poll()
-                if rc is None or child is camera:
+                if rc is None or child is camera or (child.transient and rc == 0):
                     continue
                 self.failed = child.name
                 return 1
@@ -379,7 +387,11 @@ class Launcher:
         # or on request (each costs a message a frame on the critical path).
         filters = bool(a.lockstep or a.filter_topics)
         # The command node is a managed one; this launcher has it activate itself.
-        command: dict[str, Any] = {"command.source": "path", "autostart": True}
+        # The managed nodes activate themselves (autostart), except beside a cell's graph
+        # (--nodes without the replay): there the launcher's lifecycle manager brings them
+        # up through their lifecycle services, as the cell's own would.
+        autostart = {"autostart": not self.lifecycle_managed}
+        command: dict[str, Any] = {"command.source": "path", **autostart}
         if a.lockstep:
             # Lock-step keeps frames, axis and commands in frame time, and the camera waits
             # up to lockstep_timeout_s for each estimate: a pause on the wall clock (a busy
@@ -390,7 +402,7 @@ class Launcher:
             command["command.publish_offset"] = cfg.servo.input == "offset"
         max_age_s = LIVE_MAX_FRAME_AGE_S if closed and not a.lockstep else 0.0
         estimator: dict[str, Any] = {"use_head_position": closed, "publish_filters": filters,
-                                     "max_frame_age_s": 2 * max_age_s}
+                                     "max_frame_age_s": 2 * max_age_s, **autostart}
         if a.no_bp:
             estimator["compensator.enabled"] = False
         elif a.weights is not None:
@@ -405,7 +417,7 @@ class Launcher:
         image_qos = {"camera_qos": "reliable" if lossless else "sensor_data"}
         out: dict[str, dict[str, Any]] = {
             "/camera_replay": cam,
-            "/gap_measurement": {"max_frame_age_s": max_age_s, **image_qos},
+            "/gap_measurement": {"max_frame_age_s": max_age_s, **image_qos, **autostart},
             "/gap_estimator": estimator,
             "/offset_command": command,
             "/servo_sim": {"servo.clock": "system" if closed and not a.lockstep else "stamps"}}

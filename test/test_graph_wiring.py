@@ -157,12 +157,18 @@ def test_the_tracker_file_and_the_launch_file_say_what_the_launcher_does() -> No
     from gap_tracking.config import read_yaml
     from gap_tracking.nodes.tracker import TRACKER_NODES
     run = _run_params("--nodes", ",".join(TRACKER_NODES))
-    aside = ("expect_readers", "expect_writers", "compensator.weights",
+    # autostart: the launcher brings the cell's part up itself (its lifecycle manager);
+    # tracker.yaml's plain ros2 run activates itself.
+    aside = ("expect_readers", "expect_writers", "compensator.weights", "autostart",
              "command.publish_twist", "command.publish_offset")
     launcher = {node: {k: v for k, v in run[f"/{node}"].items() if k not in aside}
                 for node in TRACKER_NODES}
     tracker = read_yaml(Path(REPO) / "config" / "tracker.yaml")
-    assert tracker == {f"/{node}": params for node, params in launcher.items()}
+    assert tracker["/offset_command"]["autostart"] is True  # no lifecycle manager needed
+    assert {node: {k: v for k, v in params.items() if k not in aside}
+            for node, params in tracker.items()} == {f"/{node}": params
+                                                     for node, params in launcher.items()}
+    assert all(not run[f"/{node}"]["autostart"] for node in TRACKER_NODES)  # the manager's
     setup = (Path(REPO) / "setup.py").read_text()
     scripts = dict(re.findall(r'"([\w-]+) = (gap_tracking[\w.]+):main"', setup))
     assert scripts["tracker"] == "gap_tracking.nodes.tracker"
