@@ -496,7 +496,7 @@ def scheduling(process: str, realtime: bool) -> str:
     simulation, the world around the tracker, run SCHED_FIFO one step below, so the
     recorder and everything else on the machine come after them.
     """
-    if process in ("recorder", "live_view", "debug_image"):  # off the critical path, always
+    if process in ("recorder", "live_view", "debug_image", "lifecycle_manager"):  # never critical
         return "nice:19"
     if not realtime:
         return ""
