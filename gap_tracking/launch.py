@@ -231,12 +231,13 @@ class Launcher:
         for line in child.proc.stdout:
             line = line.rstrip()
             child.tail.append(line)
-            if self.args.verbose or ("progress " in line or "replay " in line
-                                     or "live view on" in line
-                                     or "latency" in line or "vibration mode" in line
-                                     or "stage time" in line or "tail causes" in line
-                                     or "older than max_frame_age_s" in line
-                                     or "error" in line.lower() or "warn" in line.lower()):
+            shown = self.args.verbose or child.transient  # the lifecycle manager's one line
+            if shown or ("progress " in line or "replay " in line
+                         or "live view on" in line
+                         or "latency" in line or "vibration mode" in line
+                         or "stage time" in line or "tail causes" in line
+                         or "older than max_frame_age_s" in line
+                         or "error" in line.lower() or "warn" in line.lower()):
                 print(f"[{child.name}] {line}", flush=True)
             if "did NOT keep real time" in line and self.args.deployment == "per-node":
                 print("launch: one process per node did not keep real time here; "

@@ -40,6 +40,18 @@ def _reap(*procs: subprocess.Popen | None) -> None:
             p.wait()
 
 
+def _until_active(launch: subprocess.Popen) -> list[str]:
+    """The launcher's lines until its lifecycle manager has said whether the cell's nodes
+    are active (or the launcher ended); a camera driver's frames before it are dropped."""
+    assert launch.stdout is not None
+    seen = []
+    for line in launch.stdout:
+        seen.append(line)
+        if "lifecycle_manager:" in line:
+            break
+    return seen
+
+
 def _wait_gone(domain: int, timeout_s: float = 30.0) -> None:
     end = time.monotonic() + timeout_s
     while procs_on(domain) and time.monotonic() < end:
@@ -87,6 +99,7 @@ from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.config import load_config
 
 ns, deviation_mm, driver = sys.argv[1], float(sys.argv[2]), sys.argv[3]
+FRAMES = 1500
 rclpy.init()
 node = rclpy.create_node("cell_probe")  # the camera driver and the robot interface
 cmds, root_cmds, names, measured = [], [], set(), []
@@ -118,24 +131,30 @@ while pub.get_subscription_count() < 1 and time.monotonic() < end:
 time.sleep(0.5)
 cfg = load_config()
 renderer = IrCameraRenderer(cfg.camera, cfg.renderer, 7)
-for k in range(600):
-    frame = renderer.render(deviation_mm)
-    img = Image(height=frame.shape[0], width=frame.shape[1], encoding="mono8",
-                step=frame.shape[1], data=frame.tobytes())
+# A driver only publishes: the frames rendered before, sent one every 2 ms (500 frames/s).
+rendered = [renderer.render(deviation_mm).tobytes() for _ in range(FRAMES)]
+H, W = cfg.camera.height_px, cfg.camera.width_px
+start = time.monotonic()
+for k, data in enumerate(rendered):
+    while time.monotonic() < start + 0.002 * k:
+        rclpy.spin_once(node, timeout_sec=0.0005)
+    img = Image(height=H, width=W, encoding="mono8", step=W, data=data)
     ns_now = time.time_ns()  # a live camera stamps each frame at its exposure
     img.header.stamp.sec, img.header.stamp.nanosec = divmod(ns_now, 1_000_000_000)
     img.header.frame_id = "ir_camera_optical_frame"
     pub.publish(img)
-    rclpy.spin_once(node, timeout_sec=0.002)
+fed_s = time.monotonic() - start
 end = time.monotonic() + 2.0
 while time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.05)
+# The debug images a second while the frames came (they come only with frames).
+debug_hz = sum(1 for t, _, _ in debug if t <= start + fed_s + 0.1) / (fed_s + 0.1)
 print(json.dumps({"cmds": len(cmds), "last_mm": cmds[-1] * 1e3 if cmds else None,
                   "root": len(root_cmds), "names": sorted(names),
                   "measured": sum(measured), "frames": sorted(frames),
                   "covariance": covariances[-1] if covariances else None,
-                  "debug": len(debug), "debug_hz": (len(debug) - 1) / (debug[-1][0] - debug[0][0])
-                  if len(debug) > 1 else 0.0, "debug_encoding": debug[-1][1] if debug else None,
+                  "debug": len(debug), "debug_hz": debug_hz,
+                  "debug_encoding": debug[-1][1] if debug else None,
                   "markers": markers[-1] if markers else None}), flush=True)
 node.destroy_node()
 rclpy.try_shutdown()
@@ -148,20 +167,23 @@ def test_the_cells_part_of_the_graph_runs_beside_a_camera_and_a_robot_until_stop
     """``launch --nodes measurement,estimator,command --namespace``, no parameter file: a
     plain rclpy process (the camera driver, publishing BEST_EFFORT with the sensor-data
     profile or RELIABLE, stamping on the system clock, and the robot interface) has >= 90 %
-    of its 600 frames measured and gets setpoints on the namespaced topics, nothing on the
-    root ones; diagnostics carry the namespace; SIGINT ends every process with exit 0."""
+    of its 1500 frames (500 a second) measured and gets setpoints on the namespaced topics,
+    nothing on the root ones; diagnostics carry the namespace; SIGINT ends every process
+    with exit 0."""
     domain = fresh_domain()
     launch = subprocess.Popen(
         [*CLI, "launch", "--nodes", "gap_measurement,gap_estimator,offset_command",
          "--namespace", "cell3", "--domain-id", str(domain), "--discovery", "localhost"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO)
     try:
+        said = _until_active(launch)
+        assert "active" in said[-1], "".join(said)[-3000:]
         env_probe = subprocess.run(
             [sys.executable, "-c", CELL_PROBE, "cell3", "0.1", driver], capture_output=True,
             text=True, timeout=120, env={**os.environ, "ROS_DOMAIN_ID": str(domain),
                                          "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
         assert launch.poll() is None, "the launcher stopped before it was told to"
-        out = _interrupt(launch)
+        out = "".join(said) + _interrupt(launch)
     finally:
         _reap(launch)
     _wait_gone(domain)
@@ -169,7 +191,7 @@ def test_the_cells_part_of_the_graph_runs_beside_a_camera_and_a_robot_until_stop
     got = json.loads(env_probe.stdout.strip().splitlines()[-1])
     assert launch.returncode == 0, out[-3000:]
     assert "running until SIGINT / SIGTERM" in out and "in namespace /cell3" in out
-    assert got["measured"] >= 540, got  # 90 % of the 600 frames
+    assert got["measured"] >= 1350, got  # 90 % of the 1500 frames
     # REP 103: the deviation is y in the seam frame (x along the weld, y across), not in
     # the camera's optical frame; the estimate's axes that are not estimated are unknown.
     assert got["frames"] == ["gap_seam"], got["frames"]
@@ -682,6 +704,9 @@ def test_a_lifecycle_manager_sees_the_tracker_active_and_can_stop_the_estimates(
          "--no-debug-image"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         cwd=REPO)
     try:
+        said = _until_active(launch)  # brought up by the launcher's lifecycle manager
+        assert said[-1].rstrip().endswith(
+            "gap_measurement, gap_estimator, offset_command active"), "".join(said)[-3000:]
         probe = subprocess.run(
             [sys.executable, "-c", LIFECYCLE_PROBE, "cell4"], capture_output=True, text=True,
             timeout=180, env={**os.environ, "ROS_DOMAIN_ID": str(domain),

@@ -1074,7 +1074,7 @@ def test_with_use_sim_time_the_graph_runs_on_the_bags_clock(scenario_bag: BagFac
                           *(["--use-sim-time"] if sim else []))
         assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
         runs[sim] = proc.stdout + proc.stderr
-    assert "no frame stamped on this node's clock" in runs[False]
+    assert "exposure-to-command latency over" not in runs[False]  # off the system clock
     latency = re.search(r"exposure-to-command latency over (\d+) frames: p50 ([\d.]+) ms",
                         runs[True])
     assert latency is not None, runs[True][-3000:]

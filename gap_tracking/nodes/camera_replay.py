@@ -58,9 +58,10 @@ from gap_tracking.camera.synth import frame_stamp_ns
 from gap_tracking.config import CameraGeometry, FrameIds, RendererParams
 from gap_tracking.errors import ConfigError, GapTrackingError
 from gap_tracking.evaluation import CLOSED_LOOP_SETTLE_S, closed_loop_figures
-from gap_tracking.nodes.common import (CAMERA_QOS, END_QOS, STATE_QOS, STREAM_QOS, Diagnostics,
-                                       GapTrackingNode, Readiness, declare_read_only,
-                                       declare_section, request_stop, run_nodes, topic_counts)
+from gap_tracking.nodes.common import (CAMERA_QOS, END_QOS, LOCAL_BUS, STATE_QOS, STREAM_QOS,
+                                       Diagnostics, GapTrackingNode, Readiness,
+                                       declare_read_only, declare_section, request_stop,
+                                       run_nodes, topic_counts)
 from gap_tracking.servo.feedback import HeadHistory
 from gap_tracking.units import MM, NS
 
@@ -425,6 +426,7 @@ class CameraReplayNode(GapTrackingNode, Node):
             c = Clock()
             c.clock.sec, c.clock.nanosec = stamp // NS, stamp % NS
             self.pub_clock.publish(c)
+            LOCAL_BUS.tick_clock(stamp)  # the nodes of this process hear the frame at once
 
     def _publish_bag_frames(self) -> Iterator[int]:
         """The first step opens the bag (and reads it into memory): -1; each further one

@@ -17,6 +17,8 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
+from rclpy.clock import Clock, ClockType
+from rclpy.time import Time
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
@@ -435,6 +437,7 @@ class LocalBus:
                                            str]]] = {}
         self._active: set[Callable[[bytes], None]] = set()
         self._deferred: deque[tuple[Callable[[bytes], None], bytes]] = deque()
+        self.sim_nodes: list[Any] = []  # the process's nodes on use_sim_time, once bound
 
     def bind(self) -> list[str]:
         """Serve in the process every local subscription whose topic a node of this
@@ -445,6 +448,8 @@ class LocalBus:
             if not writers:
                 continue
             for readiness, sub, callback, name in readers:
+                if readiness.node.sim_time() and readiness.node not in self.sim_nodes:
+                    self.sim_nodes.append(readiness.node)
                 readiness.node.destroy_subscription(sub)
                 readiness.local_writers[name] = len(writers)
                 for w in writers:
@@ -454,6 +459,15 @@ class LocalBus:
             bound.append(topic)
         self.readers.clear()
         return sorted(bound)
+
+    def tick_clock(self, stamp_ns: int) -> None:
+        """A frame at ``stamp_ns`` is about to be served in the process: its nodes on
+        ``use_sim_time`` take that time now, as /clock would give it, since they hear the
+        frame inside the publish, before their executor runs the /clock callback."""
+        if self.sim_nodes:
+            now = Time(nanoseconds=stamp_ns, clock_type=ClockType.ROS_TIME)
+            for node in self.sim_nodes:
+                node.get_clock().set_ros_time_override(now)
 
     def deliver(self, callbacks: list[Callable[[bytes], None]], raw: bytes) -> None:
         """Call each callback with the message, depth first, none re-entered."""
@@ -544,7 +558,10 @@ class Readiness:
         self.local_writers: dict[str, int] = {}
         self.pub = node.create_publisher(Header, topics.relative(topics.GRAPH_READY), 10)
         self.gate: Callable[[], bool] | None = None  # a further condition of the node's own
-        self._timer = node.create_timer(0.1, self._announce)
+        # On the steady clock: under use_sim_time no /clock comes before the first frame,
+        # and the first frame waits for this.
+        self._timer = node.create_timer(0.1, self._announce,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def publisher(self, msg_type: type, topic: str, qos: QoSProfile,
                   out_first: bool = False,

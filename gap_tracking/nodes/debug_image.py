@@ -68,15 +68,19 @@ class DebugImageNode(GapTrackingNode, Node):
         self.tap = FrameTap(self, "debug_image_frames")
         self.pending: bytes | None = None
         self.frames = 0
+        self.timer = None
+        self.stopped = False
         if self.enabled:
             self.measurer.measure(np.zeros((self.camera.height_px, self.camera.width_px),
                                            np.uint8))  # the kernels compiled now
-            self.create_timer(1.0 / rate_hz, self.draw)
+            self.timer = self.create_timer(1.0 / rate_hz, self.draw)
         self.get_logger().info(f"debug image {'on' if self.enabled else 'off'}: "
                                f"{topics.DEBUG_IMAGE}, {topics.MARKERS} at {rate_hz:g} Hz")
 
     def draw(self) -> None:
         """Annotate the frame taken at the last call (its values have arrived since)."""
+        if self.stopped:
+            return
         raw, self.pending = self.pending, self.tap.take_newest()
         self.tap.take_values()
         if raw is None:
@@ -124,6 +128,9 @@ class DebugImageNode(GapTrackingNode, Node):
 
     def on_stop(self) -> None:
         """Destroy the helper node."""
+        self.stopped = True
+        if self.timer is not None:
+            self.timer.cancel()
         self.tap.destroy()
 
 

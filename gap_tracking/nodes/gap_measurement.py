@@ -27,6 +27,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from rclpy.lifecycle import LifecycleNode
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 from sensor_msgs.msg import CameraInfo, Image
 
 from gap_tracking import topics, wire
@@ -66,10 +67,10 @@ class GapMeasurementNode(GapTrackingNode, ManagedWork, LifecycleNode):
         import rclpy
         self.info_node = rclpy.create_node("gap_measurement_camera_info",
                                            namespace=self.get_namespace())
-        self.info_sub = self.info_node.create_subscription(
+        self.info_sub: Subscription | None = self.info_node.create_subscription(
             CameraInfo, topics.relative(topics.CAMERA_INFO), lambda _: None, INFO_QOS)
         self.info_seen: tuple[int, int, str] | None = None
-        self.create_timer(INFO_CHECK_S, self.check_camera_info)
+        self.info_timer = self.create_timer(INFO_CHECK_S, self.check_camera_info)
         self.ready.gate = lambda: self.active
         self.manage("measuring frames")
 
@@ -111,6 +112,8 @@ class GapMeasurementNode(GapTrackingNode, ManagedWork, LifecycleNode):
         """The newest camera_info, if one came: its size must be the config's (the
         geometry is in the config's pixels); a frame_id other than camera.frame_id is said."""
         sub = self.info_sub
+        if sub is None:  # stopped
+            return
         with sub.handle:
             taken = sub.handle.take_message(sub.msg_type, False)
         if taken is None:
@@ -142,6 +145,8 @@ class GapMeasurementNode(GapTrackingNode, ManagedWork, LifecycleNode):
 
     def on_stop(self) -> None:
         """Destroy the camera_info helper node."""
+        self.info_timer.cancel()
+        self.info_sub = None
         self.info_node.destroy_node()
 
 

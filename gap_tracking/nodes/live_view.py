@@ -68,6 +68,7 @@ class LiveViewNode(GapTrackingNode, Node):
         # replay waits until this node is ready (the camera's publisher seen).
         self.tap = FrameTap(self, "live_view_frames")
         self.frames = 0
+        self.stopped = False
         self.pending: bytes | None = None
         self.ready = Readiness(self)
         self.ready.gate = self.tap.camera_seen
@@ -79,6 +80,8 @@ class LiveViewNode(GapTrackingNode, Node):
         """Measure the newest frame and send it with its overlays and deviations."""
         # The frame taken at the last serve is shown now: its measurement and estimate,
         # sent a millisecond after the frame, have arrived since.
+        if self.stopped:  # the drain after the stop spins on
+            return
         raw, self.pending = self.pending, self.tap.take_newest()
         self.tap.take_values()
         if self.tap.malformed:
@@ -106,6 +109,7 @@ class LiveViewNode(GapTrackingNode, Node):
 
     def on_stop(self) -> None:
         """Close the WebSocket server and the MCAP."""
+        self.stopped = True
         self.server.stop()
         if self.mcap is not None:
             self.mcap.close()

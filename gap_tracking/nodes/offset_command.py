@@ -226,7 +226,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         self.diag.stage(time.perf_counter() - t0)
         self._publish(cmd, stamp)
         self.pub_sent.publish(wire.time_reference(stamp, self.params.command_frame_id,
-                                                  self.now_ns(), "offset_command"))
+                                                  time.time_ns(), "offset_command"))
         if self.frames_on_clock:  # the frame's age as its command leaves (0 is one on
             # bag time: the /clock of its own stamp)
             self.diag.latency(age_s)
