@@ -625,7 +625,7 @@ def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
         assert len(got) == 2000, (t, len(got))
 
 
-LIFECYCLE_PROBE = """
+MANAGER_PROBE = """
 import json, sys, time
 import rclpy
 from geometry_msgs.msg import PoseWithCovarianceStamped
@@ -708,7 +708,7 @@ def test_a_lifecycle_manager_sees_the_tracker_active_and_can_stop_the_estimates(
         assert said[-1].rstrip().endswith(
             "gap_measurement, gap_estimator, offset_command active"), "".join(said)[-3000:]
         probe = subprocess.run(
-            [sys.executable, "-c", LIFECYCLE_PROBE, "cell4"], capture_output=True, text=True,
+            [sys.executable, "-c", MANAGER_PROBE, "cell4"], capture_output=True, text=True,
             timeout=180, env={**os.environ, "ROS_DOMAIN_ID": str(domain),
                               "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
         out = _interrupt(launch)
