@@ -448,7 +448,8 @@ class LocalBus:
             if not writers:
                 continue
             for readiness, sub, callback, name in readers:
-                if readiness.node.sim_time() and readiness.node not in self.sim_nodes:
+                on_sim = getattr(readiness.node, "sim_time", None)  # a GapTrackingNode's
+                if on_sim is not None and on_sim() and readiness.node not in self.sim_nodes:
                     self.sim_nodes.append(readiness.node)
                 readiness.node.destroy_subscription(sub)
                 readiness.local_writers[name] = len(writers)
