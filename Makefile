@@ -5,7 +5,7 @@ STAMP  := $(VENV)/.installed
 OUT    ?= out
 BAGS   ?= bags/cache
 
-.PHONY: setup demo test regress lint bench clean
+.PHONY: setup demo test test-fast regress lint bench clean
 
 $(STAMP): requirements-dev.txt setup.py
 	@test -x $(PY) || python3 -m venv $(VENV)
@@ -36,6 +36,10 @@ demo: setup $(BAGS)/paper_ramp
 
 test: setup
 	$(PY) -m pytest -q
+
+# The cores, the CLI and the launcher's plan: no ROS 2 process started, no long render.
+test-fast: setup
+	$(PY) -m pytest -q -m "not slow and not graph and not lint"
 
 regress: setup
 	@mkdir -p $(OUT)

@@ -285,7 +285,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     """The performance suite (``--graph``: the node graph on the wall clock)."""
     if args.soak:
         from gap_tracking.graph_bench import format_soak, run_soak
-        from gap_tracking.launch import deployment_groups
+        from gap_tracking.run_plan import deployment_groups
         deployment = args.deployment or "cell"
         deployment_groups(deployment)  # a bad layout is refused before anything runs
         soak = run_soak(args.soak, deployment, args.realtime, progress=not args.json)
@@ -293,7 +293,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         return 0 if "error" not in soak else 1
     if args.graph:
         from gap_tracking.graph_bench import MODES, format_graph_bench, run_graph_bench
-        from gap_tracking.launch import deployment_groups
+        from gap_tracking.run_plan import deployment_groups
         modes = MODES
         if args.deployment:  # one mode only, as launch takes it
             deployment_groups(args.deployment)

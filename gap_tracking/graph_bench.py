@@ -194,10 +194,10 @@ def bench_closed_loop(mode: str) -> dict[str, Any]:
 
 def bench_wakeup_floor(mode: str, seconds: float = FLOOR_S) -> dict[str, Any]:
     """The machine's wake-up floor (``realtime.wakeup_floor``) under the scheduling the
-    critical path gets in ``mode`` (``launch.scheduling``), in a process of its own."""
+    critical path gets in ``mode`` (``run_plan.scheduling``), in a process of its own."""
     import json
 
-    from gap_tracking.launch import scheduling
+    from gap_tracking.run_plan import scheduling
     spec = scheduling("gap_measurement", "--realtime" in mode.split())
     out = subprocess.run([sys.executable, "-m", "gap_tracking.realtime", "floor",
                           str(seconds), *([spec] if spec else [])],

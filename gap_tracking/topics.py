@@ -80,6 +80,11 @@ MARKERS = "/gap/markers"
 
 GLOBAL = (DIAGNOSTICS, CLOCK)
 
+# What a run bag holds besides the frames (the recorder's default ``topics``; the launcher
+# leaves out what nobody sends in the run).
+RECORDED = (GROUND_TRUTH, MEASUREMENT, GAP_WIDTH, ESTIMATE, ESTIMATE_PF, ESTIMATE_KF,
+            PATH_POSITION, CMD_TWIST, CMD_OFFSET, HEAD_POSITION, FRAME_SENT, CMD_SENT)
+
 
 def relative(name: str) -> str:
     """The name a node creates its endpoint with: relative to the node's namespace

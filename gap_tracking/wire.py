@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from gap_tracking.errors import FrameError
 from gap_tracking.units import NS
@@ -185,3 +185,15 @@ def read_image(raw: bytes | memoryview) -> RawImage:
     if len(data) != size:
         raise FrameError(f"image message holds {len(data)} of its {size} data bytes")
     return RawImage(ns, frame_id, height, width, encoding, is_bigendian, step, data)
+
+
+def set_stamp(header: Any, ns: int, frame_id: str) -> None:
+    """Fill a std_msgs/Header from integer nanoseconds."""
+    header.stamp.sec = ns // NS
+    header.stamp.nanosec = ns % NS
+    header.frame_id = frame_id
+
+
+def wire_stamp_ns(stamp: Any) -> int:
+    """Integer nanoseconds of a builtin_interfaces/Time."""
+    return int(stamp.sec) * NS + int(stamp.nanosec)

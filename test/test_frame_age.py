@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from conftest import PROBE_FEED, fresh_domain, probe_beside_nodes
-from gap_tracking.nodes.common import CLOCK_OFF_NS
+from gap_tracking.nodes.common.frame_age import CLOCK_OFF_NS
 from gap_tracking.units import NS
 
 pytestmark = pytest.mark.graph

@@ -430,7 +430,7 @@ KILLED = ["gap_measurement", "gap_estimator", "camera_replay", "servo_sim"]
 
 def _alone(victim: str) -> str:
     """The --deployment layout with ``victim`` alone."""
-    from gap_tracking.launch import NODES
+    from gap_tracking.run_plan import NODES
     return f"{victim}," + "+".join(n for n in NODES if n != victim)
 
 
@@ -1005,7 +1005,7 @@ def test_launch_realtime_runs_the_tracker_fifo_where_it_may(
     process runs it, and the vibration looks' worker at the lowest real-time priority;
     the first line says so. Where it may not (CAP_SYS_NICE dropped): normal scheduling,
     said in the first line, and the run goes on."""
-    from gap_tracking.launch import RT_PRIORITY
+    from gap_tracking.run_plan import RT_PRIORITY
     if allowed and not _realtime_allowed():
         pytest.skip("SCHED_FIFO is not allowed to this test's process")
     domain = _domain()
@@ -1044,12 +1044,12 @@ def test_without_realtime_the_first_line_says_whether_it_would_be_allowed(
     """Normal scheduling unless asked (a lock-step replay's processes never wait: real-time
     ones starved the recorder); the line says whether ``--realtime`` would take here."""
     from gap_tracking.cli import build_parser
-    from gap_tracking.launch import realtime_line
+    from gap_tracking.launch import realtime_line, spec_from_args
     bag = str(scenario_bag("paper_ramp"))
     for argv in (["--lockstep"], [], ["--no-realtime"]):
-        args = build_parser().parse_args(["launch", "--bag", bag, *argv])
-        line = realtime_line(args)
-        assert args.realtime is False and line.startswith("launch: normal scheduling"), line
+        spec = spec_from_args(build_parser().parse_args(["launch", "--bag", bag, *argv]))
+        line = realtime_line(spec.realtime)
+        assert spec.realtime is False and line.startswith("launch: normal scheduling"), line
         assert ("allowed here" if _realtime_allowed() else "not allowed here") in line
 
 

@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 
 from conftest import REPO, BagFactory
-from gap_tracking import graph, launch, topics
+from gap_tracking import graph, launch, run_plan, topics
 
 # Starts one node per case in this process (rclpy.init / shutdown around each) and prints
 # the data topics it publishes and subscribes, as JSON, one line per case.
@@ -97,7 +97,7 @@ def test_the_replay_creates_the_endpoints_the_graph_lists(scenario_bag: BagFacto
 
 
 def test_the_graph_and_the_launcher_know_the_same_nodes_and_topics() -> None:
-    assert set(graph.NODES) == set(launch.NODES)
+    assert set(graph.NODES) == set(run_plan.NODES)
     assert {e.topic for e in graph.GRAPH} <= set(topics.TYPES)
     with pytest.raises(KeyError, match="not in gap_tracking.graph.GRAPH"):
         graph.creates("gap_measurement", topics.ESTIMATE, True, {})
@@ -105,8 +105,9 @@ def test_the_graph_and_the_launcher_know_the_same_nodes_and_topics() -> None:
 
 def _run_params(*argv: str) -> dict[str, dict[str, Any]]:
     from gap_tracking.cli import build_parser
-    args = build_parser().parse_args(["launch", *argv])
-    return launch.Launcher(args)._run_params()
+    from gap_tracking.config import load_config
+    spec = launch.spec_from_args(build_parser().parse_args(["launch", *argv]))
+    return run_plan.plan(spec, load_config(spec.config)).params
 
 
 def test_readiness_follows_the_table_in_each_mode() -> None:
@@ -195,3 +196,13 @@ def test_the_tracker_file_and_the_launch_file_say_what_the_launcher_does() -> No
     as_options = {"namespace": "--namespace", "camera": "--config",
                   "debug_image": "--debug-image"}
     assert arguments == set(as_options) and set(as_options.values()) <= options
+
+
+def test_the_node_reference_is_current() -> None:
+    """docs/nodes.md is what the nodes and the graph's table say today."""
+    proc = subprocess.run([sys.executable, "-m", "gap_tracking.nodes.node_reference"],
+                          capture_output=True, text=True, cwd=REPO, timeout=600,
+                          env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout == (Path(REPO) / "docs" / "nodes.md").read_text(), \
+        "docs/nodes.md is stale: python -m gap_tracking.nodes.node_reference > docs/nodes.md"

@@ -1,4 +1,4 @@
-"""In-process delivery between the nodes of one process (nodes.common.LocalBus)."""
+"""In-process delivery between the nodes of one process (nodes.common.local_bus.LocalBus)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from gap_tracking import wire
-from gap_tracking.nodes import common
-from gap_tracking.nodes.common import STREAM_QOS, LocalBus, Readiness
+from gap_tracking.nodes.common.local_bus import LocalBus
+from gap_tracking.nodes.common.qos import STREAM_QOS
+from gap_tracking.nodes.common.readiness import Readiness
 
 
 def test_delivery_is_depth_first_and_never_re_enters_a_callback() -> None:
@@ -68,13 +69,12 @@ def _node(name: str, **expect: list[str]) -> Node:
 
 
 def test_a_bound_topic_is_served_in_the_process_and_counts_as_matched(
-        ros: None, monkeypatch: pytest.MonkeyPatch) -> None:
+        ros: None) -> None:
     bus = LocalBus()
-    monkeypatch.setattr(common, "LOCAL_BUS", bus)
     writer = _node("writer", expect_readers=["/t:1"])
     reader = _node("reader", expect_writers=["/t:1"])
     try:
-        w, r = Readiness(writer), Readiness(reader)
+        w, r = Readiness(writer, bus=bus), Readiness(reader, bus=bus)
         pub = w.publisher(PointStamped, "/t", STREAM_QOS)
         got: list[tuple[int, str, float]] = []
         take: Callable[[bytes], None] = lambda raw: got.append(wire.read_point_stamped(raw))

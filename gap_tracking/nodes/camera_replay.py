@@ -28,17 +28,16 @@ regression runs are then deterministic. Before the first frame the node
 waits until every topic in ``wait_topics`` ("topic:count") has that many
 subscribers in the ROS graph, its own writers are matched in DDS with the
 readers the launcher expects, and every node named in ``wait_ready`` has
-said the same of its endpoints (common.Readiness), so no frame is lost to
+said the same of its endpoints (common.readiness.Readiness), so no frame is lost to
 discovery. ``~/pause`` (SetBool) and
 ``~/step`` (Trigger) pause, resume and single-step. Optional /clock.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 import time
-from typing import Iterator
+from typing import Any, Iterator
 
 import numpy as np
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
@@ -58,11 +57,13 @@ from gap_tracking.camera.synth import frame_stamp_ns
 from gap_tracking.config import CameraGeometry, FrameIds, RendererParams
 from gap_tracking.errors import ConfigError, GapTrackingError
 from gap_tracking.evaluation import CLOSED_LOOP_SETTLE_S, closed_loop_figures
-from gap_tracking.nodes.common import (CAMERA_QOS, END_QOS, LOCAL_BUS, STATE_QOS, STREAM_QOS,
-                                       Diagnostics, GapTrackingNode, Readiness,
-                                       declare_read_only, declare_section, request_stop,
-                                       run_nodes, topic_counts)
-from gap_tracking.servo.feedback import HeadHistory
+from gap_tracking.nodes.common.diagnostics import Diagnostics
+from gap_tracking.nodes.common.head import HeadFeed
+from gap_tracking.nodes.common.local_bus import LocalBus
+from gap_tracking.nodes.common.params import declare_read_only, declare_section
+from gap_tracking.nodes.common.process import GapTrackingNode, run_nodes
+from gap_tracking.nodes.common.qos import CAMERA_QOS, END_QOS, STATE_QOS, STREAM_QOS
+from gap_tracking.nodes.common.readiness import Readiness, topic_counts
 from gap_tracking.units import MM, NS
 
 
@@ -73,34 +74,53 @@ HEAD_FRESH_NS = 2_000_000  # ... unless the newest head position is at most this
 LATE_NS = 2 * HEAD_FRESH_NS  # a frame sent later than this after its exposure is late
 
 
+# The replay's own parameters (name: default, description); the camera, frames and
+# renderer sections come from the config.
+PARAMETERS: dict[str, tuple[Any, str]] = {
+    "mode": ("replay", "replay (a bag, open loop) or closed_loop (a scenario rendered where "
+                       "the simulated head is)"),
+    "bag": ("", "replay: the rosbag2 folder (MCAP or sqlite3) of frames"),
+    "scenario": ("", "closed_loop: the scenario to render (gap-tracking scenarios)"),
+    "seed": (-1, "closed_loop: the scenario's noise seed (-1: its own)"),
+    "rate": (1.0, "replay speed (1: the stamps' pace; 0: as fast as the graph takes it)"),
+    "lockstep": (False, "frame k + 1 only after estimate k (frame time: regression runs)"),
+    "lockstep_timeout_s": (1.0, "lock-step: go on after this long without the estimate (s)"),
+    "loop_count": (1, "replay the frames this many times, each lap's stamps shifted on"),
+    "start_offset_s": (0.0, "start this far into the bag (s)"),
+    "publish_clock": (False, "publish /clock at each frame's stamp, before the frame "
+                             "(for use_sim_time)"),
+    "wait_topics": ([f"{topics.IMAGE}:1"], "before the first frame: TOPIC:N subscribers"),
+    "wait_ready": ([""], "before the first frame: the nodes whose endpoints must be matched"),
+    "wait_timeout_s": (30.0, "give up waiting for readers after this long (s)"),
+    "exit_when_done": (True, "end the process once the stream has ended"),
+    "preload_mb": (2048.0, "replay: hold the bag's frames in memory up to this size (MB)"),
+    "buffer_frames": (BUFFER_FRAMES, "closed loop on the wall clock: frames the camera holds "
+                                     "for a reader that is behind; older ones are dropped"),
+}
+
+
 class CameraReplayNode(GapTrackingNode, Node):
     """Feeds frames into the graph: publishers, timers and callbacks around a
     ``ReplaySchedule``, which decides when each frame goes out."""
 
-    def __init__(self) -> None:
+    def __init__(self, bus: LocalBus | None = None) -> None:
         super().__init__("camera_replay")
         self.camera = declare_section(self, "camera", CameraGeometry)
         self.seam_frame = declare_section(self, "frames", FrameIds).seam  # the truth's
         self.renderer_params = declare_section(self, "renderer", RendererParams)
-        d = functools.partial(declare_read_only, self)
-        self.bag = d("bag", "").value
-        self.mode = d("mode", "replay").value
-        self.scenario_name = d("scenario", "").value
-        self.seed = d("seed", -1).value
-        rate = float(d("rate", 1.0).value)
-        self.lockstep = d("lockstep", False).value
-        lockstep_timeout_s = float(d("lockstep_timeout_s", 1.0).value)
-        self.loop_count = d("loop_count", 1).value
-        self.start_offset_s = float(d("start_offset_s", 0.0).value)
-        self.publish_clock = d("publish_clock", False).value
-        self.wait_topics = topic_counts(d("wait_topics", [f"{topics.IMAGE}:1"]).value)
-        self.wait_timeout_s = float(d("wait_timeout_s", 30.0).value)
-        self.exit_when_done = d("exit_when_done", True).value
-        self.preload_mb = float(d("preload_mb", 2048.0).value)
-        buffer_frames = d("buffer_frames", BUFFER_FRAMES, "closed loop on the wall clock: "
-                          "frames the camera holds for a reader that is behind; older ones "
-                          "are dropped").value
-        self.wait_ready = [n for n in d("wait_ready", [""]).value if n]
+        p = {name: declare_read_only(self, name, default, doc).value
+             for name, (default, doc) in PARAMETERS.items()}
+        self.bag, self.mode, self.scenario_name = p["bag"], p["mode"], p["scenario"]
+        self.seed, self.lockstep, self.loop_count = p["seed"], p["lockstep"], p["loop_count"]
+        rate, lockstep_timeout_s = float(p["rate"]), float(p["lockstep_timeout_s"])
+        self.start_offset_s = float(p["start_offset_s"])
+        self.publish_clock = p["publish_clock"]
+        self.wait_topics = topic_counts(p["wait_topics"])
+        self.wait_timeout_s = float(p["wait_timeout_s"])
+        self.exit_when_done = p["exit_when_done"]
+        self.preload_mb = float(p["preload_mb"])
+        buffer_frames = p["buffer_frames"]
+        self.wait_ready = [n for n in p["wait_ready"] if n]
         self._ready_nodes: set[str] = set()
         if self.mode not in ("replay", "closed_loop"):
             raise ConfigError(f"mode must be replay or closed_loop, got {self.mode!r}")
@@ -130,13 +150,14 @@ class CameraReplayNode(GapTrackingNode, Node):
 
         self.diag = Diagnostics(self, "frame source", self.camera.hardware_id)
         self.ready = Readiness(self, "camera_replay",
-                               {"mode": self.mode, "lockstep": self.lockstep})
+                               {"mode": self.mode, "lockstep": self.lockstep}, bus)
+        self.bus = self.ready.bus  # the frame's time for the nodes of this process
         self.pub_image = self.ready.publisher(Image, topics.IMAGE, CAMERA_QOS)
         self.pub_truth = self.ready.publisher(PointStamped, topics.GROUND_TRUTH, STREAM_QOS)
         self.pub_sent = self.ready.publisher(TimeReference, topics.FRAME_SENT, STREAM_QOS)
         self.pub_clock = self.create_publisher(Clock, topics.CLOCK, 10) \
             if self.publish_clock else None
-        self.head = HeadHistory()
+        self.head = HeadFeed(self.diag)
         self._truths: list[float] = []  # closed loop: the true deviation at every exposure (mm)
         self._last_stamp = 0
         self._frames: Iterator[int] | None = None  # each step publishes a frame: its stamp
@@ -185,7 +206,7 @@ class CameraReplayNode(GapTrackingNode, Node):
         self._startup = self.create_timer(SETTLE_S, self._begin)
 
     def on_ready(self, msg: Header) -> None:
-        """A node says its DDS endpoints are matched (common.Readiness)."""
+        """A node says its DDS endpoints are matched (common.readiness.Readiness)."""
         self._ready_nodes.add(msg.frame_id)
 
     def _begin(self) -> None:
@@ -252,7 +273,7 @@ class CameraReplayNode(GapTrackingNode, Node):
 
     def on_head(self, raw: bytes) -> None:
         """Closed loop: the head's stamped lateral position (m)."""
-        stamp = self.diag.head_sample(raw, self.head)
+        stamp = self.head.take(raw)
         if stamp is None:
             return
         self.schedule.head(stamp)
@@ -353,7 +374,7 @@ class CameraReplayNode(GapTrackingNode, Node):
 
     def _shutdown(self) -> None:
         self._stop_timer.cancel()
-        request_stop()  # this process's nodes work off their queues, then exit
+        self.request_stop()  # this process's nodes work off their queues, then exit
 
     def on_stop(self) -> None:
         """Stopped (SIGINT, or the end): send nothing more."""
@@ -426,7 +447,7 @@ class CameraReplayNode(GapTrackingNode, Node):
             c = Clock()
             c.clock.sec, c.clock.nanosec = stamp // NS, stamp % NS
             self.pub_clock.publish(c)
-            LOCAL_BUS.tick_clock(stamp)  # the nodes of this process hear the frame at once
+            self.bus.tick_clock(stamp)  # the nodes of this process hear the frame at once
 
     def _publish_bag_frames(self) -> Iterator[int]:
         """The first step opens the bag (and reads it into memory): -1; each further one
@@ -469,7 +490,7 @@ class CameraReplayNode(GapTrackingNode, Node):
     def _truth_at(self, k: int, stamp: int) -> float:
         """Closed loop: the true deviation (mm) at frame k's exposure: seam - head - robot."""
         _, _, _, seam, robot = self._world
-        return float(seam[k] - self.diag.head_at(self.head, stamp, 0.0) - robot[k])
+        return float(seam[k] - self.head.at(stamp, 0.0) - robot[k])
 
     def _drop(self) -> bool:
         """Wall clock: the camera's buffer lost the next frame; the beam's deviation at its

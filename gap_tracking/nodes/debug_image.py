@@ -33,8 +33,11 @@ from gap_tracking.config import CameraGeometry, FrameIds, MeasurementParams
 from gap_tracking.errors import ConfigError, GapTrackingError
 from gap_tracking.measurement.frames import image_to_array
 from gap_tracking.measurement.robust import GapMeasurer
-from gap_tracking.nodes.common import (Diagnostics, GapTrackingNode, declare_read_only,
-                                       declare_section, run_nodes, set_stamp)
+from gap_tracking.wire import set_stamp
+from gap_tracking.nodes.common.diagnostics import Diagnostics
+from gap_tracking.nodes.common.local_bus import LocalBus
+from gap_tracking.nodes.common.params import declare_read_only, declare_section
+from gap_tracking.nodes.common.process import GapTrackingNode, run_nodes
 from gap_tracking.nodes.frame_tap import FrameTap
 from gap_tracking.units import MM
 
@@ -48,7 +51,10 @@ MARKERS = ((topics.MEASUREMENT, "measured", view.MEASURED),
 class DebugImageNode(GapTrackingNode, Node):
     """Publishes the annotated newest frame and the gap's markers."""
 
-    def __init__(self) -> None:
+    def __init__(self, bus: LocalBus | None = None) -> None:
+        """``bus``: the process's in-process delivery; this node reads over DDS only (its
+        frames come off the critical path), so it takes none."""
+        del bus
         super().__init__("debug_image")
         self.camera = declare_section(self, "camera", CameraGeometry)
         self.seam_frame = declare_section(self, "frames", FrameIds).seam

@@ -15,7 +15,8 @@ import rclpy
 from geometry_msgs.msg import PointStamped
 
 from gap_tracking import wire
-from gap_tracking.nodes.common import STREAM_QOS, make_executor
+from gap_tracking.nodes.common.process import make_executor
+from gap_tracking.nodes.common.qos import STREAM_QOS
 
 
 def run(role: str, seconds: float) -> None:

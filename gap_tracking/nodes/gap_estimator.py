@@ -32,10 +32,15 @@ from gap_tracking.config import (CameraGeometry, CompensatorParams, FilterParams
                                  resolve_beside)
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.estimation.estimator import GapEstimator, load_compensator_file
-from gap_tracking.nodes.common import (STATE_QOS, STREAM_QOS, Diagnostics, FrameAgeGuard,
-                                       GapTrackingNode, ManagedWork, Readiness,
-                                       declare_read_only, declare_section, run_nodes)
-from gap_tracking.servo.feedback import HeadHistory
+from gap_tracking.nodes.common.diagnostics import Diagnostics
+from gap_tracking.nodes.common.frame_age import FrameAgeGuard
+from gap_tracking.nodes.common.lifecycle import ManagedWork
+from gap_tracking.nodes.common.head import HeadFeed
+from gap_tracking.nodes.common.local_bus import LocalBus
+from gap_tracking.nodes.common.params import declare_read_only, declare_section
+from gap_tracking.nodes.common.process import GapTrackingNode, run_nodes
+from gap_tracking.nodes.common.qos import STATE_QOS, STREAM_QOS
+from gap_tracking.nodes.common.readiness import Readiness
 from gap_tracking.units import MM
 from gap_tracking.warm_up import warm_estimator
 
@@ -52,7 +57,7 @@ def _pose(stamp: int, frame_id: str, y_mm: float, var_mm2: float) -> bytes:
 class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
     """Filters the measurements (a managed node: while active)."""
 
-    def __init__(self) -> None:
+    def __init__(self, bus: LocalBus | None = None) -> None:
         super().__init__("gap_estimator")
         camera = declare_section(self, "camera", CameraGeometry)
         params = declare_section(self, "filter", FilterParams)
@@ -81,7 +86,7 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
         self.age = FrameAgeGuard(self, self.diag, "measurements")
         self.ready = Readiness(self, "gap_estimator", {
             "use_head_position": self.use_head, "publish_filters": self.publish_filters,
-            "filter.run_kf": params.run_kf})
+            "filter.run_kf": params.run_kf}, bus)
         params = replace(params, run_kf=params.run_kf and self.publish_filters)
         # Every code path once before the first frame (kernels load on first use):
         # tracking, a jump, frames without a measurement, a track loss and its recovery.
@@ -90,7 +95,7 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
         # applied filter.vibration_delay_frames later, as offline).
         self.estimator = GapEstimator(params, camera.period_s, compensator, comp_params,
                                       looks_apart=True)
-        self.head = HeadHistory()
+        self.head = HeadFeed(self.diag)
         self.head_mm = 0.0  # the last head position used (the fallback before any feedback)
         self.path_frame_id = declare_section(self, "frames", FrameIds).base
         # Without head feedback the path position is the estimate itself: the head held
@@ -142,11 +147,11 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
 
     def on_head(self, raw: bytes) -> None:
         """The head's stamped lateral position (m): the model's known input."""
-        self.diag.head_sample(raw, self.head)
+        self.head.take(raw)
 
     def _head_at(self, stamp: int) -> float:
         """The head position (mm) at a frame's stamp (the last one used while none is known)."""
-        self.head_mm = self.diag.head_at(self.head, stamp, self.head_mm)
+        self.head_mm = self.head.at(stamp, self.head_mm)
         return self.head_mm
 
     def on_measurement(self, raw: bytes) -> None:

@@ -36,9 +36,14 @@ from gap_tracking.errors import GapTrackingError
 from gap_tracking.measurement.frames import image_to_array
 from gap_tracking.measurement.robust import GapMeasurer
 from gap_tracking.warm_up import warm_measurer
-from gap_tracking.nodes.common import (STREAM_QOS, Diagnostics, FrameAgeGuard, GapTrackingNode,
-                                       ManagedWork, Readiness, camera_qos, declare_section,
-                                       run_nodes)
+from gap_tracking.nodes.common.diagnostics import Diagnostics
+from gap_tracking.nodes.common.frame_age import FrameAgeGuard
+from gap_tracking.nodes.common.lifecycle import ManagedWork
+from gap_tracking.nodes.common.local_bus import LocalBus
+from gap_tracking.nodes.common.params import declare_section
+from gap_tracking.nodes.common.process import GapTrackingNode, run_nodes
+from gap_tracking.nodes.common.qos import STREAM_QOS, camera_qos
+from gap_tracking.nodes.common.readiness import Readiness
 from gap_tracking.units import MM
 
 INFO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -49,7 +54,7 @@ INFO_CHECK_S = 1.0
 class GapMeasurementNode(GapTrackingNode, ManagedWork, LifecycleNode):
     """Measures the gap in every frame (a managed node: while active)."""
 
-    def __init__(self) -> None:
+    def __init__(self, bus: LocalBus | None = None) -> None:
         super().__init__("gap_measurement")
         self.camera = declare_section(self, "camera", CameraGeometry)
         self.seam_frame = declare_section(self, "frames", FrameIds).seam
@@ -58,7 +63,7 @@ class GapMeasurementNode(GapTrackingNode, ManagedWork, LifecycleNode):
         warm_measurer(self.measurer, self.camera)
         self.diag = Diagnostics(self, "gap measurement", self.camera.hardware_id)
         self.age = FrameAgeGuard(self, self.diag, "frames")
-        self.ready = Readiness(self, "gap_measurement")
+        self.ready = Readiness(self, "gap_measurement", bus=bus)
         self.pub = self.ready.publisher(PointStamped, topics.MEASUREMENT, STREAM_QOS)
         self.width_pub = self.ready.publisher(PointStamped, topics.GAP_WIDTH, STREAM_QOS)
         self.ready.subscription(Image, topics.IMAGE, self.on_image, camera_qos(self))

@@ -5,26 +5,22 @@ named nodes together: what the launcher's deployment modes start (``cell``:
 measurement, estimator and command in one process, as beside a real camera
 driver and robot interface, and camera replay and servo sim in another;
 ``single``: all five). Nodes of one process hand their messages to each
-other in the process (``common.LocalBus``) and send them on DDS to the other
+other in the process (``common.local_bus``) and send them on DDS to the other
 processes. The exit code is the camera replay's when it is among them.
 """
 
 from __future__ import annotations
 
 import sys
-from typing import Callable
-
-from rclpy.node import Node
-
 from gap_tracking.errors import ConfigError
 from gap_tracking.nodes.camera_replay import CameraReplayNode
-from gap_tracking.nodes.common import run_nodes
+from gap_tracking.nodes.common.process import NodeFactory, run_nodes
 from gap_tracking.nodes.gap_estimator import GapEstimatorNode
 from gap_tracking.nodes.gap_measurement import GapMeasurementNode
 from gap_tracking.nodes.offset_command import OffsetCommandNode
 from gap_tracking.nodes.servo_sim import ServoSimNode
 
-NODE_CLASSES: dict[str, Callable[[], Node]] = {
+NODE_CLASSES: dict[str, NodeFactory] = {
     "servo_sim": ServoSimNode, "offset_command": OffsetCommandNode,
     "gap_estimator": GapEstimatorNode, "gap_measurement": GapMeasurementNode,
     "camera_replay": CameraReplayNode}

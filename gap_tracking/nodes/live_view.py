@@ -31,15 +31,18 @@ from gap_tracking.errors import GapTrackingError
 from gap_tracking.foxglove_view import FoxgloveChannels, FrameMessages
 from gap_tracking.measurement.frames import image_to_array
 from gap_tracking.measurement.robust import GapMeasurer
-from gap_tracking.nodes.common import (Diagnostics, GapTrackingNode, Readiness, declare_read_only,
-                                       declare_section, run_nodes)
+from gap_tracking.nodes.common.diagnostics import Diagnostics
+from gap_tracking.nodes.common.local_bus import LocalBus
+from gap_tracking.nodes.common.params import declare_read_only, declare_section
+from gap_tracking.nodes.common.process import GapTrackingNode, run_nodes
+from gap_tracking.nodes.common.readiness import Readiness
 from gap_tracking.nodes.frame_tap import FrameTap
 
 
 class LiveViewNode(GapTrackingNode, Node):
     """Serves the newest frame, its overlays and the deviations to Foxglove."""
 
-    def __init__(self) -> None:
+    def __init__(self, bus: LocalBus | None = None) -> None:
         super().__init__("live_view")
         import foxglove
         self.camera = declare_section(self, "camera", CameraGeometry)
@@ -70,7 +73,7 @@ class LiveViewNode(GapTrackingNode, Node):
         self.frames = 0
         self.stopped = False
         self.pending: bytes | None = None
-        self.ready = Readiness(self)
+        self.ready = Readiness(self, bus=bus)
         self.ready.gate = self.tap.camera_seen
         self.create_timer(1.0 / rate_hz, self.serve)
         self.get_logger().info(f"live view on ws://{host}:{self.server.port}")

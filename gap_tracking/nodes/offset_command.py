@@ -59,11 +59,15 @@ from gap_tracking import topics, wire
 from gap_tracking.command.controller import (Command, OffsetController, frame_age_s,
                                              on_clock)
 from gap_tracking.config import CommandParams
-from gap_tracking.nodes.common import (END_QOS, STATE_QOS, STREAM_QOS, Diagnostics,
-                                       GapTrackingNode, Readiness, command_qos, declare_read_only,
-                                       declare_section, run_nodes, take_live_parameters,
-                                       wire_stamp_ns)
-from gap_tracking.servo.feedback import HeadHistory
+from gap_tracking.wire import wire_stamp_ns
+from gap_tracking.nodes.common.diagnostics import Diagnostics
+from gap_tracking.nodes.common.head import HeadFeed
+from gap_tracking.nodes.common.local_bus import LocalBus
+from gap_tracking.nodes.common.params import (declare_read_only, declare_section,
+                                              take_live_parameters)
+from gap_tracking.nodes.common.process import GapTrackingNode, run_nodes
+from gap_tracking.nodes.common.qos import END_QOS, STATE_QOS, STREAM_QOS, command_qos
+from gap_tracking.nodes.common.readiness import Readiness
 from gap_tracking.units import MM, NS
 
 WATCHDOG_CHECK_HZ = 200.0
@@ -77,7 +81,7 @@ REST_ACK_S = 3.0
 class OffsetCommandNode(GapTrackingNode, LifecycleNode):
     """Turns estimates into robot correction commands, while active."""
 
-    def __init__(self) -> None:
+    def __init__(self, bus: LocalBus | None = None) -> None:
         super().__init__("offset_command")
         self.lifecycle_state = "unconfigured"
         self.params = declare_section(self, "command", CommandParams)
@@ -87,8 +91,9 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         self.ready = Readiness(self, "offset_command", {
             "command.source": p.source, "command.publish_twist": p.publish_twist,
             "command.publish_offset": p.publish_offset,
-            "command.twist_position_gain_per_s": p.twist_position_gain_per_s})
-        self.head = HeadHistory()
+            "command.twist_position_gain_per_s": p.twist_position_gain_per_s}, bus)
+        self.head_feed = HeadFeed(self.diag)
+        self.head = self.head_feed.history
         self.last_stamp = 0
         self.frames_on_clock = True  # the last frame was stamped on this node's clock
         # When the newest valid estimate's frame was exposed (steady_s): its receipt
@@ -168,7 +173,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
 
     def on_head(self, raw: bytes) -> None:
         """Stamped position feedback (m)."""
-        self.diag.head_sample(raw, self.head)
+        self.head_feed.take(raw)
 
     def on_path(self, raw: bytes) -> None:
         """Command from the gap's path-frame position of one frame."""

@@ -13,19 +13,19 @@ from __future__ import annotations
 
 import importlib
 import socket
+from typing import Any
 
 from rclpy.node import Node
 
 from gap_tracking import topics
 from gap_tracking.bagio import BagWriter
 from gap_tracking.errors import ConfigError
-from gap_tracking.nodes.common import (STREAM_QOS, Diagnostics, GapTrackingNode, Readiness,
-                                       camera_qos, declare_read_only, run_nodes)
-
-DEFAULT_TOPICS = [topics.GROUND_TRUTH, topics.MEASUREMENT, topics.GAP_WIDTH, topics.ESTIMATE,
-                  topics.ESTIMATE_PF,
-                  topics.ESTIMATE_KF, topics.PATH_POSITION, topics.CMD_TWIST, topics.CMD_OFFSET,
-                  topics.HEAD_POSITION, topics.FRAME_SENT, topics.CMD_SENT]
+from gap_tracking.nodes.common.diagnostics import Diagnostics
+from gap_tracking.nodes.common.local_bus import LocalBus
+from gap_tracking.nodes.common.params import declare_read_only
+from gap_tracking.nodes.common.process import GapTrackingNode, run_nodes
+from gap_tracking.nodes.common.qos import STREAM_QOS, camera_qos
+from gap_tracking.nodes.common.readiness import Readiness
 
 
 def message_class(type_name: str) -> type:
@@ -34,13 +34,22 @@ def message_class(type_name: str) -> type:
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
+# The recorder's parameters (name: default, description).
+PARAMETERS: dict[str, tuple[Any, str]] = {
+    "output": ("", "the run bag to write (a new folder; MCAP)"),
+    "topics": (list(topics.RECORDED), "the topics to record besides the frames' "
+                                      "(/camera/ir/image_raw: add it to record the frames)"),
+}
+
+
 class RecorderNode(GapTrackingNode, Node):
     """Records topics to MCAP."""
 
-    def __init__(self) -> None:
+    def __init__(self, bus: LocalBus | None = None) -> None:
         super().__init__("recorder")
-        output = declare_read_only(self, "output", "").value
-        wanted = list(declare_read_only(self, "topics", DEFAULT_TOPICS).value)
+        p = {name: declare_read_only(self, name, default, doc).value
+             for name, (default, doc) in PARAMETERS.items()}
+        output, wanted = p["output"], list(p["topics"])
         if not output:
             raise ConfigError("recorder needs the parameter output (a new bag folder)")
         unknown = [t for t in wanted if t not in topics.TYPES]
@@ -51,9 +60,9 @@ class RecorderNode(GapTrackingNode, Node):
         self.counts = {t: 0 for t in wanted}
         # Diagnostics is also what tells, after SIGINT, that the queues are empty.
         self.diag = Diagnostics(self, "recording", socket.gethostname())  # the disk's host
-        # Readiness from DDS matching (common.Readiness, ``expect_writers``): the
+        # Readiness from DDS matching (common.readiness.Readiness, ``expect_writers``): the
         # replay starts only once every expected writer is matched with our readers.
-        self.ready = Readiness(self)
+        self.ready = Readiness(self, bus=bus)
         image_qos = camera_qos(self)  # a live driver's stream, or the replay's lossless one
         for t in wanted:
             qos = image_qos if t == topics.IMAGE else STREAM_QOS

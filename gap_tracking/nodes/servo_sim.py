@@ -24,8 +24,12 @@ from rclpy.node import Node
 
 from gap_tracking import topics, wire
 from gap_tracking.config import FrameIds, ServoParams
-from gap_tracking.nodes.common import (ROBOT_QOS, STATE_QOS, Diagnostics, GapTrackingNode,
-                                       Readiness, declare_section, run_nodes)
+from gap_tracking.nodes.common.diagnostics import Diagnostics
+from gap_tracking.nodes.common.local_bus import LocalBus
+from gap_tracking.nodes.common.params import declare_section
+from gap_tracking.nodes.common.process import GapTrackingNode, run_nodes
+from gap_tracking.nodes.common.qos import ROBOT_QOS, STATE_QOS
+from gap_tracking.nodes.common.readiness import Readiness
 from gap_tracking.servo.model import ServoAxis
 from gap_tracking.units import MM, NS
 
@@ -36,14 +40,14 @@ SERVO_HARDWARE_ID = "welding_head_sim"  # the simulated axis, in /diagnostics
 class ServoSimNode(GapTrackingNode, Node):
     """Simulates the head's lateral axis."""
 
-    def __init__(self) -> None:
+    def __init__(self, bus: LocalBus | None = None) -> None:
         super().__init__("servo_sim")
         p = declare_section(self, "servo", ServoParams)
         self.base_frame = declare_section(self, "frames", FrameIds).base  # the head position's
         self.params = p
         self.axis = ServoAxis(p)
         self.diag = Diagnostics(self, "simulated axis", SERVO_HARDWARE_ID)
-        self.ready = Readiness(self, "servo_sim", {"servo.input": p.input})
+        self.ready = Readiness(self, "servo_sim", {"servo.input": p.input}, bus)
         self.last_ns = 0
         self.next_publish_ns = 0
         self.cycle_ns = int(round(NS / p.publish_rate_hz))

@@ -3,7 +3,7 @@
 ``ros2 run gap_tracking tracker --ros-args --params-file config/gap_tracking.yaml
 --params-file config/tracker.yaml [-r __ns:=/cell1]`` runs ``gap_measurement``,
 ``gap_estimator`` and ``offset_command`` on one executor, the nodes handing their
-messages to each other in the process (``common.LocalBus``) and on DDS to the cell:
+messages to each other in the process (``common.local_bus``) and on DDS to the cell:
 the camera driver's /camera/ir/image_raw in, /welding_head/cmd_offset and
 /welding_head/cmd_twist out. ``config/tracker.yaml`` holds the settings of a live
 cell (what ``gap-tracking launch --nodes gap_measurement,gap_estimator,offset_command``

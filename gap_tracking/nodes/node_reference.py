@@ -1,0 +1,166 @@
+"""docs/nodes.md, generated: every node's topics (from the graph's table) and parameters
+(from the nodes themselves, as ``ros2 param describe`` would give them).
+
+``python -m gap_tracking.nodes.node_reference > docs/nodes.md`` writes it again; a test checks
+that the file is what this prints. Each node is built once, between its own rclpy init and
+shutdown, with the parameters of a closed-loop run where it needs a source (the replay renders a
+scenario's first frames; nothing is published).
+"""
+
+from __future__ import annotations
+
+import ast
+import inspect
+import json
+import shutil
+import sys
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.node import Node
+
+from gap_tracking import graph, topics
+
+OUT_BAG = "OUT_BAG"  # the recorder's output: a fresh folder, removed after
+# The nodes documented, in the order of a frame's trip, with their class and the
+# parameters they need to be built here.
+NODES: dict[str, tuple[str, str, dict[str, str]]] = {
+    "camera_replay": ("gap_tracking.nodes.camera_replay", "CameraReplayNode",
+                      {"mode": "closed_loop", "scenario": "step", "lockstep": "true"}),
+    "gap_measurement": ("gap_tracking.nodes.gap_measurement", "GapMeasurementNode", {}),
+    "gap_estimator": ("gap_tracking.nodes.gap_estimator", "GapEstimatorNode", {}),
+    "offset_command": ("gap_tracking.nodes.offset_command", "OffsetCommandNode", {}),
+    "servo_sim": ("gap_tracking.nodes.servo_sim", "ServoSimNode", {}),
+    "recorder": ("gap_tracking.nodes.recorder", "RecorderNode", {"output": OUT_BAG}),
+    "debug_image": ("gap_tracking.nodes.debug_image", "DebugImageNode", {}),
+}
+ROLES = {
+    "camera_replay": "Frames in: replays an IR bag, or renders a scenario where the "
+                     "simulated head is (closed loop).",
+    "gap_measurement": "One measurement per frame: the gap's deviation from the image "
+                       "centre and its width.",
+    "gap_estimator": "The particle filter with the BP compensation: the estimate, and the "
+                     "gap's position on the path.",
+    "offset_command": "The robot's command from the estimate, rate- and "
+                      "acceleration-limited, with a watchdog.",
+    "servo_sim": "The simulated welding head that obeys the commands.",
+    "recorder": "Writes a run bag (MCAP) of the graph's topics.",
+    "debug_image": "The annotated frame and markers for RViz and foxglove_bridge, at most "
+                   "30 Hz.",
+}
+SHARED = ("camera", "frames")  # sections every node reads: documented once, at the top
+# rclpy's and the launcher's own parameters: set by the launcher, not by a user.
+ASIDE = ("use_sim_time", "start_type_description_service", "expect_readers",
+         "expect_writers", "qos_overrides")
+
+
+def describe(module: str, cls: str, params: dict[str, str]) -> list[dict[str, Any]]:
+    """Build the node once and list its parameters: name, value, read-only, range,
+    description."""
+    import importlib
+    import tempfile
+    scratch = tempfile.mkdtemp(prefix="gap_tracking_reference_")
+    params = {k: (f"{scratch}/bag" if v == OUT_BAG else v) for k, v in params.items()}
+    args = ["--ros-args"] + [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
+    rclpy.init(args=args)
+    try:
+        node: Node = getattr(importlib.import_module(module), cls)()
+        names = sorted(node._parameters)  # noqa: SLF001 (rclpy has no public list of all)
+        # What was set here to build the node is shown with its declared default.
+        declared = getattr(sys.modules[module], "PARAMETERS", {})
+        out = []
+        for name, d in zip(names, node.describe_parameters(names)):
+            value = declared[name][0] if name in params else node.get_parameter(name).value
+            out.append({"name": name, "value": value,
+                        "read_only": d.read_only, "range": _range(d),
+                        "doc": d.description})
+        node.destroy_node()
+        return out
+    finally:
+        rclpy.try_shutdown()
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _range(d: ParameterDescriptor) -> str:
+    if d.integer_range:
+        r = d.integer_range[0]
+        return f"{r.from_value} .. {r.to_value}"
+    if d.floating_point_range:
+        r = d.floating_point_range[0]
+        return f"{r.from_value:g} .. {r.to_value:g}"
+    return ""
+
+
+def conditions() -> dict[tuple[str, str, bool], str]:
+    """Each endpoint of the graph's table with a condition: the condition, as written in
+    gap_tracking/graph.py (``p["x"]`` shown as ``x``)."""
+    tree = ast.parse(inspect.getsource(graph))
+    named = {f.name: ast.unparse(f.body[-1].value) for f in tree.body  # type: ignore
+             if isinstance(f, ast.FunctionDef) and isinstance(f.body[-1], ast.Return)}
+    table = next(n for n in tree.body if isinstance(n, ast.AnnAssign) and
+                 getattr(n.target, "id", "") == "GRAPH")
+    out = {}
+    for call in table.value.elts:  # type: ignore[union-attr]
+        node = ast.literal_eval(call.args[0])
+        topic = getattr(topics, call.args[1].attr)
+        when = call.args[2] if len(call.args) > 2 else None
+        if when is None:
+            continue
+        text = named.get(getattr(when, "id", ""), None) or ast.unparse(
+            when.body if isinstance(when, ast.Lambda) else when)
+        for key in ("p['", 'p["'):
+            text = text.replace(key, "")
+        text = text.replace("']", "").replace('"]', "")
+        out[(node, topic, call.func.id == "_pub")] = text
+    return out
+
+
+def _value(v: Any) -> str:
+    return f"`{json.dumps(v) if not isinstance(v, str) else repr(v)}`"
+
+
+def _param_rows(params: list[dict[str, Any]]) -> list[str]:
+    rows = ["| parameter | default | range | set while running | description |",
+            "|---|---|---|---|---|"]
+    for p in params:
+        doc = p["doc"].replace("|", "/").replace("\n", " ")
+        rows.append(f"| `{p['name']}` | {_value(p['value'])} | {p['range']} | "
+                    f"{'no' if p['read_only'] else 'yes'} | {doc} |")
+    return rows
+
+
+def render() -> str:
+    """docs/nodes.md."""
+    when = conditions()
+    described = {name: describe(*spec) for name, spec in NODES.items()}
+    lines = ["# Nodes, topics and parameters", "",
+             "Generated by `python -m gap_tracking.nodes.node_reference > docs/nodes.md` from the "
+             "graph's table (gap_tracking/graph.py) and the nodes' own parameter "
+             "declarations; a test checks it is current. Topic names are relative to the "
+             "node's namespace. The defaults are the nodes' own, which "
+             "config/gap_tracking.yaml states too; \"set while running\": through the "
+             "standard parameter services (`ros2 param set`). The live view is in "
+             "[views.md](views.md), the deployments in [deployment.md](deployment.md).", "",
+             "## Every node: the camera and the frames", "",
+             "Under `/**` in the parameter file: every node reads these.", ""]
+    shared = [p for p in described["gap_measurement"]
+              if p["name"].split(".")[0] in SHARED]
+    lines += _param_rows(shared)
+    for name, params in described.items():
+        lines += ["", f"## `{name}`", "", ROLES[name], ""]
+        ends = [e for e in graph.GRAPH if e.node == name]
+        if ends:
+            lines += ["| topic | type | | when |", "|---|---|---|---|"]
+            for e in ends:
+                lines.append(f"| `{e.topic}` | {topics.TYPES[e.topic]} | "
+                             f"{'publishes' if e.publishes else 'subscribes'} | "
+                             f"{when.get((name, e.topic, e.publishes), 'always')} |")
+            lines.append("")
+        own = [p for p in params if p["name"].split(".")[0] not in SHARED + ASIDE]
+        lines += _param_rows(own) if own else ["No parameters of its own."]
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    sys.stdout.write(render())

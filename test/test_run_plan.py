@@ -1,0 +1,119 @@
+"""The launcher's decisions (gap_tracking.run_plan), made without starting a process."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from gap_tracking import topics
+from gap_tracking.cli import build_parser
+from gap_tracking.config import load_config
+from gap_tracking.errors import GapTrackingError
+from gap_tracking.launch import spec_from_args
+from gap_tracking.run_plan import (LIVE_MAX_FRAME_AGE_S, LOCKSTEP_WATCHDOG_S, MANAGED, NODES,
+                                   RunPlan, RunSpec, plan)
+
+TRACKER = "gap_measurement,gap_estimator,offset_command"
+CFG = load_config(None)
+
+
+def _plan(*argv: str) -> RunPlan:
+    return plan(spec_from_args(build_parser().parse_args(["launch", *argv])), CFG)
+
+
+def test_the_cell_deployment_runs_the_world_and_the_tracker_in_two_processes() -> None:
+    p = _plan("--scenario", "sine")
+    assert [(q.name, q.module, q.argv, q.camera) for q in p.processes] == [
+        ("servo_sim+camera_replay", "gap_tracking.nodes.group",
+         ("servo_sim", "camera_replay"), True),
+        ("gap_measurement+gap_estimator+offset_command", "gap_tracking.nodes.group",
+         ("gap_measurement", "gap_estimator", "offset_command"), False)]
+    assert all(q.scheduling == "" for q in p.processes)  # normal scheduling unless asked
+    # The whole graph activates itself; the replay's frames come losslessly.
+    assert all(p.params[f"/{n}"]["autostart"] for n in MANAGED if n != "offset_command")
+    assert p.params["/offset_command"]["autostart"] is True
+    assert p.params["/gap_measurement"]["camera_qos"] == "reliable"
+    # Closed loop on the wall clock: live frame ages, the axis on the system clock.
+    assert p.params["/gap_measurement"]["max_frame_age_s"] == LIVE_MAX_FRAME_AGE_S
+    assert p.params["/gap_estimator"]["max_frame_age_s"] == 2 * LIVE_MAX_FRAME_AGE_S
+    assert p.params["/servo_sim"]["servo.clock"] == "system"
+    assert p.params["/camera_replay"]["mode"] == "closed_loop"
+    # The replay waits for every node that has endpoints to match, itself aside.
+    assert p.params["/camera_replay"]["wait_ready"] == sorted(
+        n for n in NODES if n != "camera_replay")
+
+
+def test_beside_a_cell_the_tracker_is_brought_up_by_a_lifecycle_manager() -> None:
+    p = _plan("--nodes", TRACKER)
+    names = [q.name for q in p.processes]
+    assert names == ["debug_image", "gap_measurement+gap_estimator+offset_command",
+                     "lifecycle_manager"]
+    manager = p.processes[-1]
+    assert manager.transient and manager.argv == MANAGED and manager.scheduling == "nice:19"
+    assert p.processes[0].scheduling == "nice:19"  # the debug image never competes
+    assert not any(q.camera for q in p.processes)
+    assert all(p.params[f"/{n}"]["autostart"] is False for n in MANAGED)
+    assert p.params["/gap_measurement"]["camera_qos"] == "sensor_data"  # any driver's QoS
+    assert p.params["/camera_replay"]["mode"] == "closed_loop"  # a real camera on the head
+
+
+def test_realtime_puts_the_tracker_above_the_world_and_the_views_below_all() -> None:
+    p = _plan("--scenario", "sine", "--deployment", "per-node", "--realtime",
+              "--record", "/tmp/never_written_by_this_test")
+    sched = {q.name: q.scheduling for q in p.processes}
+    assert sched == {"recorder": "nice:19", "servo_sim": "fifo:39", "offset_command": "fifo:40",
+                     "gap_estimator": "fifo:40", "gap_measurement": "fifo:40",
+                     "camera_replay": "fifo:39"}
+    assert [q.name for q in p.processes][1:] == list(NODES)  # downstream first
+
+
+def test_lock_step_runs_on_frame_time_with_the_filters_published() -> None:
+    bag = str(Path(__file__).parent)  # any path: nothing is opened
+    p = _plan("--bag", bag, "--lockstep", "--record", "/tmp/never_written_by_this_test")
+    assert p.params["/offset_command"]["command.watchdog_s"] >= LOCKSTEP_WATCHDOG_S
+    assert p.params["/gap_estimator"]["publish_filters"] is True
+    assert p.params["/gap_estimator"]["use_head_position"] is False  # open loop
+    assert p.params["/gap_measurement"]["max_frame_age_s"] == 0.0
+    assert p.params["/servo_sim"]["servo.clock"] == "stamps"
+    assert p.params["/camera_replay"]["mode"] == "replay"
+    recorded = p.params["/recorder"]["topics"]
+    assert topics.ESTIMATE_KF in recorded and topics.HEAD_POSITION not in recorded
+    assert "recorder" in p.params["/camera_replay"]["wait_ready"]
+
+
+def test_sim_time_makes_the_replay_the_clock_of_every_other_node() -> None:
+    p = _plan("--scenario", "sine", "--lockstep", "--use-sim-time", "--debug-image")
+    assert p.params["/camera_replay"]["publish_clock"] is True
+    on_sim = {k.strip("/") for k, v in p.params.items() if v.get("use_sim_time")}
+    assert on_sim == set(NODES) - {"camera_replay"} | {"debug_image"}
+
+
+def test_a_cells_own_subscribers_are_waited_for() -> None:
+    p = _plan("--scenario", "sine", "--wait-for", f"{topics.CMD_OFFSET}:2")
+    readers = p.params["/offset_command"]["expect_readers"]
+    # the simulated axis reads the offset command, and the cell's two
+    assert f"{topics.CMD_OFFSET}:3" in readers
+
+
+def test_the_spec_defaults_are_the_whole_graph_in_the_cell_deployment() -> None:
+    spec = RunSpec(scenario="sine")
+    assert spec.whole and spec.camera and not spec.lifecycle_managed and not spec.debug
+    assert plan(spec, CFG) == _plan("--scenario", "sine")
+
+
+@pytest.mark.parametrize("argv, named", [
+    (["--nodes", "gap_measurement,bogus"], "--nodes"),
+    (["--scenario", "sine", "--bag", "x"], "exactly one of --bag"),
+    (["--nodes", TRACKER, "--scenario", "sine"], "need camera_replay"),
+    (["--scenario", "sine", "--rate", "2"], "--rate 2"),
+    (["--scenario", "sine", "--loop", "0"], "--loop"),
+    (["--scenario", "sine", "--deployment", "single,servo_sim"], "--deployment"),
+    (["--scenario", "sine", "--namespace", "1cell"], "--namespace"),
+    (["--scenario", "sine", "--view", "host:port"], "--view"),
+    (["--scenario", "sine", "--wait-for", "no_slash:1"], "--wait-for"),
+    (["--scenario", "sine", "--domain-id", "300"], "--domain-id"),
+])
+def test_a_bad_option_is_refused_by_name(argv: list[str], named: str) -> None:
+    with pytest.raises(GapTrackingError, match=named):
+        spec_from_args(build_parser().parse_args(["launch", *argv]))
