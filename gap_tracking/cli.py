@@ -24,10 +24,7 @@ DEFAULT_FEATURES = "pf_estimate"
 
 def _positive_int(text: str) -> int:
     """An integer >= 1 (argparse type): exit 2 naming the value otherwise."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
+    value = int(text) if text.strip().lstrip("+").isdigit() else 0
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
     return value
@@ -283,9 +280,9 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     """The performance suite (``--graph``: the node graph on the wall clock)."""
+    from gap_tracking.run_plan import deployment_groups
     if args.soak:
         from gap_tracking.graph_bench import format_soak, run_soak
-        from gap_tracking.run_plan import deployment_groups
         deployment = args.deployment or "cell"
         deployment_groups(deployment)  # a bad layout is refused before anything runs
         soak = run_soak(args.soak, deployment, args.realtime, progress=not args.json)
@@ -293,7 +290,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
         return 0 if "error" not in soak else 1
     if args.graph:
         from gap_tracking.graph_bench import MODES, format_graph_bench, run_graph_bench
-        from gap_tracking.run_plan import deployment_groups
         modes = MODES
         if args.deployment:  # one mode only, as launch takes it
             deployment_groups(args.deployment)
@@ -517,6 +513,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the graph on bag time: the replay publishes /clock at each "
                         "frame's stamp and every other node takes it (use_sim_time:=true)")
     p.add_argument("--verbose", action="store_true", help="print every node log line")
+    p.add_argument("--report", type=Path, default=None, metavar="FILE.json",
+                   help="write each node's end-of-run figures (and the recorded run's) as JSON")
     _add_config(p)
     p.set_defaults(func=cmd_launch)
 
@@ -565,8 +563,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``gap-tracking``."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
     func: Callable[[argparse.Namespace], int] = args.func
     try:
         return func(args)

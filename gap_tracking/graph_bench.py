@@ -6,7 +6,7 @@ launcher in a subprocess, as a user starts them:
 
 * **replay**: a rendered ``paper_ramp`` bag replayed at rate 1, ``loops``
   times (10 = 10 000 frames, 10 s), recorded. Frame-to-command latency
-  from the recorded send-time probes (``evaluation.run_latency_ms``): overall
+  from the recorded send-time probes (``recorded_run.run_latency_ms``): overall
   and per second of the run; frames without a measurement and estimate.
 * **closed loop**: ``sine`` rendered in closed loop on the system clock, not
   recorded (the recorder competes for the same 2 cores): beam on gap and
@@ -25,6 +25,7 @@ this machine's: a benchmark, not a test.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import random
@@ -63,12 +64,18 @@ class ProcessUse:
 
 @dataclass
 class GraphRun:
-    """What one launch printed, how long it took, what its processes used."""
+    """What one launch printed, its run report (``launch --report``: each node's
+    figures, the recorded run's counts), how long it took, what its processes used."""
 
     returncode: int
     stdout: str
     wall_s: float
     processes: dict[str, ProcessUse] = field(default_factory=dict)
+    report: dict[str, Any] = field(default_factory=dict)
+
+    def node(self, name: str) -> dict[str, Any]:
+        """One node's report ({} when it wrote none)."""
+        return self.report.get("nodes", {}).get(name, {})
 
 
 def _process_name(cmdline: list[str]) -> str:
@@ -81,9 +88,11 @@ def _process_name(cmdline: list[str]) -> str:
     return module
 
 
-def _sample(domain: int, into: dict[str, ProcessUse], settled: bool = True) -> None:
+def _sample(domain: int, into: dict[str, ProcessUse], settled: bool = True,
+            history: dict[str, list[tuple[float, float]]] | None = None) -> None:
     """Read CPU time and resident memory of the run's node processes from /proc
-    (``settled``: the run is past its start-up, so this is a "start" memory sample)."""
+    (``settled``: the run is past its start-up, so this is a "start" memory sample);
+    each process's (Unix time, CPU s) added to ``history``."""
     tag = f"ROS_DOMAIN_ID={domain}\0".encode()
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
@@ -96,8 +105,11 @@ def _sample(domain: int, into: dict[str, ProcessUse], settled: bool = True) -> N
             status = (entry / "status").read_text()
         except OSError:
             continue
-        use = into.setdefault(_process_name(cmd.decode().split("\0")), ProcessUse())
+        name = _process_name(cmd.decode().split("\0"))
+        use = into.setdefault(name, ProcessUse())
         use.cpu_s = max(use.cpu_s, (int(stat[11]) + int(stat[12])) / TICKS)
+        if history is not None:
+            history.setdefault(name, []).append((time.time(), use.cpu_s))
         rss = re.search(r"VmRSS:\s+(\d+) kB", status)
         if rss:
             mb = int(rss.group(1)) / 1024
@@ -108,36 +120,36 @@ def _sample(domain: int, into: dict[str, ProcessUse], settled: bool = True) -> N
 
 def run_launch(args: list[str], timeout_s: float = 600.0, settle_s: float = 0.0) -> GraphRun:
     """``gap-tracking launch ARGS`` on a fresh domain, its processes sampled meanwhile
-    (memory "at the start": the first sample ``settle_s`` after the launch began; the
-    CPU share over the stream: between the replay's "started" and "finished" lines)."""
+    (memory "at the start": the first sample ``settle_s`` after the launch began; the CPU
+    share over the stream: between the start and end its replay reports)."""
     domain = random.randint(1, 101)
-    cmd = [sys.executable, "-m", "gap_tracking.cli", "launch", *args, "--domain-id",
-           str(domain)]
     processes: dict[str, ProcessUse] = {}
+    history: dict[str, list[tuple[float, float]]] = {}
     start = time.monotonic()
-    streaming_since: float | None = None
-    with tempfile.NamedTemporaryFile("w+") as out:
-        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, text=True,
-                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
-        with open(out.name) as log:
-            text = ""
+    with tempfile.TemporaryDirectory(prefix="gap_tracking_bench_") as tmp:
+        report_path = Path(tmp) / "report.json"
+        cmd = [sys.executable, "-m", "gap_tracking.cli", "launch", *args, "--domain-id",
+               str(domain), "--report", str(report_path)]
+        with open(Path(tmp) / "out.log", "w+") as out:
+            proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, text=True,
+                                    env={**os.environ, "PYTHONUNBUFFERED": "1"})
             while proc.poll() is None:
-                _sample(domain, processes, time.monotonic() - start >= settle_s)
-                text += log.read()
-                if streaming_since is None and "replay started" in text:
-                    streaming_since = time.monotonic()
-                    for use in processes.values():
-                        use.cpu_at_start_s = use.cpu_s
-                elif streaming_since not in (None, math.inf) and "replay finished" in text:
-                    span = time.monotonic() - streaming_since
-                    for use in processes.values():
-                        use.streaming_cpu_share = (use.cpu_s - use.cpu_at_start_s) / span
-                    streaming_since = math.inf  # measured once
+                _sample(domain, processes, time.monotonic() - start >= settle_s, history)
                 if time.monotonic() - start > timeout_s:
                     proc.kill()
                 time.sleep(POLL_S)
-            text += log.read()
-        return GraphRun(proc.returncode, text, time.monotonic() - start, processes)
+            out.seek(0)
+            text = out.read()
+        report = json.loads(report_path.read_text()) if report_path.exists() else {}
+    run = GraphRun(proc.returncode, text, time.monotonic() - start, processes, report)
+    replay = run.node("camera_replay").get("replay", {})
+    t0, t1 = replay.get("started_unix_s", 0.0), replay.get("finished_unix_s", 0.0)
+    if 0 < t0 < t1:
+        for name, samples in history.items():
+            at = np.array(samples)
+            cpu = np.interp([t0, t1], at[:, 0], at[:, 1])
+            processes[name].streaming_cpu_share = float((cpu[1] - cpu[0]) / (t1 - t0))
+    return run
 
 
 def _percentiles(ms: np.ndarray) -> dict[str, float]:
@@ -154,19 +166,19 @@ def _scheduled(mode: str) -> list[str]:
 
 def bench_replay(bag: Path, mode: str, loops: int, work: Path) -> dict[str, Any]:
     """The recorded real-time replay of ``bag`` in one deployment mode."""
-    from gap_tracking.evaluation import run_latency_ms
+    from gap_tracking.recorded_run import run_latency_ms
     run_bag = work / f"replay_{mode.replace(' ', '_')}"
     run = run_launch(["--bag", str(bag), "--loop", str(loops), "--rate", "1",
                       "--record", str(run_bag), "--deployment", *_scheduled(mode)])
     out: dict[str, Any] = {"returncode": run.returncode, "wall_s": run.wall_s,
                            "processes": {k: vars(v) for k, v in run.processes.items()}}
-    dropped = re.search(r"(\d+) frames sent, .* (-?\d+) dropped", run.stdout)
-    if run.returncode != 0 or dropped is None:
+    counts = run.report.get("run")
+    if run.returncode != 0 or not counts:
         out["error"] = run.stdout[-800:]
         return out
     lat, _, _ = run_latency_ms(run_bag)
     shutil.rmtree(run_bag)  # figures taken: the next run of this mode records anew
-    out.update(frames=int(dropped.group(1)), dropped=int(dropped.group(2)),
+    out.update(frames=counts["sent"], dropped=counts["dropped"],
                latency=_percentiles(lat),
                p99_per_second_ms=[float(np.percentile(lat[i:i + 1000], 99))
                                   for i in range(0, lat.size, 1000)])
@@ -178,25 +190,20 @@ def bench_closed_loop(mode: str) -> dict[str, Any]:
     run = run_launch(["--scenario", "sine", "--deployment", *_scheduled(mode)])
     out: dict[str, Any] = {"returncode": run.returncode, "wall_s": run.wall_s,
                            "processes": {k: vars(v) for k, v in run.processes.items()}}
-    beam = re.search(r"beam on gap ([\d.]+)%", run.stdout)
-    lat = re.search(r"latency over (\d+) frames: p50 ([\d.]+) ms, p99 ([\d.]+) ms, "
-                    r"max ([\d.]+) ms; p99 per second: ([\d. ]+) ms", run.stdout)
-    if run.returncode != 0 or beam is None or lat is None:
+    replay = run.node("camera_replay").get("replay", {})
+    lat = run.node("offset_command").get("latency")
+    if run.returncode != 0 or "beam_on_gap" not in replay or not lat:
         out["error"] = run.stdout[-800:]
         return out
-    out.update(beam_on_gap=float(beam.group(1)) / 100.0,
-               kept_real_time="; kept real time" in run.stdout,
-               latency={"p50_ms": float(lat.group(2)), "p99_ms": float(lat.group(3)),
-                        "max_ms": float(lat.group(4))},
-               p99_per_second_ms=[float(x) for x in lat.group(5).split()])
+    out.update(beam_on_gap=replay["beam_on_gap"], kept_real_time=replay["kept_real_time"],
+               latency={k: lat[k] for k in ("p50_ms", "p99_ms", "max_ms")},
+               p99_per_second_ms=lat["p99_per_second_ms"])
     return out
 
 
 def bench_wakeup_floor(mode: str, seconds: float = FLOOR_S) -> dict[str, Any]:
     """The machine's wake-up floor (``realtime.wakeup_floor``) under the scheduling the
     critical path gets in ``mode`` (``run_plan.scheduling``), in a process of its own."""
-    import json
-
     from gap_tracking.run_plan import scheduling
     spec = scheduling("gap_measurement", "--realtime" in mode.split())
     out = subprocess.run([sys.executable, "-m", "gap_tracking.realtime", "floor",
@@ -254,7 +261,7 @@ def run_soak(minutes: float, deployment: str = "cell", realtime: bool = False,
     from gap_tracking.camera.scenarios import get_scenario
     from gap_tracking.camera.synth import write_scenario_bag
     from gap_tracking.config import load_config
-    from gap_tracking.evaluation import run_latency_ms
+    from gap_tracking.recorded_run import run_latency_ms
     loops = max(1, int(round(minutes * 60)))
     with tempfile.TemporaryDirectory(prefix="gap_tracking_soak_") as tmp:
         work = Path(tmp)
@@ -273,12 +280,12 @@ def run_soak(minutes: float, deployment: str = "cell", realtime: bool = False,
                                "returncode": run.returncode,
                                "wall_s": run.wall_s,
                                "processes": {k: vars(v) for k, v in run.processes.items()}}
-        dropped = re.search(r"(\d+) frames sent, .* (-?\d+) dropped", run.stdout)
-        if run.returncode != 0 or dropped is None:
+        counts = run.report.get("run")
+        if run.returncode != 0 or not counts:
             out["error"] = run.stdout[-800:]
             return out
         lat, _, _ = run_latency_ms(work / "run")
-    out.update(frames=int(dropped.group(1)), dropped=int(dropped.group(2)),
+    out.update(frames=counts["sent"], dropped=counts["dropped"],
                latency=_percentiles(lat),
                per_minute=[_percentiles(lat[i:i + 60_000]) for i in range(0, lat.size, 60_000)])
     return out

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import collections
 import ctypes
+import json
 import math
 import os
 import random
@@ -46,7 +47,7 @@ from gap_tracking import topics
 from gap_tracking.config import ConfigPaths, load_config, merged_layers
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.realtime import SCHED_ENV
-from gap_tracking.run_plan import (NODES, RT_PRIORITY, ProcessPlan, RunPlan, RunSpec,
+from gap_tracking.run_plan import (NODES, REPORT_ENV, RT_PRIORITY, ProcessPlan, RunPlan, RunSpec,
                                    check_namespace, deployment_groups, plan, select_nodes)
 
 DEFAULT_TIMEOUT_S = 600.0  # a whole graph's run; a part of a cell's graph runs until stopped
@@ -198,6 +199,9 @@ class Launcher:
         with tempfile.TemporaryDirectory(prefix="gap_tracking_launch_") as tmp:
             params = write_params(spec.config, run_plan.params, Path(tmp) / "params.yaml",
                                   spec.namespace)
+            reports = Path(tmp) / "reports"
+            reports.mkdir()
+            self.env[REPORT_ENV] = str(reports)
             previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT,
                                                                        signal.SIGTERM)}
             try:
@@ -206,6 +210,16 @@ class Launcher:
                 self.stop_all()
                 for s, h in previous.items():
                     signal.signal(s, h)
+            nodes = {p.stem: json.loads(p.read_text()) for p in sorted(reports.glob("*.json"))}
+        figures = None
+        if spec.record is not None and code == 0 and not self.failed:
+            from gap_tracking.recorded_run import run_figures
+            figures = run_figures(spec.record)
+        if spec.report is not None:
+            spec.report.write_text(json.dumps({
+                "exit_code": 1 if self.failed else code, "failed": self.failed,
+                "processes": [c.name for c in self.children], "nodes": nodes,
+                "run": figures}, indent=1))
         if self.failed:
             what = "node" if "+" not in self.failed else "process of nodes"
             print(f"launch: {what} {self.failed} died; its last lines:", file=sys.stderr)
@@ -214,9 +228,9 @@ class Launcher:
                     for line in list(child.tail)[-15:]:
                         print(f"  {line}", file=sys.stderr)
             return 1
-        if spec.record is not None and code == 0:
-            from gap_tracking.evaluation import run_summary
-            print(run_summary(spec.record), flush=True)
+        if figures is not None:
+            from gap_tracking.recorded_run import run_summary
+            print(run_summary(spec.record, figures), flush=True)
         return code
 
     def _start_and_watch(self, run_plan: RunPlan, params: Path) -> int:
@@ -303,6 +317,9 @@ def spec_from_args(args: Any) -> RunSpec:
         raise GapTrackingError("give exactly one of --bag BAG or --scenario NAME")
     if args.record is not None and Path(args.record).exists():
         raise GapTrackingError(f"{args.record}: output bag already exists")
+    report = getattr(args, "report", None)
+    if report is not None and not Path(report).parent.is_dir():
+        raise GapTrackingError(f"--report {report}: folder {Path(report).parent} does not exist")
     if not args.rate >= 0:
         raise GapTrackingError(f"--rate must be >= 0, got {args.rate}")
     if args.loop < 1:
@@ -334,6 +351,7 @@ def spec_from_args(args: Any) -> RunSpec:
         debug_image=getattr(args, "debug_image", None),
         use_sim_time=bool(getattr(args, "use_sim_time", False)),
         realtime=bool(args.realtime), verbose=bool(args.verbose), timeout_s=args.timeout,
+        report=getattr(args, "report", None),
         domain_id=args.domain_id, discovery=args.discovery, static_peers=args.static_peers)
 
 

@@ -44,6 +44,9 @@ VIEWS = ("recorder", "live_view", "debug_image")  # beside the graph, never crit
 LIVE_MAX_FRAME_AGE_S = 0.01
 LOCKSTEP_WATCHDOG_S = 2.0  # the command watchdog in lock-step: > the camera's lockstep_timeout_s
 RT_PRIORITY = 40  # --realtime: SCHED_FIFO priority of the critical path (world: one below)
+# A folder the launcher names: at the end of the run each node writes its ``report()``
+# there as ``<node>.json`` (what the launcher, the benches and the tests read, not logs).
+REPORT_ENV = "GAP_TRACKING_RUN_REPORT"
 NAMESPACE_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
 
 
@@ -76,6 +79,7 @@ class RunSpec:
     domain_id: int | None = None
     discovery: str | None = None
     static_peers: str | None = None
+    report: Path | None = None  # the run report (JSON) to write at the end
 
     @property
     def whole(self) -> bool:

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -37,6 +38,15 @@ def _launch(*args: str, timeout: float = 300) -> tuple[subprocess.CompletedProce
     proc = run_cli("launch", *args, "--domain-id", str(domain), timeout=timeout)
     assert not _procs_on(domain), "processes left behind"
     return proc, domain
+
+
+def _launch_reported(tmp_path: Path, *args: str) -> tuple[subprocess.CompletedProcess,
+                                                          dict[str, Any]]:
+    """``_launch`` with ``--report``: the run and its report (each node's figures)."""
+    report = tmp_path / f"report_{len(list(tmp_path.glob('report_*')))}.json"
+    proc, _ = _launch(*args, "--report", str(report))
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc, json.loads(report.read_text())
 
 
 @pytest.mark.parametrize("deployment, scenario", [("per-node", "paper_ramp"),
@@ -241,9 +251,13 @@ def test_closed_loop_on_the_wall_clock_runs_on_one_clock(tmp_path: Path) -> None
     tracker skipped it as too old (and says how many it skipped), and the replay says
     whether it kept real time. (How well the beam stays on the gap: the next test.)"""
     started = time.time_ns()
-    proc, _ = _launch("--scenario", "step", "--record", str(tmp_path / "wall"))
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    proc, report = _launch_reported(tmp_path, "--scenario", "step",
+                                    "--record", str(tmp_path / "wall"))
     assert "; kept real time" in proc.stdout or "; did NOT keep real time" in proc.stdout
+    replay = report["nodes"]["camera_replay"]["replay"]
+    assert replay["wall_clock"] and isinstance(replay["kept_real_time"], bool)
+    skipped = {n: report["nodes"][n]["counts"].get(k, 0) for n, k in
+               (("gap_measurement", "stale_frames"), ("gap_estimator", "stale_measurements"))}
     with BagReader(tmp_path / "wall") as bag:
         frames = [_stamp(m.decode()) for m in bag.messages([topics.GROUND_TRUTH])]
         heads = [_stamp(m.decode()) for m in bag.messages([topics.HEAD_POSITION])]
@@ -253,30 +267,18 @@ def test_closed_loop_on_the_wall_clock_runs_on_one_clock(tmp_path: Path) -> None
     # One exposure a millisecond; a frame the camera's buffer lost (the tracker was more
     # than buffer_frames behind) leaves a hole in the stamps, and the replay counts it.
     assert np.all(np.diff(frames) % 1_000_000 == 0) and np.all(np.diff(frames) > 0)
-    assert len(frames) + _camera_dropped(proc.stdout) == 2000
+    assert len(frames) == replay["sent"] and len(frames) + replay["dropped"] == 2000
     assert started < heads[0] and frames[0] < heads[-1] < time.time_ns()
     assert paths <= measured <= set(frames) and len(paths) > 0.1 * len(frames)
-    assert len(measured) + _skipped(proc.stdout, "frames") == len(frames)
-    assert len(paths) + _skipped(proc.stdout, "measurements") == len(measured)
-
-
-def _skipped(stdout: str, what: str) -> int:
-    """The inputs a tracker node skipped as too old, from its last line (0: none)."""
-    m = re.search(rf"skipped (\d+) of \d+ {what}, older than max_frame_age_s", stdout)
-    return int(m.group(1)) if m else 0
-
-
-def _camera_dropped(stdout: str) -> int:
-    """The frames the camera dropped, from the replay's last line (0: it kept real time)."""
-    m = re.search(r"(\d+) dropped by the camera", stdout)
-    return int(m.group(1)) if m else 0
+    assert len(measured) + skipped["gap_measurement"] == len(frames)
+    assert len(paths) + skipped["gap_estimator"] == len(measured)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("deployment, scenario", [("single", "sine"), ("cell", "sine"),
                                                   ("cell", "vibration")])
 def test_closed_loop_on_the_wall_clock_keeps_the_beam_on_the_gap(
-        chain_frames_per_s: float, deployment: str, scenario: str) -> None:
+        chain_frames_per_s: float, deployment: str, scenario: str, tmp_path: Path) -> None:
     """The main job as a cell runs it: sine in closed loop on the wall clock, start-up
     included, not recorded (the replay and the command node report beam on gap and
     latency themselves); all five nodes in one process, or the tracker in one and camera
@@ -293,30 +295,26 @@ def test_closed_loop_on_the_wall_clock_keeps_the_beam_on_the_gap(
     (p99 25-32 ms) and 33-74 % cell (p99 79-227 ms: a growing queue). On ``vibration``
     (2 s; the robot vibrates at 25 Hz, the estimator finds the mode) the command follows
     the gap, not the vibration: 100 % in three cell runs, 58-75 % when it chased it."""
-    proc, _ = _launch("--scenario", scenario, "--deployment", deployment)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    beam = re.search(r"replay finished: (\d+) frames .* beam on gap ([\d.]+)% after 100 ms",
-                     proc.stdout)
-    assert beam is not None, proc.stdout[-3000:]
-    sent = int(beam.group(1))
-    assert sent + _camera_dropped(proc.stdout) == (2000 if scenario == "vibration" else 3000)
-    latency = re.search(r"exposure-to-command latency over (\d+) frames: p50 [\d.]+ ms, "
-                        r"p99 ([\d.]+)", proc.stdout)
+    proc, report = _launch_reported(tmp_path, "--scenario", scenario,
+                                    "--deployment", deployment)
+    replay = report["nodes"]["camera_replay"]["replay"]
+    latency = report["nodes"]["offset_command"]["latency"]
+    sent, beam = replay["sent"], 100 * replay["beam_on_gap"]
+    assert sent + replay["dropped"] == (2000 if scenario == "vibration" else 3000)
     assert latency is not None, proc.stdout[-2000:]
-    commanded, p99 = int(latency.group(1)), float(latency.group(2))
+    commanded, p99 = latency["frames"], latency["p99_ms"]
     assert 0.25 * sent < commanded <= sent  # frames skipped as too old are not commanded
-    worst = re.search(r"max \|deviation\| ([\d.]+) mm", proc.stdout)
-    assert worst is not None, proc.stdout[-2000:]
-    if real_time_capable(chain_frames_per_s) or "did NOT keep real time" not in proc.stdout:
+    said = f"{replay}, {latency}"
+    if real_time_capable(chain_frames_per_s) or replay["kept_real_time"]:
         # 100 % in each of eight runs here (docs/benchmarks.md); 0.24 % before the loop
         # ran on one clock. (A machine measured slow, loaded when measured, may still
         # keep real time: then it is held to the same.)
-        assert float(beam.group(2)) >= 99.0, proc.stdout[-2000:]
+        assert beam >= 99.0, said
         return
     single = deployment == "single"
-    assert float(beam.group(2)) >= (95.0 if single else 90.0), proc.stdout[-2000:]
-    assert float(worst.group(1)) < (0.1 if single else 0.3), proc.stdout[-2000:]
-    assert p99 < (20.0 if single else 25.0), proc.stdout[-2000:]  # no queue
+    assert beam >= (95.0 if single else 90.0), said
+    assert replay["max_abs_deviation_mm"] < (0.1 if single else 0.3), said
+    assert p99 < (20.0 if single else 25.0), said  # no queue
 
 
 ROBOT_CELL = """
@@ -1067,19 +1065,15 @@ def test_with_use_sim_time_the_graph_runs_on_the_bags_clock(scenario_bag: BagFac
     bag = scenario_bag("paper_ramp")
     with BagReader(bag) as b:
         stamps = [wire.stamp_of(m.raw) for m in b.messages([topics.IMAGE])]
-    runs = {}
+    latency = {}
     for sim in (False, True):
-        proc, _ = _launch("--bag", str(bag), "--deployment", "single",
-                          "--record", str(tmp_path / f"run{int(sim)}"),
-                          *(["--use-sim-time"] if sim else []))
-        assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-        runs[sim] = proc.stdout + proc.stderr
-    assert "exposure-to-command latency over" not in runs[False]  # off the system clock
-    latency = re.search(r"exposure-to-command latency over (\d+) frames: p50 ([\d.]+) ms",
-                        runs[True])
-    assert latency is not None, runs[True][-3000:]
+        _, report = _launch_reported(tmp_path, "--bag", str(bag), "--deployment", "single",
+                                     "--record", str(tmp_path / f"run{int(sim)}"),
+                                     *(["--use-sim-time"] if sim else []))
+        latency[sim] = report["nodes"]["offset_command"]["latency"]
+    assert latency[False] is None  # the bag's stamps are off the system clock
     # Bag time: each frame's age is how far /clock had moved on when its command left.
-    assert int(latency.group(1)) >= 0.9 * len(stamps) and float(latency.group(2)) < 50
+    assert latency[True]["frames"] >= 0.9 * len(stamps) and latency[True]["p50_ms"] < 50
     with BagReader(tmp_path / "run1") as run:
         logged = [m.log_time_ns for m in run.messages([topics.CMD_OFFSET, topics.ESTIMATE])]
     assert len(logged) >= 2 * 0.9 * len(stamps)

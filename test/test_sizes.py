@@ -25,7 +25,6 @@ OVER = {
     ("module", "gap_tracking/nodes/camera_replay.py"): 532,
     ("module", "gap_tracking/camera/renderer.py"): 475,
     ("module", "gap_tracking/estimation/vibration.py"): 458,
-    ("module", "gap_tracking/evaluation.py"): 451,
     ("module", "gap_tracking/estimation/compensator.py"): 424,
     ("module", "gap_tracking/bench.py"): 414,
     ("module", "gap_tracking/measurement/robust.py"): 402,

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from array import array
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -205,3 +206,36 @@ class ReplaySchedule:
             return None
         lag = np.frombuffer(self.lags_ns, dtype=np.int64) / 1e6
         return float(np.percentile(lag, 50)), float(np.percentile(lag, 99)), float(lag.max())
+
+    def figures(self) -> dict[str, Any]:
+        """What the schedule did (``sent``; paced: ``sent_after_due_ms``; on the wall clock
+        ``kept_real_time``, ``late``, ``worst_late_ms``, ``dropped``)."""
+        out: dict[str, Any] = {"sent": self.sent, "wall_clock": self.wall_clock}
+        lag = self.lag_percentiles_ms()
+        if lag is not None:
+            out["sent_after_due_ms"] = {"p50_ms": lag[0], "p99_ms": lag[1], "max_ms": lag[2]}
+        if self.wall_clock:
+            out.update(kept_real_time=not (self.late or self.dropped), late=self.late,
+                       worst_late_ms=self.worst_late_ns / 1e6, dropped=self.dropped)
+        return out
+
+
+def replay_line(f: dict[str, Any], late_ms: float, settle_ms: float) -> str:
+    """A replay's figures (``ReplaySchedule.figures`` with ``elapsed_s``, ``frames_per_s``
+    and, in closed loop, ``beam_on_gap`` and ``max_abs_deviation_mm``) as its last line;
+    ``late_ms``: when a frame counts late, ``settle_ms``: when beam on gap starts."""
+    line = (f"replay finished: {f['sent']} frames in {f['elapsed_s']:.2f} s "
+            f"({f['frames_per_s']:.0f} frames/s)")
+    lag = f.get("sent_after_due_ms")
+    if lag is not None:
+        line += (f"; sent after due p50 {lag['p50_ms']:.3f} ms, p99 {lag['p99_ms']:.3f} ms, "
+                 f"max {lag['max_ms']:.3f} ms")
+    if f["wall_clock"]:
+        line += ("; kept real time" if f["kept_real_time"] else
+                 f"; did NOT keep real time: {f['late']} frames sent more than "
+                 f"{late_ms:g} ms late (worst {f['worst_late_ms']:.1f} ms), "
+                 f"{f['dropped']} dropped by the camera (the tracker was behind)")
+    if "beam_on_gap" in f:
+        line += (f"; beam on gap {f['beam_on_gap']:.2%} after {settle_ms:.0f} ms, max "
+                 f"|deviation| {f['max_abs_deviation_mm']:.4f} mm")
+    return line

@@ -52,7 +52,7 @@ from gap_tracking.bagio import BagReader
 from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.camera.replay import paired_messages
 from gap_tracking.camera.scenarios import get_scenario
-from gap_tracking.camera.schedule import BUFFER_FRAMES, ReplaySchedule
+from gap_tracking.camera.schedule import BUFFER_FRAMES, ReplaySchedule, replay_line
 from gap_tracking.camera.synth import frame_stamp_ns
 from gap_tracking.config import CameraGeometry, FrameIds, RendererParams
 from gap_tracking.errors import ConfigError, GapTrackingError
@@ -102,6 +102,9 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
 class CameraReplayNode(GapTrackingNode, Node):
     """Feeds frames into the graph: publishers, timers and callbacks around a
     ``ReplaySchedule``, which decides when each frame goes out."""
+
+    _finished_s = 0.0  # when the stream ended (monotonic s)
+    _started_unix_s = _finished_unix_s = 0.0  # ... and when it started and ended (Unix s)
 
     def __init__(self, bus: LocalBus | None = None) -> None:
         super().__init__("camera_replay")
@@ -224,7 +227,7 @@ class CameraReplayNode(GapTrackingNode, Node):
             return
         self.get_logger().info(f"replay started: {self._total} frames, mode {self.mode}, "
                                f"rate {self.schedule.rate:g}, lockstep {self.lockstep}")
-        self._t0 = time.monotonic()
+        self._t0, self._started_unix_s = time.monotonic(), time.time()
         self._progress = self.create_timer(1.0, self.on_progress)
         if self.lockstep:
             self._ticker = self.create_timer(
@@ -325,7 +328,9 @@ class CameraReplayNode(GapTrackingNode, Node):
             stamp = next(self._frames)
         except StopIteration:
             self._frames = None
-            self.get_logger().info(self._finish_line())
+            self._finished_s, self._finished_unix_s = time.monotonic(), time.time()
+            self.get_logger().info(replay_line(self.replay_figures(), LATE_NS / 1e6,
+                                               CLOSED_LOOP_SETTLE_S * 1e3))
             self._finish(0)
             return False
         except GapTrackingError as exc:
@@ -336,30 +341,24 @@ class CameraReplayNode(GapTrackingNode, Node):
         self._last_stamp = stamp
         return True
 
-    def _finish_line(self) -> str:
-        """The replay's last line: frames, rate; paced: how long after due frames left;
-        on the wall clock whether it kept real time and what the camera dropped; closed
-        loop: beam on gap over every exposure."""
-        s = self.schedule
-        elapsed = time.monotonic() - self._t0
-        line = (f"replay finished: {s.sent} frames in {elapsed:.2f} s "
-                f"({s.sent / max(elapsed, 1e-9):.0f} frames/s)")
-        lag = s.lag_percentiles_ms()
-        if lag is not None:
-            line += (f"; sent after due p50 {lag[0]:.3f} ms, p99 {lag[1]:.3f} ms, "
-                     f"max {lag[2]:.3f} ms")
-        if self.wall_clock:
-            line += ("; kept real time" if not (s.late or s.dropped) else
-                     f"; did NOT keep real time: {s.late} frames sent more than "
-                     f"{LATE_NS / 1e6:g} ms late (worst {s.worst_late_ns / 1e6:.1f} ms), "
-                     f"{s.dropped} dropped by the camera (the tracker was behind)")
+    def replay_figures(self) -> dict[str, Any]:
+        """The replay's figures: the schedule's (frames sent, how late, dropped), their
+        rate, the wall-clock times (Unix s) the stream started and finished, and in
+        closed loop beam on gap over every exposure."""
+        elapsed = (self._finished_s or time.monotonic()) - self._t0 if self._t0 else 0.0
+        out = {**self.schedule.figures(), "elapsed_s": elapsed,
+               "frames_per_s": self.schedule.sent / max(elapsed, 1e-9),
+               "started_unix_s": self._started_unix_s, "finished_unix_s": self._finished_unix_s}
         if self._truths:
             cl = closed_loop_figures(np.array(self._truths),
                                      np.arange(len(self._truths)) * self.camera.period_s)
-            line += (f"; beam on gap {cl['beam_on_gap_fraction']:.2%} after "
-                     f"{CLOSED_LOOP_SETTLE_S * 1e3:.0f} ms, max |deviation| "
-                     f"{cl['max_abs_deviation_mm']:.4f} mm")
-        return line
+            out.update(beam_on_gap=float(cl["beam_on_gap_fraction"]),
+                       max_abs_deviation_mm=float(cl["max_abs_deviation_mm"]))
+        return out
+
+    def report(self) -> dict[str, Any]:
+        """The run report: the node's counters and the replay's figures."""
+        return {**super().report(), "replay": self.replay_figures()}
 
     def _finish(self, code: int) -> None:
         self.exit_code = code

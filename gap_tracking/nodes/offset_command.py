@@ -42,10 +42,8 @@ from __future__ import annotations
 
 import math
 import time
-from array import array
-from typing import Callable
+from typing import Any, Callable
 
-import numpy as np
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped, TwistStamped
@@ -56,6 +54,7 @@ from std_msgs.msg import Header
 from std_srvs.srv import SetBool
 
 from gap_tracking import topics, wire
+from gap_tracking.command.ages import CommandAges
 from gap_tracking.command.controller import (Command, OffsetController, frame_age_s,
                                              on_clock)
 from gap_tracking.config import CommandParams
@@ -104,8 +103,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         self.stale = False  # the last frame was older than watchdog_s
         self.frame_watchdog = False  # the law's state was "watchdog" at the last frame
         self.end_of_stream_ns: int | None = None
-        self.ages_s = array("d")  # each command's frame age (s), for the final latency line
-        self.age_stamps = array("q")  # ... and that frame's stamp (ns)
+        self.ages = CommandAges()  # each command's frame age, for the run's figures
         # Commands leave for the robot before anything else of the frame is done.
         qos = command_qos(p.deadline_s)
         missed = (lambda _: self.diag.count("deadline_missed")) if p.deadline_s > 0 else None
@@ -235,21 +233,11 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         if self.frames_on_clock:  # the frame's age as its command leaves (0 is one on
             # bag time: the /clock of its own stamp)
             self.diag.latency(age_s)
-            self.ages_s.append(age_s)
-            self.age_stamps.append(stamp)
+            self.ages.add(age_s, stamp)
 
-    def latency_line(self) -> str:
-        """The frames' ages when their commands left (frames stamped on this clock):
-        overall, then the p99 of each second of frames."""
-        if not self.ages_s:
-            return "no frame stamped on this node's clock"
-        ms = np.frombuffer(self.ages_s, dtype=np.float64) * 1e3
-        second = (np.frombuffer(self.age_stamps, dtype=np.int64) - self.age_stamps[0]) // NS
-        per_s = " ".join(f"{np.percentile(ms[second == k], 99):.1f}"
-                         for k in range(int(second[-1]) + 1) if np.any(second == k))
-        return (f"exposure-to-command latency over {ms.size} frames: p50 "
-                f"{np.percentile(ms, 50):.3f} ms, p99 {np.percentile(ms, 99):.3f} ms, "
-                f"max {ms.max():.3f} ms; p99 per second: {per_s} ms")
+    def report(self) -> dict[str, Any]:
+        """The run report: the node's counters and the frames' exposure-to-command ages."""
+        return {**super().report(), "latency": self.ages.figures()}
 
     def on_stop(self) -> None:
         """Stopped: leave the robot at rest (a last command of zero velocity at the held
@@ -266,7 +254,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
                     self.get_logger().warning(
                         f"the rest command on {pub.topic} was not acknowledged by every "
                         f"reader within {REST_ACK_S:g} s: the robot side may not have it")
-        self.get_logger().info(self.latency_line())
+        self.get_logger().info(self.ages.line())
 
     def on_end_of_stream(self, msg: Header) -> None:
         """The camera's stream ended cleanly after the frame stamped msg.stamp."""

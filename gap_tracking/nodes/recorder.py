@@ -71,6 +71,10 @@ class RecorderNode(GapTrackingNode, Node):
                                     local=False)  # every writer, in any process
         self.get_logger().info(f"recording {len(wanted)} topics to {output}")
 
+    def report(self) -> dict[str, Any]:
+        """The run report: the node's counters and the messages recorded per topic."""
+        return {**super().report(), "recorded": dict(self.counts)}
+
     def on_message(self, topic: str, raw: bytes) -> None:
         """Write one serialized message."""
         self.diag.received()

@@ -184,8 +184,8 @@ def run_metrics(run: Path, case: Case) -> dict[str, float]:
     """Every metric a run bag gives (the catalogue in ``regress.suite``)."""
     import numpy as np
 
-    from gap_tracking.evaluation import (evaluate_run, has_truth, load_run, run_counts,
-                                         run_latency_ms, run_overview)
+    from gap_tracking.evaluation import evaluate_run, has_truth, load_run, run_overview
+    from gap_tracking.recorded_run import run_counts, run_latency_ms
     metrics: dict[str, float] = {}
     if has_truth(run):
         result = evaluate_run(load_run(run), case.first, case.last, case.scored)

@@ -115,14 +115,22 @@ class Diagnostics:
         if len(self._run_stage) < RUN_STAGE_SAMPLES:
             self._run_stage.append(seconds)
 
-    def stage_summary(self) -> str | None:
-        """The node's own compute time per message over the whole run (p50, p99, max),
-        one line; None when it computed none."""
+    def stage_figures(self) -> dict[str, float] | None:
+        """The node's own compute time per message over the whole run (``p50_ms``,
+        ``p99_ms``, ``max_ms``, ``messages``); None when it computed none."""
         if not self._run_stage:
             return None
         ms = np.asarray(self._run_stage) * 1e3
-        return (f"stage time ({self.name}): p50 {np.percentile(ms, 50):.3f} ms, p99 "
-                f"{np.percentile(ms, 99):.3f} ms, max {ms.max():.3f} ms over {ms.size} "
+        return {"p50_ms": float(np.percentile(ms, 50)), "p99_ms": float(np.percentile(ms, 99)),
+                "max_ms": float(ms.max()), "messages": int(ms.size)}
+
+    def stage_summary(self) -> str | None:
+        """``stage_figures`` as one line; None when it computed none."""
+        f = self.stage_figures()
+        if f is None:
+            return None
+        return (f"stage time ({self.name}): p50 {f['p50_ms']:.3f} ms, p99 "
+                f"{f['p99_ms']:.3f} ms, max {f['max_ms']:.3f} ms over {f['messages']} "
                 "messages (its own compute; the latency line has the frame's whole trip)")
 
     def publish(self) -> None:

@@ -17,6 +17,7 @@ from gap_tracking.errors import GapTrackingError
 from gap_tracking.nodes.common.diagnostics import Diagnostics
 from gap_tracking.nodes.common.local_bus import LocalBus
 from gap_tracking.realtime import SCHED_ENV, TailAccount, apply_scheduling
+from gap_tracking.run_plan import REPORT_ENV
 
 
 def make_executor() -> Any:
@@ -78,6 +79,12 @@ class GapTrackingNode:
     def on_drained(self) -> None:
         """Called once after the drain, when the node has taken its last message (nothing
         by default; e.g. a last report of what it did)."""
+
+    def report(self) -> dict[str, Any]:
+        """The node's end-of-run figures, as data (what ``run_nodes`` writes to the run
+        report): its counters and its own compute time; nodes add their own."""
+        return {"counts": dict(self.diag.counts), "values": dict(self.diag.values),
+                "stage": self.diag.stage_figures()}
 
     def drained(self) -> bool:
         """Nothing left to do: no input message for QUIET_S."""
@@ -180,6 +187,7 @@ def _spin_drain_and_report(executor: Any, nodes: list[Any], stop: Callable[[], b
         line = n.diag.stage_summary() if hasattr(n, "diag") else None
         if line:
             n.get_logger().info(line)
+    write_reports(nodes, os.environ.get(REPORT_ENV, ""))
     if nodes:
         nodes[0].get_logger().info(f"{'+'.join(n.get_name() for n in nodes)}: "
                                    f"{tail.line()}")
@@ -189,3 +197,18 @@ def _spin_drain_and_report(executor: Any, nodes: list[Any], stop: Callable[[], b
     for n in nodes:
         for pub in n.publishers:
             pub.wait_for_all_acked(Duration(seconds=max(deadline - time.monotonic(), 1.0)))
+
+
+def write_reports(nodes: Sequence[Any], folder: str) -> None:
+    """Each node's ``report()`` as ``folder/<node>.json`` (written whole, then renamed
+    into place, so a reader never sees half a report); nothing without a folder."""
+    import json
+    if not folder:
+        return
+    for n in nodes:
+        if not hasattr(n, "report"):
+            continue
+        path = os.path.join(folder, f"{n.get_name()}.json")
+        with open(path + ".part", "w") as f:
+            json.dump(n.report(), f, default=str)  # a numpy number as its text
+        os.replace(path + ".part", path)
