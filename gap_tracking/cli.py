@@ -499,6 +499,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait-for", action="append", default=[], metavar="TOPIC:N",
                    help="also wait for N subscribers of TOPIC (e.g. a robot cell's) before "
                         "the first frame; repeatable")
+    p.add_argument("--wait-ready", default=None, metavar="NODE,NODE",
+                   help="also wait for these nodes of another launch to be matched (e.g. the "
+                        "robot PC's gap_estimator,recorder) before the first frame")
     p.add_argument("--filter-topics", action="store_true",
                    help="also publish /gap/estimate_pf and /gap/estimate_kf (always in "
                         "lock-step)")

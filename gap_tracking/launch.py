@@ -348,6 +348,8 @@ def spec_from_args(args: Any) -> RunSpec:
         record=args.record, view=None if view is None else parse_view(view),
         view_mcap=args.view_mcap, weights=args.weights, no_bp=bool(args.no_bp),
         filter_topics=bool(args.filter_topics), wait_for=wait_for, namespace=namespace,
+        wait_ready=tuple(n.strip() for n in (getattr(args, "wait_ready", None) or "").split(",")
+                         if n.strip()),
         debug_image=getattr(args, "debug_image", None),
         use_sim_time=bool(getattr(args, "use_sim_time", False)),
         realtime=bool(args.realtime), verbose=bool(args.verbose), timeout_s=args.timeout,

@@ -70,6 +70,7 @@ class RunSpec:
     no_bp: bool = False
     filter_topics: bool = False
     wait_for: tuple[tuple[str, int], ...] = ()  # further subscribers to wait for
+    wait_ready: tuple[str, ...] = ()  # nodes of another launch whose readiness to wait for
     namespace: str = ""
     debug_image: bool | None = None  # None: on beside a cell's graph (no camera_replay)
     use_sim_time: bool = False
@@ -336,13 +337,24 @@ def _wire(spec: RunSpec, out: dict[str, dict[str, Any]], readers: dict[str, list
           writers: dict[str, str]) -> None:
     """The readiness handshake: before the first frame every writer must have matched all
     its readers and every reader its writer, in DDS, so no frame, estimate or command is
-    lost to discovery; the replay waits for every node that counts."""
+    lost to discovery; the replay waits for every node that counts, and for the nodes of
+    other launches named in ``wait_ready``.
+
+    In a part of the graph, a reader of a graph topic that no node here writes expects
+    one writer elsewhere (the other host's, a cell's driver): it says it is ready only
+    once it has matched that writer itself. A writer that has matched a reader does not
+    tell whether the reader has matched it, and what it sends before is lost to it; so a
+    replay on another host waits for these readers' word (``--wait-ready``)."""
     external: collections.Counter[str] = collections.Counter()
     for topic, n in spec.wait_for:  # e.g. a robot cell's subscribers
         external[topic] += n
     for topic in sorted(set(readers) | set(external)):
         writer = writers.get(topic)
         if writer is None:
+            if not spec.whole and topic in topics.TYPES:
+                for reader in readers.get(topic, []):
+                    out.setdefault(f"/{reader}", {}).setdefault("expect_writers", []).append(
+                        f"{topic}:1")
             continue
         n = len(readers.get(topic, [])) + external[topic]
         out.setdefault(f"/{writer}", {}).setdefault("expect_readers", []).append(
@@ -356,5 +368,6 @@ def _wire(spec: RunSpec, out: dict[str, dict[str, Any]], readers: dict[str, list
     cam["wait_ready"] = sorted({name.strip("/") for name, p in out.items()
                                 if name != "/camera_replay" and
                                 ("expect_readers" in p or "expect_writers" in p)}
-                               | ({"live_view"} if spec.view is not None else set()))
+                               | ({"live_view"} if spec.view is not None else set())
+                               | set(spec.wait_ready))
     cam["wait_topics"] = [f"{topics.IMAGE}:{len(readers.get(topics.IMAGE, []))}"]

@@ -556,22 +556,6 @@ class _Netns:
         return ["ip", "netns", "exec", self.names[which], *argv]
 
 
-READY_PROBE = """
-import sys, time, rclpy
-from std_msgs.msg import Header
-rclpy.init()
-node = rclpy.create_node("ready_probe")
-said = set()
-node.create_subscription(Header, "/gap_tracking/ready", lambda m: said.add(m.frame_id), 10)
-end = time.monotonic() + 60.0
-while not set(sys.argv[1:]) <= said and time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.05)
-print(" ".join(sorted(said)), flush=True)
-node.destroy_node()
-rclpy.try_shutdown()
-"""
-
-
 def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
         scenario_bag: BagFactory, tmp_path: Path, chain_frames_per_s: float) -> None:
     """A "camera PC" (replay + measurement) and a "robot PC" (estimator + command + servo +
@@ -595,17 +579,16 @@ def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=REPO)
         camera = None
         try:
-            # The robot PC's recorder has matched its local writers (it says so on
-            # /gap_tracking/ready) before the camera PC starts the replay.
-            ready = subprocess.run(net.cmd(1, sys.executable, "-c", READY_PROBE, "recorder"),
-                                   capture_output=True, text=True, timeout=90,
-                                   env={**env, "ROS_DOMAIN_ID": str(domain),
-                                        "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"})
-            assert "recorder" in ready.stdout.split(), ready.stdout + ready.stderr[-2000:]
+            # The replay starts once the robot PC's estimator and recorder have matched
+            # every writer they read, the camera PC's included (they say so on
+            # /gap_tracking/ready): a writer that has matched its reader does not know
+            # whether the reader has matched it, and what it sends before is lost.
             camera = subprocess.run(
                 net.cmd(0, *CLI, "launch", "--nodes", "camera_replay,gap_measurement",
                         "--bag", str(bag), "--rate", rate, "--static-peers", net.addresses[1],
-                        "--wait-for", "/gap/measurement:2", *common),  # estimator + recorder
+                        "--wait-for", "/gap/measurement:2", "--wait-ready",
+                        "gap_estimator,recorder", "--report", str(tmp_path / "camera_pc.json"),
+                        *common),  # estimator + recorder
                 capture_output=True, text=True, env=env, cwd=REPO, timeout=180)
             time.sleep(1.0)  # the last estimates and commands cross the link
             crossed = net.rx_bytes(1)
@@ -616,7 +599,9 @@ def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
     assert camera is not None and camera.returncode == 0, camera.stdout[-3000:] + \
         camera.stderr[-2000:]
     assert robot.returncode == 0, robot_out[-3000:]
-    assert "replay finished: 2000 frames" in camera.stdout
+    report = json.loads((tmp_path / "camera_pc.json").read_text())
+    assert report["nodes"]["camera_replay"]["replay"]["sent"] == 2000
+    assert report["nodes"]["gap_measurement"]["counts"]["frames"] == 2000
     assert crossed > 2000 * 100, crossed  # every measurement came over the veth link
     with BagReader(tmp_path / "robot_pc") as run:
         stamps = {t: {wire.stamp_of(m.raw) for m in run.messages([t])}

@@ -117,3 +117,20 @@ def test_the_spec_defaults_are_the_whole_graph_in_the_cell_deployment() -> None:
 def test_a_bad_option_is_refused_by_name(argv: list[str], named: str) -> None:
     with pytest.raises(GapTrackingError, match=named):
         spec_from_args(build_parser().parse_args(["launch", *argv]))
+
+
+def test_in_a_part_of_the_graph_a_reader_expects_the_writer_elsewhere() -> None:
+    """The robot PC of two hosts: its estimator and recorder read measurements that the
+    camera PC writes; each says it is ready only once it has matched that writer, and a
+    replay elsewhere can wait for their word (``--wait-ready``)."""
+    robot = _plan("--nodes", "gap_estimator,offset_command,servo_sim", "--mode", "replay",
+                  "--record", "/tmp/never_written_by_this_test")
+    for node in ("gap_estimator", "recorder"):
+        assert f"{topics.MEASUREMENT}:1" in robot.params[f"/{node}"]["expect_writers"], node
+    camera = _plan("--nodes", "camera_replay,gap_measurement", "--bag", str(Path(__file__)),
+                   "--wait-ready", "gap_estimator,recorder")
+    assert {"gap_estimator", "recorder", "gap_measurement"} <= set(
+        camera.params["/camera_replay"]["wait_ready"])
+    whole = _plan("--bag", str(Path(__file__)))  # the whole graph: its own writers only
+    assert whole.params["/gap_measurement"]["expect_writers"] == [f"{topics.IMAGE}:1"]
+    assert "expect_writers" not in whole.params["/camera_replay"]  # open loop: no head
