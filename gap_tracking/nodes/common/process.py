@@ -17,6 +17,7 @@ from gap_tracking.errors import GapTrackingError
 from gap_tracking.nodes.common.diagnostics import Diagnostics
 from gap_tracking.nodes.common.local_bus import LocalBus
 from gap_tracking.realtime import SCHED_ENV, TailAccount, apply_scheduling
+from gap_tracking.nodes.common.report import write_reports
 from gap_tracking.run_plan import REPORT_ENV
 
 
@@ -40,8 +41,7 @@ def spin(executor: Any, stop: Callable[[], bool] = lambda: False) -> None:
 
     A loop of ``spin_once`` rather than ``spin()``: the EventsExecutor of the
     Jazzy wheels never dispatches anything from ``spin()`` (a bare timer
-    never fires), while ``spin_once`` works; the loop is the same for both
-    executors.
+    never fires), while ``spin_once`` works; the loop is the same for both executors.
     """
     while rclpy.ok() and not stop():
         executor.spin_once(timeout_sec=0.1)
@@ -197,18 +197,3 @@ def _spin_drain_and_report(executor: Any, nodes: list[Any], stop: Callable[[], b
     for n in nodes:
         for pub in n.publishers:
             pub.wait_for_all_acked(Duration(seconds=max(deadline - time.monotonic(), 1.0)))
-
-
-def write_reports(nodes: Sequence[Any], folder: str) -> None:
-    """Each node's ``report()`` as ``folder/<node>.json`` (written whole, then renamed
-    into place, so a reader never sees half a report); nothing without a folder."""
-    import json
-    if not folder:
-        return
-    for n in nodes:
-        if not hasattr(n, "report"):
-            continue
-        path = os.path.join(folder, f"{n.get_name()}.json")
-        with open(path + ".part", "w") as f:
-            json.dump(n.report(), f, default=str)  # a numpy number as its text
-        os.replace(path + ".part", path)
