@@ -140,16 +140,16 @@ class FoxgloveChannels:
         self.deviation = foxglove.Channel(DEVIATION_TOPIC, schema=schema,
                                           message_encoding="json", **kw)
 
-    def log(self, build: FrameMessages, index: int, stamp_ns: int, frame: np.ndarray | None,
-            m: Measurement, measured_mm: float, estimate_mm: float, truth_mm: float,
+    def log(self, build: FrameMessages, f: view.ViewFrame,
             log_time_ns: int | None = None) -> None:
-        """Log one frame (``frame`` None: the deviations only)."""
+        """Log one frame: its image, the overlays and the deviations."""
         t = {"log_time": log_time_ns} if log_time_ns is not None else {}
-        if frame is not None:
-            self.image.log(build.image(stamp_ns, frame), **t)
-            self.annotations.log(build.annotations(stamp_ns, m, measured_mm, estimate_mm,
-                                                   truth_mm), **t)
-        self.deviation.log(build.deviation(index, m, measured_mm, estimate_mm, truth_mm), **t)
+        m = f.measurement
+        self.image.log(build.image(f.stamp_ns, f.image), **t)
+        self.annotations.log(build.annotations(f.stamp_ns, m, f.measured_mm, f.estimate_mm,
+                                               f.truth_mm), **t)
+        self.deviation.log(build.deviation(f.index, m, f.measured_mm, f.estimate_mm,
+                                           f.truth_mm), **t)
 
 
 def write_foxglove_mcap(frames: list[view.ViewFrame], camera: CameraGeometry,
@@ -166,8 +166,7 @@ def write_foxglove_mcap(frames: list[view.ViewFrame], camera: CameraGeometry,
     try:
         channels, build = FoxgloveChannels(context), FrameMessages(camera)
         for f in frames:
-            channels.log(build, f.index, f.stamp_ns, f.image, f.measurement, f.measured_mm,
-                         f.estimate_mm, f.truth_mm, log_time_ns=f.stamp_ns)
+            channels.log(build, f, log_time_ns=f.stamp_ns)
     finally:
         writer.close()
     return 3 * len(frames)

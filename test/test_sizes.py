@@ -38,7 +38,6 @@ OVER = {
     ("parameters", "gap_tracking/estimation/compensator.py:train_compensator"): 13,
     ("parameters", "gap_tracking/camera/schedule.py:ReplaySchedule.__init__"): 10,
     ("parameters", "gap_tracking/estimation/filter_base.py:ParticleFilterBase.__init__"): 9,
-    ("parameters", "gap_tracking/foxglove_view.py:FoxgloveChannels.log"): 9,
 }
 
 

@@ -37,6 +37,7 @@ from gap_tracking.nodes.common.params import declare_read_only, declare_section
 from gap_tracking.nodes.common.process import GapTrackingNode, run_nodes
 from gap_tracking.nodes.common.readiness import Readiness
 from gap_tracking.nodes.frame_tap import FrameTap
+from gap_tracking.view import ViewFrame
 
 
 class LiveViewNode(GapTrackingNode, Node):
@@ -104,8 +105,9 @@ class LiveViewNode(GapTrackingNode, Node):
             return
         stamp = image.stamp_ns
         get = self.tap.at(stamp)
-        self.channels.log(self.build, self.frames, stamp, frame, m, get[topics.MEASUREMENT],
-                          get[topics.ESTIMATE], get[topics.GROUND_TRUTH])
+        self.channels.log(self.build, ViewFrame(self.frames, stamp, frame, m,
+                                                get[topics.MEASUREMENT], get[topics.ESTIMATE],
+                                                get[topics.GROUND_TRUTH]))
         self.frames += 1
         self.diag.count("frames_served")
         self.diag.latency(time.perf_counter() - t0)
