@@ -66,12 +66,12 @@ class GapTrackingNode:
 
     diag: Diagnostics
     exit_code: int = 0
-    stop_requested: bool = False
+    stop_flag: list[bool] = [False]  # the process's (run_nodes gives each node its own)
 
     def request_stop(self) -> None:
         """End the spin of this process's nodes (after they have worked off their
         queues)."""
-        self.stop_requested = True
+        self.stop_flag[0] = True
 
     def on_stop(self) -> None:
         """Called once when the spin ends (nothing by default)."""
@@ -132,15 +132,16 @@ def run_nodes(factories: Sequence[NodeFactory], args: list[str] | None = None) -
     from rclpy.signals import SignalHandlerOptions
     apply_scheduling(os.environ.get(SCHED_ENV, ""))  # before rclpy starts its threads
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signalled = [False]
+    stop = [False]  # a signal or a node's request_stop(); read between callbacks
     for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, lambda *_: signalled.__setitem__(0, True))
+        signal.signal(s, lambda *_: stop.__setitem__(0, True))
     nodes: list[Any] = []  # GapTrackingNode and rclpy Node both
     code = 0
     try:
         bus = LocalBus()
         for make in factories:
             nodes.append(make(bus))
+            nodes[-1].stop_flag = stop
         if len(nodes) > 1 and os.environ.get(INTRA_PROCESS_ENV, "1") != "0":
             bus.bind()
         else:
@@ -148,8 +149,7 @@ def run_nodes(factories: Sequence[NodeFactory], args: list[str] | None = None) -
         executor = make_executor()
         for n in nodes:
             executor.add_node(n)
-        _spin_drain_and_report(executor, nodes, lambda: signalled[0] or any(
-            getattr(n, "stop_requested", False) for n in nodes))
+        _spin_drain_and_report(executor, nodes, lambda: stop[0])
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParameterException as exc:  # rclpy refused a parameter (type, range, name)
