@@ -16,5 +16,7 @@
 /**/offset_command:
   ros__parameters:
     autostart: true              # configure and activate at start (no lifecycle manager needed)
+    frame_clock: auto            # node: your camera stamps on this machine's clock (PTP/NTP)
+                                 # frame: a replayed bag; auto: node if at most 1 s old
     command:
       source: path               # steer by /gap/path_position

@@ -11,8 +11,9 @@ cell adds between the cores:
   position at its own rate, and each report arrives late.
 
 The estimator and the command law see the head only through that feedback
-(``HeadHistory.at(frame stamp)``), as the nodes do; the renderer sees the
-true head position at the exposure, as a camera riding on the head does.
+(``HeadHistory.at(frame stamp)``), as the nodes do; the camera sees the
+true head position at the exposure, as a camera riding on the head does
+(``camera.world.WeldWorld``: the same world the graph's camera node renders).
 """
 
 from __future__ import annotations
@@ -23,9 +24,9 @@ from typing import Iterator
 
 import numpy as np
 
-from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.camera.scenarios import Scenario
 from gap_tracking.camera.synth import frame_stamp_ns
+from gap_tracking.camera.world import WeldWorld
 from gap_tracking.command.controller import OffsetController
 from gap_tracking.config import Config
 from gap_tracking.estimation.compensator import BpCompensator
@@ -64,17 +65,14 @@ def run_closed_loop(scenario: Scenario, config: Config, compensator: BpCompensat
                     seed: int | None = None, timing: LoopTiming = LoopTiming()
                     ) -> Iterator[LoopFrame]:
     """Run ``scenario`` in closed loop; yields every frame once its command has left."""
-    seed = scenario.seed if seed is None else seed
     cam = config.camera
     rate = cam.frame_rate_hz
-    renderer = IrCameraRenderer(cam, config.renderer, seed)
+    world = WeldWorld(scenario, cam, config.renderer, seed)
     measurer = GapMeasurer(cam, config.measurement)
     estimator = GapEstimator(config.filter, cam.period_s, compensator, config.compensator)
     controller = OffsetController(config.command)
     servo = ServoAxis(config.servo)
     history = HeadHistory()
-    seam = scenario.seam_mm(rate)
-    robot = scenario.robot_error_mm(rate, seed)
     use_offset = config.servo.input == "offset"
     feedback_ns = int(round(1e9 / timing.feedback_rate_hz))
     delay_ns = int(round(timing.feedback_delay_s * 1e9))
@@ -94,10 +92,9 @@ def run_closed_loop(scenario: Scenario, config: Config, compensator: BpCompensat
             _, s, x = in_flight.popleft()
             history.add(s, x)
         if k < n:
-            truth = float(seam[k] - head - robot[k])
+            truth = world.truth_mm(k, head)
             heads[k] = head
-            m = measurer.measure(renderer.render(truth, scenario.occlusion_at(k),
-                                                 scenario.weld_at(k, rate)))
+            m = measurer.measure(world.frame(k, truth))
             pipeline.append((k, now_ns, truth, m.deviation_mm))
         if len(pipeline) <= timing.latency_frames and k < n:
             continue
@@ -111,7 +108,7 @@ def run_closed_loop(scenario: Scenario, config: Config, compensator: BpCompensat
             servo.command_offset(now_s, cmd.offset_mm)
         else:
             servo.command_velocity(now_s, cmd.velocity_mm_s)
-        yield LoopFrame(j, stamp, float(seam[j]), heads.pop(j), truth_j, measured,
+        yield LoopFrame(j, stamp, float(world.seam[j]), heads.pop(j), truth_j, measured,
                         e.estimate_mm, cmd.velocity_mm_s, cmd.offset_mm)
 
 

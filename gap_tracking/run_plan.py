@@ -269,7 +269,8 @@ def _graph_params(spec: RunSpec, cfg: Config) -> dict[str, dict[str, Any]]:
         cam["scenario"] = spec.scenario
     # The managed nodes activate themselves (autostart), except beside a cell's graph.
     autostart = {"autostart": not spec.lifecycle_managed}
-    command: dict[str, Any] = {"command.source": "path", **autostart}
+    command: dict[str, Any] = {"command.source": "path", "frame_clock": _frame_clock(spec),
+                               **autostart}
     if spec.lockstep:
         # Lock-step keeps frames, axis and commands in frame time, and the camera waits
         # up to lockstep_timeout_s for each estimate: a pause on the wall clock (a busy
@@ -299,6 +300,15 @@ def _graph_params(spec: RunSpec, cfg: Config) -> dict[str, dict[str, Any]]:
             "/gap_estimator": estimator,
             "/offset_command": command,
             "/servo_sim": {"servo.clock": "system" if live else "stamps"}}
+
+
+def _frame_clock(spec: RunSpec) -> str:
+    """The clock the command node's frames are stamped on: the node's own under
+    use_sim_time (its clock is the frames') and in a closed loop on the wall clock; frame
+    time for a replayed bag and in lock-step; a cell's own camera is judged per frame."""
+    if spec.use_sim_time or spec.closed_loop and spec.camera and not spec.lockstep:
+        return "node"
+    return "frame" if spec.camera else "auto"
 
 
 def _image_qos(spec: RunSpec) -> dict[str, str]:

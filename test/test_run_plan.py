@@ -38,6 +38,7 @@ def test_the_cell_deployment_runs_the_world_and_the_tracker_in_two_processes() -
     assert p.params["/gap_measurement"]["max_frame_age_s"] == LIVE_MAX_FRAME_AGE_S
     assert p.params["/gap_estimator"]["max_frame_age_s"] == 2 * LIVE_MAX_FRAME_AGE_S
     assert p.params["/servo_sim"]["servo.clock"] == "system"
+    assert p.params["/offset_command"]["frame_clock"] == "node"
     assert p.params["/camera_replay"]["mode"] == "closed_loop"
     # The replay waits for every node that has endpoints to match, itself aside.
     assert p.params["/camera_replay"]["wait_ready"] == sorted(
@@ -56,6 +57,7 @@ def test_beside_a_cell_the_tracker_is_brought_up_by_a_lifecycle_manager() -> Non
     assert all(p.params[f"/{n}"]["autostart"] is False for n in MANAGED)
     assert p.params["/gap_measurement"]["camera_qos"] == "sensor_data"  # any driver's QoS
     assert p.params["/camera_replay"]["mode"] == "closed_loop"  # a real camera on the head
+    assert p.params["/offset_command"]["frame_clock"] == "auto"  # its stamps judged per frame
 
 
 def test_realtime_puts_the_tracker_above_the_world_and_the_views_below_all() -> None:
@@ -76,6 +78,7 @@ def test_lock_step_runs_on_frame_time_with_the_filters_published() -> None:
     assert p.params["/gap_estimator"]["use_head_position"] is False  # open loop
     assert p.params["/gap_measurement"]["max_frame_age_s"] == 0.0
     assert p.params["/servo_sim"]["servo.clock"] == "stamps"
+    assert p.params["/offset_command"]["frame_clock"] == "frame"
     assert p.params["/camera_replay"]["mode"] == "replay"
     recorded = p.params["/recorder"]["topics"]
     assert topics.ESTIMATE_KF in recorded and topics.HEAD_POSITION not in recorded
@@ -85,6 +88,7 @@ def test_lock_step_runs_on_frame_time_with_the_filters_published() -> None:
 def test_sim_time_makes_the_replay_the_clock_of_every_other_node() -> None:
     p = _plan("--scenario", "sine", "--lockstep", "--use-sim-time", "--debug-image")
     assert p.params["/camera_replay"]["publish_clock"] is True
+    assert p.params["/offset_command"]["frame_clock"] == "node"  # its clock is the frames'
     on_sim = {k.strip("/") for k, v in p.params.items() if v.get("use_sim_time")}
     assert on_sim == set(NODES) - {"camera_replay"} | {"debug_image"}
 

@@ -5,15 +5,16 @@ from __future__ import annotations
 
 import pytest
 
-from gap_tracking.camera.schedule import MAX_BURST, ReplaySchedule, WallClockDue
+from gap_tracking.camera.schedule import (HEAD_FRESH_NS, HEAD_WAIT_NS, MAX_BURST,
+                                          ReplaySchedule, WallClockDue)
 
 MS = 1_000_000
 T0 = 1_700_000_000_000_000_000
 
 
 def _wall(buffer_frames: int = 10) -> ReplaySchedule:
-    s = ReplaySchedule(MS, wall_clock=True, closed_loop=True, buffer_frames=buffer_frames,
-                       head_fresh_ns=2 * MS, head_wait_ns=20 * MS)
+    s = ReplaySchedule(MS, wall_clock=True, closed_loop=True, buffer_frames=buffer_frames)
+    assert (HEAD_FRESH_NS, HEAD_WAIT_NS) == (2 * MS, 20 * MS)  # what the cases below assume
     s.start_wall_clock(T0)
     return s
 
@@ -33,7 +34,7 @@ def test_on_the_wall_clock_each_frame_goes_once_its_exposure_and_head_are_there(
     _send(s, WallClockDue(0, 1), T0 + 100_000)
     assert s.wall_clock_due(T0 + 200_000) == WallClockDue(0, 0)  # frame 1 not exposed
     # Frame 1 is exposed; the newest head position (T0) is 1 ms older than its stamp,
-    # within head_fresh_ns: fresh enough.
+    # within HEAD_FRESH_NS: fresh enough.
     assert s.wall_clock_due(T0 + MS) == WallClockDue(0, 1)
 
 

@@ -21,22 +21,17 @@ LIMITS = {"module": 400, "class": 250, "function": 60, "parameters": 8}
 EXEMPT_FUNCTIONS = {"build_parser"}
 OVER = {
     ("module", "gap_tracking/config.py"): 610,
-    ("module", "gap_tracking/nodes/camera_replay.py"): 531,
     ("module", "gap_tracking/camera/renderer.py"): 475,
     ("module", "gap_tracking/estimation/vibration.py"): 458,
     ("module", "gap_tracking/estimation/compensator.py"): 424,
     ("module", "gap_tracking/bench.py"): 414,
     ("module", "gap_tracking/measurement/robust.py"): 402,
-    ("class", "gap_tracking/nodes/camera_replay.py:CameraReplayNode"): 421,
     ("class", "gap_tracking/camera/renderer.py:IrCameraRenderer"): 368,
     ("class", "gap_tracking/estimation/estimator.py:GapEstimator"): 279,
-    ("class", "gap_tracking/nodes/offset_command.py:OffsetCommandNode"): 272,
     ("function", "gap_tracking/estimation/compensator.py:train_compensator"): 88,
-    ("function", "gap_tracking/nodes/camera_replay.py:CameraReplayNode.__init__"): 82,
     ("function", "gap_tracking/pipeline.py:run_offline"): 75,
     ("function", "gap_tracking/camera/calibrate.py:propose"): 63,
     ("parameters", "gap_tracking/estimation/compensator.py:train_compensator"): 13,
-    ("parameters", "gap_tracking/camera/schedule.py:ReplaySchedule.__init__"): 10,
     ("parameters", "gap_tracking/estimation/filter_base.py:ParticleFilterBase.__init__"): 9,
 }
 

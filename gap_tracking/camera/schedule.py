@@ -19,8 +19,8 @@ clock in the test's hands. Four ways of sending:
   tracker always works on frames at most ``buffer_frames`` periods old and a
   stall never leaves a backlog behind (``BUFFER_FRAMES``: why the buffer is
   short). A frame is rendered where the head really was, so it also waits
-  until the head's feedback reaches its stamp (within ``head_fresh_ns``), at
-  most ``head_wait_ns``.
+  until the head's feedback reaches its stamp (within ``HEAD_FRESH_NS``), at
+  most ``HEAD_WAIT_NS``.
 
 Pause (``paused``) holds every mode; ``step()`` lets one frame out while paused.
 """
@@ -42,6 +42,12 @@ PACED_LATE_FRAMES = 5  # paced: a replay this many frames behind counts them lat
 # exposure-to-command latency (p50) and 85-93 % beam on gap on the sine seam, 2
 # frames 3-4 ms and 99.5-100 %.
 BUFFER_FRAMES = 2
+# Wall clock: a frame waits for the head's feedback at its stamp (the camera sees the head
+# where it really was; the feedback history then extrapolates over at most HEAD_FRESH_NS,
+# 0.5 a t^2 = 10 um at the command's 5000 mm/s^2), for HEAD_WAIT_NS at most.
+HEAD_FRESH_NS = 2_000_000
+HEAD_WAIT_NS = 20_000_000
+LATE_NS = 2 * HEAD_FRESH_NS  # wall clock: a frame sent later than this after its exposure
 
 
 @dataclass(frozen=True)
@@ -65,16 +71,12 @@ class ReplaySchedule:
         lockstep_timeout_ns: lock-step: an estimate that does not come back within this
             releases the next frame anyway.
         buffer_frames: wall clock: frames the camera holds for the reader at most.
-        head_fresh_ns, head_wait_ns: wall clock: a frame waits for head feedback at most
-            ``head_fresh_ns`` older than its stamp, for at most ``head_wait_ns``.
-        late_ns: wall clock: a frame sent more than this after its exposure is late.
     """
 
     def __init__(self, period_ns: int, *, rate: float = 1.0, lockstep: bool = False,
                  wall_clock: bool = False, closed_loop: bool = False,
-                 lockstep_timeout_ns: int = 1_000_000_000, buffer_frames: int = BUFFER_FRAMES,
-                 head_fresh_ns: int = 2_000_000, head_wait_ns: int = 20_000_000,
-                 late_ns: int = 4_000_000) -> None:
+                 lockstep_timeout_ns: int = 1_000_000_000, buffer_frames: int = BUFFER_FRAMES
+                 ) -> None:
         if period_ns <= 0 or buffer_frames < 1:
             raise ValueError("period_ns > 0 and buffer_frames >= 1 are needed")
         self.period_ns = period_ns
@@ -84,11 +86,10 @@ class ReplaySchedule:
         self.closed_loop = closed_loop
         self.lockstep_timeout_ns = lockstep_timeout_ns
         self.buffer_frames = buffer_frames
-        self.head_fresh_ns, self.head_wait_ns, self.late_ns = head_fresh_ns, head_wait_ns, late_ns
         self.paused = False
         self.sent = 0  # frames sent
         self.dropped = 0  # wall clock: frames overwritten before they were read
-        self.late = 0  # frames counted late (paced: behind; wall clock: sent > late_ns)
+        self.late = 0  # frames counted late (paced: behind; wall clock: sent > LATE_NS)
         self.worst_late_ns = 0
         self.lags_ns = array("q")  # how long after its due time each frame left
         self.t0_ns = 0  # wall clock: the first frame's exposure
@@ -124,7 +125,7 @@ class ReplaySchedule:
         send = 0
         for k in range(self.handled + drop, self.handled + exposed):
             stamp = self.exposure_ns(k)
-            if self.head_ns < stamp - self.head_fresh_ns and now_ns - stamp < self.head_wait_ns:
+            if self.head_ns < stamp - HEAD_FRESH_NS and now_ns - stamp < HEAD_WAIT_NS:
                 break
             send += 1
         return WallClockDue(drop, send)
@@ -196,7 +197,7 @@ class ReplaySchedule:
             return
         lag = sent_wall_ns - due_wall_ns
         self.lags_ns.append(lag)
-        if self.wall_clock and lag > self.late_ns:
+        if self.wall_clock and lag > LATE_NS:
             self.late += 1
             self.worst_late_ns = max(self.worst_late_ns, lag)
 

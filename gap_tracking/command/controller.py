@@ -89,6 +89,21 @@ def frame_age_s(stamp_ns: int, now_ns: int) -> float:
     return (now_ns - stamp_ns) * 1e-9 if on_clock(stamp_ns, now_ns) else 0.0
 
 
+AT_REST = ("holding", "watchdog", "stopped", "end of stream")  # states of a resting setpoint
+
+
+def twist_mm_s(cmd: Command, head_mm: float | None, p: CommandParams) -> float:
+    """The velocity command (mm/s) for ``cmd``: the setpoint's own velocity, plus a
+    correction toward the setpoint by how far the head (its newest feedback, None: none
+    yet) lags it, so an axis that integrates velocity commands stays on the setpoint;
+    within the velocity limit. At rest it is zero, whatever the lag."""
+    if head_mm is None or p.twist_position_gain_per_s <= 0 or cmd.velocity_mm_s == 0.0 \
+            and cmd.state in AT_REST:
+        return cmd.velocity_mm_s
+    v = cmd.velocity_mm_s + p.twist_position_gain_per_s * (cmd.offset_mm - head_mm)
+    return min(max(v, -p.max_velocity_mm_s), p.max_velocity_mm_s)
+
+
 class SeamRate:
     """Least-squares slope (mm/s) of the gap's path-frame position over a window of frames.
 

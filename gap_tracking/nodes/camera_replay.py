@@ -19,8 +19,11 @@ Modes:
   sent more than 4 ms after its stamp is counted late, and the final log
   line says whether the replay kept real time and how many frames it dropped.
 
-When each frame goes out is decided by ``camera.schedule.ReplaySchedule``
-(ROS-free, unit-tested); this node holds the publishers, timers and sources.
+When each frame goes out is decided by ``camera.schedule.ReplaySchedule``,
+what goes out by a source of ``camera.sources`` (``BagFrames``, or
+``WeldFrames`` over ``camera.world.WeldWorld``, the world the ROS-free
+``closed_loop`` steps too), all ROS-free and unit-tested; this node holds the
+publishers, timers and readiness.
 
 ``lockstep`` sends frame k+1 only after /gap/estimate of frame k has come
 back (and, in closed loop, the head position of frame k), with a timeout:
@@ -35,11 +38,9 @@ discovery. ``~/pause`` (SetBool) and
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any, Iterator
 
-import numpy as np
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -48,30 +49,25 @@ from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
 
 from gap_tracking import topics, wire
-from gap_tracking.bagio import BagReader
-from gap_tracking.camera.renderer import IrCameraRenderer
-from gap_tracking.camera.replay import paired_messages
 from gap_tracking.camera.scenarios import get_scenario
-from gap_tracking.camera.schedule import BUFFER_FRAMES, ReplaySchedule, replay_line
-from gap_tracking.camera.synth import frame_stamp_ns
+from gap_tracking.camera.schedule import BUFFER_FRAMES, LATE_NS, replay_line
+from gap_tracking.camera.sources import BagFrames, ReplayOptions, WeldFrames
+from gap_tracking.camera.world import WeldWorld
 from gap_tracking.config import CameraGeometry, FrameIds, RendererParams
-from gap_tracking.errors import ConfigError, GapTrackingError
-from gap_tracking.evaluation import CLOSED_LOOP_SETTLE_S, closed_loop_figures
+from gap_tracking.errors import GapTrackingError
+from gap_tracking.evaluation import CLOSED_LOOP_SETTLE_S
 from gap_tracking.nodes.common.diagnostics import Diagnostics
 from gap_tracking.nodes.common.head import HeadFeed
 from gap_tracking.nodes.common.local_bus import LocalBus
 from gap_tracking.nodes.common.params import declare_read_only, declare_section
 from gap_tracking.nodes.common.process import GapTrackingNode, run_nodes
 from gap_tracking.nodes.common.qos import CAMERA_QOS, END_QOS, STATE_QOS, STREAM_QOS
-from gap_tracking.nodes.common.readiness import Readiness, topic_counts
-from gap_tracking.units import MM, NS
+from gap_tracking.nodes.common.readiness import Readiness, StartGate, topic_counts
+from gap_tracking.units import NS
 
 
 SETTLE_S = 0.2  # after everything is matched, before the first frame
 WALL_TICK_LEAD_NS = 100_000  # on the wall clock, a frame's exposure precedes its tick by this
-HEAD_WAIT_NS = 20_000_000  # a frame waits this long at most for the head position at its stamp
-HEAD_FRESH_NS = 2_000_000  # ... unless the newest head position is at most this much older
-LATE_NS = 2 * HEAD_FRESH_NS  # a frame sent later than this after its exposure is late
 
 
 # The replay's own parameters (name: default, description); the camera, frames and
@@ -99,6 +95,42 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
 }
 
 
+class FrameOut:
+    """What goes on the wire for each frame of a source (a ``camera.sources.FrameSink``):
+    /clock (with ``publish_clock``), the image, its send time and its ground truth."""
+
+    def __init__(self, node: CameraReplayNode, publish_clock: bool) -> None:
+        self.node, ready = node, node.ready
+        self.bus = ready.bus  # the frame's time for the nodes of this process
+        self.image = ready.publisher(Image, topics.IMAGE, CAMERA_QOS)
+        self.truth = ready.publisher(PointStamped, topics.GROUND_TRUTH, STREAM_QOS)
+        self.sent = ready.publisher(TimeReference, topics.FRAME_SENT, STREAM_QOS)
+        self.clock = node.create_publisher(Clock, topics.CLOCK, 10) if publish_clock else None
+
+    def send(self, stamp_ns: int, image: bytes, due_ns: int | None) -> None:
+        """A frame (image CDR) out, due at ``due_ns`` (None: no due time): /clock first, so
+        a node on ``use_sim_time`` takes each frame at or after its own time; then the
+        image; the schedule told, the send-time probe (taken before the image and, in
+        this process, the tracking of it), the count."""
+        node = self.node
+        if self.clock is not None:
+            c = Clock()
+            c.clock.sec, c.clock.nanosec = stamp_ns // NS, stamp_ns % NS
+            self.clock.publish(c)
+            self.bus.tick_clock(stamp_ns)  # the nodes of this process hear the frame at once
+        sent_ns = time.time_ns()
+        self.image.publish(image)
+        node.schedule.sent_frame(stamp_ns, time.monotonic_ns(), sent_ns, due_ns)
+        if not node.wall_clock:  # on the wall clock the stamp is the exposure time itself
+            self.sent.publish(wire.time_reference(stamp_ns, node.camera.frame_id, sent_ns,
+                                                  "camera_replay"))
+        node.diag.count("frames")
+
+    def send_truth(self, truth: bytes) -> None:
+        """The frame's ground truth (PointStamped CDR) out."""
+        self.truth.publish(truth)
+
+
 class CameraReplayNode(GapTrackingNode, Node):
     """Feeds frames into the graph: publishers, timers and callbacks around a
     ``ReplaySchedule``, which decides when each frame goes out."""
@@ -109,62 +141,36 @@ class CameraReplayNode(GapTrackingNode, Node):
     def __init__(self, bus: LocalBus | None = None) -> None:
         super().__init__("camera_replay")
         self.camera = declare_section(self, "camera", CameraGeometry)
-        self.seam_frame = declare_section(self, "frames", FrameIds).seam  # the truth's
-        self.renderer_params = declare_section(self, "renderer", RendererParams)
+        seam_frame = declare_section(self, "frames", FrameIds).seam  # the truth's
+        renderer_params = declare_section(self, "renderer", RendererParams)
         p = {name: declare_read_only(self, name, default, doc).value
              for name, (default, doc) in PARAMETERS.items()}
-        self.bag, self.mode, self.scenario_name = p["bag"], p["mode"], p["scenario"]
-        self.seed, self.lockstep, self.loop_count = p["seed"], p["lockstep"], p["loop_count"]
-        rate, lockstep_timeout_s = float(p["rate"]), float(p["lockstep_timeout_s"])
-        self.start_offset_s = float(p["start_offset_s"])
-        self.publish_clock = p["publish_clock"]
-        self.wait_topics = topic_counts(p["wait_topics"])
-        self.wait_timeout_s = float(p["wait_timeout_s"])
+        self.options = o = ReplayOptions(
+            p["mode"], p["bag"], p["scenario"], p["seed"], float(p["rate"]), p["lockstep"],
+            float(p["lockstep_timeout_s"]), p["loop_count"], float(p["start_offset_s"]),
+            p["buffer_frames"]).check()
+        self.mode, self.lockstep = self.options.mode, self.options.lockstep
+        self.wall_clock = self.options.wall_clock
         self.exit_when_done = p["exit_when_done"]
-        self.preload_mb = float(p["preload_mb"])
-        buffer_frames = p["buffer_frames"]
-        self.wait_ready = [n for n in p["wait_ready"] if n]
-        self._ready_nodes: set[str] = set()
-        if self.mode not in ("replay", "closed_loop"):
-            raise ConfigError(f"mode must be replay or closed_loop, got {self.mode!r}")
-        if self.mode == "replay" and not self.bag:
-            raise ConfigError("replay mode needs the parameter bag (a rosbag2 folder)")
-        if self.mode == "closed_loop":
-            get_scenario(self.scenario_name)
-        # Closed loop without lock-step: the simulated world runs on the system clock.
-        self.wall_clock = self.mode == "closed_loop" and not self.lockstep
-        if self.wall_clock and rate != 1.0:
-            raise ConfigError(f"closed loop on the wall clock runs at rate 1 (got {rate}); "
-                              "use lockstep for any other rate")
-        if rate < 0 or self.loop_count < 1 or not math.isfinite(rate):
-            raise ConfigError(f"rate must be >= 0 and loop_count >= 1 (got {rate}, "
-                              f"{self.loop_count})")
-        if buffer_frames < 1:
-            raise ConfigError(f"buffer_frames must be >= 1, got {buffer_frames}")
-        self.schedule = ReplaySchedule(
-            self._period_ns, rate=rate, lockstep=self.lockstep, wall_clock=self.wall_clock,
-            closed_loop=self.mode == "closed_loop",
-            lockstep_timeout_ns=int(lockstep_timeout_s * NS), buffer_frames=buffer_frames,
-            head_fresh_ns=HEAD_FRESH_NS, head_wait_ns=HEAD_WAIT_NS, late_ns=LATE_NS)
-        if self.mode == "replay":
-            BagReader(self.bag).close()  # fail now, naming the problem, not mid-run
-        else:
-            self._prepare_closed_loop()
-
+        self.schedule = o.schedule(self._period_ns)
         self.diag = Diagnostics(self, "frame source", self.camera.hardware_id)
+        self.head = HeadFeed(self.diag)
+        log = self.get_logger().info
+        if o.mode == "replay":
+            self.source: BagFrames | WeldFrames = BagFrames(o, self._period_ns,
+                                                            float(p["preload_mb"]), log)
+        else:
+            world = WeldWorld(get_scenario(o.scenario), self.camera, renderer_params, o.seed)
+            log(f"closed loop: {world.n_frames} frame backgrounds rendered ahead in "
+                f"{world.render_ahead():.1f} s")
+            self.source = WeldFrames(world, o.wall_clock, self.head.at,
+                                     (self.camera.frame_id, seam_frame))
+
         self.ready = Readiness(self, "camera_replay",
                                {"mode": self.mode, "lockstep": self.lockstep}, bus)
-        self.bus = self.ready.bus  # the frame's time for the nodes of this process
-        self.pub_image = self.ready.publisher(Image, topics.IMAGE, CAMERA_QOS)
-        self.pub_truth = self.ready.publisher(PointStamped, topics.GROUND_TRUTH, STREAM_QOS)
-        self.pub_sent = self.ready.publisher(TimeReference, topics.FRAME_SENT, STREAM_QOS)
-        self.pub_clock = self.create_publisher(Clock, topics.CLOCK, 10) \
-            if self.publish_clock else None
-        self.head = HeadFeed(self.diag)
-        self._truths: list[float] = []  # closed loop: the true deviation at every exposure (mm)
+        self.out = FrameOut(self, p["publish_clock"])
         self._last_stamp = 0
         self._frames: Iterator[int] | None = None  # each step publishes a frame: its stamp
-        self._lap_ns = 0  # a loop's length: the shift of each further loop's stamps
         self._total = 0
         self._t0 = 0.0
         self._stop_timer = None
@@ -176,7 +182,7 @@ class CameraReplayNode(GapTrackingNode, Node):
                                 STREAM_QOS, local=False)
         self.ready.subscription(PointStamped, topics.HEAD_POSITION, self.on_head, STATE_QOS,
                                 local=False)
-        self.create_subscription(Header, topics.relative(topics.GRAPH_READY), self.on_ready, 10)
+        self.gate = StartGate(self.ready, topic_counts(p["wait_topics"]), p["wait_ready"])
         self.pub_end = self.create_publisher(Header, topics.relative(topics.END_OF_STREAM),
                                              END_QOS)
         self.create_service(SetBool, "~/pause", self.on_pause)
@@ -184,7 +190,7 @@ class CameraReplayNode(GapTrackingNode, Node):
         # Everything runs in executor callbacks (no thread): a start-up timer waits for
         # the graph, then a frame-period timer paces the replay, or each estimate's
         # arrival releases the next frame (lock-step).
-        self._deadline = time.monotonic() + self.wait_timeout_s
+        self._deadline = time.monotonic() + float(p["wait_timeout_s"])
         self._startup = self.create_timer(0.05, self.on_startup)
         self._ticker = None
         self._progress = None
@@ -192,13 +198,7 @@ class CameraReplayNode(GapTrackingNode, Node):
     # ----------------------------------------------------------- callbacks
     def on_startup(self) -> None:
         """Wait until the graph is matched (wait_topics, wait_ready, own writers), then start."""
-        def subscribers(t: str) -> int:  # in the ROS graph, or served in this process
-            return self.count_subscribers(topics.relative(t)) + self.ready.local_readers.get(t, 0)
-        missing = [f"{t} subscribers ({subscribers(t)}/{n})"
-                   for t, n in self.wait_topics.items() if subscribers(t) < n]
-        missing += self.ready.missing()
-        missing += [f"{name} not ready" for name in self.wait_ready
-                    if name not in self._ready_nodes]
+        missing = self.gate.missing()
         if missing and time.monotonic() < self._deadline:
             return
         self._startup.cancel()
@@ -208,19 +208,13 @@ class CameraReplayNode(GapTrackingNode, Node):
             return
         self._startup = self.create_timer(SETTLE_S, self._begin)
 
-    def on_ready(self, msg: Header) -> None:
-        """A node says its DDS endpoints are matched (common.readiness.Readiness)."""
-        self._ready_nodes.add(msg.frame_id)
-
     def _begin(self) -> None:
         self._startup.cancel()
         try:
-            self._total = self._count()
-            if self.mode == "closed_loop":
-                self._frames = self._closed_loop_frames()
-            else:
-                self._frames = self._publish_bag_frames()
-                next(self._frames)
+            self._total = self.source.count()
+            self._frames = self.source.frames(self.schedule, self.out)
+            if self.mode == "replay":
+                next(self._frames)  # opens the bag (and reads it into memory)
         except GapTrackingError as exc:
             self.get_logger().error(f"replay stopped: {exc}")
             self._finish(2)
@@ -256,13 +250,12 @@ class CameraReplayNode(GapTrackingNode, Node):
     def on_wall_tick(self) -> None:
         """Closed loop on the system clock: drop the frames the camera's buffer lost, send
         those exposed whose head position is known (the camera sees the head where it
-        really was: the history then extrapolates over at most HEAD_FRESH_NS, 0.5 a t^2,
-        10 um at the command's 5000 mm/s^2; a frame waits at most HEAD_WAIT_NS for it)."""
+        really was; ``camera.schedule``: how long a frame waits for it)."""
         if self._frames is None:
             return
         due = self.schedule.wall_clock_due(time.time_ns())
         for _ in range(due.drop):
-            if not self._drop():
+            if not self._drop_frame():
                 self._next()  # every frame is exposed: the end
                 return
         for _ in range(due.send):
@@ -349,12 +342,7 @@ class CameraReplayNode(GapTrackingNode, Node):
         out = {**self.schedule.figures(), "elapsed_s": elapsed,
                "frames_per_s": self.schedule.sent / max(elapsed, 1e-9),
                "started_unix_s": self._started_unix_s, "finished_unix_s": self._finished_unix_s}
-        if self._truths:
-            cl = closed_loop_figures(np.array(self._truths),
-                                     np.arange(len(self._truths)) * self.camera.period_s)
-            out.update(beam_on_gap=float(cl["beam_on_gap_fraction"]),
-                       max_abs_deviation_mm=float(cl["max_abs_deviation_mm"]))
-        return out
+        return {**out, **self.source.figures()}
 
     def report(self) -> dict[str, Any]:
         """The run report: the node's counters and the replay's figures."""
@@ -382,144 +370,17 @@ class CameraReplayNode(GapTrackingNode, Node):
                 t.cancel()
         self._frames = None
 
-    # ------------------------------------------------------------- sources
-    def _preload(self, bag: BagReader) -> list[tuple[int, bytes, bytes | None]] | None:
-        """The bag's frames in memory when it is at most ``preload_mb`` (no frame then
-        waits for the disk or the MCAP decoder), else None: read as it plays."""
-        if bag.size_bytes > self.preload_mb * 1e6:
-            self.get_logger().info(f"bag larger than preload_mb ({self.preload_mb:g} MB): "
-                                   "read as it plays")
-            return None
-        t0 = time.monotonic()
-        frames = list(self._bag_pass(bag))
-        self.get_logger().info(f"{len(frames)} frames read into memory in "
-                               f"{time.monotonic() - t0:.1f} s")
-        return frames
-
-    def _laps(self, bag: BagReader, frames: list[tuple[int, bytes, bytes | None]] | None
-              ) -> Iterator[tuple[int, bytes, bytes | None]]:
-        """(stamp, image CDR, truth CDR or None), loop_count times, from start_offset_s;
-        each further loop's stamps shifted by the loop's length, so they keep increasing."""
-        for lap in range(self.loop_count):
-            first = None
-            for ps, raw, truth in frames if frames is not None else self._bag_pass(bag):
-                first = ps if first is None else first
-                if ps - first < self.start_offset_s * NS:
-                    continue
-                if lap == 0:
-                    yield ps, raw, truth
-                    continue
-                s = ps + lap * self._lap_ns
-                yield s, wire.with_stamp(raw, s), wire.with_stamp(truth, s) if truth else None
-            if lap == 0:
-                self._lap_ns = (ps - first + self._period_ns) if first is not None else 0
-
-    @staticmethod
-    def _bag_pass(bag: BagReader) -> Iterator[tuple[int, bytes, bytes | None]]:
-        """One pass over the bag: (stamp, image CDR, its ground truth's CDR or None)."""
-        for stamp, image, truth in paired_messages(bag):
-            yield stamp, image.raw, truth.raw if truth is not None else None
-
     @property
     def _period_ns(self) -> int:
         return int(round(NS / self.camera.frame_rate_hz))
 
-    def _count(self) -> int:
-        if self.mode == "closed_loop":
-            return get_scenario(self.scenario_name).n_frames
-        with BagReader(self.bag) as bag:
-            return bag.count(topics.IMAGE) * self.loop_count
-
-    def _sent(self, stamp: int, sent_ns: int, due_ns: int | None) -> None:
-        """After a frame due at due_ns (None: no due time) went out at sent_ns: the
-        schedule told, the send-time probe, the count."""
-        self.schedule.sent_frame(stamp, time.monotonic_ns(), sent_ns, due_ns)
-        if not self.wall_clock:  # on the wall clock the stamp is the exposure time itself
-            self.pub_sent.publish(wire.time_reference(stamp, self.camera.frame_id,
-                                                      sent_ns, "camera_replay"))
-        self.diag.count("frames")
-
-    def _tick_clock(self, stamp: int) -> None:
-        """With ``publish_clock``: /clock at the frame's stamp, before the frame goes out,
-        so a node on ``use_sim_time`` takes each frame at or after its own time."""
-        if self.pub_clock is not None:
-            c = Clock()
-            c.clock.sec, c.clock.nanosec = stamp // NS, stamp % NS
-            self.pub_clock.publish(c)
-            self.bus.tick_clock(stamp)  # the nodes of this process hear the frame at once
-
-    def _publish_bag_frames(self) -> Iterator[int]:
-        """The first step opens the bag (and reads it into memory): -1; each further one
-        publishes a frame (image, probe, truth) and gives its stamp."""
-        with BagReader(self.bag) as bag:
-            bag.require(topics.IMAGE, topics.IMAGE_TYPE)
-            frames = self._preload(bag)
-            yield -1
-            for stamp, raw, truth in self._laps(bag, frames):
-                due = self.schedule.due_ns()
-                self._tick_clock(stamp)
-                sent = time.time_ns()  # the probe's time: before the image (and, in this
-                self.pub_image.publish(raw)  # process, the tracking of it) goes out
-                self._sent(stamp, sent, due)
-                if truth is not None:
-                    self.pub_truth.publish(truth)
-                yield stamp
-
-    def _prepare_closed_loop(self) -> None:
-        """Everything the closed loop needs before the first frame: the scenario, the
-        seam and robot error series, a renderer whose pixel kernels are compiled and warm."""
-        scenario = get_scenario(self.scenario_name)
-        seed = scenario.seed if self.seed < 0 else self.seed
-        warm = IrCameraRenderer(self.camera, self.renderer_params, seed)
-        for _ in range(20):
-            draws, base = warm.prepare()
-            warm.finish_background(draws, base, 0.0)
-        renderer = IrCameraRenderer(self.camera, self.renderer_params, seed)
-        # What does not depend on the head is rendered now, before the first frame:
-        # per frame only the rows the ridge and the keyhole reach remain.
-        t0 = time.monotonic()
-        rate = self.camera.frame_rate_hz
-        ahead = [renderer.prepare(scenario.occlusion_at(k), scenario.weld_at(k, rate))
-                 for k in range(scenario.n_frames)]
-        self.get_logger().info(f"closed loop: {len(ahead)} frame backgrounds rendered ahead "
-                               f"in {time.monotonic() - t0:.1f} s")
-        self._world = (scenario, renderer, ahead, scenario.seam_mm(rate),
-                       scenario.robot_error_mm(rate, seed))
-
-    def _truth_at(self, k: int, stamp: int) -> float:
-        """Closed loop: the true deviation (mm) at frame k's exposure: seam - head - robot."""
-        _, _, _, seam, robot = self._world
-        return float(seam[k] - self.head.at(stamp, 0.0) - robot[k])
-
-    def _drop(self) -> bool:
-        """Wall clock: the camera's buffer lost the next frame; the beam's deviation at its
-        exposure still counts (beam on gap is over every exposure). False: none was left."""
-        k = self.schedule.handled
-        if k >= len(self._world[2]):
+    def _drop_frame(self) -> bool:
+        """Wall clock: the camera's buffer lost the next frame. False: none was left."""
+        assert isinstance(self.source, WeldFrames)
+        if not self.source.drop(self.schedule):
             return False
-        self._truths.append(self._truth_at(k, self.schedule.dropped_frame()))
-        self._world[2][k] = None
         self.diag.count("dropped_frames")
         return True
-
-    def _closed_loop_frames(self) -> Iterator[int]:
-        scenario, renderer, ahead, _, _ = self._world
-        rate = self.camera.frame_rate_hz
-        cam = self.camera
-        while (k := self.schedule.handled) < scenario.n_frames:
-            due = self.schedule.due_ns()
-            stamp = due if due is not None and self.wall_clock else frame_stamp_ns(k, rate)
-            truth = self._truth_at(k, stamp)
-            draws, base = ahead[k]
-            ahead[k] = None  # type: ignore[call-overload]  # free it as it is used
-            frame = renderer.finish_background(draws, base, truth)
-            self._tick_clock(stamp)
-            sent = time.time_ns()
-            self.pub_image.publish(wire.image(stamp, cam.frame_id, "mono8", frame))
-            self._truths.append(truth)
-            self._sent(stamp, sent, due)
-            self.pub_truth.publish(wire.point_stamped(stamp, self.seam_frame, truth * MM))
-            yield stamp
 
 
 def main(args: list[str] | None = None) -> int:

@@ -40,7 +40,6 @@ is its last: estimates still drained after it are counted
 
 from __future__ import annotations
 
-import math
 import time
 from typing import Any, Callable
 
@@ -55,8 +54,8 @@ from std_srvs.srv import SetBool
 
 from gap_tracking import topics, wire
 from gap_tracking.command.ages import CommandAges
-from gap_tracking.command.controller import (Command, OffsetController, frame_age_s,
-                                             on_clock)
+from gap_tracking.command.controller import Command, OffsetController, twist_mm_s
+from gap_tracking.command.supervisor import Event, Motion, StampClock, Supervisor
 from gap_tracking.config import CommandParams
 from gap_tracking.wire import wire_stamp_ns
 from gap_tracking.nodes.common.diagnostics import Diagnostics
@@ -67,7 +66,7 @@ from gap_tracking.nodes.common.params import (declare_read_only, declare_section
 from gap_tracking.nodes.common.process import GapTrackingNode, run_nodes
 from gap_tracking.nodes.common.qos import END_QOS, STATE_QOS, STREAM_QOS, command_qos
 from gap_tracking.nodes.common.readiness import Readiness
-from gap_tracking.units import MM, NS
+from gap_tracking.units import MM
 
 WATCHDOG_CHECK_HZ = 200.0
 # On stop: how long the last (rest) command may take to be acknowledged, on both command
@@ -78,31 +77,25 @@ REST_ACK_S = 3.0
 
 
 class OffsetCommandNode(GapTrackingNode, LifecycleNode):
-    """Turns estimates into robot correction commands, while active."""
+    """Turns estimates into robot correction commands, while active: an adapter over the
+    law (``OffsetController``) and the safety states (``command.supervisor``)."""
 
     def __init__(self, bus: LocalBus | None = None) -> None:
         super().__init__("offset_command")
-        self.lifecycle_state = "unconfigured"
-        self.params = declare_section(self, "command", CommandParams)
+        self.params = p = declare_section(self, "command", CommandParams)
         self.controller = OffsetController(self.params)
         self.diag = Diagnostics(self, "offset command", self.params.hardware_id)
-        p = self.params
+        clock = StampClock.named(declare_read_only(
+            self, "frame_clock", "auto", "the clock the frames are stamped on: node (a live "
+            "camera), frame (a replayed bag, lock-step) or auto (node when at most 1 s old)"
+            ).value)
+        self.supervisor = Supervisor(p.watchdog_s, clock)
         self.ready = Readiness(self, "offset_command", {
             "command.source": p.source, "command.publish_twist": p.publish_twist,
             "command.publish_offset": p.publish_offset,
             "command.twist_position_gain_per_s": p.twist_position_gain_per_s}, bus)
         self.head_feed = HeadFeed(self.diag)
         self.head = self.head_feed.history
-        self.last_stamp = 0
-        self.frames_on_clock = True  # the last frame was stamped on this node's clock
-        # When the newest valid estimate's frame was exposed (steady_s): its receipt
-        # time less its age, so delivery delays never lengthen the watchdog's time.
-        self.last_good_wall: float | None = None
-        self.watchdog_active = False
-        self.stopped = False  # on_stop sent the rest command: nothing is commanded after it
-        self.stale = False  # the last frame was older than watchdog_s
-        self.frame_watchdog = False  # the law's state was "watchdog" at the last frame
-        self.end_of_stream_ns: int | None = None
         self.ages = CommandAges()  # each command's frame age, for the run's figures
         # Commands leave for the robot before anything else of the frame is done.
         qos = command_qos(p.deadline_s)
@@ -122,52 +115,60 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         take_live_parameters(self, "command", lambda: self.params, self._retune)
         self.create_timer(1.0 / WATCHDOG_CHECK_HZ, self.on_watchdog)
         self._deadline: Timer | None = None  # one check at the watchdog's exact deadline
-        self.ready.gate = lambda: self.lifecycle_state == "active"
+        self.ready.gate = lambda: self.supervisor.moving
         if declare_read_only(self, "autostart", False, "configure and activate at start "
                              "(else a lifecycle manager does)").value:
             self.trigger_configure()
             self.trigger_activate()
 
+    @property
+    def lifecycle_state(self) -> str:
+        """unconfigured, inactive, active (watchdog and end of stream too), stopped (the
+        process is stopping: nothing moves again) or finalized."""
+        return "active" if self.supervisor.moving else self.supervisor.state.value
+
     # ------------------------------------------------------------ lifecycle
     def on_configure(self, state: State) -> TransitionCallbackReturn:
         """Parameters and endpoints are in place from construction: nothing to load."""
-        self.lifecycle_state = "inactive"
+        self.supervisor.step(Event.CONFIGURE)
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
         """Command motion from the next estimate on, from the held setpoint."""
         self.controller.reset(self.controller.offset_mm)
-        self.lifecycle_state = "active"
+        self.supervisor.step(Event.ACTIVATE)
         self.get_logger().info("active: commanding motion")
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state: State) -> TransitionCallbackReturn:
         """Leave the robot at rest: one zero-velocity command at the held setpoint."""
         self._rest("inactive")
-        self.lifecycle_state = "inactive"
+        self.supervisor.step(Event.DEACTIVATE)
         self.get_logger().info("inactive: no motion commanded")
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state: State) -> TransitionCallbackReturn:
         """Back to unconfigured; the setpoint stays where it was held."""
-        self.lifecycle_state = "unconfigured"
+        self.supervisor.step(Event.CLEANUP)
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: State) -> TransitionCallbackReturn:
         """Finalized: at rest if it was moving."""
-        if self.lifecycle_state == "active":
+        if self.supervisor.moving:
             self._rest("stopped")
-        self.lifecycle_state = "finalized"
+        self.supervisor.step(Event.SHUTDOWN)
         return TransitionCallbackReturn.SUCCESS
 
     def _rest(self, why: str) -> None:
-        if self.last_good_wall is not None:
-            self._publish(Command(0.0, self.controller.offset_mm, why), self.last_stamp)
+        if self.supervisor.last_good_s is not None:
+            self._publish(Command(0.0, self.controller.offset_mm, why),
+                          self.supervisor.last_stamp_ns)
 
     def _retune(self, params: CommandParams) -> None:
         """New gains and limits (set through the parameter services), from the next frame."""
         self.controller.retune(params)
         self.params = params
+        self.supervisor.watchdog_s = params.watchdog_s
 
     def on_head(self, raw: bytes) -> None:
         """Stamped position feedback (m)."""
@@ -190,50 +191,42 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         msg = self.diag.read(reader, raw)
         if msg is None:
             return
-        if self.stopped:
-            self.diag.count("frames_after_stop")  # drained after the rest command
-            return
-        if self.lifecycle_state != "active":
-            self.diag.count("inactive_frames")  # not commanded: the node is not active
+        sup = self.supervisor
+        refused = sup.refused()
+        if refused is not None:
+            self.diag.count(refused)  # not commanded: stopped, or not active
             return
         stamp, _, value = msg
         now_ns = self.now_ns()
-        age_s = frame_age_s(stamp, now_ns)
+        age_s = sup.age_s(stamp, now_ns)
         cmd = law(value / MM, stamp, age_s)
         if cmd.state == "stale":
             self.diag.count("stale_frames")
-            if not self.stale:
-                self.diag.say("stale", "warning",
-                              f"frame {age_s * 1e3:.0f} ms old (> command.watchdog_s): the "
-                              "tracker is behind the camera; braking and holding until "
-                              "frames are fresh again")
-            self.stale = True
-        elif math.isfinite(value):
-            self.last_good_wall = self.steady_s() - age_s
-            self.stale = False
-            if self.watchdog_active:
-                self.watchdog_active = False
-                self.get_logger().info("estimates are back: tracking resumed")
-        elif not on_clock(stamp, now_ns) and self.last_good_wall is not None:
-            # Frame time: the law has braked and holds on this frame's stamp, as
-            # offline; the wall-clock watchdog is for estimates that stop coming.
-            self.last_good_wall = self.steady_s()
-            if cmd.state == "watchdog" and not self.frame_watchdog:
-                self.diag.count("watchdog_trips")
-                self.get_logger().warning(
-                    f"no valid estimate for more than {self.params.watchdog_s:.3f} s of frame "
-                    "time: motion stopped, offset held")
-        self.frame_watchdog = cmd.state == "watchdog"
-        self.last_stamp = stamp
-        self.frames_on_clock = on_clock(stamp, now_ns)
+        for said in sup.commanded(cmd, value, stamp, now_ns, age_s, self.steady_s()):
+            self._say(said, age_s)
         self.diag.stage(time.perf_counter() - t0)
         self._publish(cmd, stamp)
         self.pub_sent.publish(wire.time_reference(stamp, self.params.command_frame_id,
                                                   time.time_ns(), "offset_command"))
-        if self.frames_on_clock:  # the frame's age as its command leaves (0 is one on
+        if sup.frames_on_clock:  # the frame's age as its command leaves (0 is one on
             # bag time: the /clock of its own stamp)
             self.diag.latency(age_s)
             self.ages.add(age_s, stamp)
+
+    def _say(self, what: str, age_s: float) -> None:
+        """Log (and count) what the supervisor saw change at a frame."""
+        if what == "stale":
+            self.diag.say("stale", "warning",
+                          f"frame {age_s * 1e3:.0f} ms old (> command.watchdog_s): the "
+                          "tracker is behind the camera; braking and holding until "
+                          "frames are fresh again")
+        elif what == "resumed":
+            self.get_logger().info("estimates are back: tracking resumed")
+        else:  # the law's watchdog, on frame time
+            self.diag.count("watchdog_trips")
+            self.get_logger().warning(
+                f"no valid estimate for more than {self.params.watchdog_s:.3f} s of frame "
+                "time: motion stopped, offset held")
 
     def report(self) -> dict[str, Any]:
         """The run report: the node's counters and the frames' exposure-to-command ages."""
@@ -245,8 +238,9 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         how old the frames were when their commands left. Nothing is commanded after
         it: not the estimates still drained, not the watchdog's braking (which would
         move the setpoint on from where the rest command held it)."""
-        self.stopped = True  # from here on only the rest command below is written
-        if self.lifecycle_state == "active":
+        moving = self.supervisor.moving
+        self.supervisor.step(Event.STOP)  # from here on only the rest command below
+        if moving:
             self._rest("stopped")
             deadline = time.monotonic() + REST_ACK_S
             for pub in (self.pub_offset, self.pub_twist):
@@ -258,7 +252,7 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
 
     def on_end_of_stream(self, msg: Header) -> None:
         """The camera's stream ended cleanly after the frame stamped msg.stamp."""
-        self.end_of_stream_ns = wire_stamp_ns(msg.stamp)
+        self.supervisor.end_of_stream_ns = wire_stamp_ns(msg.stamp)
 
     def _check_at_deadline(self) -> None:
         assert self._deadline is not None
@@ -270,67 +264,46 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
         the periodic check, or, once the deadline is nearer than one check period, from a
         one-off timer set to it (so the stop comes at watchdog_s, not up to a period later;
         a timer re-armed by every estimate instead had left the watchdog silent)."""
-        if self.stopped:
+        sup = self.supervisor
+        if sup.state is Motion.STOPPED:
             return
-        if self.lifecycle_state != "active":
-            self.diag.values["state"] = self.lifecycle_state
-            self.diag.level, self.diag.message = DiagnosticStatus.OK, self.lifecycle_state
+        look = sup.look(self.steady_s())
+        if look is None:
+            if not sup.moving:
+                self.diag.values["state"] = self.lifecycle_state
+                self.diag.level, self.diag.message = DiagnosticStatus.OK, self.lifecycle_state
             return
-        if self.last_good_wall is None:
-            return
-        quiet = self.steady_s() - self.last_good_wall
-        remaining = self.params.watchdog_s - quiet
-        if not self.watchdog_active and 0.0 < remaining <= 1.0 / WATCHDOG_CHECK_HZ:
+        if sup.state is Motion.ACTIVE and 0.0 < look.remaining_s <= 1.0 / WATCHDOG_CHECK_HZ:
             if self._deadline is not None:
                 self.destroy_timer(self._deadline)
-            self._deadline = self.create_timer(remaining + 1e-4, self._check_at_deadline)
-        self.diag.values["since_last_estimate_s"] = f"{quiet:.3f}"
-        ended = self.end_of_stream_ns is not None and self.last_stamp >= self.end_of_stream_ns
-        if quiet > self.params.watchdog_s and self.controller.enabled:
-            if not self.watchdog_active:
-                self.watchdog_active = True
-                if ended:
+            self._deadline = self.create_timer(look.remaining_s + 1e-4, self._check_at_deadline)
+        self.diag.values["since_last_estimate_s"] = f"{look.quiet_s:.3f}"
+        if look.event is not None:
+            if sup.step(look.event) is Motion.ACTIVE:
+                if sup.state is Motion.ENDED:
                     self.get_logger().info("end of stream: motion stopped, offset held")
                 else:
                     self.diag.count("watchdog_trips")
-                    self.get_logger().warning(
-                        f"no valid estimate for {quiet:.3f} s: motion stopped, offset held")
-            # The law's clock is the frames'. Frames stamped on this node's clock: the
-            # quiet time is theirs too. Frames in frame time (a replay, lock-step): the
-            # tick takes that clock only as far as braking needs, so the frames that
-            # come after are not behind it (they would move nothing until they passed it).
-            ahead = quiet if self.frames_on_clock else min(quiet, self.controller.braking_s())
-            cmd = self.controller.tick(self.last_stamp / NS + ahead)
-            if ended:
-                cmd = Command(cmd.velocity_mm_s, cmd.offset_mm, "end of stream")
-            self._publish(cmd, self.last_stamp)
-        state = self.controller.state  # "watchdog" too when frames in frame time say so
-        if self.watchdog_active:
-            state = "end of stream" if ended else "watchdog"
+                    self.get_logger().warning(f"no valid estimate for {look.quiet_s:.3f} s: "
+                                              "motion stopped, offset held")
+            cmd = self.controller.tick(sup.tick_s(look.quiet_s, self.controller.braking_s()))
+            if sup.state is Motion.ENDED:
+                cmd = Command(cmd.velocity_mm_s, cmd.offset_mm, sup.state.value)
+            self._publish(cmd, sup.last_stamp_ns)
+        state = sup.label(self.controller.state)  # "watchdog" too when frame time says so
         self.diag.values["state"] = state
         fault = state == "watchdog"
         self.diag.level = DiagnosticStatus.ERROR if fault else DiagnosticStatus.OK
         self.diag.message = ("watchdog: no valid estimates, motion stopped" if fault else
-                             "end of stream" if self.watchdog_active else "ok")
-
-    def _twist_mm_s(self, cmd: Command) -> float:
-        """The velocity command: the setpoint's own velocity, plus a correction toward the
-        setpoint by how far the head (its newest feedback) lags it, so an axis that
-        integrates velocity commands stays on the setpoint; within the velocity limit."""
-        p = self.params
-        newest = self.head.newest_ns
-        if newest is None or p.twist_position_gain_per_s <= 0 or cmd.velocity_mm_s == 0.0 \
-                and cmd.state in ("holding", "watchdog", "stopped", "end of stream"):
-            return cmd.velocity_mm_s  # at rest means zero, whatever the lag
-        head = self.head.at(newest).position_mm or 0.0
-        v = cmd.velocity_mm_s + p.twist_position_gain_per_s * (cmd.offset_mm - head)
-        return min(max(v, -p.max_velocity_mm_s), p.max_velocity_mm_s)
+                             "end of stream" if sup.state is Motion.ENDED else "ok")
 
     def _publish(self, cmd: Command, stamp: int) -> None:
         frame_id = self.params.command_frame_id
         if self.pub_twist is not None:
-            self.pub_twist.publish(wire.twist_stamped(stamp, frame_id,
-                                                      self._twist_mm_s(cmd) * MM))
+            newest = self.head.newest_ns  # the head's newest feedback, if any
+            head_mm = None if newest is None else self.head.at(newest).position_mm
+            self.pub_twist.publish(wire.twist_stamped(
+                stamp, frame_id, twist_mm_s(cmd, head_mm, self.params) * MM))
         if self.pub_offset is not None:
             self.pub_offset.publish(wire.point_stamped(stamp, frame_id, cmd.offset_mm * MM))
         self.diag.count("commands")

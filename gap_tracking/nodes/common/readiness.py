@@ -106,6 +106,36 @@ class Readiness:
             self.pub.publish(Header(frame_id=self.node.get_name()))
 
 
+class StartGate:
+    """What a frame source waits for before its first frame: ``wait_topics`` ({topic: n}
+    subscribers in the ROS graph or served in the process), its own ``Readiness`` (its
+    writers matched in DDS) and the nodes named in ``wait_ready`` having said on
+    topics.GRAPH_READY that theirs are."""
+
+    def __init__(self, ready: Readiness, wait_topics: Mapping[str, int],
+                 wait_ready: Sequence[str]) -> None:
+        self.ready = ready
+        self.wait_topics = dict(wait_topics)
+        self.wait_ready = [n for n in wait_ready if n]
+        self.ready_nodes: set[str] = set()
+        ready.node.create_subscription(Header, topics.relative(topics.GRAPH_READY),
+                                       self._on_ready, 10)
+
+    def _on_ready(self, msg: Header) -> None:
+        self.ready_nodes.add(msg.frame_id)
+
+    def _subscribers(self, topic: str) -> int:
+        return (self.ready.node.count_subscribers(topics.relative(topic))
+                + self.ready.local_readers.get(topic, 0))
+
+    def missing(self) -> list[str]:
+        """What is not there yet, e.g. ['/camera/ir/image_raw subscribers (0/1)']."""
+        out = [f"{t} subscribers ({self._subscribers(t)}/{n})"
+               for t, n in self.wait_topics.items() if self._subscribers(t) < n]
+        return out + self.ready.missing() + [f"{name} not ready" for name in self.wait_ready
+                                             if name not in self.ready_nodes]
+
+
 def topic_counts(items: Sequence[str]) -> dict[str, int]:
     """{topic: n} from parameters like "/topic:n" ("/topic" alone: n = 1; "" skipped)."""
     out = {}
