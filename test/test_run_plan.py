@@ -138,3 +138,20 @@ def test_in_a_part_of_the_graph_a_reader_expects_the_writer_elsewhere() -> None:
     whole = _plan("--bag", str(Path(__file__)))  # the whole graph: its own writers only
     assert whole.params["/gap_measurement"]["expect_writers"] == [f"{topics.IMAGE}:1"]
     assert "expect_writers" not in whole.params["/camera_replay"]  # open loop: no head
+
+
+def test_the_graphs_conditions_read_each_nodes_typed_modes() -> None:
+    """A node's modes come from the parameters it declares (a missing one is named), and
+    the table answers the same for them as for the parameter values."""
+    from gap_tracking import graph
+    params = _plan("--scenario", "sine", "--deployment", "single").params
+    values = {"command.source": "path", "command.publish_twist": True,
+              "command.publish_offset": False, "command.twist_position_gain_per_s": 20.0}
+    modes = graph.modes_of("offset_command", values)
+    assert modes == graph.CommandModes("path", True, False, 20.0)
+    assert graph.endpoints("offset_command", modes) == graph.endpoints("offset_command", values)
+    assert topics.HEAD_POSITION in {e.topic for e in graph.endpoints("offset_command", modes)}
+    with pytest.raises(KeyError, match="command.source"):
+        graph.modes_of("offset_command", {"source": "path"})
+    replay = graph.modes_of("camera_replay", params["/camera_replay"])
+    assert replay.wall_clock and replay.closed_loop

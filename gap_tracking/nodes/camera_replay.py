@@ -49,6 +49,7 @@ from std_msgs.msg import Header
 from std_srvs.srv import SetBool, Trigger
 
 from gap_tracking import topics, wire
+from gap_tracking.graph import ReplayModes
 from gap_tracking.camera.scenarios import get_scenario
 from gap_tracking.camera.schedule import BUFFER_FRAMES, LATE_NS, replay_line
 from gap_tracking.camera.sources import BagFrames, ReplayOptions, WeldFrames
@@ -166,8 +167,8 @@ class CameraReplayNode(GapTrackingNode, Node):
             self.source = WeldFrames(world, o.wall_clock, self.head.at,
                                      (self.camera.frame_id, seam_frame))
 
-        self.ready = Readiness(self, "camera_replay",
-                               {"mode": self.mode, "lockstep": self.lockstep}, bus)
+        self.ready = Readiness(self, "camera_replay", ReplayModes(self.mode, self.lockstep),
+                               bus)
         self.out = FrameOut(self, p["publish_clock"])
         self._last_stamp = 0
         self._frames: Iterator[int] | None = None  # each step publishes a frame: its stamp

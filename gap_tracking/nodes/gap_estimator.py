@@ -28,6 +28,7 @@ from rclpy.lifecycle import LifecycleNode
 from std_srvs.srv import Trigger
 
 from gap_tracking import topics, wire
+from gap_tracking.graph import EstimatorModes
 from gap_tracking.config import (CameraGeometry, CompensatorParams, FilterParams, FrameIds,
                                  resolve_beside)
 from gap_tracking.errors import GapTrackingError
@@ -84,9 +85,8 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
             self, "use_head_position", True,
             "use /welding_head/position as the known input").value
         self.age = FrameAgeGuard(self, self.diag, "measurements")
-        self.ready = Readiness(self, "gap_estimator", {
-            "use_head_position": self.use_head, "publish_filters": self.publish_filters,
-            "filter.run_kf": params.run_kf}, bus)
+        self.ready = Readiness(self, "gap_estimator", EstimatorModes(
+            self.use_head, self.publish_filters, params.run_kf), bus)
         params = replace(params, run_kf=params.run_kf and self.publish_filters)
         # Every code path once before the first frame (kernels load on first use):
         # tracking, a jump, frames without a measurement, a track loss and its recovery.

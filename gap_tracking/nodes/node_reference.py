@@ -10,10 +10,13 @@ scenario's first frames; nothing is published).
 from __future__ import annotations
 
 import ast
+import dataclasses
 import inspect
 import json
+import re
 import shutil
 import sys
+import textwrap
 from typing import Any
 
 import rclpy
@@ -92,12 +95,27 @@ def _range(d: ParameterDescriptor) -> str:
     return ""
 
 
+def _in_params(node: str, text: str) -> str:
+    """A condition on ``node``'s modes (``m.x``) in its parameters' names: a field as the
+    parameter it is read from, a property as its own expression."""
+    cls = graph.MODES[node]
+    params = {f.name: f.metadata.get("param", f.name) for f in dataclasses.fields(cls)}
+
+    def name(match: re.Match[str]) -> str:
+        attr = match.group(1)
+        if attr in params:
+            return params[attr]
+        body = ast.parse(textwrap.dedent(inspect.getsource(getattr(cls, attr).fget)))
+        return _in_params(node, ast.unparse(body.body[0].body[-1].value))  # type: ignore
+
+    return re.sub(r"\b(?:m|self)\.(\w+)", name, text)
+
+
 def conditions() -> dict[tuple[str, str, bool], str]:
     """Each endpoint of the graph's table with a condition: the condition, as written in
-    gap_tracking/graph.py (``p["x"]`` shown as ``x``)."""
+    gap_tracking/graph.py, in the node's parameter names (``m.run_kf`` shown as
+    ``filter.run_kf``)."""
     tree = ast.parse(inspect.getsource(graph))
-    named = {f.name: ast.unparse(f.body[-1].value) for f in tree.body  # type: ignore
-             if isinstance(f, ast.FunctionDef) and isinstance(f.body[-1], ast.Return)}
     table = next(n for n in tree.body if isinstance(n, ast.AnnAssign) and
                  getattr(n.target, "id", "") == "GRAPH")
     out = {}
@@ -107,12 +125,8 @@ def conditions() -> dict[tuple[str, str, bool], str]:
         when = call.args[2] if len(call.args) > 2 else None
         if when is None:
             continue
-        text = named.get(getattr(when, "id", ""), None) or ast.unparse(
-            when.body if isinstance(when, ast.Lambda) else when)
-        for key in ("p['", 'p["'):
-            text = text.replace(key, "")
-        text = text.replace("']", "").replace('"]', "")
-        out[(node, topic, call.func.id == "_pub")] = text
+        text = ast.unparse(when.body if isinstance(when, ast.Lambda) else when)
+        out[(node, topic, call.func.id == "_pub")] = _in_params(node, text)
     return out
 
 

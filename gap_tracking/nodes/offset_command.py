@@ -53,6 +53,7 @@ from std_msgs.msg import Header
 from std_srvs.srv import SetBool
 
 from gap_tracking import topics, wire
+from gap_tracking.graph import CommandModes
 from gap_tracking.command.ages import CommandAges
 from gap_tracking.command.controller import Command, OffsetController, twist_mm_s
 from gap_tracking.command.supervisor import Event, Motion, StampClock, Supervisor
@@ -90,10 +91,8 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
             "camera), frame (a replayed bag, lock-step) or auto (node when at most 1 s old)"
             ).value)
         self.supervisor = Supervisor(p.watchdog_s, clock)
-        self.ready = Readiness(self, "offset_command", {
-            "command.source": p.source, "command.publish_twist": p.publish_twist,
-            "command.publish_offset": p.publish_offset,
-            "command.twist_position_gain_per_s": p.twist_position_gain_per_s}, bus)
+        self.ready = Readiness(self, "offset_command", CommandModes(
+            p.source, p.publish_twist, p.publish_offset, p.twist_position_gain_per_s), bus)
         self.head_feed = HeadFeed(self.diag)
         self.head = self.head_feed.history
         self.ages = CommandAges()  # each command's frame age, for the run's figures

@@ -23,6 +23,7 @@ from geometry_msgs.msg import PointStamped, TwistStamped
 from rclpy.node import Node
 
 from gap_tracking import topics, wire
+from gap_tracking.graph import ServoModes
 from gap_tracking.config import FrameIds, ServoParams
 from gap_tracking.nodes.common.diagnostics import Diagnostics
 from gap_tracking.nodes.common.local_bus import LocalBus
@@ -47,7 +48,7 @@ class ServoSimNode(GapTrackingNode, Node):
         self.params = p
         self.axis = ServoAxis(p)
         self.diag = Diagnostics(self, "simulated axis", SERVO_HARDWARE_ID)
-        self.ready = Readiness(self, "servo_sim", {"servo.input": p.input}, bus)
+        self.ready = Readiness(self, "servo_sim", ServoModes(p.input), bus)
         self.last_ns = 0
         self.next_publish_ns = 0
         self.cycle_ns = int(round(NS / p.publish_rate_hz))

@@ -28,13 +28,15 @@ class Readiness:
     replay starts once every node it waits for (``wait_ready``) has said so.
     """
 
-    def __init__(self, node: Node, role: str | None = None,
-                 modes: Mapping[str, Any] | None = None, bus: LocalBus | None = None) -> None:
+    def __init__(self, node: Node, role: str | None = None, modes: graph.Modes = None,
+                 bus: LocalBus | None = None) -> None:
         self.node = node
         self.bus = LocalBus() if bus is None else bus  # the process's in-process delivery
         # A node of the graph (``role``: its name in gap_tracking.graph) creates a data
-        # endpoint only where the graph's table says, with ``modes`` its parameter values.
-        self.role, self.modes = role, dict(modes or {})
+        # endpoint only where the graph's table says, in its ``modes`` (graph.MODES).
+        self.role = role
+        self.modes = graph.modes_of(role, modes if modes is not None else {}) \
+            if role is not None else None
         self.readers = topic_counts(declare_read_only(node, "expect_readers", [""]).value)
         self.writers = topic_counts(declare_read_only(node, "expect_writers", [""]).value)
         self.matched_readers: dict[str, int] = {}
