@@ -160,10 +160,6 @@ class Launcher:
                          or "older than max_frame_age_s" in line
                          or "error" in line.lower() or "warn" in line.lower()):
                 print(f"[{child.name}] {line}", flush=True)
-            if "did NOT keep real time" in line and self.spec.deployment == "per-node":
-                print("launch: one process per node did not keep real time here; "
-                      "--deployment cell runs measurement, estimator and command in one "
-                      "process", flush=True)
 
     def stop(self, child: Child, grace_s: float = STOP_GRACE_S) -> None:
         """SIGINT, then SIGKILL after a grace period."""
@@ -228,6 +224,10 @@ class Launcher:
                     for line in list(child.tail)[-15:]:
                         print(f"  {line}", file=sys.stderr)
             return 1
+        replay = nodes.get("camera_replay", {}).get("replay", {})
+        if replay.get("kept_real_time") is False and spec.deployment == "per-node":
+            print("launch: one process per node did not keep real time here; --deployment "
+                  "cell runs measurement, estimator and command in one process", flush=True)
         if figures is not None:
             from gap_tracking.recorded_run import run_summary
             print(run_summary(spec.record, figures), flush=True)

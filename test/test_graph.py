@@ -24,7 +24,7 @@ from conftest import probe_beside_nodes as _probe_beside_nodes
 from conftest import procs_on as _procs_on
 from gap_tracking import topics, wire
 from gap_tracking.bagio import BagReader, BagWriter
-from gap_tracking.config import CommandParams
+from gap_tracking.config import CommandParams, Config
 from gap_tracking.evaluation import load_run, run_values
 from gap_tracking.nodes.offset_command import WATCHDOG_CHECK_HZ
 
@@ -451,7 +451,8 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
         proc = subprocess.Popen([*CLI, "launch", "--scenario", "sine", "--domain-id",
                                  str(domain), "--record", str(tmp_path / "run"), "--wait-for",
                                  "/welding_head/cmd_offset:1", "--wait-for", "/gap/estimate:1",
-                                 "--deployment", _alone(victim), "--realtime"],
+                                 "--deployment", _alone(victim), "--realtime",
+                                 "--report", str(tmp_path / "report.json")],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 cwd=REPO)
         seen = _until_replay_started(proc)
@@ -466,8 +467,9 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
             if p is not None and p.poll() is None:
                 p.kill()
                 p.wait()
-    died = re.search(r"launch: (?:node|process of nodes) (\S+) died", err)
-    assert proc.returncode == 1 and died and victim in died.group(1).split("+"), err[-2000:]
+    failed = json.loads((tmp_path / "report.json").read_text())["failed"]
+    assert proc.returncode == 1 and failed and victim in failed.split("+"), err[-2000:]
+    assert f"launch: {'node' if '+' not in failed else 'process of nodes'} {failed} died" in err
     counts, late = (out.splitlines() + [""])[:2]
     n_est, n_cmd, held, moved_for_s, moving = counts.split()
     # About 2 s of tracking (> 500 estimates on a machine that takes every frame; 411
@@ -952,26 +954,29 @@ def test_a_12_bit_camera_runs_through_the_graph_with_its_bit_depth(tmp_path: Pat
 
 
 def test_the_estimator_node_says_which_vibration_it_found(scenario_bag: BagFactory,
-                                                          tmp_path: Path) -> None:
+                                                          tmp_path: Path,
+                                                          config: Config) -> None:
     """The vibration scenario replayed through the graph with the default config: the
     estimator node logs the 25 Hz mode it found (the launcher shows the line) and, once
     it moved by 1 %, as it was refined (no more), and the run still equals the offline
     one frame by frame."""
+    from gap_tracking.estimation.estimator import load_compensator
+    from gap_tracking.pipeline import run_offline
     bag = scenario_bag("vibration", 3001)
-    proc, _ = _launch("--bag", str(bag), "--lockstep", "--record", str(tmp_path / "graph"))
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    said = re.findall(r"vibration mode (found|refined): ([\d.]+) Hz, amplitude ([\d.]+) mm",
-                      proc.stdout)
-    assert said and said[0][0] == "found", proc.stdout[-3000:]
-    hz = [float(h) for _, h, _ in said]
+    proc, report = _launch_reported(tmp_path, "--bag", str(bag), "--lockstep", "--record",
+                                    str(tmp_path / "graph"))
+    said = report["nodes"]["gap_estimator"]["vibration"]
+    assert said and said[0]["change"] == "found", said
+    assert "vibration mode found: " in proc.stdout  # the launcher shows the line
+    hz = [e["hz"] for e in said]
     assert all(abs(b - a) > 0.01 * b for a, b in zip(hz, hz[1:])), said
-    offline = run_cli("offline", bag, "--out", tmp_path / "offline", "--quiet", check=True)
-    final = re.search(r"vibration mode found and modelled: ([\d.]+) Hz, amplitude ([\d.]+) "
-                      r"mm \(modelled from (\d+) ms into the run\)", offline.stdout)
-    # The log says a refined mode again once it moved 1 %; offline prints where it ended.
-    assert final and abs(float(final[1]) - float(said[-1][1])) <= 0.01 * float(final[1])
-    assert abs(float(final[1]) - 25.0) < 0.2 and abs(float(final[2]) - 0.02) < 0.003
-    assert int(final[3]) < 100  # the quick looks
+    final = run_offline(bag, tmp_path / "offline", config, load_compensator(config)[0],
+                        progress=False)
+    # The node says a refined mode again once it moved 1 %; offline gives where it ended.
+    assert abs(final["vibration_hz"] - hz[-1]) <= 0.01 * final["vibration_hz"]
+    assert abs(final["vibration_hz"] - 25.0) < 0.2
+    assert abs(final["vibration_amplitude_mm"] - 0.02) < 0.003
+    assert final["vibration_found_s"] < 0.1  # the quick looks
     graph, off = load_run(tmp_path / "graph"), load_run(tmp_path / "offline")
     assert np.array_equal(graph.methods["pf_bp"], off.methods["pf_bp"], equal_nan=True)
 

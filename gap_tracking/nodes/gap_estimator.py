@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import replace
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
@@ -112,6 +113,7 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
         self.create_service(Trigger, "~/reset", self.on_reset)
         self.vibration_said = None  # the vibration mode last reported in diagnostics
         self.vibration_logged_hz = math.nan  # ... and the frequency last logged
+        self.vibration_events: list[dict[str, Any]] = []  # what was logged, for the report
         self.diag.values["vibration_hz"] = f"{params.vibration_hz:g} (configured)" \
             if params.vibration_hz > 0 else "none found"
         self.ready.gate = lambda: self.active
@@ -130,6 +132,7 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
             self.diag.values["vibration_hz"] = "none found"
             self.diag.values.pop("vibration_amplitude_mm", None)
             if before is not None and self.estimator.vibrations_lost:
+                self.vibration_events.append({"change": "lost", "hz": before.hz})
                 self.get_logger().info(
                     f"vibration mode lost: {before.hz:.2f} Hz is no longer seen; the filter "
                     "goes on without it")
@@ -141,6 +144,8 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
             return
         self.vibration_logged_hz = mode.hz
         what = "found" if before is None else "refined"
+        self.vibration_events.append({"change": what, "hz": mode.hz,
+                                      "amplitude_mm": mode.amplitude_mm})
         self.get_logger().info(
             f"vibration mode {what}: {mode.hz:.2f} Hz, amplitude {mode.amplitude_mm:.4f} mm "
             f"(standing {mode.snr:.0f}x out of the noise); the filter models it")
@@ -198,6 +203,11 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
         self.diag.count("resets")
         response.success, response.message = True, "filter reset"
         return response
+
+    def report(self) -> dict[str, Any]:
+        """The run report: the node's counters, and the vibration modes it said it found,
+        refined (by more than REFINED_LOG_SHARE) and lost, in order."""
+        return {**super().report(), "vibration": self.vibration_events}
 
     def on_drained(self) -> None:
         """The inputs skipped as too old, if any; the looks' worker ended."""
