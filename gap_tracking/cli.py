@@ -203,7 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action=argparse.BooleanOptionalAction, default=None,
                    help="SCHED_FIFO + mlockall for the tracker's processes (needs root, "
                         "CAP_SYS_NICE or an rtprio limit; the first line says whether this "
-                        "machine allows it); default and --no-realtime: normal scheduling")
+                        "machine allows it); default: on with --nodes without camera_replay "
+                        "(beside a cell's camera) where allowed, else normal scheduling")
     p.add_argument("--debug-image", action=argparse.BooleanOptionalAction, default=None,
                    help="also publish /gap/debug_image and /gap/markers (at most 30 Hz, "
                         "for RViz); default: on with --nodes without camera_replay")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import ctypes
 import os
 import sys
+from typing import Any
 
 SCHED_ENV = "GAP_TRACKING_SCHED"  # "fifo:PRIORITY" or "nice:N", set per process by the launcher
 
@@ -124,6 +125,12 @@ class TailAccount:
             now, then = resource.getrusage(resource.RUSAGE_SELF), self._usage
             self.usage = {k: getattr(now, f"ru_{k}") - getattr(then, f"ru_{k}")
                           for k in ("minflt", "majflt", "nvcsw", "nivcsw")}
+
+    def figures(self) -> dict[str, Any]:
+        """The counts as data: gc passes by generation, their total and longest time (ms),
+        page faults (minor, major), context switches (voluntary, involuntary)."""
+        return {"gc_passes": list(self.passes), "gc_ms": sum(self.gc_ms),
+                "gc_longest_ms": max(self.gc_ms, default=0.0), **self.usage}
 
     def line(self) -> str:
         """One line: the passes, their total and longest time, the faults, the

@@ -40,6 +40,12 @@ def _reap(*procs: subprocess.Popen | None) -> None:
             p.wait()
 
 
+def _realtime_allowed() -> bool:
+    from gap_tracking.realtime import realtime_refused
+    from gap_tracking.run_plan import RT_PRIORITY
+    return realtime_refused(RT_PRIORITY) is None
+
+
 def _until_active(launch: subprocess.Popen) -> list[str]:
     """The launcher's lines until its lifecycle manager has said whether the cell's nodes
     are active (or the launcher ended); a camera driver's frames before it are dropped."""
@@ -173,7 +179,8 @@ def test_the_cells_part_of_the_graph_runs_beside_a_camera_and_a_robot_until_stop
     domain = fresh_domain()
     launch = subprocess.Popen(
         [*CLI, "launch", "--nodes", "gap_measurement,gap_estimator,offset_command",
-         "--namespace", "cell3", "--domain-id", str(domain), "--discovery", "localhost"],
+         "--namespace", "cell3", "--domain-id", str(domain), "--discovery", "localhost",
+         "--report", str(tmp_path / "report.json")],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO)
     try:
         said = _until_active(launch)
@@ -191,7 +198,12 @@ def test_the_cells_part_of_the_graph_runs_beside_a_camera_and_a_robot_until_stop
     got = json.loads(env_probe.stdout.strip().splitlines()[-1])
     assert launch.returncode == 0, out[-3000:]
     assert "running until SIGINT / SIGTERM" in out and "in namespace /cell3" in out
-    assert got["measured"] >= 1350, got  # 90 % of the 1500 frames
+    # Real-time by default beside a cell's camera, where allowed: the tracker takes its
+    # frames in time (skipped as too old otherwise: stale_frames in the report).
+    assert out.splitlines()[0].startswith("launch: real-time scheduling") or \
+        not _realtime_allowed(), out.splitlines()[0]
+    measurement = json.loads((tmp_path / "report.json").read_text())["nodes"]["gap_measurement"]
+    assert got["measured"] >= 1350, (got, measurement)  # 90 % of the 1500 frames
     # REP 103: the deviation is y in the seam frame (x along the weld, y across), not in
     # the camera's optical frame; the estimate's axes that are not estimated are unknown.
     assert got["frames"] == ["gap_seam"], got["frames"]

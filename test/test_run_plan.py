@@ -155,3 +155,23 @@ def test_the_graphs_conditions_read_each_nodes_typed_modes() -> None:
         graph.modes_of("offset_command", {"source": "path"})
     replay = graph.modes_of("camera_replay", params["/camera_replay"])
     assert replay.wall_clock and replay.closed_loop
+
+
+def test_beside_a_cells_camera_the_tracker_runs_real_time_where_allowed() -> None:
+    """By default the cell's part (no camera_replay) runs SCHED_FIFO where the machine
+    allows it; --no-realtime turns it off; a whole simulated graph runs normal unless
+    asked."""
+    from gap_tracking.realtime import realtime_refused
+    from gap_tracking.run_plan import RT_PRIORITY
+    allowed = realtime_refused(RT_PRIORITY) is None
+
+    def spec(*argv: str) -> RunSpec:
+        return spec_from_args(build_parser().parse_args(["launch", *argv]))
+
+    assert spec("--nodes", TRACKER).realtime is allowed
+    assert spec("--nodes", TRACKER, "--no-realtime").realtime is False
+    assert spec("--scenario", "sine").realtime is False
+    assert spec("--scenario", "sine", "--realtime").realtime is True
+    if allowed:
+        sched = {q.name: q.scheduling for q in plan(spec("--nodes", TRACKER), CFG).processes}
+        assert sched[TRACKER.replace(",", "+")] == f"fifo:{RT_PRIORITY}"

@@ -187,7 +187,7 @@ def _spin_drain_and_report(executor: Any, nodes: list[Any], stop: Callable[[], b
         line = n.diag.stage_summary() if hasattr(n, "diag") else None
         if line:
             n.get_logger().info(line)
-    write_reports(nodes, os.environ.get(REPORT_ENV, ""))
+    write_reports(nodes, os.environ.get(REPORT_ENV, ""), {"tail": tail.figures()})
     if nodes:
         nodes[0].get_logger().info(f"{'+'.join(n.get_name() for n in nodes)}: "
                                    f"{tail.line()}")
