@@ -37,7 +37,7 @@ demo: setup $(BAGS)/paper_ramp
 test: setup
 	$(PY) -m pytest -q
 
-# The cores, the CLI and the launcher's plan: no graph launched, no long render.
+# The cores, the CLI and the launcher's plan: no graph launched, no test over a second or two.
 test-fast: setup
 	$(PY) -m pytest -q -m "not slow and not graph and not lint"
 

@@ -46,8 +46,8 @@ import yaml
 from gap_tracking import topics
 from gap_tracking.config import ConfigPaths, load_config, merged_layers
 from gap_tracking.errors import GapTrackingError
-from gap_tracking.realtime import SCHED_ENV
-from gap_tracking.run_plan import (NODES, REPORT_ENV, RT_PRIORITY, ProcessPlan, RunPlan, RunSpec,
+from gap_tracking.realtime import SCHED_ENV, realtime_by_default, realtime_line
+from gap_tracking.run_plan import (NODES, REPORT_ENV, ProcessPlan, RunPlan, RunSpec,
                                    check_namespace, deployment_groups, plan, select_nodes)
 
 DEFAULT_TIMEOUT_S = 600.0  # a whole graph's run; a part of a cell's graph runs until stopped
@@ -352,22 +352,10 @@ def spec_from_args(args: Any) -> RunSpec:
                          if n.strip()),
         debug_image=getattr(args, "debug_image", None),
         use_sim_time=bool(getattr(args, "use_sim_time", False)),
-        realtime=_realtime(args.realtime, nodes), verbose=bool(args.verbose),
-        timeout_s=args.timeout,
+        realtime=realtime_by_default(args.realtime, "camera_replay" not in nodes),
+        verbose=bool(args.verbose), timeout_s=args.timeout,
         report=getattr(args, "report", None),
         domain_id=args.domain_id, discovery=args.discovery, static_peers=args.static_peers)
-
-
-def _realtime(asked: bool | None, nodes: tuple[str, ...]) -> bool:
-    """Whether the run is scheduled real-time: as asked (``--realtime`` /
-    ``--no-realtime``); by default beside a cell's own camera (no ``camera_replay``)
-    where this machine allows it: a tracker that shares its cores with a camera driver
-    and a robot interface skips frames it took too late otherwise (1 to 40 % of them on a
-    2-core VM under normal scheduling, none under SCHED_FIFO)."""
-    if asked is not None:
-        return asked
-    from gap_tracking.realtime import realtime_refused
-    return "camera_replay" not in nodes and realtime_refused(RT_PRIORITY) is None
 
 
 def check_inputs(spec: RunSpec) -> None:
@@ -390,20 +378,5 @@ def launch_main(args: Any) -> int:
     """Check the arguments, then run the graph."""
     spec = spec_from_args(args)
     check_inputs(spec)
-    print(realtime_line(spec.realtime, by_default=args.realtime is None), flush=True)
+    print(realtime_line(spec.realtime, args.realtime is None), flush=True)
     return Launcher(spec).run()
-
-
-def realtime_line(asked: bool, by_default: bool = False) -> str:
-    """How the run is scheduled, one line: with ``--realtime`` (or real-time by default),
-    whether this process may use SCHED_FIFO; without, whether it could."""
-    from gap_tracking.realtime import realtime_refused
-    refused = realtime_refused(RT_PRIORITY)
-    if not asked:
-        could = "not allowed here" if refused else "allowed here"
-        return f"launch: normal scheduling (--realtime: SCHED_FIFO {RT_PRIORITY}, {could})"
-    if refused:
-        return f"launch: --realtime asked, but {refused}; the nodes say what they could apply"
-    why = ": the default beside a cell's camera, --no-realtime turns it off" if by_default \
-        else ""
-    return f"launch: real-time scheduling (SCHED_FIFO {RT_PRIORITY}, memory locked{why})"

@@ -12,6 +12,8 @@ import os
 import sys
 from typing import Any
 
+RT_PRIORITY = 40  # --realtime: SCHED_FIFO priority of the critical path (world: one below)
+
 SCHED_ENV = "GAP_TRACKING_SCHED"  # "fifo:PRIORITY" or "nice:N", set per process by the launcher
 
 
@@ -62,6 +64,30 @@ def realtime_refused(priority: int) -> str | None:
         return f"SCHED_FIFO {priority} refused ({exc.strerror}: needs root, CAP_SYS_NICE " \
                "or an rtprio limit)"
     return None
+
+
+def realtime_by_default(asked: bool | None, beside_a_camera: bool) -> bool:
+    """Whether a launch runs real-time: as asked (``--realtime`` / ``--no-realtime``);
+    by default beside a cell's own camera where this machine allows it: a tracker that
+    shares its cores with a camera driver and a robot interface skips frames it took too
+    late otherwise (docs/deployment.md has the figures)."""
+    if asked is not None:
+        return asked
+    return beside_a_camera and realtime_refused(RT_PRIORITY) is None
+
+
+def realtime_line(asked: bool, by_default: bool = False) -> str:
+    """How a launch is scheduled, one line: real-time (asked or by default), whether this
+    process may use SCHED_FIFO; else, whether it could."""
+    refused = realtime_refused(RT_PRIORITY)
+    if not asked:
+        could = "not allowed here" if refused else "allowed here"
+        return f"launch: normal scheduling (--realtime: SCHED_FIFO {RT_PRIORITY}, {could})"
+    if refused:
+        return f"launch: --realtime asked, but {refused}; the nodes say what they could apply"
+    why = ": the default beside a cell's camera, --no-realtime turns it off" if by_default \
+        else ""
+    return f"launch: real-time scheduling (SCHED_FIFO {RT_PRIORITY}, memory locked{why})"
 
 
 def wakeup_floor(seconds: float, period_s: float = 0.001) -> dict[str, float]:

@@ -20,6 +20,7 @@ from typing import Any
 from gap_tracking import graph, topics
 from gap_tracking.config import SECTIONS, Config, ConfigPaths, resolve_beside
 from gap_tracking.errors import GapTrackingError
+from gap_tracking.realtime import RT_PRIORITY
 
 # The graph's nodes in start order: downstream first, so every reader is up before the
 # frames come (the launcher stops them in the reverse order). The graph's table lists
@@ -43,7 +44,6 @@ VIEWS = ("recorder", "live_view", "debug_image")  # beside the graph, never crit
 # plus the measuring); only a queue of the estimator's own is cut.
 LIVE_MAX_FRAME_AGE_S = 0.01
 LOCKSTEP_WATCHDOG_S = 2.0  # the command watchdog in lock-step: > the camera's lockstep_timeout_s
-RT_PRIORITY = 40  # --realtime: SCHED_FIFO priority of the critical path (world: one below)
 # A folder the launcher names: at the end of the run each node writes its ``report()``
 # there as ``<node>.json`` (what the launcher, the benches and the tests read, not logs).
 REPORT_ENV = "GAP_TRACKING_RUN_REPORT"

@@ -23,6 +23,7 @@ def _mcap_file(bag: Path) -> Path:
     return next(bag.glob("*.mcap"))
 
 
+@pytest.mark.slow
 def test_synth_cli_writes_the_paper_ramp(tmp_path: Path) -> None:
     out = tmp_path / "ramp"
     proc = run_cli("synth", "--scenario", "paper_ramp", "--out", out, "--quiet", check=True)
@@ -38,6 +39,7 @@ def test_synth_cli_writes_the_paper_ramp(tmp_path: Path) -> None:
     assert stamps[topics.IMAGE] == stamps[topics.GROUND_TRUTH]
 
 
+@pytest.mark.slow
 def test_independent_mcap_reader_decodes_the_bag(scenario_bag: BagFactory,
                                                  config: Config) -> None:
     counts = {topics.IMAGE: 0, topics.GROUND_TRUTH: 0, topics.GROUND_TRUTH_WIDTH: 0}
@@ -63,6 +65,7 @@ def _images(bag: Path, config: Config) -> list[bytes]:
     return [f.image.tobytes() for f in iter_bag_frames(bag, config.camera)]
 
 
+@pytest.mark.slow
 def test_same_seed_identical_images_other_seed_other_noise(scenario_bag: BagFactory,
                                                            tmp_path: Path,
                                                            config: Config) -> None:
@@ -87,6 +90,7 @@ def test_reference_measurement_is_calibrated_to_table3(scenario_bag: BagFactory,
     assert stats["variance_mm2"] == pytest.approx(paper["variance_mm2"], rel=0.25)
 
 
+@pytest.mark.slow
 def test_reference_cli_prints_table(scenario_bag: BagFactory) -> None:
     proc = run_cli("reference", scenario_bag("paper_ramp"), check=True)
     assert "frames 501-1000" in proc.stdout and "paper measured" in proc.stdout
@@ -168,6 +172,7 @@ def test_truncated_bag(scenario_bag: BagFactory, tmp_path: Path) -> None:
     _one_line_error(run_cli("reference", bag), str(bag))
 
 
+@pytest.mark.slow
 def test_foreign_encoding(tmp_path: Path) -> None:
     bag = _write_bag(tmp_path / "float", _image("32FC1", 256, 320, 4))
     _one_line_error(run_cli("reference", bag), "32FC1", "frame 0")

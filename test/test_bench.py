@@ -14,6 +14,7 @@ from gap_tracking.estimation.particle_filter import ParticleFilter
 from gap_tracking.measurement.robust import GapMeasurer
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n", [1000, 10000])
 def test_bench_pf_step(benchmark, config: Config, n: int) -> None:
     pf = ParticleFilter(GapStateModel.from_params(config.filter), n, np.random.default_rng(0))
@@ -21,6 +22,7 @@ def test_bench_pf_step(benchmark, config: Config, n: int) -> None:
     assert np.isfinite(est.mean_mm)
 
 
+@pytest.mark.slow
 def test_bench_measurement(benchmark, config: Config) -> None:
     frame = IrCameraRenderer(config.camera, config.renderer, 1).render(0.1)
     m = GapMeasurer(config.camera, config.measurement)

@@ -38,6 +38,7 @@ def _camera_bag(tmp: Path, advance: str, mirror: bool, encoding: str, scenario: 
     return bag, config
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("advance, mirror, encoding, scenario, seed", CAMERAS)
 def test_calibrate_finds_the_camera_block_and_the_chain_runs_with_it(
         tmp_path: Path, advance: str, mirror: bool, encoding: str, scenario: str,
@@ -61,6 +62,7 @@ def test_calibrate_finds_the_camera_block_and_the_chain_runs_with_it(
     assert result.valid_fraction >= 0.95 and result.keyhole_fraction >= 0.95 and result.fits
 
 
+@pytest.mark.slow
 def test_calibrate_writes_an_overlay_that_check_passes_and_a_wrong_one_fails(
         tmp_path: Path) -> None:
     bag, _ = _camera_bag(tmp_path, "right", False, "mono8", "step", 2003)

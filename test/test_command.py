@@ -129,6 +129,7 @@ def loop_inputs(config: Config):
     (10, 250.0, 0.004, 0.99),   # a 4 ms robot interface cycle, reported one cycle late
     (20, 1000.0, 0.001, 0.95),
 ])
+@pytest.mark.slow
 def test_closed_loop_holds_with_latency_and_late_lower_rate_feedback(
         loop_inputs, latency_frames: int, feedback_hz: float, feedback_delay_s: float,
         floor: float) -> None:

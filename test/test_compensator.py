@@ -19,6 +19,7 @@ def _data(n: int = 600, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return x, y
 
 
+@pytest.mark.slow
 def test_training_reduces_the_error_and_records_it() -> None:
     x, y = _data()
     comp = train_compensator(x, y, ["pf_estimate", "innovation"], seed=1, max_iter=1500,
@@ -119,6 +120,7 @@ def _gate(ref: float = 0.002):
     return InnovationGate(ref, 32, 300.0, 1.3, 1.6, 4.0)
 
 
+@pytest.mark.slow
 def test_an_odd_network_learnt_on_one_side_of_the_beam_holds_on_the_other() -> None:
     """A bias proportional to the deviation (the keyhole's point leaning toward the gap),
     with a constant part (a rounding) and slow noise, learnt where the gap lies on one

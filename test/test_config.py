@@ -95,6 +95,7 @@ def test_overlay_changes_only_what_it_names(tmp_path: Path) -> None:
     assert cfg.camera.mm_per_px == pytest.approx(0.0088)
 
 
+@pytest.mark.slow
 def test_overlays_apply_in_turn_and_the_cli_takes_several(tmp_path: Path) -> None:
     """A camera block, then an estimator overlay: both apply, the later wins where both
     set a value; ``--config A --config B`` is the same (offline runs with both)."""

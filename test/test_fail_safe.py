@@ -131,6 +131,7 @@ def test_coasting_through_a_gap_the_seam_goes_on_curving(config: Config, seed: i
 FOLLOW = 3.0  # filter.accel_follow_ratio for a strongly curved seam (off by default)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seam_hz, amplitude_mm", [(3.0, 0.3), (5.0, 0.1)])
 def test_a_seam_curving_faster_than_the_model_is_followed(config: Config, seam_hz: float,
                                                           amplitude_mm: float) -> None:

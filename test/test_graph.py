@@ -1047,7 +1047,8 @@ def test_without_realtime_the_first_line_says_whether_it_would_be_allowed(
     """Normal scheduling unless asked (a lock-step replay's processes never wait: real-time
     ones starved the recorder); the line says whether ``--realtime`` would take here."""
     from gap_tracking.cli import build_parser
-    from gap_tracking.launch import realtime_line, spec_from_args
+    from gap_tracking.launch import spec_from_args
+    from gap_tracking.realtime import realtime_line
     bag = str(scenario_bag("paper_ramp"))
     for argv in (["--lockstep"], [], ["--no-realtime"]):
         spec = spec_from_args(build_parser().parse_args(["launch", "--bag", bag, *argv]))

@@ -76,6 +76,7 @@ def _expected(node: str, params: dict[str, Any]) -> dict[str, list[str]]:
             "subscribes": sorted(e.topic for e in ends if not e.publishes)}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("node", sorted(NODE_CASES))
 def test_each_node_creates_the_endpoints_the_graph_lists(node: str) -> None:
     cls, cases = NODE_CASES[node]
@@ -85,6 +86,7 @@ def test_each_node_creates_the_endpoints_the_graph_lists(node: str) -> None:
         assert endpoints == _expected(node, params), params
 
 
+@pytest.mark.slow
 def test_the_replay_creates_the_endpoints_the_graph_lists(scenario_bag: BagFactory) -> None:
     cases = [{"mode": "replay", "bag": str(scenario_bag("paper_ramp")), "lockstep": lock}
              for lock in (False, True)]
@@ -198,6 +200,7 @@ def test_the_tracker_file_and_the_launch_file_say_what_the_launcher_does() -> No
     assert arguments == set(as_options) and set(as_options.values()) <= options
 
 
+@pytest.mark.slow
 def test_the_node_reference_is_current() -> None:
     """docs/nodes.md is what the nodes and the graph's table say today."""
     proc = subprocess.run([sys.executable, "-m", "gap_tracking.nodes.node_reference"],

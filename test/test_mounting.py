@@ -115,6 +115,7 @@ def _assert_as_upright(got: tuple[dict, dict, np.ndarray],
 
 @pytest.mark.parametrize("advance, mirror",
                          [m for m in MOUNTINGS if m != ("down", False)])
+@pytest.mark.slow
 def test_a_remounted_scenario_tracks_as_the_upright_one(
         advance: str, mirror: bool, upright: tuple[dict, dict, np.ndarray],
         tmp_path: Path) -> None:
@@ -125,6 +126,7 @@ def test_a_remounted_scenario_tracks_as_the_upright_one(
     _assert_as_upright(_figures(config, tmp_path / "bag", tmp_path / "run"), upright)
 
 
+@pytest.mark.slow
 def test_a_colour_camera_set_up_from_its_block_tracks_as_the_upright_one(
         upright: tuple[dict, dict, np.ndarray], tmp_path: Path) -> None:
     """Through the CLI as a user runs it: the camera block in a YAML overlay, a bgr8

@@ -23,6 +23,7 @@ def ramp_run(scenario_bag: BagFactory, tmp_path_factory: pytest.TempPathFactory)
     return out
 
 
+@pytest.mark.slow
 def test_offline_writes_every_topic_per_frame(ramp_run: Path) -> None:
     with BagReader(ramp_run) as bag:
         for topic in (topics.MEASUREMENT, topics.ESTIMATE, topics.ESTIMATE_PF,
@@ -65,6 +66,7 @@ def test_evaluate_json_is_exactly_the_documented_object(ramp_run: Path) -> None:
         assert all(isinstance(v, float) for v in stats.values())
 
 
+@pytest.mark.slow
 def test_evaluate_table_and_plot(ramp_run: Path, tmp_path: Path) -> None:
     png = tmp_path / "fig.png"
     proc = run_cli("evaluate", ramp_run, "--from", "501", "--to", "1000", "--plot", png,
@@ -74,12 +76,14 @@ def test_evaluate_table_and_plot(ramp_run: Path, tmp_path: Path) -> None:
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
 
 
+@pytest.mark.slow
 def test_evaluate_against_a_separate_truth_bag(ramp_run: Path, scenario_bag: BagFactory) -> None:
     proc = run_cli("evaluate", ramp_run, "--truth", scenario_bag("paper_ramp"), "--json",
                    check=True)
     assert json.loads(proc.stdout)["segment"] == [1, 1000]
 
 
+@pytest.mark.slow
 def test_evaluate_bad_segment_and_foreign_bag(ramp_run: Path, scenario_bag: BagFactory) -> None:
     proc = run_cli("evaluate", ramp_run, "--from", "900", "--to", "2000")
     assert proc.returncode == 2 and "segment" in proc.stderr
@@ -87,6 +91,7 @@ def test_evaluate_bad_segment_and_foreign_bag(ramp_run: Path, scenario_bag: BagF
     assert proc.returncode == 2 and "none of the estimate topics" in proc.stderr
 
 
+@pytest.mark.slow
 def test_offline_with_pf_only_and_bad_weights(scenario_bag: BagFactory, tmp_path: Path) -> None:
     bad = tmp_path / "bad.json"
     bad.write_text("{broken")
@@ -104,6 +109,7 @@ def test_offline_with_pf_only_and_bad_weights(scenario_bag: BagFactory, tmp_path
     assert doc["methods"]["pf"] == doc["methods"]["pf_bp"]
 
 
+@pytest.mark.slow
 def test_train_cli_writes_a_loadable_record(scenario_bag: BagFactory, tmp_path: Path) -> None:
     out = tmp_path / "w.json"
     proc = run_cli("train", scenario_bag("paper_ramp"), "--to", "500", "--out", out,
@@ -126,6 +132,7 @@ def test_committed_weights_record_how_they_were_trained() -> None:
     assert "command" in record and record["rows_train"] > 100
 
 
+@pytest.mark.slow
 def test_offline_and_evaluate_summarise_a_recording_without_ground_truth(tmp_path) -> None:
     """A real weld has no ground truth: offline runs, evaluate tells what it can, exit 0."""
     bag = real_recording(tmp_path / "real", frames=60)

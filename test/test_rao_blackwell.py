@@ -75,6 +75,7 @@ def test_a_jump_is_followed_in_the_frames_it_shows() -> None:
     assert est.mean_mm == pytest.approx(0.15, abs=0.02)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [5, 6])
 def test_on_a_curved_seam_it_beats_the_bootstrap_filter_with_a_tenth_of_its_particles(
         seed: int) -> None:

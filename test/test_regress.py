@@ -93,6 +93,7 @@ BAD_SUITES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("problem", sorted(BAD_SUITES))
 def test_a_bad_suite_is_one_line_and_exit_2_before_anything_runs(
         tmp_path: Path, step_bag: Path, problem: str) -> None:
@@ -120,6 +121,7 @@ def test_no_case_matching_only_is_refused(tmp_path: Path, step_bag: Path) -> Non
 
 
 # ------------------------------------------------------------------ runs
+@pytest.mark.slow
 def test_a_bag_without_ground_truth_is_judged_by_what_it_can_tell(tmp_path: Path,
                                                                   real_bag: Path) -> None:
     suite = _write(tmp_path / "s.yaml", f"""
@@ -133,6 +135,7 @@ cases:
     assert "1/1 cases passed" in proc.stdout
 
 
+@pytest.mark.slow
 def test_a_regression_exits_1_and_is_a_junit_failure_naming_metric_and_bound(
         tmp_path: Path, step_bag: Path) -> None:
     suite = _write(tmp_path / "s.yaml", f"""
@@ -156,6 +159,7 @@ cases:
     assert "expected <= 0.001" in failure.get("message", "")
 
 
+@pytest.mark.slow
 def test_a_baseline_run_fails_the_case_that_got_worse(tmp_path: Path, step_bag: Path
                                                       ) -> None:
     suite = _write(tmp_path / "s.yaml", f"cases: [{{bag: {step_bag}, name: step, expect: "
@@ -232,6 +236,7 @@ cases:
     assert _metrics(reports["dask"]) == serial
 
 
+@pytest.mark.slow
 def test_an_unreachable_scheduler_is_one_line(tmp_path: Path, step_bag: Path) -> None:
     pytest.importorskip("distributed")
     suite = _write(tmp_path / "s.yaml", f"cases: [{{bag: {step_bag}, expect: "

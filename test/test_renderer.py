@@ -102,6 +102,7 @@ def test_render_is_quick_enough_to_run(config: Config) -> None:
     assert len({f.tobytes() for f in frames[:50]}) == 50
 
 
+@pytest.mark.slow
 def test_frames_rendered_ahead_and_finished_late_are_the_same_frames(config: Config) -> None:
     """The closed loop renders what the head cannot change ahead (``prepare``) and finishes
     each frame at its exposure (``finish_background``): byte for byte what ``render`` gives,

@@ -45,6 +45,7 @@ def ramps(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return out
 
 
+@pytest.mark.slow
 def test_a_seam_line_gives_the_ramps_truth_within_the_robots_jitter(
         ramps: dict[str, Path]) -> None:
     truth = read_truth_mm(ramps["train"])
@@ -54,6 +55,7 @@ def test_a_seam_line_gives_the_ramps_truth_within_the_robots_jitter(
     assert np.sqrt(np.mean(diff ** 2)) < 0.006  # the robot path's 0.003 mm jitter
 
 
+@pytest.mark.slow
 def test_training_on_a_seam_line_matches_training_on_the_truth(
         ramps: dict[str, Path], tmp_path: Path) -> None:
     """The ramp's frames 1-500 without their truth topic, given the ramp's seam line:
@@ -81,6 +83,7 @@ def test_training_on_a_seam_line_matches_training_on_the_truth(
     assert rmse["seam"] == pytest.approx(rmse["truth"], rel=0.05)
 
 
+@pytest.mark.slow
 def test_evaluate_scores_a_run_against_a_seam_line(ramps: dict[str, Path],
                                                    tmp_path: Path) -> None:
     run = tmp_path / "run"

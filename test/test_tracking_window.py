@@ -31,6 +31,7 @@ def wandering_seam() -> np.ndarray:
                            np.linspace(0.6, -0.6, 600), np.full(200, -0.6)])
 
 
+@pytest.mark.slow
 def test_the_window_follows_a_seam_beyond_the_search_range(
         config: Config, wandering_seam: np.ndarray) -> None:
     err, _ = _errors(config, wandering_seam, track=True)
@@ -41,6 +42,7 @@ def test_the_window_follows_a_seam_beyond_the_search_range(
     assert np.percentile(np.abs(err[valid]), 99) <= 0.04
 
 
+@pytest.mark.slow
 def test_a_window_fixed_on_the_beam_gives_no_wrong_gap_beyond_it(
         config: Config, wandering_seam: np.ndarray) -> None:
     err, reasons = _errors(config, wandering_seam, track=False)

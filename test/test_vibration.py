@@ -163,6 +163,7 @@ def test_a_vibration_that_dies_out_is_dropped_from_the_model(config: Config) -> 
     assert math.sqrt(np.mean(tail ** 2)) < 0.5 * 0.012  # half the measurement noise
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seam_hz", [1.5, 3.0])
 def test_a_vibration_on_a_curved_seam_is_kept_while_it_lasts(config: Config,
                                                              seam_hz: float) -> None:
@@ -185,6 +186,7 @@ def test_a_vibration_on_a_curved_seam_is_kept_while_it_lasts(config: Config,
     assert np.all(held[400:]) and est.vibration.hz == pytest.approx(25.0, rel=0.01)
 
 
+@pytest.mark.slow
 def test_the_gap_path_position_leaves_the_robots_vibration_out(config: Config) -> None:
     """The robot vibrates (25 Hz, 0.02 mm) and the head feedback does not see it: the
     deviation vibrates, the gap does not. Once the mode is modelled, the estimate follows
@@ -293,6 +295,7 @@ def test_the_default_estimator_finds_the_robots_vibration_and_then_halves_the_er
         assert other.estimator.vibration is None, name
 
 
+@pytest.mark.slow
 def test_a_mode_too_small_against_the_noise_is_not_modelled(config: Config) -> None:
     """40 Hz of 0.0025 mm under 0.012 mm of noise (0.21x): an 8192-frame look finds it;
     below vibration_min_amplitude_ratio (0.25) x the noise it is not modelled (too
@@ -318,6 +321,7 @@ def test_a_mode_too_small_against_the_noise_is_not_modelled(config: Config) -> N
 
 @pytest.mark.parametrize("scenario, seed", [("sine", 2001), ("step", 2002),
                                             ("paper_ramp", 2003)])
+@pytest.mark.slow
 def test_a_2_khz_camera_finds_no_mode_on_a_seam_without_vibration(
         config: Config, scenario: str, seed: int) -> None:
     """At 2000 frames/s a 256-frame look spans 0.128 s: a curved seam's 1.5 Hz fits a
@@ -401,6 +405,7 @@ def test_frames_that_never_came_are_frames_without_a_measurement(config: Config,
         assert not any(found) and est.vibrations_lost == 0
 
 
+@pytest.mark.slow
 def test_a_tracker_taking_only_half_the_frames_still_finds_the_vibration(
         config: Config) -> None:
     """A tracker behind a wall-clock camera that takes 56 % of the frames: the spectra

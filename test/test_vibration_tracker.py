@@ -44,6 +44,7 @@ def _events(looks: DeferredLooks, y: np.ndarray, head: np.ndarray, reset_at: int
     return out
 
 
+@pytest.mark.slow
 def test_looks_in_a_worker_process_decide_the_same_changes_at_the_same_frames() -> None:
     """Found, refined, lost and found again: the same events, handed back at the same
     frames, as inline; a reset in the middle starts both over alike."""
@@ -68,6 +69,7 @@ def test_looks_in_a_worker_process_decide_the_same_changes_at_the_same_frames() 
     assert apart.worker is None
 
 
+@pytest.mark.slow
 def test_the_estimator_applies_a_mode_found_at_frame_k_at_k_plus_the_delay() -> None:
     """Delay 0: the model has the mode after the frame whose look found it; delay 8: eight
     frames later, started where the fit, carried forward, puts it (the estimates close)."""

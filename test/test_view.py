@@ -39,6 +39,7 @@ def _near(img: np.ndarray, x: int, y: int, colour: tuple, r: int = 3) -> bool:
     return bool((np.abs(patch.astype(int) - colour).sum(axis=1) < 60).any())
 
 
+@pytest.mark.slow
 def test_the_drawing_shows_what_the_measurement_found(dropout_run: tuple[Path, Path],
                                                       config: Config) -> None:
     """The ridge ring, the keyhole front cross and the measured column sit where the core's
@@ -75,6 +76,7 @@ def test_the_contact_sheet_picks_the_worst_the_invalid_and_evenly_spaced_frames(
     assert worst in picks and 0 in picks and len(frames) - 1 in picks
 
 
+@pytest.mark.slow
 def test_view_writes_a_video_and_a_sheet(dropout_run: tuple[Path, Path], tmp_path: Path
                                          ) -> None:
     bag, run = dropout_run
@@ -93,6 +95,7 @@ def test_view_writes_a_video_and_a_sheet(dropout_run: tuple[Path, Path], tmp_pat
     assert "80 frames" in proc.stdout and "sheet" in proc.stdout
 
 
+@pytest.mark.slow
 def test_a_png_sequence_and_bad_arguments(dropout_run: tuple[Path, Path], tmp_path: Path
                                           ) -> None:
     bag, run = dropout_run
@@ -109,6 +112,7 @@ def test_a_png_sequence_and_bad_arguments(dropout_run: tuple[Path, Path], tmp_pa
         assert proc.returncode == 2 and expected in proc.stderr, proc.stderr
 
 
+@pytest.mark.slow
 def test_a_real_recording_is_drawn_with_why_no_gap_was_found(tmp_path: Path) -> None:
     """Real 512x512 mono16 melt-pool frames (another camera, no seam in view): the sheet
     shows each frame's reason."""
@@ -152,6 +156,7 @@ def _decode(schema: object, data: bytes) -> object:
     return cls.FromString(data)
 
 
+@pytest.mark.slow
 def test_a_foxglove_mcap_of_a_run_carries_the_overlays_and_opens_in_mcap_core(
         dropout_run: tuple[Path, Path], tmp_path: Path, config: Config) -> None:
     """``view --mcap``: Foxglove's own schemas (RawImage, ImageAnnotations, a JSON deviation

@@ -152,6 +152,7 @@ def test_a_brighter_plate_no_longer_pulls_the_measurement(
     assert rmse[1] < 1.01 * rmse[0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gap_mm", [0.05, 0.10, 0.20])
 def test_the_gap_width_is_measured_against_the_true_width(
         config: Config, gap_mm: float, tmp_path: Path) -> None:
