@@ -57,6 +57,33 @@ def probe_beside_node(module: str, ros_args: list[str], probe: str,
     return result
 
 
+# A probe's wait, instead of a sleep after discovery: ``await_ready(node, names, *pubs)``
+# returns once each node named has said on /gap_tracking/ready that its endpoints are
+# matched with what it was told to expect (``-p [NODE:]expect_writers:=['/topic:n']``, the
+# probe's writers among them) and each of the probe's publishers ``pubs`` has matched a
+# reader: both ends of each link then know each other, and no message is lost to discovery.
+AWAIT_READY = """
+def await_ready(node, names, *pubs, timeout_s=30.0):
+    from std_msgs.msg import Header
+    ready = set()
+    sub = node.create_subscription(Header, "/gap_tracking/ready",
+                                   lambda m: ready.add(m.frame_id), 10)
+    end = time.monotonic() + timeout_s
+    while not set(names) <= ready or any(p.get_subscription_count() < 1 for p in pubs):
+        if time.monotonic() > end:
+            raise SystemExit(f"never ready: {sorted(set(names) - ready)}")
+        rclpy.spin_once(node, timeout_sec=0.05)
+    node.destroy_subscription(sub)
+"""
+
+
+def expect_writers(node: str | None, *topics: str) -> list[str]:
+    """The ros args telling ``node`` (None: every node of the process) to count these
+    writers ("/topic:n") as matched before it says it is ready."""
+    listed = ", ".join(f"'{t}'" for t in topics)
+    return ["-p", f"{node + ':' if node else ''}expect_writers:=[{listed}]"]
+
+
 # A probe's lines (a plain rclpy script with ``node``): the /diagnostics counters of
 # every node as counts[(node, key)], and publishers of frames and measurements.
 PROBE_FEED = """

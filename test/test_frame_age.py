@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from conftest import PROBE_FEED, fresh_domain, probe_beside_nodes
+from conftest import AWAIT_READY, PROBE_FEED, expect_writers, fresh_domain, probe_beside_nodes
 from gap_tracking.nodes.common.frame_age import CLOCK_OFF_NS
 from gap_tracking.units import NS
 
@@ -22,7 +22,7 @@ MAX_AGE_S = 0.6
 LATE_NS = int(0.9 * CLOCK_OFF_NS)
 assert MAX_AGE_S * NS < LATE_NS < CLOCK_OFF_NS
 
-PROBE = """
+PROBE = AWAIT_READY + """
 import time, rclpy
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from sensor_msgs.msg import Image
@@ -37,12 +37,7 @@ node.create_subscription(PointStamped, "/gap/measurement", lambda m: measured.ad
 node.create_subscription(PoseWithCovarianceStamped, "/gap/estimate",
                          lambda m: estimated.add(key(m)), 100)
 LATE_NS = """ + str(LATE_NS) + """
-""" + PROBE_FEED + """end = time.monotonic() + 30
-while (node.count_subscribers("/camera/ir/image_raw") < 1
-       or node.count_subscribers("/gap/measurement") < 2
-       or node.count_publishers("/gap/estimate") < 1) and time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.05)
-time.sleep(1.0)
+""" + PROBE_FEED + """await_ready(node, ["gap_measurement", "gap_estimator"], images, meas)
 cfg = load_config()
 frame = IrCameraRenderer(cfg.camera, cfg.renderer, 5).render(0.1)
 H, W = frame.shape
@@ -98,7 +93,9 @@ def test_a_live_tracker_skips_frames_older_than_max_frame_age() -> None:
     10 s old too, with an error line that names the cause (a camera stamping on another
     clock). The estimator skips old measurements the same way."""
     params = ["-p", f"max_frame_age_s:={MAX_AGE_S}",
-              "-p", "camera_qos:=reliable"]  # every frame counted: none may be lost
+              "-p", "camera_qos:=reliable",  # every frame counted: none may be lost
+              *expect_writers("gap_measurement", "/camera/ir/image_raw:1"),
+              *expect_writers("gap_estimator", "/gap/measurement:2")]
     probe, alive, logs = probe_beside_nodes(["gap_measurement", "gap_estimator"], params,
                                             PROBE)
     assert probe.returncode == 0, probe.stderr[-2000:]

@@ -16,8 +16,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from conftest import (CLI, PROBE_FEED, REAL_TIME_CHAIN_FPS, REPO, BagFactory, real_camera_config,
-                      real_recording, real_time_capable, run_cli)
+from conftest import (AWAIT_READY, CLI, PROBE_FEED, REAL_TIME_CHAIN_FPS, REPO, BagFactory,
+                      expect_writers, real_camera_config, real_recording, real_time_capable,
+                      run_cli)
 from conftest import fresh_domain as _domain
 from conftest import probe_beside_node as _probe_beside_node
 from conftest import probe_beside_nodes as _probe_beside_nodes
@@ -576,7 +577,7 @@ def test_launch_bad_input_is_one_line(tmp_path: Path) -> None:
     assert proc.returncode == 2 and "unknown scenario" in proc.stderr
 
 
-WATCHDOG_PROBE = """
+WATCHDOG_PROBE = AWAIT_READY + """
 import math, sys, time, rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
@@ -589,10 +590,7 @@ node.create_subscription(DiagnosticArray, "/diagnostics",
                          lambda m: diags.extend((s.level, s.message) for s in m.status
                                                 if s.name.startswith("offset_command")), 10)
 pub = node.create_publisher(PoseWithCovarianceStamped, "/gap/estimate", 100)
-end = time.monotonic() + 15.0
-while node.count_subscribers("/gap/estimate") < 1 and time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.05)
-time.sleep(1.0)
+await_ready(node, ["offset_command"], pub)
 k = 0
 t_stop = time.monotonic() + 1.0
 while time.monotonic() < t_stop:  # 1 s of estimates: gap 0.2 mm to the side
@@ -619,8 +617,8 @@ rclpy.try_shutdown()
 def test_watchdog_stops_motion_when_estimates_stop(tmp_path: Path) -> None:
     """Estimates flow, then stop (as when the measurement node dies): zero velocity, said so."""
     probe = _probe_beside_node("gap_tracking.nodes.offset_command",
-                               ["-p", "command.source:=deviation", "-p", "autostart:=true"],
-                               WATCHDOG_PROBE)
+                               ["-p", "command.source:=deviation", "-p", "autostart:=true",
+                                *expect_writers(None, "/gap/estimate:1")], WATCHDOG_PROBE)
     moving, n_after, max_after, said = probe.stdout.split()
     assert float(moving) > 1e-4          # it was commanding motion toward the gap
     assert int(n_after) > 10             # it keeps publishing after the estimates stop
@@ -628,7 +626,7 @@ def test_watchdog_stops_motion_when_estimates_stop(tmp_path: Path) -> None:
     assert said == "True"                # and /diagnostics says why, at level ERROR
 
 
-OLD_FRAMES_PROBE = """
+OLD_FRAMES_PROBE = AWAIT_READY + """
 import sys, time, rclpy
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
 rclpy.init()
@@ -637,10 +635,7 @@ twists = []
 node.create_subscription(TwistStamped, "/welding_head/cmd_twist",
                          lambda m: twists.append((time.monotonic(), m.twist.linear.y)), 100)
 pub = node.create_publisher(PoseWithCovarianceStamped, "/gap/estimate", 100)
-end = time.monotonic() + 15.0
-while node.count_subscribers("/gap/estimate") < 1 and time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.05)
-time.sleep(1.0)
+await_ready(node, ["offset_command"], pub)
 age_ns = int(float(sys.argv[1]) * 1e9)
 t_stop = time.monotonic() + 0.5
 while time.monotonic() < t_stop:  # 0.5 s of estimates (the setpoint stays off the travel
@@ -669,14 +664,15 @@ def test_the_watchdog_counts_from_the_frames_exposure() -> None:
     frame turns 0.5 s old, not 0.5 s after the last estimate came."""
     probe = _probe_beside_node("gap_tracking.nodes.offset_command",
                                ["-p", "command.source:=deviation", "-p", "autostart:=true",
-                                "-p", "command.watchdog_s:=0.5"],
+                                "-p", "command.watchdog_s:=0.5",
+                                *expect_writers(None, "/gap/estimate:1")],
                                OLD_FRAMES_PROBE, "0.4")
     moving, at_rest_after_s = map(float, probe.stdout.split())
     assert moving > 1e-4                 # moving when they stopped (not stale, not at a limit)
     assert 0.0 < at_rest_after_s < 0.3   # 0.1 s + delivery; counting from receipt gives 0.5
 
 
-SENSOR_DATA_CAMERA = """
+SENSOR_DATA_CAMERA = AWAIT_READY + """
 import sys, time, rclpy
 from geometry_msgs.msg import PointStamped
 from rclpy.qos import qos_profile_sensor_data
@@ -686,11 +682,7 @@ node = rclpy.create_node("sensor_data_camera")
 got = []
 node.create_subscription(PointStamped, "/gap/measurement", lambda m: got.append(m), 100)
 pub = node.create_publisher(Image, "/camera/ir/image_raw", qos_profile_sensor_data)
-end = time.monotonic() + 20.0
-while (pub.get_subscription_count() < 1 or node.count_publishers("/gap/measurement") < 1) \
-        and time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.05)
-time.sleep(1.0)  # let the DDS match settle
+await_ready(node, ["gap_measurement"], pub)
 img = Image(height=int(sys.argv[1]), width=int(sys.argv[2]), encoding="mono8",
             step=int(sys.argv[2]))
 img.data = bytes(img.height * img.width)
@@ -716,7 +708,8 @@ def test_a_best_effort_camera_feeds_the_measurement_as_started_alone(params: lis
     top (qos_overrides./camera/ir/image_raw.subscription.*): its frames are measured."""
     from gap_tracking.config import load_config
     camera = load_config().camera
-    probe = _probe_beside_node("gap_tracking.nodes.gap_measurement", params,
+    probe = _probe_beside_node("gap_tracking.nodes.gap_measurement",
+                               [*params, *expect_writers(None, "/camera/ir/image_raw:1")],
                                SENSOR_DATA_CAMERA, str(camera.height_px), str(camera.width_px))
     assert probe.returncode == 0, probe.stderr[-2000:]
     assert int(probe.stdout.split()[-1]) >= 150  # of 200 frames, best effort on localhost
@@ -748,7 +741,7 @@ def test_a_real_recording_without_a_visible_gap_moves_nothing(tmp_path: Path) ->
     assert doc["command_offset_mm"] == [0.0, 0.0]
 
 
-SERVO_PROBE = """
+SERVO_PROBE = AWAIT_READY + """
 import time, rclpy
 from geometry_msgs.msg import PointStamped
 rclpy.init()
@@ -757,10 +750,7 @@ seen = []
 node.create_subscription(PointStamped, "/welding_head/position",
                          lambda m: seen.append((time.monotonic(), m.point.y)), 100)
 pub = node.create_publisher(PointStamped, "/welding_head/cmd_offset", 100)
-end = time.monotonic() + 15.0
-while node.count_subscribers("/welding_head/cmd_offset") < 1 and time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.05)
-time.sleep(1.0)
+await_ready(node, ["servo_sim"], pub)
 t0 = time.monotonic()
 while time.monotonic() < t0 + 0.5:  # a setpoint running away at 10 mm/s, then silence
     msg = PointStamped()
@@ -782,7 +772,9 @@ rclpy.try_shutdown()
 
 def test_the_servo_stops_on_its_own_when_commands_stop() -> None:
     """The command node dies: the axis, like a real robot interface, stops by itself."""
-    probe = _probe_beside_node("gap_tracking.nodes.servo_sim", ["-p", "servo.clock:=system"],
+    probe = _probe_beside_node("gap_tracking.nodes.servo_sim",
+                               ["-p", "servo.clock:=system",
+                                *expect_writers(None, "/welding_head/cmd_offset:1")],
                                SERVO_PROBE)
     moved, n_after, drift_after = probe.stdout.split()
     assert float(moved) > 2e-3             # it followed the setpoint while commands came
@@ -845,7 +837,7 @@ def test_diagnostics_are_decoded_by_another_process_with_valid_levels(
     assert command and all(level != b"\x02" for level, _ in command), command  # no ERROR
 
 
-GARBAGE = """
+GARBAGE = AWAIT_READY + """
 import math, sys, time, rclpy
 import numpy as np
 from geometry_msgs.msg import PointStamped
@@ -859,14 +851,9 @@ got = {}
 node.create_subscription(PointStamped, "/gap/measurement",
                          lambda m: got.setdefault(m.header.stamp.nanosec, m.point.y), 100)
 """ + PROBE_FEED + """head = node.create_publisher(PointStamped, "/welding_head/position", 100)
-# Every node's readers known (the measurement's has this probe's and the estimator's):
-# a message sent before its reader is discovered is lost, and nothing would be counted.
-end = time.monotonic() + 20
-while (node.count_subscribers("/camera/ir/image_raw") < 1
-       or node.count_subscribers("/gap/measurement") < 2
-       or node.count_subscribers("/welding_head/position") < 2) and time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.05)
-time.sleep(1.0)
+# Every link matched at both ends (the estimator's measurements come from this probe and
+# the measurement node): a message sent before is lost, and nothing would be counted.
+await_ready(node, ["gap_measurement", "gap_estimator"], images, meas, head)
 cfg = load_config()
 good = IrCameraRenderer(cfg.camera, cfg.renderer, 5).render(0.1)
 H, W = good.shape
@@ -918,7 +905,9 @@ def test_malformed_messages_are_counted_and_the_next_good_frame_is_measured() ->
     step learnt from the first does not move it)."""
     probe, alive, logs = _probe_beside_nodes(
         ["gap_measurement", "gap_estimator", "offset_command"],
-        ["-p", "camera_qos:=reliable"],  # each malformed frame counted: none may be lost
+        ["-p", "camera_qos:=reliable",  # each malformed frame counted: none may be lost
+         *expect_writers("gap_measurement", "/camera/ir/image_raw:1"),
+         *expect_writers("gap_estimator", "/gap/measurement:2", "/welding_head/position:1")],
         GARBAGE, timeout=90)
     assert probe.returncode == 0, probe.stderr[-2000:]
     assert all(alive), logs
