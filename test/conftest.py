@@ -63,11 +63,10 @@ def probe_beside_node(module: str, ros_args: list[str], probe: str,
 # probe's writers among them) and each of the probe's publishers ``pubs`` has matched a
 # reader: both ends of each link then know each other, and no message is lost to discovery.
 AWAIT_READY = """
-def await_ready(node, names, *pubs, timeout_s=30.0):
+def await_ready(node, names, *pubs, timeout_s=30.0, topic="/gap_tracking/ready"):
     from std_msgs.msg import Header
     ready = set()
-    sub = node.create_subscription(Header, "/gap_tracking/ready",
-                                   lambda m: ready.add(m.frame_id), 10)
+    sub = node.create_subscription(Header, topic, lambda m: ready.add(m.frame_id), 10)
     end = time.monotonic() + timeout_s
     while not set(names) <= ready or any(p.get_subscription_count() < 1 for p in pubs):
         if time.monotonic() > end:

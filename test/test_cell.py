@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import (CLI, REPO, BagFactory, fresh_domain, probe_beside_node, procs_on,
-                      real_time_capable, run_cli)
+from conftest import (AWAIT_READY, CLI, REPO, BagFactory, expect_writers, fresh_domain,
+                      probe_beside_node, procs_on, real_time_capable, run_cli)
 from gap_tracking import topics, wire
 from gap_tracking.bagio import BagReader
 from gap_tracking.evaluation import load_run
@@ -93,7 +93,7 @@ def test_two_graphs_on_one_domain_under_two_namespaces_do_not_cross(
                                   equal_nan=True), (ns, name)
 
 
-CELL_PROBE = """
+CELL_PROBE = AWAIT_READY + """
 import json, math, sys, time
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -131,10 +131,8 @@ node.create_subscription(DiagnosticArray, "/diagnostics",
 # RELIABLE with a deep queue.
 qos = qos_profile_sensor_data if driver == "best_effort" else QoSProfile(depth=1000)
 pub = node.create_publisher(Image, f"/{ns}/camera/ir/image_raw", qos)
-end = time.monotonic() + 30.0
-while pub.get_subscription_count() < 1 and time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.05)
-time.sleep(0.5)
+# The launcher tells the measurement to expect a camera's writer: it says when it has it.
+await_ready(node, ["gap_measurement"], pub, topic=f"/{ns}/gap_tracking/ready")
 cfg = load_config()
 renderer = IrCameraRenderer(cfg.camera, cfg.renderer, 7)
 # A driver only publishes: the frames rendered before, sent one every 2 ms (500 frames/s).
@@ -230,16 +228,19 @@ def test_bad_cell_arguments_are_one_line_and_exit_2(args: list[str], expected: s
 
 
 # Prepended to the probes below: wait until the node under test is matched and serves.
-WAIT_FOR_NODE = """
+PATH_WRITER = expect_writers(None, "/gap/path_position:1")  # the probe's
+# The command node's services ready and its path-position link matched at both ends (the
+# node started with expect_writers /gap/path_position:1 says so once active).
+WAIT_FOR_NODE = AWAIT_READY + """
 import time
 import rclpy
 
-def wait_for(node, pub, *clients):
+def wait_for(node, pub, *clients, active=True):
     end = time.monotonic() + 30.0
-    while (pub.get_subscription_count() < 1 or not all(c.service_is_ready() for c in clients)) \\
-            and time.monotonic() < end:
+    while not all(c.service_is_ready() for c in clients) and time.monotonic() < end:
         rclpy.spin_once(node, timeout_sec=0.05)
-    time.sleep(0.3)
+    if active:
+        await_ready(node, ["offset_command"], pub)
 """
 
 
@@ -302,8 +303,8 @@ def test_a_command_limit_set_mid_run_from_another_process_is_obeyed_from_the_nex
     at once; an out-of-range value, a read-only parameter and a travel limit inside which the
     setpoint no longer lies are refused with the reason, and change nothing."""
     probe = probe_beside_node("gap_tracking.nodes.offset_command",
-                              ["-p", "command.publish_twist:=false", "-p", "autostart:=true"],
-                              LIVE_PARAMS_PROBE)
+                              ["-p", "command.publish_twist:=false", "-p", "autostart:=true",
+                               *PATH_WRITER], LIVE_PARAMS_PROBE)
     assert probe.returncode == 0, probe.stderr[-3000:]
     got = json.loads(probe.stdout.strip().splitlines()[-1])
     answers = got["answers"]
@@ -332,7 +333,7 @@ pub = node.create_publisher(PointStamped, "/gap/path_position", 5000)
 change = node.create_client(ChangeState, "/offset_command/change_state")
 get = node.create_client(GetState, "/offset_command/get_state")
 enable = node.create_client(SetBool, "/offset_command/enable")
-wait_for(node, pub, change, get, enable)
+wait_for(node, pub, change, get, enable, active=False)  # it starts unconfigured
 
 def call(client, request):
     future = client.call_async(request)
@@ -363,6 +364,7 @@ feed(100); log["unconfigured_cmds"] = len(twists)
 log["configure"] = transition(Transition.TRANSITION_CONFIGURE); log["after_configure"] = state()
 feed(100); log["inactive_cmds"] = len(twists)
 log["activate"] = transition(Transition.TRANSITION_ACTIVATE); log["after_activate"] = state()
+await_ready(node, ["offset_command"], pub)  # active: its link matched at both ends
 feed(200); log["active_cmds"] = len(twists) - log["inactive_cmds"]
 log["max_active_mm_s"] = max(abs(v) for v in twists) * 1e3 if twists else 0.0
 n = len(twists)
@@ -386,7 +388,8 @@ def test_offset_command_is_a_managed_node_that_commands_motion_only_while_active
     unconfigured or inactive; motion while active; deactivation sends a zero velocity, then
     silence; ``~/enable`` true activates again."""
     probe = probe_beside_node("gap_tracking.nodes.offset_command",
-                              ["-p", "command.publish_offset:=false"], LIFECYCLE_PROBE)
+                              ["-p", "command.publish_offset:=false", *PATH_WRITER],
+                              LIFECYCLE_PROBE)
     assert probe.returncode == 0, probe.stderr[-3000:]
     log = json.loads(probe.stdout.strip().splitlines()[-1])
     assert log["start"] == "unconfigured" and log["unconfigured_cmds"] == 0, log
@@ -444,7 +447,7 @@ def test_a_stopped_command_node_commands_nothing_after_its_rest_command() -> Non
     domain = fresh_domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     node = subprocess.Popen([sys.executable, "-m", "gap_tracking.nodes.offset_command",
-                             "--ros-args", "-p", "autostart:=true"], env=env,
+                             "--ros-args", "-p", "autostart:=true", *PATH_WRITER], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
     try:
@@ -513,8 +516,8 @@ def test_a_robot_side_with_a_requested_deadline_learns_that_the_command_node_fel
     one matches, hears no miss while setpoints flow (also while the watchdog holds), and gets
     requested-deadline-missed events once the command node is deactivated."""
     probe = probe_beside_node("gap_tracking.nodes.offset_command",
-                              ["-p", "autostart:=true", "-p", "command.deadline_s:=0.05"],
-                              DEADLINE_PROBE)
+                              ["-p", "autostart:=true", "-p", "command.deadline_s:=0.05",
+                               *PATH_WRITER], DEADLINE_PROBE)
     assert probe.returncode == 0, probe.stderr[-3000:]
     got = json.loads(probe.stdout.strip().splitlines()[-1])
     assert got["commands"] >= 250 and got["missed_before"] == 0, got
