@@ -625,7 +625,7 @@ def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
         assert len(got) == 2000, (t, len(got))
 
 
-MANAGER_PROBE = """
+MANAGER_PROBE = AWAIT_READY + """
 import json, sys, time
 import rclpy
 from geometry_msgs.msg import PoseWithCovarianceStamped
@@ -655,9 +655,7 @@ get = {n: node.create_client(GetState, f"/{ns}/{n}/get_state") for n in names}
 end = time.monotonic() + 60
 while not all(c.service_is_ready() for c in get.values()) and time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.1)
-while pub.get_subscription_count() < 1 and time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.05)
-time.sleep(0.5)
+await_ready(node, ["gap_measurement"], pub, topic=f"/{ns}/gap_tracking/ready")
 states = {n: call(c, GetState.Request()).current_state.label for n, c in get.items()}
 cfg = load_config()
 renderer = IrCameraRenderer(cfg.camera, cfg.renderer, 9)
