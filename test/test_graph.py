@@ -188,6 +188,16 @@ def _node_pid(domain: int, node: str) -> int | None:
     return None
 
 
+def _until_progress(launch: subprocess.Popen, n: int) -> list[str]:
+    """The launcher's output lines up to the replay's ``n``-th progress line (one a
+    second of streaming), or its end."""
+    assert launch.stdout is not None
+    seen: list[str] = []
+    while (not seen or seen[-1]) and sum("progress " in line for line in seen) < n:
+        seen.append(launch.stdout.readline())
+    return seen
+
+
 def _until_replay_started(launch: subprocess.Popen) -> list[str]:
     """The launcher's output lines up to "replay started" (or its end)."""
     assert launch.stdout is not None
@@ -457,7 +467,7 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 cwd=REPO)
         seen = _until_replay_started(proc)
-        time.sleep(2.0)  # mid-run: 2 s into 3 s, past the start-up second
+        seen += _until_progress(proc, 2)  # mid-run: 2 s into 3 s, past the start-up second
         pid = _node_pid(domain, victim)
         assert pid is not None, "".join(seen)[-3000:]
         os.kill(pid, signal.SIGKILL)
@@ -496,7 +506,9 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
     print("\n".join(told[-12:]))
     print(f"{n_est} estimates, {moving} moves; motion commanded until "
           f"{float(moved_for_s) * 1e3:.1f} ms after the newest frame acted on")
-    time.sleep(0.5)
+    deadline = time.monotonic() + 10.0
+    while _procs_on(domain) and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert not _procs_on(domain)
     with BagReader(tmp_path / "run") as bag:         # rosbags
         n = bag.count(topics.ESTIMATE)
@@ -525,15 +537,16 @@ def test_a_signal_at_any_moment_ends_every_child_and_leaves_a_readable_bag(
                              "--loop", loops, "--record", str(out_bag), "--domain-id",
                              str(domain)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, cwd=REPO)
-    wait_for = {"start-up": "launch: ", "mid-run": "progress ", "drain": "replay finished"}
+    wait_for = {"start-up": "launch: ", "drain": "replay finished"}
     try:
         assert proc.stdout is not None
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            if wait_for[moment] in proc.stdout.readline():
-                break
         if moment == "mid-run":
-            time.sleep(1.0)
+            _until_progress(proc, 2)  # a second and more into the stream
+        else:
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline:
+                if wait_for[moment] in proc.stdout.readline():
+                    break
         proc.send_signal(signum)
         proc.communicate(timeout=60)
     finally:
