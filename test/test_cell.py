@@ -605,8 +605,14 @@ def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
                         "gap_estimator,recorder", "--report", str(tmp_path / "camera_pc.json"),
                         *common),  # estimator + recorder
                 capture_output=True, text=True, env=env, cwd=REPO, timeout=180)
-            time.sleep(1.0)  # the last estimates and commands cross the link
-            crossed = net.rx_bytes(1)
+            # The last estimates and commands cross the link: until it is quiet (200 ms
+            # without a byte beyond discovery's chatter), at most 5 s.
+            crossed, end = net.rx_bytes(1), time.monotonic() + 5.0
+            while time.monotonic() < end:
+                time.sleep(0.2)
+                before, crossed = crossed, net.rx_bytes(1)
+                if crossed - before < 2000:
+                    break
             robot_out = _interrupt(robot)
         finally:
             _reap(robot)
