@@ -231,11 +231,11 @@ def test_closed_loop_keeps_the_beam_on_the_gap(tmp_path: Path, scenario: str,
     try:
         head = "".join(_until_replay_started(launch))
         if (scenario, axis_input) == ("sine", "offset"):  # 1 s in: lock-step takes 3-5 s
-            time.sleep(1.0)
+            head += "".join(_until_progress(launch, 1))
             pid = _node_pid(domain, "gap_estimator")
             assert pid is not None
             os.kill(pid, signal.SIGSTOP)
-            time.sleep(0.3)
+            time.sleep(0.3)  # the stall itself (not a wait): 0.3 s off the CPU
             os.kill(pid, signal.SIGCONT)
         out, err = launch.communicate(timeout=300)
         out = head + out

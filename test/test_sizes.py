@@ -146,3 +146,17 @@ def test_the_nodes_shared_modules_stay_small() -> None:
     sizes = {p.name: len(p.read_text().splitlines())
              for p in (PACKAGE / "nodes" / "common").glob("*.py")}
     assert sizes and all(n < 200 for n in sizes.values()), sizes
+
+
+def test_no_test_waits_on_a_fixed_sleep_over_200_ms() -> None:
+    """Tests wait on conditions (a node's readiness word, a progress line, a process gone),
+    not on fixed sleeps: a literal ``sleep`` over 0.2 s is allowed only where the sleep is
+    the experiment itself, said on its line ("not a wait")."""
+    import re
+    long = []
+    for path in sorted((REPO / "test").glob("*.py")):
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            for value in re.findall(r"sleep\(([0-9.]+)\)", line):
+                if float(value) > 0.2 and "not a wait" not in line:
+                    long.append(f"{path.name}:{n}: {line.strip()}")
+    assert not long, long

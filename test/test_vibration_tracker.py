@@ -109,12 +109,12 @@ def test_no_tracker_where_there_is_nothing_to_find() -> None:
 
 
 WORKER_PROBE = """
-import sys, time
+import signal, sys
 from gap_tracking.config import FilterParams
 from gap_tracking.estimation.vibration_tracker import DeferredLooks
 looks = DeferredLooks(FilterParams(), 1e-3, 8, apart=True)
 print(looks.worker.process.pid, flush=True)
-time.sleep(60)
+signal.pause()  # until killed
 """
 
 
