@@ -151,7 +151,7 @@ def test_a_seam_curving_faster_than_the_model_is_followed(config: Config, seam_h
             e = np.array([est.update((k + 1) * MS, float(v)).pf_mm for k, v in enumerate(y)])
             rms[hz, ratio] = math.sqrt(np.mean((e - seam)[500:] ** 2)) / 0.012
             if hz == 1.5 and ratio > 0:
-                assert est.accel_std_mm_s2 == config.filter.accel_std_mm_s2
+                assert est.curve.accel_std_mm_s2 == config.filter.accel_std_mm_s2
     assert rms[seam_hz, 0.0] > 1.2
     assert rms[seam_hz, FOLLOW] < 0.8
     assert rms[1.5, FOLLOW] == rms[1.5, 0.0]

@@ -27,7 +27,6 @@ OVER = {
     ("module", "gap_tracking/bench.py"): 414,
     ("module", "gap_tracking/measurement/robust.py"): 402,
     ("class", "gap_tracking/camera/renderer.py:IrCameraRenderer"): 368,
-    ("class", "gap_tracking/estimation/estimator.py:GapEstimator"): 279,
     ("function", "gap_tracking/estimation/compensator.py:train_compensator"): 88,
     ("function", "gap_tracking/pipeline.py:run_offline"): 75,
     ("function", "gap_tracking/camera/calibrate.py:propose"): 63,

@@ -26,16 +26,11 @@ from gap_tracking.estimation.model import GapStateModel
 from gap_tracking.estimation.filter_base import PfEstimate
 from gap_tracking.estimation.particle_filter import ParticleFilter
 from gap_tracking.estimation.rao_blackwell import RaoBlackwellParticleFilter
+from gap_tracking.estimation.seam_curve import SeamCurve
 from gap_tracking.estimation.vibration import VibrationFinder, VibrationMode
 from gap_tracking.estimation.vibration_tracker import (Change, DeferredLooks, VibrationEvent,
-                                                       advanced, tracker_for)
+                                                       found_state, tracker_for)
 
-# The acceleration noise following the seam (``accel_follow_ratio``): the seam's
-# acceleration is taken every ACCEL_EVERY frames, its mean square smoothed over
-# ACCEL_SMOOTH_FRAMES; the model is changed when the noise it wants differs by 20 %.
-ACCEL_EVERY = 16
-ACCEL_SMOOTH_FRAMES = 200
-ACCEL_STEP = 1.2
 # filter.algorithm -> the particle filter the estimator runs (one interface)
 FILTERS = {"rao_blackwell": RaoBlackwellParticleFilter, "bootstrap": ParticleFilter}
 
@@ -87,6 +82,18 @@ def load_compensator_file(params: CompensatorParams, path: Path
         raise
 
 
+def innovation_gate(compensator: BpCompensator | None, gate: CompensatorParams | None
+                    ) -> InnovationGate | None:
+    """The gate of ``compensator``'s correction per ``gate``; None (always applied) without
+    a compensator, with the gate off, or with weights without an innovation reference."""
+    if compensator is None or compensator.innovation_reference_mm is None \
+            or gate is None or not gate.gate:
+        return None
+    return InnovationGate(compensator.innovation_reference_mm, compensator.gate_window_frames,
+                          gate.gate_tau_frames, gate.gate_on_ratio, gate.gate_off_ratio,
+                          gate.gate_spike_ratio)
+
+
 class GapEstimator:
     """PF + BP (+ KF) over a stream of measurements.
 
@@ -110,6 +117,7 @@ class GapEstimator:
         self.period_s = period_s
         self.model = GapStateModel.from_params(params, period_s)
         self.compensator = compensator
+        self.curve = SeamCurve(params)  # the seam's acceleration: noise to follow, coasting
         self.features = FeatureTracker(compensator.features if compensator else [])
         # The vibration mode's life: its looks run in a process apart (looks_apart) or
         # inline, their changes applied vibration_delay_frames later either way (None:
@@ -120,22 +128,14 @@ class GapEstimator:
                                        looks_apart)
         self.vibration: VibrationMode | None = None  # the mode found (None: none found)
         self.vibration_found_ns: int | None = None
-        self.gate: InnovationGate | None = None
-        if compensator is not None and compensator.innovation_reference_mm is not None \
-                and gate is not None and gate.gate:
-            self.gate = InnovationGate(compensator.innovation_reference_mm,
-                                       compensator.gate_window_frames, gate.gate_tau_frames,
-                                       gate.gate_on_ratio, gate.gate_off_ratio,
-                                       gate.gate_spike_ratio)
+        self.gate = innovation_gate(compensator, gate)
         self.reset()
 
     def reset(self) -> None:
         """Start over: new particles (same seed), forget the last stamp and head position,
         and any vibration mode found (the configured model again)."""
         p = self.params
-        self.accel_std_mm_s2 = p.accel_std_mm_s2  # the model's, as it follows the seam
-        self._accel_ms = 0.0  # the seam's acceleration, mean square (mm^2/s^4)
-        self._accel_frames = 0
+        self.curve.reset()
         self.model = self._seam_model()
         self.vibration = self.vibration_found_ns = None
         self.vibrations_lost = 0  # modes found, then no longer seen and dropped
@@ -156,11 +156,6 @@ class GapEstimator:
         self._last_pf: PfEstimate | None = None  # the last step's estimate
         self._candidates: deque[float] = deque(maxlen=p.reacquire_frames)
         self._held_mm = math.nan  # a measurement far from the prediction, held a frame
-        # The filter's seam rate over the last coast_curve_frames measured frames (stamp s,
-        # mm/s), and while coasting: the seam's acceleration then and the time since.
-        self._rates: deque[tuple[float, float]] = deque(maxlen=max(p.coast_curve_frames, 1))
-        self._coast_accel = 0.0
-        self._coast_s: float | None = None
         self.outliers = 0  # held measurements the next frame did not confirm
 
     def observed(self, stamp_ns: int) -> bool:
@@ -184,32 +179,7 @@ class GapEstimator:
     def _seam_model(self) -> GapStateModel:
         """The configured model (no vibration mode) at the acceleration noise in use."""
         return replace(GapStateModel.from_params(self.params, self.period_s),
-                       accel_std_mm_s2=self.accel_std_mm_s2)
-
-    def _follow_acceleration(self) -> None:
-        """Every ``ACCEL_EVERY`` frames: the acceleration noise the seam asks for,
-        ``accel_follow_ratio`` times its RMS acceleration (the slope of the filter's rate
-        over ``coast_curve_frames``, its square smoothed over ``ACCEL_SMOOTH_FRAMES``),
-        never below ``accel_std_mm_s2``. A seam curving faster than the configured model
-        allows is lagged, and the filter gets worse than the measurement (a 3 Hz, 0.3 mm
-        seam: 1.2x); the particles are kept, only the model changes."""
-        p = self.params
-        self._accel_frames += 1
-        if p.accel_follow_ratio <= 0 or self._accel_frames % ACCEL_EVERY \
-                or len(self._rates) < p.coast_curve_frames:
-            return
-        a = self._seam_acceleration()
-        self._accel_ms += (a * a - self._accel_ms) * min(1.0, ACCEL_EVERY / ACCEL_SMOOTH_FRAMES)
-        want = max(p.accel_std_mm_s2, p.accel_follow_ratio * math.sqrt(self._accel_ms))
-        if abs(math.log(want / self.accel_std_mm_s2)) > math.log(ACCEL_STEP):
-            self.accel_std_mm_s2 = want
-            self.model = replace(self.model, accel_std_mm_s2=want)
-            self.pf.retune(self.model)
-
-    def _model_with(self, mode: VibrationMode) -> GapStateModel:
-        """The model with the vibration mode found (stationary std: amplitude / sqrt 2)."""
-        return replace(self.model, vibration_hz=mode.hz,
-                       vibration_std_mm=mode.amplitude_mm / math.sqrt(2.0))
+                       accel_std_mm_s2=self.curve.accel_std_mm_s2)
 
     def _apply(self, event: VibrationEvent, stamp_ns: int, head_mm: float) -> None:
         """A change the vibration tracker decided at an earlier frame, applied at this one
@@ -221,20 +191,15 @@ class GapEstimator:
             self.vibrations_lost += 1
             return
         mode = event.mode
-        self.model = self._model_with(mode)
+        # The mode in the model (its stationary std: amplitude / sqrt 2).
+        self.model = replace(self.model, vibration_hz=mode.hz,
+                             vibration_std_mm=mode.amplitude_mm / math.sqrt(2.0))
         if event.change is Change.REFINED and self.vibration is not None:
             self.pf.retune(self.model)  # frequency and amplitude; the state kept
             self.vibration = mode
             return
-        # Found: go on with the mode in the model, started where the fit (path frame),
-        # carried to this frame, puts it: the trend less the head as the seam deviation,
-        # its slope as the rate, the sinusoid as the oscillator.
-        mode = advanced(mode, (stamp_ns - event.stamp_ns) * 1e-9)
-        spread_mm = self.model.meas_std_mm
-        deviation = mode.trend_mm - head_mm
-        state = np.array([deviation, mode.trend_rate_mm_s, deviation, mode.o1_mm, mode.o2_mm])
-        spread = np.array([0.5 * spread_mm, self.params.init_rate_mm_s, 0.0,
-                           0.25 * mode.amplitude_mm, 0.25 * mode.amplitude_mm])
+        mode, state, spread = found_state(event, stamp_ns, head_mm, self.model.meas_std_mm,
+                                          self.params.init_rate_mm_s)
         self.pf.adopt(self.model, state, spread)
         self.vibration, self.vibration_found_ns = mode, stamp_ns
 
@@ -282,33 +247,21 @@ class GapEstimator:
             self.outliers += 1  # not seen again
         return verdict
 
-    def _coast_bend(self, dt_s: float, coasting: bool) -> float:
-        """How far the seam curves in this frame while the filter coasts (mm, path frame):
-        the filter's model goes on straight at the last rate, but a curved seam does not;
-        it goes on as the rate changed over the last ``coast_curve_frames`` measured
-        frames (their least-squares slope, the seam's acceleration a), 0.5 a t^2 since the
-        last measurement. 0 when not coasting, or with fewer frames behind it."""
-        if not coasting:
-            self._coast_s = None
-            return 0.0
-        if self._coast_s is None:  # the first frame without a measurement
-            self._coast_s, self._coast_accel = 0.0, self._seam_acceleration()
-        before = self._coast_s
-        self._coast_s = before + self.model.clip_dt(dt_s)
-        return 0.5 * self._coast_accel * (self._coast_s ** 2 - before ** 2)
-
-    def _seam_acceleration(self) -> float:
-        """The least-squares slope of the filter's rate over the last measured frames
-        (mm/s^2); 0 until ``coast_curve_frames`` of them are in."""
-        n = self.params.coast_curve_frames
-        if n < 2 or len(self._rates) < n:
-            return 0.0
-        t, rate = np.array(self._rates).T
-        t = t - t.mean()
-        return float(t @ (rate - rate.mean()) / max(float(t @ t), 1e-300))
-
     def update(self, stamp_ns: int, measured_mm: float, head_mm: float = 0.0) -> Estimate:
-        """Filter one frame's measurement (NaN: no valid gap) at the head position head_mm."""
+        """Filter one frame's measurement (NaN: no valid gap) at the head position head_mm:
+        the frame's time step, the measurement admitted (or held), the particle filter's
+        step, the vibration mode's changes due now, the estimate compensated."""
+        dt, move = self._advance(stamp_ns, head_mm)
+        measured_mm, held, coasting = self._admit(measured_mm, stamp_ns, dt, move)
+        pf = self._filter(measured_mm, stamp_ns, dt, move - self.curve.bend(
+            dt, coasting, self.model.clip_dt))
+        if self.looks is not None:
+            self._track_vibration(measured_mm, stamp_ns, head_mm, dt)
+        return self._estimate(pf, measured_mm, stamp_ns, head_mm, dt, move, held)
+
+    def _advance(self, stamp_ns: int, head_mm: float) -> tuple[float, float]:
+        """The time step (s) to this frame and the head's move (mm) since the last one;
+        ConfigError for a stamp not after the last."""
         if self._last_stamp_ns is None:
             dt = self.period_s
         elif stamp_ns <= self._last_stamp_ns:
@@ -318,35 +271,59 @@ class GapEstimator:
             dt = (stamp_ns - self._last_stamp_ns) * 1e-9
         move = 0.0 if self._last_head_mm is None else head_mm - self._last_head_mm
         self._last_stamp_ns, self._last_head_mm = stamp_ns, head_mm
+        return dt, move
+
+    def _admit(self, measured_mm: float, stamp_ns: int, dt: float, move: float
+               ) -> tuple[float, bool, bool]:
+        """The measurement the filter takes (NaN: none), whether it is held a frame, and
+        whether the filter coasts (tracking, without one): out of range is none;
+        re-acquired after a loss (``_reacquire``); far from the prediction, held or taken
+        as a step (``_confirm``: the cloud starts over on it)."""
         if not abs(measured_mm) <= self.params.max_abs_measurement_mm:
             measured_mm = math.nan  # inf, or far outside any image: not a measurement
         tracking = self.observed(stamp_ns)  # else a re-acquisition judges the measurement
         measured_mm = self._reacquire(measured_mm, stamp_ns)
         verdict = self._confirm(measured_mm, dt, move) if tracking else "take"
-        held = verdict == "hold"
-        if held:
+        if verdict == "hold":
             measured_mm = math.nan
         if math.isfinite(measured_mm):
             self._last_valid_ns = stamp_ns
-
         if verdict == "step":  # seen twice: the cloud starts over on it, rates kept
             self.pf.reinit(measured_mm)
-        bend = self._coast_bend(dt, tracking and not math.isfinite(measured_mm))
-        pf = self.pf.step(measured_mm, dt, move - bend)
+        return measured_mm, verdict == "hold", tracking and not math.isfinite(measured_mm)
+
+    def _filter(self, measured_mm: float, stamp_ns: int, dt: float, shift_mm: float
+                ) -> PfEstimate:
+        """The particle filter's step (``shift_mm``: the head's move less the seam's bend
+        while coasting), and the acceleration noise following the seam."""
+        pf = self.pf.step(measured_mm, dt, shift_mm)
         self._last_pf = pf
-        if pf.updated and self.params.coast_curve_frames > 0:
-            self._rates.append((stamp_ns * 1e-9, pf.rate_mm_s))
-        self._follow_acceleration()
-        if self.looks is not None:
-            # The finders' windows are frames at the camera's rate: a frame that never
-            # came (dropped on the wall clock, the tracker behind) is a frame without a
-            # measurement, or the spectrum would be of unevenly spaced samples.
-            missed = min(round(dt / self.period_s) - 1, 4 * self.params.vibration_window_frames)
-            for _ in range(max(missed, 0)):
-                self.looks.feed(math.nan, stamp_ns, head_mm)
-            self.looks.feed(measured_mm, stamp_ns, head_mm)
-            for event in self.looks.due():
-                self._apply(event, stamp_ns, head_mm)
+        if pf.updated:
+            self.curve.add_rate(stamp_ns * 1e-9, pf.rate_mm_s)
+        want = self.curve.follow()
+        if want is not None:
+            self.model = replace(self.model, accel_std_mm_s2=want)
+            self.pf.retune(self.model)
+        return pf
+
+    def _track_vibration(self, measured_mm: float, stamp_ns: int, head_mm: float,
+                         dt: float) -> None:
+        """Hand the frame to the vibration looks; apply the changes due at it."""
+        assert self.looks is not None
+        # The finders' windows are frames at the camera's rate: a frame that never came
+        # (dropped on the wall clock, the tracker behind) is a frame without a
+        # measurement, or the spectrum would be of unevenly spaced samples.
+        missed = min(round(dt / self.period_s) - 1, 4 * self.params.vibration_window_frames)
+        for _ in range(max(missed, 0)):
+            self.looks.feed(math.nan, stamp_ns, head_mm)
+        self.looks.feed(measured_mm, stamp_ns, head_mm)
+        for event in self.looks.due():
+            self._apply(event, stamp_ns, head_mm)
+
+    def _estimate(self, pf: PfEstimate, measured_mm: float, stamp_ns: int, head_mm: float,
+                  dt: float, move: float, held: bool) -> Estimate:
+        """The frame's estimate: the PF's, the BP correction (gated) added, the KF's
+        beside; NaN while held or unobserved."""
         view = FilterView(pf.mean_mm, math.sqrt(pf.var_mm2), pf.rate_mm_s, pf.prior_mean_mm,
                           measured_mm)
         correction, share = 0.0, 1.0

@@ -78,6 +78,22 @@ def advanced(mode: VibrationMode, dt_s: float) -> VibrationMode:
                    o1_mm=c * mode.o1_mm - s * mode.o2_mm, o2_mm=s * mode.o1_mm + c * mode.o2_mm)
 
 
+def found_state(event: VibrationEvent, stamp_ns: int, head_mm: float, meas_std_mm: float,
+                init_rate_mm_s: float) -> tuple[VibrationMode, np.ndarray, np.ndarray]:
+    """A mode found at ``event``, applied at the frame ``stamp_ns`` (the head at
+    ``head_mm``): the mode carried to that frame, and the filter's state to start from
+    there with its spread (deviation, rate, seam, o1, o2; mm, mm/s): where the fit (path
+    frame) puts it, the trend less the head as the seam deviation, its slope as the rate,
+    the sinusoid as the oscillator."""
+    assert event.mode is not None
+    mode = advanced(event.mode, (stamp_ns - event.stamp_ns) * 1e-9)
+    deviation = mode.trend_mm - head_mm
+    state = np.array([deviation, mode.trend_rate_mm_s, deviation, mode.o1_mm, mode.o2_mm])
+    spread = np.array([0.5 * meas_std_mm, init_rate_mm_s, 0.0,
+                       0.25 * mode.amplitude_mm, 0.25 * mode.amplitude_mm])
+    return mode, state, spread
+
+
 class VibrationTracker:
     """Finds a vibration mode, keeps it up to date, and drops it when it is gone.
 
