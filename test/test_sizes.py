@@ -25,7 +25,6 @@ OVER = {
     ("module", "gap_tracking/estimation/vibration.py"): 458,
     ("module", "gap_tracking/estimation/compensator.py"): 424,
     ("module", "gap_tracking/bench.py"): 414,
-    ("module", "gap_tracking/measurement/robust.py"): 402,
     ("class", "gap_tracking/camera/renderer.py:IrCameraRenderer"): 368,
     ("function", "gap_tracking/estimation/compensator.py:train_compensator"): 88,
     ("function", "gap_tracking/pipeline.py:run_offline"): 75,

@@ -7,10 +7,10 @@ around the keyhole.
 * **P1 (heated ridge).** Per column, the median over the band rows (a
   spatter streak crossing one or two rows is ignored); the profile is
   correlated with a zero-mean kernel matched to the ridge width up to 0.1 mm
-  (a narrow Gaussian minus a 4x wider one), which cancels the pool's and the
-  plume's slow gradients; the peak is refined to sub-pixel by a parabola through its three
-  samples. Its strength over the response's robust noise (MAD) is the SNR;
-  below ``min_ridge_snr`` there is no ridge.
+  (a narrow Gaussian minus a 4x wider one), which cancels the pool's and the plume's
+  slow gradients; the peak is refined to sub-pixel by a parabola through its three
+  samples. Its strength over the response's robust noise (MAD) is the SNR; below
+  ``min_ridge_snr`` there is no ridge.
 * **The search window follows the seam.** The band spans +-``search_mm`` of
   where the ridge was found last (``track_window``; of the beam at first and
   after ``track_lost_frames`` frames without a ridge), kept inside the frame,
@@ -28,27 +28,25 @@ around the keyhole.
   keyhole (none, or smaller than ``keyhole_min_px``: no keyhole); the centroid
   of its pixels on its ``tip_rows`` foremost rows is the front point.
 * **Fusion.** Inverse-variance weights from ``p1_std_mm`` and ``p2_std_mm``;
-  if the two disagree by more than ``gate_mm`` the frame is invalid (a
-  distractor fooled one of them). With one feature missing, the other is
-  used alone if ``allow_p1_only`` / ``allow_p2_only`` (its variance reported).
-  A second ridge-like peak nearly as strong as the first
-  (``ambiguity_ratio``) makes P1 ambiguous: spatter on the P1 row.
-* **The plates' step** (``edge_step_frames`` > 0; 0 turns it off). Where one
-  plate is brighter than the other, the step in gray level under the ridge
-  pulls the peak towards the brighter plate. The step's height is estimated
-  over the last frames from the response's odd part around the peak
-  (``EdgeStep``), and the peak is found again with the step's response taken
-  out. The measurer then remembers frames: ``reset`` it for a new weld.
+  if the two disagree by more than ``gate_mm`` the frame is invalid (a distractor
+  fooled one of them). With one feature missing, the other is used alone if
+  ``allow_p1_only`` / ``allow_p2_only`` (its variance reported). A second ridge-like
+  peak nearly as strong as the first (``ambiguity_ratio``) makes P1 ambiguous:
+  spatter on the P1 row.
+* **The plates' step** (``edge_step_frames`` > 0; 0 turns it off). Where one plate
+  is brighter than the other, the step in gray level under the ridge pulls the peak
+  towards the brighter plate. The step's height is estimated over the last frames
+  from the response's odd part around the peak (``EdgeStep``), and the peak is found
+  again with the step's response taken out. The measurer then remembers frames:
+  ``reset`` it for a new weld.
 * **Width.** Gaussians of FWHM 0.2-8x ``ridge_width_mm``, each with a quadratic
   baseline (the pool's glow curves across the row), are fitted by least squares to
-  the band profile within
-  +-0.4 mm (or 2.5x ``ridge_width_mm``, if wider) of the P1 peak; the best
-  one's FWHM is the ridge's width, the gap's width as the camera sees it. A peak
-  wider than ``max_ridge_width_ratio`` x
-  ``ridge_width_mm`` (the gap width the config expects) is no gap: a tack weld
-  bridging the gap on the P1 row, a bead, or a closed gap's glow; one
-  narrower than ``min_ridge_width_ratio`` x it is a spatter streak. Either
-  makes P1 missing, and the frame invalid unless P2 may stand alone.
+  the band profile within +-0.4 mm (or 2.5x ``ridge_width_mm``, if wider) of the P1
+  peak; the best one's FWHM is the ridge's width, the gap's width as the camera sees
+  it. A peak wider than ``max_ridge_width_ratio`` x ``ridge_width_mm`` (the gap width
+  the config expects) is no gap: a tack weld bridging the gap on the P1 row, a bead,
+  or a closed gap's glow; one narrower than ``min_ridge_width_ratio`` x it is a spatter
+  streak. Either makes P1 missing, and the frame invalid unless P2 may stand alone.
 
 Invalid frames give NaN and a reason, never a wrong number.
 """
