@@ -113,21 +113,9 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
         reference = False
         config = replace(config, filter=replace(config.filter, run_kf=False))
     total = _frame_count(bag)
-    frame_id = config.frames.seam  # deviation, estimate and truth: y across the seam
-    types = {t: topics.TYPES[t] for t in (topics.MEASUREMENT, topics.GAP_WIDTH,
-                                          topics.ESTIMATE_PF, topics.ESTIMATE,
-                                          topics.GROUND_TRUTH, topics.CMD_OFFSET)}
-    with open_image_bag(bag) as reader:
-        width_truth = reader.topics.get(topics.GROUND_TRUTH_WIDTH) == topics.POINT_TYPE
-    if width_truth:
-        types[topics.GROUND_TRUTH_WIDTH] = topics.POINT_TYPE
-    if config.filter.run_kf:
-        types[topics.ESTIMATE_KF] = topics.POSE_COV_TYPE
-    if reference:
-        types[topics.MEASUREMENT_REFERENCE] = topics.POINT_TYPE
+    types, width_truth = _run_topics(bag, config.filter.run_kf, reference)
     tracker = FrameTracker(config, compensator, reference=reference, measurement=measurement)
     command = OffsetController(config.command)
-    tool_id = config.command.command_frame_id
     frames = iter_bag_frames(bag, config.camera)
     n = invalid = 0
     first_ns = None
@@ -138,28 +126,8 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
     with BagWriter(out, types) as writer:
         for t in tqdm(tracker.track(frames), total=total, unit="frame", desc="offline",
                       disable=not progress, file=sys.stderr):
-            s, e = t.frame.stamp_ns, t.estimate
-            first_ns = s if first_ns is None else first_ns
-            point, pose = wire.point_stamped, wire.pose_with_covariance_stamped
-            writer.write(topics.MEASUREMENT, s,
-                         point(s, frame_id, t.measurement.deviation_mm * MM))
-            writer.write(topics.GAP_WIDTH, s, point(s, frame_id, t.measurement.width_mm * MM))
-            writer.write(topics.ESTIMATE_PF, s,
-                         pose(s, frame_id, e.pf_mm * MM, e.pf_var_mm2 * MM * MM))
-            writer.write(topics.ESTIMATE, s,
-                         pose(s, frame_id, e.estimate_mm * MM, e.estimate_var_mm2 * MM * MM))
-            if config.filter.run_kf:
-                writer.write(topics.ESTIMATE_KF, s,
-                             pose(s, frame_id, e.kf_mm * MM, e.kf_var_mm2 * MM * MM))
-            if reference:
-                writer.write(topics.MEASUREMENT_REFERENCE, s,
-                             point(s, frame_id, t.reference_mm * MM))
-            # As offset_command reads /gap/path_position off the wire (m), so the
-            # commands equal a lock-step run's bit for bit.
-            cmd = command.update_path(e.path_mm * MM / MM, s)
-            writer.write(topics.CMD_OFFSET, s, point(s, tool_id, cmd.offset_mm * MM))
-            if math.isfinite(t.frame.truth_m):
-                writer.write(topics.GROUND_TRUTH, s, point(s, frame_id, t.frame.truth_m))
+            first_ns = t.frame.stamp_ns if first_ns is None else first_ns
+            _write_frame(writer, t, command, config, reference)
             n += 1
             invalid += not t.measurement.valid
         if width_truth:  # the gap's true width, as the image bag has it
@@ -175,6 +143,50 @@ def run_offline(bag: str | Path, out: str | Path, config: Config,
             "vibration_amplitude_mm": found.amplitude_mm if found else math.nan,
             "vibration_found_s": (tracker.estimator.vibration_found_ns - first_ns) * 1e-9
             if found and first_ns is not None else math.nan}
+
+
+def _run_topics(bag: str | Path, run_kf: bool, reference: bool
+                ) -> tuple[dict[str, str], bool]:
+    """The run bag's topics and types, and whether the image bag has the gap's true width
+    (copied over)."""
+    types = {t: topics.TYPES[t] for t in (topics.MEASUREMENT, topics.GAP_WIDTH,
+                                          topics.ESTIMATE_PF, topics.ESTIMATE,
+                                          topics.GROUND_TRUTH, topics.CMD_OFFSET)}
+    with open_image_bag(bag) as reader:
+        width_truth = reader.topics.get(topics.GROUND_TRUTH_WIDTH) == topics.POINT_TYPE
+    if width_truth:
+        types[topics.GROUND_TRUTH_WIDTH] = topics.POINT_TYPE
+    if run_kf:
+        types[topics.ESTIMATE_KF] = topics.POSE_COV_TYPE
+    if reference:
+        types[topics.MEASUREMENT_REFERENCE] = topics.POINT_TYPE
+    return types, width_truth
+
+
+def _write_frame(writer: BagWriter, t: TrackedFrame, command: OffsetController, config: Config,
+                 reference: bool) -> None:
+    """One frame's results into the run bag, as the nodes publish them (SI): measurement,
+    width, estimates, the command of the path position, the truth."""
+    s, e = t.frame.stamp_ns, t.estimate
+    frame_id = config.frames.seam  # deviation, estimate and truth: y across the seam
+    point, pose = wire.point_stamped, wire.pose_with_covariance_stamped
+    writer.write(topics.MEASUREMENT, s, point(s, frame_id, t.measurement.deviation_mm * MM))
+    writer.write(topics.GAP_WIDTH, s, point(s, frame_id, t.measurement.width_mm * MM))
+    writer.write(topics.ESTIMATE_PF, s, pose(s, frame_id, e.pf_mm * MM, e.pf_var_mm2 * MM * MM))
+    writer.write(topics.ESTIMATE, s,
+                 pose(s, frame_id, e.estimate_mm * MM, e.estimate_var_mm2 * MM * MM))
+    if config.filter.run_kf:
+        writer.write(topics.ESTIMATE_KF, s,
+                     pose(s, frame_id, e.kf_mm * MM, e.kf_var_mm2 * MM * MM))
+    if reference:
+        writer.write(topics.MEASUREMENT_REFERENCE, s, point(s, frame_id, t.reference_mm * MM))
+    # As offset_command reads /gap/path_position off the wire (m), so the commands equal a
+    # lock-step run's bit for bit.
+    cmd = command.update_path(e.path_mm * MM / MM, s)
+    writer.write(topics.CMD_OFFSET, s, point(s, config.command.command_frame_id,
+                                             cmd.offset_mm * MM))
+    if math.isfinite(t.frame.truth_m):
+        writer.write(topics.GROUND_TRUTH, s, point(s, frame_id, t.frame.truth_m))
 
 
 GATE_WINDOW_FRAMES = 32  # the innovation gate's window (SlowInnovation)
