@@ -27,7 +27,6 @@ OVER = {
     ("module", "gap_tracking/bench.py"): 414,
     ("class", "gap_tracking/camera/renderer.py:IrCameraRenderer"): 368,
     ("function", "gap_tracking/estimation/compensator.py:train_compensator"): 88,
-    ("function", "gap_tracking/camera/calibrate.py:propose"): 63,
     ("parameters", "gap_tracking/estimation/compensator.py:train_compensator"): 13,
     ("parameters", "gap_tracking/estimation/filter_base.py:ParticleFilterBase.__init__"): 9,
 }

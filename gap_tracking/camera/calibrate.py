@@ -245,13 +245,22 @@ def propose(bag: str | Path, base: Config, mm_per_px: float | None = None,
     camera = dataclasses.replace(camera, p1_ahead_px=max(ahead, 1))
     findings.append(f"P1 {camera.p1_ahead_px} px ({camera.p1_ahead_px * mm:.2f} mm) ahead "
                     f"of the keyhole")
+    measurement = _measurement(mono, camera, base.measurement, level, findings, warnings)
+    return Proposal(camera, measurement, findings, warnings)
+
+
+def _measurement(mono: np.ndarray, camera: CameraGeometry, base: MeasurementParams,
+                 level: float, findings: list[str], warnings: list[str]) -> dict[str, Any]:
+    """The measurement settings the camera needs beyond ``base`` (what was found, said in
+    ``findings`` and ``warnings``): a keyhole level of its core's where the keyhole does
+    not saturate (``level``: its top, of full scale), the ridge's width where it differs."""
     measurement: dict[str, Any] = {}
     if level != SATURATED:
-        relative = _relative_keyhole_level(mono, row, col)
+        relative = _relative_keyhole_level(mono, camera.beam_row_px, camera.beam_col_px)
         measurement["keyhole_level"] = round(relative, 3)
         findings.append(f"keyhole_level {relative:.3f}: the keyhole does not saturate (its "
                         f"top {level:.2f} of full scale); the level is of its core's")
-    params = dataclasses.replace(base.measurement, **measurement)
+    params = dataclasses.replace(base, **measurement)
     width = _ridge_width_mm(mono, camera, params)
     if math.isfinite(width):
         findings.append(f"the ridge reads {width:.3f} mm wide (median)")
@@ -259,7 +268,7 @@ def propose(bag: str | Path, base: Config, mm_per_px: float | None = None,
             measurement["ridge_width_mm"] = round(width, 3)
     else:
         warnings.append("no ridge found ahead of the keyhole: ridge_width_mm kept")
-    return Proposal(camera, measurement, findings, warnings)
+    return measurement
 
 
 def _ridge_width_mm(mono: np.ndarray, camera: CameraGeometry,
