@@ -188,25 +188,32 @@ class Launcher:
                 self.stop(child)
 
     # ------------------------------------------------------------------ run
-    def run(self) -> int:
-        """Run the graph; the exit code of the run."""
+    def run(self, first_line: str = "") -> int:
+        """Run the graph; the exit code of the run. ``first_line`` is said once SIGINT and
+        SIGTERM stop the run (whatever the launcher inherited: a background job's
+        ignored SIGINT too), so a signal after it is never lost."""
         spec = self.spec
-        run_plan = plan(spec, load_config(spec.config))
-        with tempfile.TemporaryDirectory(prefix="gap_tracking_launch_") as tmp:
-            params = write_params(spec.config, run_plan.params, Path(tmp) / "params.yaml",
-                                  spec.namespace)
-            reports = Path(tmp) / "reports"
-            reports.mkdir()
-            self.env[REPORT_ENV] = str(reports)
-            previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT,
-                                                                       signal.SIGTERM)}
-            try:
-                code = self._start_and_watch(run_plan, params)
-            finally:
-                self.stop_all()
-                for s, h in previous.items():
-                    signal.signal(s, h)
-            nodes = {p.stem: json.loads(p.read_text()) for p in sorted(reports.glob("*.json"))}
+        previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT,
+                                                                   signal.SIGTERM)}
+        try:
+            if first_line:
+                print(first_line, flush=True)
+            run_plan = plan(spec, load_config(spec.config))
+            with tempfile.TemporaryDirectory(prefix="gap_tracking_launch_") as tmp:
+                params = write_params(spec.config, run_plan.params,
+                                      Path(tmp) / "params.yaml", spec.namespace)
+                reports = Path(tmp) / "reports"
+                reports.mkdir()
+                self.env[REPORT_ENV] = str(reports)
+                try:
+                    code = self._start_and_watch(run_plan, params)
+                finally:
+                    self.stop_all()
+                nodes = {p.stem: json.loads(p.read_text())
+                         for p in sorted(reports.glob("*.json"))}
+        finally:
+            for s, h in previous.items():
+                signal.signal(s, h)
         figures = None
         if spec.record is not None and code == 0 and not self.failed:
             from gap_tracking.recorded_run import run_figures
@@ -236,6 +243,8 @@ class Launcher:
     def _start_and_watch(self, run_plan: RunPlan, params: Path) -> int:
         camera = None
         for process in run_plan.processes:
+            if self.stop_requested:  # stopped while starting: start nothing more
+                break
             child = self.start(process, params)
             if process.camera:
                 camera = child
@@ -260,7 +269,7 @@ class Launcher:
             time.sleep(0.05)
             if self.stop_requested:
                 print("launch: interrupted, shutting the graph down", flush=True)
-                return 130 if camera is not None else 0
+                return 130 if self.spec.camera else 0
             for child in self.children:
                 rc = child.proc.poll()
                 if rc is None or child is camera or (child.transient and rc == 0):
@@ -378,5 +387,4 @@ def launch_main(args: Any) -> int:
     """Check the arguments, then run the graph."""
     spec = spec_from_args(args)
     check_inputs(spec)
-    print(realtime_line(spec.realtime, args.realtime is None), flush=True)
-    return Launcher(spec).run()
+    return Launcher(spec).run(realtime_line(spec.realtime, args.realtime is None))

@@ -523,6 +523,27 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
     assert decoded == n
 
 
+def test_a_launcher_that_inherited_an_ignored_sigint_still_stops_on_it(
+        scenario_bag: BagFactory) -> None:
+    """Started as a background job of a script (SIGINT ignored, inherited), the launcher
+    still takes SIGINT as its stop from its first line on: 130, at once, nothing left."""
+    domain = _domain()
+    proc = subprocess.Popen([*CLI, "launch", "--bag", str(scenario_bag("paper_ramp")),
+                             "--loop", "30", "--domain-id", str(domain)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().startswith("launch: ")
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=20)  # the run itself would take 30 s
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130
+    assert not _procs_on(domain)
+
+
 @pytest.mark.parametrize("signum, moment", [
     (signal.SIGINT, "mid-run"), (signal.SIGTERM, "mid-run"),
     (signal.SIGINT, "start-up"), (signal.SIGTERM, "drain"), (signal.SIGKILL, "mid-run")])
