@@ -1,6 +1,9 @@
 """offset_command: the gap's estimate -> /welding_head/cmd_offset and/or /welding_head/cmd_twist.
 
-Thin adapter over ``OffsetController``. With ``command.source`` = path it
+Thin adapter over the law (``command.controller.OffsetController``) and the
+safety states (``command.supervisor``: may the robot move, one transition
+table, the clock the frames are stamped on, ``frame_clock``). With
+``command.source`` = path it
 steers by /gap/path_position (the gap's position in the path frame at each
 frame's stamp, from an estimator that uses the head feedback); with
 deviation by /gap/estimate and the head's stamped positions
@@ -24,7 +27,7 @@ than ``command.watchdog_s`` when its command would leave (frames stamped on
 the system clock) is not steered by: the node has fallen behind the camera.
 A watchdog (wall clock) stops motion when estimates stop, stay invalid or
 stay stale longer than ``command.watchdog_s``, counted from the exposure of
-the newest valid frame. Frames stamped on another clock (frame time: a
+the newest valid frame. Frames in frame time (``frame_clock`` frame: a
 replayed bag, lock-step) are judged in frame time, as offline: an invalid
 one brakes and holds at its stamp, and the watchdog counts from the receipt
 of the newest frame, valid or not, so it acts only when they stop coming:
