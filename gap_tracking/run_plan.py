@@ -21,6 +21,7 @@ from gap_tracking import graph, topics
 from gap_tracking.config import SECTIONS, Config, ConfigPaths, resolve_beside
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.realtime import RT_PRIORITY
+from gap_tracking.servo.feedback import HEAD_WAIT_S
 
 # The graph's nodes in start order: downstream first, so every reader is up before the
 # frames come (the launcher stops them in the reverse order). The graph's table lists
@@ -287,7 +288,8 @@ def _graph_params(spec: RunSpec, cfg: Config) -> dict[str, dict[str, Any]]:
     # costs a message a frame on the critical path).
     estimator: dict[str, Any] = {
         "use_head_position": closed, "publish_filters": spec.lockstep or spec.filter_topics,
-        "max_frame_age_s": 2 * max_age_s, **autostart}
+        "max_frame_age_s": 2 * max_age_s, "head_wait_s": HEAD_WAIT_S if live else 0.0,
+        **autostart}
     if spec.no_bp:
         estimator["compensator.enabled"] = False
     elif spec.weights is not None:
@@ -296,7 +298,8 @@ def _graph_params(spec: RunSpec, cfg: Config) -> dict[str, dict[str, Any]]:
     else:  # the node has no config file to look beside: the path the config means
         estimator["compensator.weights"] = str(resolve_beside(cfg, cfg.compensator.weights))
     return {"/camera_replay": cam,
-            "/gap_measurement": {"max_frame_age_s": max_age_s, **_image_qos(spec), **autostart},
+            "/gap_measurement": {"max_frame_age_s": max_age_s, **autostart,
+                                 **_image_qos(spec, reader="tracker")},
             "/gap_estimator": estimator,
             "/offset_command": command,
             "/servo_sim": {"servo.clock": "system" if live else "stamps"}}
@@ -311,10 +314,14 @@ def _frame_clock(spec: RunSpec) -> str:
     return "frame" if spec.camera else "auto"
 
 
-def _image_qos(spec: RunSpec) -> dict[str, str]:
-    """The replay's frames reach the measurement (and the recorder) losslessly when this
+def _image_qos(spec: RunSpec, reader: str = "recorder") -> dict[str, str]:
+    """The replay's frames reach the measurement and the recorder losslessly when this
     launcher runs it, or in lock-step; a cell's own camera driver is met with the
-    sensor-data profile, whatever its reliability."""
+    sensor-data profile, whatever its reliability. In a closed loop on the wall clock
+    the tracker takes the newest frame (a queued one is dead time in the loop); the
+    recorder still gets every frame sent."""
+    if reader == "tracker" and spec.closed_loop and spec.camera and not spec.lockstep:
+        return {"camera_qos": "newest"}
     return {"camera_qos": "reliable" if spec.camera or spec.lockstep else "sensor_data"}
 
 

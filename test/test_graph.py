@@ -258,9 +258,11 @@ def test_closed_loop_keeps_the_beam_on_the_gap(tmp_path: Path, scenario: str,
 @pytest.mark.slow
 def test_closed_loop_on_the_wall_clock_runs_on_one_clock(tmp_path: Path) -> None:
     """No lock-step: the frames are stamped on the system clock, the simulated axis
-    reports on that same clock, every frame is measured and estimated unless the
-    tracker skipped it as too old (and says how many it skipped), and the replay says
-    whether it kept real time. (How well the beam stays on the gap: the next test.)"""
+    reports on that same clock, every frame the tracker took is measured and estimated
+    unless it skipped it as too old, every exposure it did not take is counted (the
+    tracker reads the newest frame: one a busy tracker did not take in time is replaced
+    by the next), and the replay says whether it kept real time. (How well the beam stays
+    on the gap: the next test.)"""
     started = time.time_ns()
     proc, report = _launch_reported(tmp_path, "--scenario", "step",
                                     "--record", str(tmp_path / "wall"))
@@ -281,7 +283,11 @@ def test_closed_loop_on_the_wall_clock_runs_on_one_clock(tmp_path: Path) -> None
     assert len(frames) == replay["sent"] and len(frames) + replay["dropped"] == 2000
     assert started < heads[0] and frames[0] < heads[-1] < time.time_ns()
     assert paths <= measured <= set(frames) and len(paths) > 0.1 * len(frames)
-    assert len(measured) + skipped["gap_measurement"] == len(frames)
+    counts = report["nodes"]["gap_measurement"]["counts"]
+    exposures = report["nodes"]["gap_measurement"]["values"]["exposures"]
+    assert len(measured) + skipped["gap_measurement"] + counts["frames_missed"] == exposures
+    assert len(measured) + skipped["gap_measurement"] <= len(frames)
+    assert exposures <= (frames[-1] - frames[0]) // 1_000_000 + 1
     assert len(paths) + skipped["gap_estimator"] == len(measured)
 
 

@@ -11,6 +11,7 @@ from gap_tracking.cli import build_parser
 from gap_tracking.config import load_config
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.launch import spec_from_args
+from gap_tracking.servo.feedback import HEAD_WAIT_S
 from gap_tracking.run_plan import (LIVE_MAX_FRAME_AGE_S, LOCKSTEP_WATCHDOG_S, MANAGED, NODES,
                                    RunPlan, RunSpec, plan)
 
@@ -30,11 +31,13 @@ def test_the_cell_deployment_runs_the_world_and_the_tracker_in_two_processes() -
         ("gap_measurement+gap_estimator+offset_command", "gap_tracking.nodes.group",
          ("gap_measurement", "gap_estimator", "offset_command"), False)]
     assert all(q.scheduling == "" for q in p.processes)  # normal scheduling unless asked
-    # The whole graph activates itself; the replay's frames come losslessly.
+    # The whole graph activates itself. Closed loop on the wall clock: the tracker takes
+    # the newest frame (the recorder, every one), the estimator waits for the head's
+    # feedback at each stamp, live frame ages, the axis on the system clock.
     assert all(p.params[f"/{n}"]["autostart"] for n in MANAGED if n != "offset_command")
     assert p.params["/offset_command"]["autostart"] is True
-    assert p.params["/gap_measurement"]["camera_qos"] == "reliable"
-    # Closed loop on the wall clock: live frame ages, the axis on the system clock.
+    assert p.params["/gap_measurement"]["camera_qos"] == "newest"
+    assert p.params["/gap_estimator"]["head_wait_s"] == HEAD_WAIT_S
     assert p.params["/gap_measurement"]["max_frame_age_s"] == LIVE_MAX_FRAME_AGE_S
     assert p.params["/gap_estimator"]["max_frame_age_s"] == 2 * LIVE_MAX_FRAME_AGE_S
     assert p.params["/servo_sim"]["servo.clock"] == "system"
@@ -89,6 +92,10 @@ def test_sim_time_makes_the_replay_the_clock_of_every_other_node() -> None:
     p = _plan("--scenario", "sine", "--lockstep", "--use-sim-time", "--debug-image")
     assert p.params["/camera_replay"]["publish_clock"] is True
     assert p.params["/offset_command"]["frame_clock"] == "node"  # its clock is the frames'
+    # Lock-step: the axis moves on the commands only, so no estimate waits for it; every
+    # frame reaches the tracker and the recorder.
+    assert p.params["/gap_estimator"]["head_wait_s"] == 0.0
+    assert p.params["/gap_measurement"]["camera_qos"] == "reliable"
     on_sim = {k.strip("/") for k, v in p.params.items() if v.get("use_sim_time")}
     assert on_sim == set(NODES) - {"camera_replay"} | {"debug_image"}
 

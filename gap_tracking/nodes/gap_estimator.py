@@ -5,7 +5,13 @@ the PF alone on /gap/estimate_pf). The time step of Eq. 14 comes from the
 measurement stamps. With ``use_head_position`` the head's position *at each
 frame's stamp* is the model's known input: the stamped feedback is kept
 (``HeadHistory``) and interpolated at the stamp, or extrapolated over at most
-20 ms when the feedback lags behind the frame. The node also publishes the
+20 ms when the feedback lags behind the frame. On the wall clock a measurement
+whose stamp the feedback has not reached yet waits for it, ``head_wait_s`` at
+most (0: never; the launcher sets 0 in lock-step, whose axis moves only on the
+commands): the head's motion is the loop's own, and an extrapolated head
+position fed back through the path position and the model's input rings up
+the loop (the robot's correction swinging the head further each time). The
+waits are counted (``head_waits``). The node also publishes the
 gap's position in the path frame (/gap/path_position: that head position +
 the estimate, less the robot's vibration while a mode is modelled, since it
 moves the beam and not the gap; without ``use_head_position``, as in an
@@ -37,7 +43,8 @@ from gap_tracking.estimation.estimator import GapEstimator, load_compensator_fil
 from gap_tracking.nodes.common.diagnostics import Diagnostics
 from gap_tracking.nodes.common.frame_age import FrameAgeGuard
 from gap_tracking.nodes.common.lifecycle import ManagedWork
-from gap_tracking.nodes.common.head import HeadFeed
+from gap_tracking.nodes.common.head import HeadFeed, HeadWait
+from gap_tracking.servo.feedback import HEAD_WAIT_S
 from gap_tracking.nodes.common.local_bus import LocalBus
 from gap_tracking.nodes.common.params import declare_read_only, declare_section
 from gap_tracking.nodes.common.process import GapTrackingNode, run_nodes
@@ -66,14 +73,7 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
         comp_params = declare_section(self, "compensator", CompensatorParams)
         path = resolve_beside(None, comp_params.weights)
         self.diag = Diagnostics(self, "gap estimation", camera.hardware_id)
-        compensator, warning = load_compensator_file(comp_params, path)
-        if warning:
-            self.get_logger().warning(warning)
-            self.diag.values["compensator"] = "fallback: PF only"
-            self.diag.level = DiagnosticStatus.WARN
-            self.diag.message = "BP weights missing, PF only"
-        else:
-            self.diag.values["compensator"] = str(path) if compensator else "disabled"
+        compensator = self._load_compensator(comp_params, path)
         # The PF alone and the KF baseline are for evaluation, not for the cell: two
         # messages a frame on the critical path, so they are opt-in.
         self.publish_filters = declare_read_only(
@@ -97,6 +97,10 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
         self.estimator = GapEstimator(params, camera.period_s, compensator, comp_params,
                                       looks_apart=True)
         self.head = HeadFeed(self.diag)
+        wait_s = declare_read_only(
+            self, "head_wait_s", HEAD_WAIT_S, "with use_head_position: wait at most this long "
+            "(s) for the head's feedback to reach a measurement's stamp (0: never)").value
+        self.waits = HeadWait(self.head, self._filter, wait_s if self.use_head else 0.0)
         self.head_mm = 0.0  # the last head position used (the fallback before any feedback)
         self.path_frame_id = declare_section(self, "frames", FrameIds).base
         # Without head feedback the path position is the estimate itself: the head held
@@ -111,6 +115,8 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
         self.ready.subscription(PointStamped, topics.MEASUREMENT, self.on_measurement,
                                 STREAM_QOS)
         self.create_service(Trigger, "~/reset", self.on_reset)
+        if self.waits.wait_s > 0:  # none waits longer, whatever else comes
+            self.create_timer(self.waits.wait_s / 2, self.waits.release)
         self.vibration_said = None  # the vibration mode last reported in diagnostics
         self.vibration_logged_hz = math.nan  # ... and the frequency last logged
         self.vibration_events: list[dict[str, Any]] = []  # what was logged, for the report
@@ -118,6 +124,18 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
             if params.vibration_hz > 0 else "none found"
         self.ready.gate = lambda: self.active
         self.manage("estimating")
+
+    def _load_compensator(self, comp_params: CompensatorParams, path: Any) -> Any:
+        """The BP network (None: disabled or missing, PF only), said in diagnostics."""
+        compensator, warning = load_compensator_file(comp_params, path)
+        if warning:
+            self.get_logger().warning(warning)
+            self.diag.values["compensator"] = "fallback: PF only"
+            self.diag.level = DiagnosticStatus.WARN
+            self.diag.message = "BP weights missing, PF only"
+        else:
+            self.diag.values["compensator"] = str(path) if compensator else "disabled"
+        return compensator
 
     def _say_vibration(self) -> None:
         """Report a vibration mode the estimator found, refined or dropped: always in
@@ -151,8 +169,10 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
             f"(standing {mode.snr:.0f}x out of the noise); the filter models it")
 
     def on_head(self, raw: bytes) -> None:
-        """The head's stamped lateral position (m): the model's known input."""
+        """The head's stamped lateral position (m): the model's known input; the
+        measurements it was awaited for are filtered."""
         self.head.take(raw)
+        self.waits.release()
 
     def _head_at(self, stamp: int) -> float:
         """The head position (mm) at a frame's stamp (the last one used while none is known)."""
@@ -160,11 +180,18 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
         return self.head_mm
 
     def on_measurement(self, raw: bytes) -> None:
-        """Filter one measurement and publish the estimates with its header."""
-        t0 = time.perf_counter()
+        """Filter one measurement (once the head's feedback reaches its stamp, or
+        ``head_wait_s`` has passed) and publish the estimates with its header."""
         self.diag.received()
         if self.inactive(self.diag) or self.age.stale(raw):
             return
+        self.waits.offer(raw)
+
+    def _filter(self, raw: bytes) -> None:
+        """Filter one measurement and publish the estimates with its header."""
+        if not self.active:  # deactivated while it waited
+            return
+        t0 = time.perf_counter()
         try:
             stamp, frame_id, y = wire.read_point_stamped(raw)
             e = self.estimator.update(stamp, y / MM,
@@ -199,6 +226,7 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
     def on_reset(self, request: Trigger.Request, response: Trigger.Response
                  ) -> Trigger.Response:
         """Start the filter over."""
+        self.waits.clear()
         self.estimator.reset()
         self.diag.count("resets")
         response.success, response.message = True, "filter reset"

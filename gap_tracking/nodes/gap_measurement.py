@@ -7,11 +7,18 @@ NaN, so the pipeline (and a lock-step replay) keeps going. Images come in as
 CDR bytes and the pixels are read in place (gap_tracking.wire), no message
 object is built.
 
+Every frame taken is counted against the camera's exposures at
+``camera.frame_rate_hz`` by its stamp: ``exposures`` (the frames taken and
+the missed ones since the first) and ``frames_missed`` (never taken: dropped before they
+came, or replaced by a newer frame while the node was busy; a closed loop on
+the wall clock reads the newest frame only, ``camera_qos: newest``).
 ``max_frame_age_s`` (0: off; ``common.FrameAgeGuard``) is for a live camera:
 a frame older than that when the node takes it is skipped (``stale_frames``).
 ``camera_qos``: ``sensor_data`` (default: BEST_EFFORT, so any camera driver
-matches) or ``reliable`` (no frame lost; what ``gap-tracking launch`` asks for
-when it runs the replay itself).
+matches), ``reliable`` (no frame lost; what ``gap-tracking launch`` asks for
+when it runs the replay itself) or ``newest`` (a one-deep queue: what the
+launcher asks for in a closed loop on the wall clock, where a queued frame is
+dead time in the loop).
 A driver's /camera/ir/camera_info (sensor_msgs/CameraInfo), if it sends one,
 is checked once a second: its size and frame are in /diagnostics
 (``camera_info``), a size other than the config camera's is an error
@@ -37,14 +44,14 @@ from gap_tracking.measurement.frames import image_to_array
 from gap_tracking.measurement.robust import GapMeasurer
 from gap_tracking.warm_up import warm_measurer
 from gap_tracking.nodes.common.diagnostics import Diagnostics
-from gap_tracking.nodes.common.frame_age import FrameAgeGuard
+from gap_tracking.nodes.common.frame_age import ExposureCount, FrameAgeGuard
 from gap_tracking.nodes.common.lifecycle import ManagedWork
 from gap_tracking.nodes.common.local_bus import LocalBus
 from gap_tracking.nodes.common.params import declare_section
 from gap_tracking.nodes.common.process import GapTrackingNode, run_nodes
 from gap_tracking.nodes.common.qos import STREAM_QOS, camera_qos
 from gap_tracking.nodes.common.readiness import Readiness
-from gap_tracking.units import MM
+from gap_tracking.units import MM, NS
 
 INFO_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                       reliability=ReliabilityPolicy.BEST_EFFORT)  # any driver's, the newest
@@ -63,6 +70,7 @@ class GapMeasurementNode(GapTrackingNode, ManagedWork, LifecycleNode):
         warm_measurer(self.measurer, self.camera)
         self.diag = Diagnostics(self, "gap measurement", self.camera.hardware_id)
         self.age = FrameAgeGuard(self, self.diag, "frames")
+        self.exposures = ExposureCount(round(NS / self.camera.frame_rate_hz))
         self.ready = Readiness(self, "gap_measurement", bus=bus)
         self.pub = self.ready.publisher(PointStamped, topics.MEASUREMENT, STREAM_QOS)
         self.width_pub = self.ready.publisher(PointStamped, topics.GAP_WIDTH, STREAM_QOS)
@@ -84,7 +92,12 @@ class GapMeasurementNode(GapTrackingNode, ManagedWork, LifecycleNode):
         frame's header."""
         t0 = time.perf_counter()
         self.diag.received()
-        if self.inactive(self.diag) or self.age.stale(raw):
+        if self.inactive(self.diag):
+            return
+        if len(raw) >= 12:
+            self.diag.count("frames_missed", self.exposures.take(wire.stamp_of(raw)))
+            self.diag.values["exposures"] = self.exposures.span
+        if self.age.stale(raw):
             return
         y = width = math.nan
         stamp = None

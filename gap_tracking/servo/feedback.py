@@ -28,6 +28,14 @@ from gap_tracking.errors import ConfigError
 from gap_tracking.units import NS
 
 VELOCITY_BASE_NS = 2_000_000  # extrapolation: velocity over at least this much feedback
+# On the wall clock a frame's measurement waits this long at most for the head's feedback
+# at its stamp: a 1 kHz feedback's period and its way here, with room (a 250 Hz robot
+# interface, KUKA RSI's 4 ms, wants more). The wait is dead time the command law leads
+# over (it knows each frame's age), while an extrapolated head is an error the loop feeds
+# back: on a 2-core VM, the cell deployment on sine extrapolating, the estimator's head
+# was off the axis' by up to 0.8 mm (rms 0.2) in a run whose beam stayed on the gap 57 %
+# of the time, and the vibration looks found the loop's own ringing (29-38 Hz) as a mode.
+HEAD_WAIT_S = 0.005
 
 
 @dataclass(frozen=True)

@@ -68,3 +68,29 @@ class FrameAgeGuard:
             self.node.get_logger().info(
                 f"skipped {self.skipped} of {self.taken} {self.what}, older than "
                 f"max_frame_age_s ({self.max_ns / 1e6:g} ms) when taken")
+
+
+class ExposureCount:
+    """The exposures of a camera at a fixed frame period, as seen by the frames a node
+    takes: ``missed`` counts the exposures between two frames taken (by their stamps) that
+    never reached it (dropped by the camera or its driver, or replaced in the node's
+    one-deep queue by a newer frame while it was busy); ``span`` the frames taken and the
+    exposures missed. A stamp not after the newest starts over from it (a camera
+    restarted, a replay looped back)."""
+
+    def __init__(self, period_ns: int) -> None:
+        self.period_ns = max(int(period_ns), 1)
+        self.missed = 0
+        self.span = 0
+        self._newest: int | None = None
+
+    def take(self, stamp_ns: int) -> int:
+        """One frame taken; the exposures missed since the one before (0: none)."""
+        newest, self._newest = self._newest, stamp_ns
+        if newest is None or stamp_ns <= newest:
+            self.span += 1
+            return 0
+        steps = max(round((stamp_ns - newest) / self.period_ns), 1)
+        self.span += steps
+        self.missed += steps - 1
+        return steps - 1

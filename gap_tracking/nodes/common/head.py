@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import time
+from collections import deque
+from typing import Callable
+
 from gap_tracking import wire
 from gap_tracking.nodes.common.diagnostics import Diagnostics
 from gap_tracking.servo.feedback import HeadHistory
@@ -33,3 +37,42 @@ class HeadFeed:
         if at.source != "interpolated":
             self.diag.count(f"head_{at.source}")
         return fallback_mm if at.position_mm is None else at.position_mm
+
+
+class HeadWait:
+    """Stamped messages waiting for the head's feedback to reach their stamp, ``wait_s``
+    at most (0: none waits), then handed to ``handle`` in order (``head_waits`` counts
+    the ones that waited). The head's motion is the loop's own: a position extrapolated
+    past the feedback is an error the loop feeds back, a wait is dead time it can lead
+    over."""
+
+    def __init__(self, feed: HeadFeed, handle: Callable[[bytes], None], wait_s: float) -> None:
+        self.feed, self.handle, self.wait_s = feed, handle, max(wait_s, 0.0)
+        self._waiting: deque[tuple[float, bytes]] = deque()  # (since, message CDR)
+
+    def offer(self, raw: bytes) -> None:
+        """Handle ``raw`` now, or once the feedback reaches its stamp (in order)."""
+        newest = self.feed.history.newest_ns
+        if self.wait_s <= 0 or len(raw) < 12 or newest is None \
+                or not self._waiting and wire.stamp_of(raw) <= newest:
+            self.handle(raw)  # (a malformed one is rejected at once)
+            return
+        self._waiting.append((time.monotonic(), bytes(raw)))
+        self.feed.diag.count("head_waits")
+        self.release()
+
+    def release(self) -> None:
+        """Hand over the waiting messages whose stamp the feedback reached, or that
+        waited ``wait_s``, in order."""
+        newest = self.feed.history.newest_ns or 0
+        now = time.monotonic()
+        while self._waiting:
+            since, raw = self._waiting[0]
+            if wire.stamp_of(raw) > newest and now - since < self.wait_s:
+                return
+            self._waiting.popleft()
+            self.handle(raw)
+
+    def clear(self) -> None:
+        """Forget the waiting messages."""
+        self._waiting.clear()

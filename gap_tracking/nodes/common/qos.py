@@ -28,14 +28,28 @@ CAMERA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                         reliability=ReliabilityPolicy.BEST_EFFORT,
                         durability=DurabilityPolicy.VOLATILE)
-CAMERA_QOS_CHOICES = {"sensor_data": SENSOR_QOS, "reliable": CAMERA_QOS}
+# - A closed loop on the wall clock (``camera_qos: newest``, what the launcher sets when
+#   its camera renders the frames where the head is): the frame a busy tracker takes
+#   next is the newest one. A camera exposes 1000 frames/s whatever the tracker does;
+#   a tracker that takes fewer (a slow or loaded machine) working through a queue of
+#   them adds each queued frame's period to the loop's dead time, up to the frame-age
+#   limit. On a 2-core VM, the cell deployment on sine, 2224-2477 of 3000 frames
+#   taken: with the lossless queue p50 exposure-to-command latency 5.5-9.5 ms (the
+#   queue at max_frame_age_s); see docs/deployment.md for the figures with this one.
+#   RELIABLE, so it matches the replay's publisher; one deep, so a frame the tracker
+#   did not take in time is replaced by the next.
+NEWEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+CAMERA_QOS_CHOICES = {"sensor_data": SENSOR_QOS, "reliable": CAMERA_QOS, "newest": NEWEST_QOS}
 
 
 def camera_qos(node: Any) -> QoSProfile:
     """The camera subscription's profile, by the node's ``camera_qos`` parameter."""
     choice = declare_read_only(
         node, "camera_qos", "sensor_data", "the camera subscription: sensor_data "
-        "(BEST_EFFORT, matches any driver) or reliable (lossless, a replay's)").value
+        "(BEST_EFFORT, matches any driver), reliable (lossless, a replay's) or newest (a "
+        "closed loop on the wall clock: the newest frame, never a queue)").value
     if choice not in CAMERA_QOS_CHOICES:
         raise ConfigError(f"camera_qos must be one of {', '.join(CAMERA_QOS_CHOICES)}, "
                           f"got {choice!r}")
