@@ -13,6 +13,7 @@
     max_frame_age_s: 0.02        # skip a measurement older than this (s)
     use_head_position: true      # filter at the head's position at each frame's stamp
     head_wait_s: 0.005           # wait (s) for the head's feedback at a measurement's stamp
+    wait_for_looks: false        # apply the vibration looks' answers when they come
     publish_filters: false       # no /gap/estimate_pf, /gap/estimate_kf beside the estimate
 /**/offset_command:
   ros__parameters:

@@ -281,7 +281,9 @@ def _graph_params(spec: RunSpec, cfg: Config) -> dict[str, dict[str, Any]]:
         command["command.publish_twist"] = cfg.servo.input == "twist"
         command["command.publish_offset"] = cfg.servo.input == "offset"
     max_age_s = LIVE_MAX_FRAME_AGE_S if live else 0.0
-    # Closed loop: the estimator filters at the head position of each frame's stamp.
+    # Closed loop: the estimator filters at the head position of each frame's stamp (on
+    # the wall clock it waits for the feedback to reach the stamp, and never for the
+    # vibration looks: a frame stalled on them is a gap in the commands).
     # Open-loop replay: the head's motion does not change the recorded frames, so the
     # head is held at 0 (path position = estimate), as offline. The PF / KF estimates
     # only where they are evaluated: lock-step regression runs, or on request (each
@@ -289,7 +291,7 @@ def _graph_params(spec: RunSpec, cfg: Config) -> dict[str, dict[str, Any]]:
     estimator: dict[str, Any] = {
         "use_head_position": closed, "publish_filters": spec.lockstep or spec.filter_topics,
         "max_frame_age_s": 2 * max_age_s, "head_wait_s": HEAD_WAIT_S if live else 0.0,
-        **autostart}
+        "wait_for_looks": not live, **autostart}
     if spec.no_bp:
         estimator["compensator.enabled"] = False
     elif spec.weights is not None:

@@ -149,3 +149,34 @@ def test_the_worker_process_ends_with_the_process_that_started_it() -> None:
         if parent.poll() is None:
             parent.kill()
             parent.wait()
+
+
+def test_frames_that_need_not_wait_go_on_past_a_stopped_worker() -> None:
+    """``wait=False`` (a live camera): a worker that is behind (here stopped) holds no
+    frame up; the events it decided come back, in order, once it runs again, later than
+    the delay; with ``wait`` the same frames would have waited."""
+    y, head = _stream(1500)
+    params = FilterParams()
+    inline = DeferredLooks(params, PERIOD, 8, apart=False)
+    live = DeferredLooks(params, PERIOD, 8, apart=True, wait=False)
+    try:
+        want = _events(inline, y, head)
+        assert want, "the stream has a mode to find"
+        live.worker.process.send_signal(signal.SIGSTOP)
+        t0, late = time.monotonic(), []
+        for i, (v, h) in enumerate(zip(y, head)):
+            if i == 300:  # 300 frames on, none held up (the ring has room for RING)
+                assert late == [] and live.waits > 0 and time.monotonic() - t0 < 5.0
+                live.worker.process.send_signal(signal.SIGCONT)
+            live.feed(float(v), 1 + i * 1_000_000, float(h))
+            late.extend((live.frame, e) for e in live.due())
+        while live.worker.done() < len(y) - 1:
+            time.sleep(0.001)
+        for i in range(len(y), len(y) + 8):  # past the last frame's delay, no measurement
+            live.feed(math.nan, 1 + i * 1_000_000, float(head[-1]))
+            late.extend((live.frame, e) for e in live.due())
+        assert [e for _, e in late] == [e for _, e in want]
+        assert all(at >= wat for (at, _), (wat, _) in zip(late, want))
+    finally:
+        live.worker.process.send_signal(signal.SIGCONT)
+        live.close()

@@ -103,14 +103,14 @@ class GapEstimator:
         compensator: trained BP network, or None for PF only.
         gate: how the correction is gated (``InnovationGate``); None or ``gate`` off, or
             weights without an innovation reference: the correction is always applied.
-        looks_apart: run the vibration looks in a worker process (``DeferredLooks``), as
-            behind a live camera; the estimates are the same bit for bit.
+        looks_apart, looks_wait: the vibration looks in a worker process, and whether a
+            frame waits for it when it is behind (``DeferredLooks``).
     """
 
     def __init__(self, params: FilterParams, period_s: float,
                  compensator: BpCompensator | None = None,
-                 gate: CompensatorParams | None = None, looks_apart: bool = False
-                 ) -> None:
+                 gate: CompensatorParams | None = None, looks_apart: bool = False,
+                 looks_wait: bool = True) -> None:
         if not (math.isfinite(period_s) and period_s > 0):
             raise ConfigError(f"period_s must be > 0, got {period_s!r}")
         self.params = params
@@ -125,7 +125,7 @@ class GapEstimator:
         self.looks: DeferredLooks | None = None
         if tracker_for(params, period_s) is not None:
             self.looks = DeferredLooks(params, period_s, params.vibration_delay_frames,
-                                       looks_apart)
+                                       looks_apart, looks_wait)
         self.vibration: VibrationMode | None = None  # the mode found (None: none found)
         self.vibration_found_ns: int | None = None
         self.gate = innovation_gate(compensator, gate)

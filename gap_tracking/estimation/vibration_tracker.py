@@ -247,10 +247,14 @@ class DeferredLooks:
         delay_frames: frames between a frame and the one its events are applied at.
         apart: run the tracker in a worker process (``look_worker``; else in the
             caller's thread, as always with ``delay_frames`` 0).
+        wait: when the worker is behind a frame's events, wait for it (the events are
+            then applied at the frame they are due, as inline: bit for bit the same
+            estimates); else apply them when they come, later (a live camera's frames
+            do not wait for a look).
     """
 
     def __init__(self, params: FilterParams, period_s: float, delay_frames: int,
-                 apart: bool) -> None:
+                 apart: bool, wait: bool = True) -> None:
         if delay_frames < 0:
             raise ConfigError(f"vibration_delay_frames must be >= 0, got {delay_frames}")
         self.delay_frames = delay_frames
@@ -259,7 +263,8 @@ class DeferredLooks:
             raise ConfigError("no vibration mode to look for with these parameters")
         self._events: deque[VibrationEvent] = deque()
         self._fed = -1  # the last frame handed over
-        self.waits = 0  # frames that had to wait for the worker
+        self.waits = 0  # frames that found the worker behind (and waited, with ``wait``)
+        self.wait = wait
         self.worker = LookWorker(params, period_s) if apart and delay_frames > 0 else None
 
     @property
@@ -283,13 +288,15 @@ class DeferredLooks:
 
     def due(self) -> list[VibrationEvent]:
         """The events of the frames up to ``delay_frames`` before the last one handed
-        over, in order (waiting for the worker if it is behind)."""
+        over, in order (with ``wait``, waiting for the worker if it is behind; else the
+        ones it has posted)."""
         upto = self._fed - self.delay_frames
         w = self.worker
         if w is not None and upto >= 0:
             if w.done() < upto:
                 self.waits += 1
-                w.wait(upto)
+                if self.wait:
+                    w.wait(upto)
             for frame, stamp, change, head, *numbers in w.events():
                 mode = VibrationMode(*numbers) if change != "lost" else None
                 self._events.append(VibrationEvent(Change(change), frame, stamp, head, mode))

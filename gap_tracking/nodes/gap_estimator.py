@@ -55,6 +55,9 @@ from gap_tracking.warm_up import warm_estimator
 
 # A refined vibration mode is logged again once its frequency moved this share (1 %).
 REFINED_LOG_SHARE = 0.01
+WAIT_FOR_LOOKS = ("a frame waits for the vibration looks' worker when it is behind (the "
+                  "estimates are then offline's bit for bit: lock-step, replays); false: "
+                  "their answers are applied when they come, no frame waits for them")
 
 
 def _pose(stamp: int, frame_id: str, y_mm: float, var_mm2: float) -> bytes:
@@ -95,7 +98,8 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
         # The vibration looks in a worker process, off the frame path (their answers are
         # applied filter.vibration_delay_frames later, as offline).
         self.estimator = GapEstimator(params, camera.period_s, compensator, comp_params,
-                                      looks_apart=True)
+                                      looks_apart=True, looks_wait=declare_read_only(
+                                          self, "wait_for_looks", False, WAIT_FOR_LOOKS).value)
         self.head = HeadFeed(self.diag)
         wait_s = declare_read_only(
             self, "head_wait_s", HEAD_WAIT_S, "with use_head_position: wait at most this long "
@@ -242,8 +246,10 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
         self.age.report()
         if self.estimator.looks is not None:
             waits = self.diag.values["vibration_waits"] = self.estimator.looks.waits
+            what = "waited for them" if self.estimator.looks.wait else \
+                "found them behind (their answers applied when they came)"
             self.get_logger().info(f"vibration mode looks (their worker process): {waits} "
-                                   "frames waited for them")
+                                   f"frames {what}")
         self.estimator.close()
 
 
