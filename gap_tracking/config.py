@@ -580,9 +580,29 @@ def merged_layers(path: ConfigPaths = None,
     return merged
 
 
+def check_placement(layer: Mapping[str, Mapping[str, Any]], where: str) -> None:
+    """ConfigError for a section's parameter under a node key that never reads it (a
+    ``filter.*`` under ``/**``, a ``camera.*`` under one node): the nodes would take it
+    one way, the cores another, or nobody at all. Other nodes' keys are not judged."""
+    owner = {prefix: node for node, prefix in SECTIONS.values()}
+    graph = set(owner.values()) - {"/**"}
+    for node, params in layer.items():
+        if node != "/**" and node not in graph:
+            continue
+        for key in params:
+            prefix = key.split(".", 1)[0]
+            if "." in key and prefix in owner and owner[prefix] != node:
+                here, home = (n if n == "/**" else "/**" + n for n in (node, owner[prefix]))
+                raise ConfigError(f"{where}: {key} under {here} is not read there: "
+                                  f"{prefix}.* belongs under {home}")
+
+
 def load_config(path: ConfigPaths = None) -> Config:
     """Load the default config, then overlay ``path`` (any subset of it; several files:
-    each in turn, the later winning). Its ``source`` is the last file."""
+    each in turn, the later winning). Its ``source`` is the last file. A section's
+    parameter under a node that does not read it is a ConfigError (``check_placement``)."""
+    for overlay in [default_config_path(), *_paths(path)]:
+        check_placement(read_yaml(overlay), str(overlay))
     merged = merged_layers(path)
     default = default_config_path()
     sections: dict[str, Any] = {}

@@ -141,6 +141,38 @@ def test_bad_overlay_is_refused(tmp_path: Path, text: str, word: str) -> None:
         load_config(user)
 
 
+@pytest.mark.parametrize("text, word", [
+    # Every node reads /**, but the cores take filter.* from the estimator's key only.
+    ("/**:\n  ros__parameters:\n    filter:\n      find_vibration: false\n",
+     r"filter.find_vibration under /\*\* is not read there: filter.\* belongs under "
+     r"/\*\*/gap_estimator"),
+    # ... and the camera from /** only: one node's camera would disagree with the others.
+    ("/**/gap_measurement:\n  ros__parameters:\n    camera:\n      beam_row_px: 100\n",
+     r"camera.beam_row_px under /\*\*/gap_measurement is not read there"),
+    ("/offset_command:\n  ros__parameters:\n    servo:\n      travel_mm: 2.0\n",
+     r"servo.\* belongs under /\*\*/servo_sim"),
+])
+def test_a_section_under_a_node_that_does_not_read_it_is_refused(
+        tmp_path: Path, text: str, word: str) -> None:
+    """A user's overlay that would be silently ignored (or taken one way by the nodes and
+    another by the ROS-free cores) names where the parameter belongs."""
+    user = tmp_path / "user.yaml"
+    user.write_text(text)
+    with pytest.raises(ConfigError, match=word):
+        load_config(user)
+
+
+def test_node_parameters_and_other_nodes_keys_are_not_judged(tmp_path: Path) -> None:
+    user = tmp_path / "user.yaml"
+    user.write_text("/**/gap_estimator:\n  ros__parameters:\n    head_wait_s: 0.008\n"
+                    "    qos_overrides:\n      /gap/measurement:\n        subscription:\n"
+                    "          depth: 10\n/**/live_view:\n  ros__parameters:\n"
+                    "    measurement:\n      allow_p2_only: true\n")
+    load_config(user)
+    for shipped in sorted((Path(__file__).parent.parent / "config").glob("*.yaml")):
+        load_config(shipped)
+
+
 def test_missing_config_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="does not exist"):
         load_config(tmp_path / "nope.yaml")
