@@ -95,8 +95,9 @@ class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
         # Every code path once before the first frame (kernels load on first use):
         # tracking, a jump, frames without a measurement, a track loss and its recovery.
         warm_estimator(params, camera.period_s, compensator, comp_params)
-        # The vibration looks in a worker process, off the frame path (their answers are
-        # applied filter.vibration_delay_frames later, as offline).
+        # The vibration looks in a worker process, off the frame path: their answers are
+        # applied filter.vibration_delay_frames later, as offline, if the frames wait for a
+        # worker that is behind (wait_for_looks); else when they come.
         self.estimator = GapEstimator(params, camera.period_s, compensator, comp_params,
                                       looks_apart=True, looks_wait=declare_read_only(
                                           self, "wait_for_looks", False, WAIT_FOR_LOOKS).value)
