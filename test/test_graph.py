@@ -393,9 +393,16 @@ def test_wait_for_refuses_a_malformed_topic() -> None:
 
 
 ROBOT_SIDE = """
-import sys, time, rclpy
+import os, sys, time, rclpy
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
 from rclpy.qos import QoSProfile
+# A robot interface runs real-time beside a real-time tracker, as a cell's does; at normal
+# scheduling on 2 cores this side was starved by the graph's SCHED_FIFO processes and
+# heard 183 of the 1 400 or so estimates written before the kill (CI, 2026-12-21).
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(30))
+except OSError:
+    pass  # not allowed here: normal scheduling
 rclpy.init()
 node = rclpy.create_node("robot_side")
 offsets, estimates = [], []

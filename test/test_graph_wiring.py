@@ -157,7 +157,7 @@ def test_the_tracker_file_and_the_launch_file_say_what_the_launcher_does() -> No
     import glob
     import re
     from gap_tracking.cli import build_parser
-    from gap_tracking.config import read_yaml
+    from gap_tracking.param_files import read_yaml
     from gap_tracking.nodes.tracker import TRACKER_NODES
     run = _run_params("--nodes", ",".join(TRACKER_NODES))
     # autostart: the launcher brings the cell's part up itself (its lifecycle manager);

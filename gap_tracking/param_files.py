@@ -1,0 +1,67 @@
+"""ROS 2 parameter files as the config reads them: {node key: {flat dotted name: value}}."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from gap_tracking.errors import ConfigError
+
+
+def read_yaml(path: Path) -> dict[str, Any]:
+    """Read a ROS parameter YAML file into {node: {param: value}} (flat dotted names)."""
+    if not path.is_file():
+        raise ConfigError(f"config file {path} does not exist")
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config file {path} is not valid YAML: "
+                          f"{str(exc).splitlines()[0]}") from None
+    if doc is None:
+        doc = {}
+    if not isinstance(doc, dict):
+        raise ConfigError(f"config file {path} must map node names to ros__parameters")
+    out: dict[str, Any] = {}
+    for node, body in doc.items():
+        if not isinstance(body, dict) or "ros__parameters" not in body:
+            raise ConfigError(f"config file {path}: node {node!r} has no ros__parameters")
+        out.setdefault(node_key(str(node)), {}).update(_flatten(body["ros__parameters"] or {}))
+    return out
+
+
+def node_key(key: str) -> str:
+    """A parameter file's node key as the config reads it: ``/**/gap_estimator`` (that node
+    in any namespace, as the shipped files write it, so ``-r __ns:=/cell1`` still matches)
+    and ``/gap_estimator`` are one node; ``/**`` stays every node."""
+    return key[3:] if key.startswith("/**/") else key
+
+
+def _flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            flat.update(_flatten(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def check_placement(layer: Mapping[str, Mapping[str, Any]], where: str,
+                    owners: Mapping[str, str]) -> None:
+    """ConfigError for a section's parameter under a node key that never reads it (a
+    ``filter.*`` under ``/**``, a ``camera.*`` under one node): the nodes would take it
+    one way, the cores another, or nobody at all. Other nodes' keys are not judged."""
+    owner = owners  # section prefix -> the node key that reads it ("/**": every node)
+    graph = set(owner.values()) - {"/**"}
+    for node, params in layer.items():
+        if node != "/**" and node not in graph:
+            continue
+        for key in params:
+            prefix = key.split(".", 1)[0]
+            if "." in key and prefix in owner and owner[prefix] != node:
+                here, home = (n if n == "/**" else "/**" + n for n in (node, owner[prefix]))
+                raise ConfigError(f"{where}: {key} under {here} is not read there: "
+                                  f"{prefix}.* belongs under {home}")
