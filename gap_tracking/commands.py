@@ -219,6 +219,7 @@ def _seam(args: argparse.Namespace):  # -> SeamPath | None
 
 def cmd_train(args: argparse.Namespace) -> int:
     """Train the BP compensator on bags that carry ground truth (or on a known seam)."""
+    from gap_tracking.estimation.bp_training import TrainSettings
     from gap_tracking.pipeline import training_rows
     config = load_config(args.config)
     features = args.features.split(",")
@@ -230,9 +231,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     record = {"training_bags": [str(b) for b in args.bags],
               "frames": [args.from_ or 1, args.to or "end"],
               "command": "gap-tracking " + " ".join(sys.argv[1:])}
-    comp = data.train(hidden=args.hidden, seed=args.seed, max_iter=args.max_iter,
-                      mse_goal=args.mse_goal, weight_decay=args.weight_decay,
-                      odd=not args.not_odd, bound_mm=args.bound_mm, record=record)
+    comp = data.train(TrainSettings(hidden=args.hidden, seed=args.seed,
+                                    max_iter=args.max_iter, mse_goal=args.mse_goal,
+                                    weight_decay=args.weight_decay, odd=not args.not_odd,
+                                    bound_mm=args.bound_mm), record)
     comp.save(args.out)
     r = comp.record
     print(f"trained {len(features)}-{comp.hidden}-1 on {r['rows_train']} rows "

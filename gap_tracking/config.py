@@ -7,148 +7,22 @@ other sections live under the node that owns them.
 
 Every field carries its unit in its name, a range and a description in its
 metadata; nodes build their ``ParameterDescriptor`` from that metadata, and
-``__post_init__`` refuses out-of-range values with the name and the value.
+``__post_init__`` refuses out-of-range values with the name and the value
+(``section``). The camera's section is ``camera.geometry.CameraGeometry``; the files
+are found, merged and checked in ``param_files``.
 """
 
 from __future__ import annotations
 
-import math
-import sys
 from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
-from typing import Any, Mapping, Sequence, TypeVar, Union
+from typing import Any, Mapping, TypeVar
 
 from gap_tracking.errors import ConfigError
-from gap_tracking.param_files import check_placement, read_yaml
-
-PACKAGE = "gap_tracking"
-DEFAULT_CONFIG_NAME = "gap_tracking.yaml"
-
-
-def param(default: Any, lo: float | None = None, hi: float | None = None,
-          doc: str = "", choices: tuple[str, ...] = (), live: bool = False) -> Any:
-    """Declare a config field with a default, an inclusive range (or, for a string, its
-    choices) and a description; ``live``: a node takes a new value while it runs
-    (through the standard parameter services), every other field is read-only there."""
-    return field(default=default, metadata={"range": (lo, hi), "doc": doc,
-                                            "choices": choices, "live": live})
-
-
-def _validate(obj: Any) -> None:
-    """Raise ConfigError naming the first field that is NaN or out of range."""
-    for f in fields(obj):
-        value = getattr(obj, f.name)
-        lo, hi = f.metadata.get("range", (None, None))
-        choices = f.metadata.get("choices", ())
-        if choices and value not in choices:
-            raise ConfigError(f"{type(obj).__name__}.{f.name} must be one of "
-                              f"{', '.join(choices)}, got {value!r}")
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            continue
-        if isinstance(value, float) and not math.isfinite(value):
-            raise ConfigError(f"{type(obj).__name__}.{f.name} must be finite, got {value!r}")
-        if lo is not None and value < lo:
-            raise ConfigError(f"{type(obj).__name__}.{f.name} = {value!r} is below {lo}")
-        if hi is not None and value > hi:
-            raise ConfigError(f"{type(obj).__name__}.{f.name} = {value!r} is above {hi}")
-
-
-class Section:
-    """Mixin: range-checks the dataclass fields after construction."""
-
-    def __post_init__(self) -> None:
-        _validate(self)
-
-
-ADVANCES = ("down", "up", "right", "left")
-CHANNELS = ("gray", "red", "green", "blue", "max")
-
-
-@dataclass(frozen=True)
-class CameraGeometry(Section):
-    """Image geometry, mounting and calibration of the camera, as it delivers its images.
-
-    The weld frame is the image turned so that the weld advances toward larger row
-    index, with columns across the seam: every core (renderer, measurement,
-    view) works in it (``gap_tracking.camera.mounting``). ``advance`` says in which
-    direction of the delivered image the weld advances (``down``: toward larger
-    rows, the weld frame itself; ``up``: the image turned by 180 degrees; ``right`` /
-    ``left``: toward larger / smaller columns, turned by 90 degrees), ``mirror``
-    that the image is mirrored across the weld's axis (a mirror in the optical path,
-    a flipped readout; for ``down`` / ``up``: its columns flipped). The beam pixel
-    (beam_row_px, beam_col_px) is the keyhole's pixel in the delivered image.
-
-    The deviation d = gap - beam is positive toward larger column of the weld frame,
-    whatever the mounting: seen from above, through no mirror, with the weld
-    advancing away from the viewer, + lies to the left.
-    """
-
-    width_px: int = param(320, 32, 4096, "image width (columns) as delivered")
-    height_px: int = param(256, 32, 4096, "image height (rows) as delivered")
-    frame_rate_hz: float = param(1000.0, 1.0, 100000.0, "camera frame rate")
-    mm_per_px: float = param(0.0088, 1e-4, 1.0, "calibration C_cal (paper: 0.88 mm / 100 px)")
-    beam_row_px: int = param(200, 0, 4095, "row of the beam (keyhole centre), as delivered")
-    beam_col_px: int = param(160, 0, 4095, "column of the beam, as delivered (L_center "
-                             "in the default mounting)")
-    advance: str = param("down", doc="direction in the delivered image in which the weld "
-                         "advances: down (toward larger rows), up, right (toward larger "
-                         "columns), left", choices=ADVANCES)
-    mirror: bool = param(False, doc="the image is mirrored across the weld's axis (down / "
-                         "up: its columns flipped)")
-    p1_ahead_px: int = param(45, 1, 4095, "how far ahead of the keyhole, along the "
-                             "advance, the P1 gray-value profile is taken (pixels)")
-    channel: str = param("gray", doc="which colour of an rgb8 / bgr8 image is the NIR "
-                         "signal: gray (the luma), red, green, blue, max (of the three)",
-                         choices=CHANNELS)
-    frame_id: str = param("ir_camera_optical_frame", doc="header.frame_id of the images")
-    hardware_id: str = param("ir_camera", doc="the camera's device name: the hardware_id of "
-                             "the /diagnostics about its frames")
-    bit_depth: int = param(0, 0, 16, "bits the camera fills in a 16-bit frame (10, 12: the low "
-                           "bits of mono16); 0: the encoding's own, 8 or 16")
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.bit_depth and self.bit_depth < 8:
-            raise ConfigError(f"CameraGeometry.bit_depth must be 0 (the encoding's) or 8-16, "
-                              f"got {self.bit_depth}")
-        for name, limit in (("beam_row_px", self.height_px), ("beam_col_px", self.width_px)):
-            if getattr(self, name) >= limit:
-                raise ConfigError(f"CameraGeometry.{name} = {getattr(self, name)} lies outside "
-                                  f"the {self.height_px}x{self.width_px} frame")
-        room = {"down": self.height_px - 1 - self.beam_row_px, "up": self.beam_row_px,
-                "right": self.width_px - 1 - self.beam_col_px,
-                "left": self.beam_col_px}[self.advance]
-        if self.p1_ahead_px > room:
-            raise ConfigError(f"CameraGeometry.p1_ahead_px = {self.p1_ahead_px}: the P1 row "
-                              f"lies outside the frame ({room} px ahead of the beam "
-                              f"(advance {self.advance}) are in it)")
-
-    @property
-    def upright(self) -> bool:
-        """True when the delivered image is the weld frame (advance down, no mirror)."""
-        return self.advance == "down" and not self.mirror
-
-    @property
-    def p1_row_px(self) -> int:
-        """Row of the P1 profile; only in the weld frame (``mounting.weld_geometry``)."""
-        if self.advance != "down":
-            raise ConfigError(f"p1_row_px is a row of the weld frame; this camera's weld "
-                              f"advances {self.advance} (use mounting.weld_geometry)")
-        return self.beam_row_px + self.p1_ahead_px
-
-    @property
-    def period_s(self) -> float:
-        """Nominal time between frames."""
-        return 1.0 / self.frame_rate_hz
-
-    def col_to_deviation_mm(self, col_px: float) -> float:
-        """Eq. 10: deviation D = C_cal * (P - L_center), positive toward larger column
-        (of the weld frame, when this geometry is one)."""
-        return self.mm_per_px * (col_px - self.beam_col_px)
-
-    def deviation_to_col(self, deviation_mm: float) -> float:
-        """Inverse of Eq. 10: the column (may be fractional) of a deviation."""
-        return self.beam_col_px + deviation_mm / self.mm_per_px
+from gap_tracking.camera.geometry import CameraGeometry
+from gap_tracking.param_files import (ConfigPaths, default_config_path, merged_layers,
+                                      overlay_paths)
+from gap_tracking.section import Section, param
 
 
 @dataclass(frozen=True)
@@ -489,74 +363,19 @@ def _build(cls: type[T], values: Mapping[str, Any], where: str) -> T:
     return cls(**kwargs)
 
 
-def default_config_path() -> Path:
-    """The installed (share/gap_tracking/config) or in-repo default config file."""
-    here = Path(__file__).resolve()
-    candidates = [Path(sys.prefix) / "share" / PACKAGE / "config" / DEFAULT_CONFIG_NAME,
-                  here.parent.parent / "config" / DEFAULT_CONFIG_NAME]  # the source tree
-    if len(here.parents) > 4:  # PREFIX/lib/pythonX.Y/site-packages/gap_tracking/config.py
-        candidates.append(here.parents[4] / "share" / PACKAGE / "config" / DEFAULT_CONFIG_NAME)
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        candidates.insert(0, Path(get_package_share_directory(PACKAGE)) / "config"
-                          / DEFAULT_CONFIG_NAME)
-    except Exception:  # noqa: BLE001 - ament index absent or package not registered
-        pass
-    for path in candidates:
-        if path.is_file():
-            return path
-    raise ConfigError(f"default config {DEFAULT_CONFIG_NAME} not found in "
-                      f"{', '.join(str(c) for c in candidates)}")
-
-
-ConfigPaths = Union[str, Path, Sequence[Union[str, Path]], None]
-
-
-def _paths(path: ConfigPaths) -> list[Path]:
-    """The overlay files, in order (one path, several, or none)."""
-    if path is None:
-        return []
-    if isinstance(path, (str, Path)):
-        return [Path(path)]
-    return [Path(p) for p in path]
-
-
-def merged_layers(path: ConfigPaths = None,
-                  extra: Mapping[str, Mapping[str, Any]] | None = None
-                  ) -> dict[str, dict[str, Any]]:
-    """The default config, overlaid by the file(s) ``path`` (each any subset of it, in
-    order), then by ``extra``: {node: {flat dotted parameter name: value}}, the later
-    layer winning."""
-    default = default_config_path()
-    layers: list[Mapping[str, Mapping[str, Any]]] = [read_yaml(default)]
-    for overlay in _paths(path):
-        if overlay.resolve() != default.resolve():
-            layers.append(read_yaml(overlay))
-    layers.append(extra or {})
-    merged: dict[str, dict[str, Any]] = {}
-    for layer in layers:
-        for node, params in layer.items():
-            merged.setdefault(node, {}).update(params)
-    return merged
-
-
 def load_config(path: ConfigPaths = None) -> Config:
     """Load the default config, then overlay ``path`` (any subset of it; several files:
     each in turn, the later winning). Its ``source`` is the last file. A section's
     parameter under a node that does not read it is a ConfigError (``check_placement``)."""
-    owners = {prefix: node for node, prefix in SECTIONS.values()}
-    for overlay in [default_config_path(), *_paths(path)]:
-        check_placement(read_yaml(overlay), str(overlay), owners)
-    merged = merged_layers(path)
-    default = default_config_path()
+    merged = merged_layers(path, owners={prefix: node for node, prefix in SECTIONS.values()})
     sections: dict[str, Any] = {}
     for attr, (node, prefix) in SECTIONS.items():
         params = merged.get(node, {})
         values = {k[len(prefix) + 1:]: v for k, v in params.items() if k.startswith(prefix + ".")}
         cls = {f.name: f for f in fields(Config)}[attr].default_factory  # type: ignore[misc]
         sections[attr] = _build(cls, values, f"{node}:{prefix}")  # type: ignore[arg-type]
-    overlays = _paths(path)
-    return Config(**sections, source=str(overlays[-1] if overlays else default))
+    overlays = overlay_paths(path)
+    return Config(**sections, source=str(overlays[-1] if overlays else default_config_path()))
 
 
 def resolve_beside(config: Config | None, name: str) -> Path:

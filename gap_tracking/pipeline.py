@@ -26,8 +26,8 @@ from gap_tracking.camera.frame import Frame
 from gap_tracking.camera.replay import iter_bag_frames, open_image_bag
 from gap_tracking.command.controller import OffsetController
 from gap_tracking.config import Config
-from gap_tracking.estimation.compensator import (BpCompensator, FeatureTracker,
-                                                 slow_innovation_rms, train_compensator)
+from gap_tracking.estimation.bp_training import TrainSettings, train_compensator
+from gap_tracking.estimation.compensator import BpCompensator, FeatureTracker, slow_innovation_rms
 from gap_tracking.estimation.estimator import Estimate, GapEstimator
 from gap_tracking.measurement import MEASUREMENTS
 from gap_tracking.measurement.frames import to_mono8
@@ -205,10 +205,12 @@ class TrainingSet:
     first: int | None = None
     last: int | None = None
 
-    def train(self, gate_window: int = GATE_WINDOW_FRAMES, **kwargs: Any) -> BpCompensator:
-        """``train_compensator`` on the rows (``kwargs`` are its own), the weights carrying
-        the innovation gate's reference: the slow innovation RMS over the same frames."""
-        comp = train_compensator(self.x, self.y_mm, self.features, **kwargs)
+    def train(self, settings: TrainSettings = TrainSettings(),
+              record: dict[str, Any] | None = None,
+              gate_window: int = GATE_WINDOW_FRAMES) -> BpCompensator:
+        """``train_compensator`` on the rows, the weights carrying the innovation gate's
+        reference: the slow innovation RMS over the same frames."""
+        comp = train_compensator(self.x, self.y_mm, self.features, settings, record)
         comp.innovation_reference_mm = slow_innovation_rms(self.innovations, gate_window,
                                                            self.first, self.last)
         comp.gate_window_frames = gate_window

@@ -21,6 +21,9 @@ from gap_tracking.config import Config, load_config  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 CLI = [sys.executable, "-m", "gap_tracking.cli"]
+# The probes: plain rclpy scripts run beside the nodes under test (probes/probe_lib.py: what
+# they share).
+PROBES = REPO / "test" / "probes"
 
 
 _DOMAIN = [10 + os.getpid() % 80]
@@ -57,25 +60,6 @@ def probe_beside_node(module: str, ros_args: list[str], probe: str,
     return result
 
 
-# A probe's wait, instead of a sleep after discovery: ``await_ready(node, names, *pubs)``
-# returns once each node named has said on /gap_tracking/ready that its endpoints are
-# matched with what it was told to expect (``-p [NODE:]expect_writers:=['/topic:n']``, the
-# probe's writers among them) and each of the probe's publishers ``pubs`` has matched a
-# reader: both ends of each link then know each other, and no message is lost to discovery.
-AWAIT_READY = """
-def await_ready(node, names, *pubs, timeout_s=30.0, topic="/gap_tracking/ready"):
-    from std_msgs.msg import Header
-    ready = set()
-    sub = node.create_subscription(Header, topic, lambda m: ready.add(m.frame_id), 10)
-    end = time.monotonic() + timeout_s
-    while not set(names) <= ready or any(p.get_subscription_count() < 1 for p in pubs):
-        if time.monotonic() > end:
-            raise SystemExit(f"never ready: {sorted(set(names) - ready)}")
-        rclpy.spin_once(node, timeout_sec=0.05)
-    node.destroy_subscription(sub)
-"""
-
-
 def expect_writers(node: str | None, *topics: str) -> list[str]:
     """The ros args telling ``node`` (None: every node of the process) to count these
     writers ("/topic:n") as matched before it says it is ready."""
@@ -83,25 +67,11 @@ def expect_writers(node: str | None, *topics: str) -> list[str]:
     return ["-p", f"{node + ':' if node else ''}expect_writers:=[{listed}]"]
 
 
-# A probe's lines (a plain rclpy script with ``node``): the /diagnostics counters of
-# every node as counts[(node, key)], and publishers of frames and measurements.
-PROBE_FEED = """
-counts = {}
-def on_diag(msg):
-    for st in msg.status:
-        for kv in st.values:
-            counts[(st.name.split(":")[0], kv.key)] = kv.value
-node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
-images = node.create_publisher(Image, "/camera/ir/image_raw", 100)
-meas = node.create_publisher(PointStamped, "/gap/measurement", 100)
-"""
-
-
 def probe_beside_nodes(nodes: list[str], ros_args: list[str], probe: str, *probe_args: str,
                        timeout: float = 120) -> tuple[subprocess.CompletedProcess, list[bool],
                                                       list[str]]:
     """Start each of ``nodes`` (gap_tracking.nodes modules) in a process of its own on a
-    fresh domain, run a probe script (a plain rclpy process, ``probe_args`` its argv)
+    fresh domain, run a probe script (``probe``: a file of PROBES, ``probe_args`` its argv)
     beside them, end them by SIGINT (SIGKILL after 15 s); the probe's result, whether
     each node was still alive when the probe ended, and each node's output (logs), once
     no process is left on the domain."""
@@ -112,7 +82,7 @@ def probe_beside_nodes(nodes: list[str], ros_args: list[str], probe: str, *probe
                               stderr=subprocess.STDOUT, text=True, start_new_session=True)
              for n in nodes]
     try:
-        result = subprocess.run([sys.executable, "-c", probe, *probe_args], env=env,
+        result = subprocess.run([sys.executable, probe, *probe_args], env=env,
                                 capture_output=True, text=True, timeout=timeout, cwd=REPO)
         alive = [p.poll() is None for p in procs]
     finally:

@@ -11,11 +11,13 @@ from conftest import REPO, BagFactory
 from gap_tracking.camera.replay import iter_bag_frames
 from gap_tracking.camera.scenarios import get_scenario
 from gap_tracking.config import Config, load_config
+from gap_tracking.estimation.bp_training import TrainSettings
 from gap_tracking.estimation.compensator import BpCompensator
 from gap_tracking.evaluation import PAPER_TABLE3, error_stats
 from gap_tracking.pipeline import FrameTracker, training_rows
 
 FEATURES = ["pf_estimate"]  # the CLI's default
+TRAIN = TrainSettings(mse_goal=1e-3, weight_decay=0.01)
 VIBRATION_CELL = REPO / "config" / "robot_25hz_mode.yaml"
 # Seeds never used to tune, train or choose anything (bags/scenarios.yaml lists the
 # tuning and checking seeds): the suite's 6001-6002 and one more.
@@ -54,7 +56,7 @@ def test_paper_protocol_with_the_committed_weights(scenario_bag: BagFactory,
 def test_paper_protocol_retrained_here(scenario_bag: BagFactory, config: Config) -> None:
     """Training from scratch on frames 1-500 reproduces the result (not just the file)."""
     bag = scenario_bag("paper_ramp")
-    comp = training_rows([bag], config, FEATURES, 1, 500).train(mse_goal=1e-3, weight_decay=0.01)
+    comp = training_rows([bag], config, FEATURES, 1, 500).train(TRAIN)
     _check_paper_protocol(_errors(bag, config, comp, first=501))
 
 
@@ -74,7 +76,7 @@ def test_every_scenario_halves_the_measurement_error(scenario_bag: BagFactory, n
     in tuning."""
     config = load_config(VIBRATION_CELL if name == "vibration" else None)
     train_bag = scenario_bag(name, get_scenario(name).seed + 100)
-    comp = training_rows([train_bag], config, FEATURES).train(mse_goal=1e-3, weight_decay=0.01)
+    comp = training_rows([train_bag], config, FEATURES).train(TRAIN)
     stats = _errors(scenario_bag(name, UNSEEN_SEEDS[0]), config, comp)
     assert stats["pf_bp"]["rmse_mm"] <= 0.5 * stats["measured"]["rmse_mm"]
     # BP that never hurts, the bound of every case in bags/scenarios.yaml (dropout seed 51,

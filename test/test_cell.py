@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import (AWAIT_READY, CLI, REPO, BagFactory, expect_writers, fresh_domain,
+from conftest import (CLI, PROBES, REPO, BagFactory, expect_writers, fresh_domain,
                       probe_beside_node, procs_on, real_time_capable, run_cli)
 from gap_tracking import topics, wire
 from gap_tracking.bagio import BagReader
@@ -93,76 +93,7 @@ def test_two_graphs_on_one_domain_under_two_namespaces_do_not_cross(
                                   equal_nan=True), (ns, name)
 
 
-CELL_PROBE = AWAIT_READY + """
-import json, math, sys, time
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
-from sensor_msgs.msg import Image
-from visualization_msgs.msg import MarkerArray
-from gap_tracking.camera.renderer import IrCameraRenderer
-from gap_tracking.config import load_config
-
-ns, deviation_mm, driver = sys.argv[1], float(sys.argv[2]), sys.argv[3]
-FRAMES = 1500
-rclpy.init()
-node = rclpy.create_node("cell_probe")  # the camera driver and the robot interface
-cmds, root_cmds, names, measured = [], [], set(), []
-node.create_subscription(PointStamped, f"/{ns}/gap/measurement",
-                         lambda m: measured.append(not math.isnan(m.point.y)), 1000)
-frames, covariances, debug, markers = set(), [], [], []
-node.create_subscription(PointStamped, f"/{ns}/gap/measurement",
-                         lambda m: frames.add(m.header.frame_id), 1000)
-node.create_subscription(PoseWithCovarianceStamped, f"/{ns}/gap/estimate",
-                         lambda m: covariances.append(list(m.pose.covariance)), 1000)
-node.create_subscription(Image, f"/{ns}/gap/debug_image",
-                         lambda m: debug.append((time.monotonic(), m.encoding, m.width)), 10)
-node.create_subscription(MarkerArray, f"/{ns}/gap/markers",
-                         lambda m: markers.append(sorted(k.ns for k in m.markers
-                                                         if k.action == k.ADD)), 10)
-node.create_subscription(PointStamped, f"/{ns}/welding_head/cmd_offset",
-                         lambda m: cmds.append(m.point.y), 1000)
-node.create_subscription(PointStamped, "/welding_head/cmd_offset",
-                         lambda m: root_cmds.append(m.point.y), 1000)
-node.create_subscription(DiagnosticArray, "/diagnostics",
-                         lambda m: names.update(s.name for s in m.status), 10)
-# A driver's publisher as it comes: the sensor-data profile (BEST_EFFORT, 5 deep), or
-# RELIABLE with a deep queue.
-qos = qos_profile_sensor_data if driver == "best_effort" else QoSProfile(depth=1000)
-pub = node.create_publisher(Image, f"/{ns}/camera/ir/image_raw", qos)
-# The launcher tells the measurement to expect a camera's writer: it says when it has it.
-await_ready(node, ["gap_measurement"], pub, topic=f"/{ns}/gap_tracking/ready")
-cfg = load_config()
-renderer = IrCameraRenderer(cfg.camera, cfg.renderer, 7)
-# A driver only publishes: the frames rendered before, sent one every 2 ms (500 frames/s).
-rendered = [renderer.render(deviation_mm).tobytes() for _ in range(FRAMES)]
-H, W = cfg.camera.height_px, cfg.camera.width_px
-start = time.monotonic()
-for k, data in enumerate(rendered):
-    while time.monotonic() < start + 0.002 * k:
-        rclpy.spin_once(node, timeout_sec=0.0005)
-    img = Image(height=H, width=W, encoding="mono8", step=W, data=data)
-    ns_now = time.time_ns()  # a live camera stamps each frame at its exposure
-    img.header.stamp.sec, img.header.stamp.nanosec = divmod(ns_now, 1_000_000_000)
-    img.header.frame_id = "ir_camera_optical_frame"
-    pub.publish(img)
-fed_s = time.monotonic() - start
-end = time.monotonic() + 2.0
-while time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.05)
-# The debug images a second while the frames came (they come only with frames).
-debug_hz = sum(1 for t, _, _ in debug if t <= start + fed_s + 0.1) / (fed_s + 0.1)
-print(json.dumps({"cmds": len(cmds), "last_mm": cmds[-1] * 1e3 if cmds else None,
-                  "root": len(root_cmds), "names": sorted(names),
-                  "measured": sum(measured), "frames": sorted(frames),
-                  "covariance": covariances[-1] if covariances else None,
-                  "debug": len(debug), "debug_hz": debug_hz,
-                  "debug_encoding": debug[-1][1] if debug else None,
-                  "markers": markers[-1] if markers else None}), flush=True)
-node.destroy_node()
-rclpy.try_shutdown()
-"""
+CELL_PROBE = str(PROBES / "cell.py")
 
 
 @pytest.mark.parametrize("driver", ["best_effort", "reliable"])
@@ -184,7 +115,7 @@ def test_the_cells_part_of_the_graph_runs_beside_a_camera_and_a_robot_until_stop
         said = _until_active(launch)
         assert "active" in said[-1], "".join(said)[-3000:]
         env_probe = subprocess.run(
-            [sys.executable, "-c", CELL_PROBE, "cell3", "0.1", driver], capture_output=True,
+            [sys.executable, CELL_PROBE, "cell3", "0.1", driver], capture_output=True,
             text=True, timeout=120, env={**os.environ, "ROS_DOMAIN_ID": str(domain),
                                          "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
         assert launch.poll() is None, "the launcher stopped before it was told to"
@@ -227,74 +158,12 @@ def test_bad_cell_arguments_are_one_line_and_exit_2(args: list[str], expected: s
     assert proc.returncode == 2 and expected in proc.stderr, proc.stderr
 
 
-# Prepended to the probes below: wait until the node under test is matched and serves.
-PATH_WRITER = expect_writers(None, "/gap/path_position:1")  # the probe's
-# The command node's services ready and its path-position link matched at both ends (the
-# node started with expect_writers /gap/path_position:1 says so once active).
-WAIT_FOR_NODE = AWAIT_READY + """
-import time
-import rclpy
-
-def wait_for(node, pub, *clients, active=True):
-    end = time.monotonic() + 30.0
-    while not all(c.service_is_ready() for c in clients) and time.monotonic() < end:
-        rclpy.spin_once(node, timeout_sec=0.05)
-    if active:
-        await_ready(node, ["offset_command"], pub)
-"""
+# The probes below write the path position: the command node is told to expect their
+# writer, and says it is ready once it has it (probe_lib.wait_for_command_node).
+PATH_WRITER = expect_writers(None, "/gap/path_position:1")
 
 
-LIVE_PARAMS_PROBE = WAIT_FOR_NODE + """
-import json, time
-import numpy as np
-import rclpy
-from geometry_msgs.msg import PointStamped
-from rcl_interfaces.srv import SetParameters
-from rclpy.parameter import Parameter
-
-rclpy.init()
-node = rclpy.create_node("tuning_probe")
-setpoints = []
-node.create_subscription(PointStamped, "/welding_head/cmd_offset", lambda m: setpoints.append(
-    (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.point.y * 1e3)), 5000)
-pub = node.create_publisher(PointStamped, "/gap/path_position", 5000)
-client = node.create_client(SetParameters, "/offset_command/set_parameters")
-wait_for(node, pub, client)
-
-def set_param(name, value):
-    req = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
-    future = client.call_async(req)
-    rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
-    r = future.result().results[0]
-    return {"ok": r.successful, "reason": r.reason}
-
-def feed(first, last):  # the gap runs away at 2 mm/s, one frame a millisecond (frame time)
-    for k in range(first, last):
-        msg = PointStamped()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = 1, k * 1_000_000
-        msg.point.y = 2e-3 * k * 1e-3
-        pub.publish(msg)
-        if k % 20 == 0:
-            rclpy.spin_once(node, timeout_sec=0.001)
-
-feed(0, 400)
-answers = {"slow": set_param("command.max_velocity_mm_s", 1.0),
-           "negative": set_param("command.max_velocity_mm_s", -1.0),
-           "read_only": set_param("command.source", "deviation"),
-           "jump": set_param("command.max_offset_mm", 0.0)}
-feed(400, 900)
-end = time.monotonic() + 2.0
-while time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.05)
-t, y = np.array(setpoints).T
-def rate(lo, hi):
-    sel = (t >= 1 + lo * 1e-3) & (t < 1 + hi * 1e-3)
-    return float(np.polyfit(t[sel], y[sel], 1)[0]) if sel.sum() > 10 else None
-print(json.dumps({"answers": answers, "before_mm_s": rate(200, 400),
-                  "after_mm_s": rate(500, 900), "n": len(setpoints)}), flush=True)
-node.destroy_node()
-rclpy.try_shutdown()
-"""
+LIVE_PARAMS_PROBE = str(PROBES / "live_params.py")
 
 
 def test_a_command_limit_set_mid_run_from_another_process_is_obeyed_from_the_next_frame(
@@ -316,71 +185,7 @@ def test_a_command_limit_set_mid_run_from_another_process_is_obeyed_from_the_nex
     assert 0.5 < got["after_mm_s"] <= 1.0 + 1e-6, got  # the new limit, nothing faster
 
 
-LIFECYCLE_PROBE = WAIT_FOR_NODE + """
-import json, time
-import rclpy
-from geometry_msgs.msg import PointStamped, TwistStamped
-from lifecycle_msgs.msg import Transition
-from lifecycle_msgs.srv import ChangeState, GetState
-from std_srvs.srv import SetBool
-
-rclpy.init()
-node = rclpy.create_node("lifecycle_probe")  # a lifecycle manager, as nav2's would be
-twists = []
-node.create_subscription(TwistStamped, "/welding_head/cmd_twist",
-                         lambda m: twists.append(m.twist.linear.y), 5000)
-pub = node.create_publisher(PointStamped, "/gap/path_position", 5000)
-change = node.create_client(ChangeState, "/offset_command/change_state")
-get = node.create_client(GetState, "/offset_command/get_state")
-enable = node.create_client(SetBool, "/offset_command/enable")
-wait_for(node, pub, change, get, enable, active=False)  # it starts unconfigured
-
-def call(client, request):
-    future = client.call_async(request)
-    rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
-    return future.result()
-
-def state():
-    return call(get, GetState.Request()).current_state.label
-
-def transition(tid):
-    return call(change, ChangeState.Request(transition=Transition(id=tid))).success
-
-k = [0]
-def feed(n):  # the gap 0.3 mm away; frames 1 ms apart in frame time
-    for _ in range(n):
-        msg = PointStamped()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(10**9 + k[0] * 10**6, 10**9)
-        msg.point.y = 0.3e-3
-        pub.publish(msg)
-        k[0] += 1
-        rclpy.spin_once(node, timeout_sec=0.0005)
-    end = time.monotonic() + 0.5
-    while time.monotonic() < end:
-        rclpy.spin_once(node, timeout_sec=0.02)
-
-log = {"start": state()}
-feed(100); log["unconfigured_cmds"] = len(twists)
-log["configure"] = transition(Transition.TRANSITION_CONFIGURE); log["after_configure"] = state()
-feed(100); log["inactive_cmds"] = len(twists)
-log["activate"] = transition(Transition.TRANSITION_ACTIVATE); log["after_activate"] = state()
-await_ready(node, ["offset_command"], pub)  # active: its link matched at both ends
-feed(200); log["active_cmds"] = len(twists) - log["inactive_cmds"]
-log["max_active_mm_s"] = max(abs(v) for v in twists) * 1e3 if twists else 0.0
-n = len(twists)
-log["deactivate"] = transition(Transition.TRANSITION_DEACTIVATE)
-log["after_deactivate"] = state()
-end = time.monotonic() + 0.3
-while time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.02)
-log["deactivation_cmds"] = twists[n:]
-n = len(twists); feed(100); log["deactivated_cmds"] = len(twists) - n
-log["enable"] = call(enable, SetBool.Request(data=True)).success; log["after_enable"] = state()
-n = len(twists); feed(100); log["enabled_cmds"] = len(twists) - n
-print(json.dumps(log), flush=True)
-node.destroy_node()
-rclpy.try_shutdown()
-"""
+LIFECYCLE_PROBE = str(PROBES / "command_lifecycle.py")
 
 
 def test_offset_command_is_a_managed_node_that_commands_motion_only_while_active() -> None:
@@ -406,38 +211,7 @@ def test_offset_command_is_a_managed_node_that_commands_motion_only_while_active
     assert log["enable"] and log["after_enable"] == "active" and log["enabled_cmds"] > 50, log
 
 
-STOP_PROBE = WAIT_FOR_NODE + """
-import json, os, signal, sys, time
-import rclpy
-from geometry_msgs.msg import PointStamped
-
-rclpy.init()
-node = rclpy.create_node("stop_probe")
-offsets = []  # (written: DDS source timestamp, s; offset, m)
-node.create_subscription(PointStamped, "/welding_head/cmd_offset",
-                         lambda m, info: offsets.append((info["source_timestamp"] * 1e-9,
-                                                         m.point.y)), 5000)
-pub = node.create_publisher(PointStamped, "/gap/path_position", 5000)
-wait_for(node, pub)
-start = time.time_ns()
-for k in range(300):  # the gap moving at 4 mm/s, stamped on the system clock: a live camera
-    msg = PointStamped()
-    now = time.time_ns()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(now, 10**9)
-    msg.point.y = 4e-3 * (now - start) * 1e-9
-    pub.publish(msg)
-    rclpy.spin_once(node, timeout_sec=0.001)
-stopped = time.time()
-os.kill(int(sys.argv[1]), signal.SIGINT)  # stopped while moving, long before the watchdog
-end = time.monotonic() + 1.5  # the node drains for 0.3 s, its watchdog would trip at 0.05
-while time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.02)
-moving = sum(1 for (_, y), (_, y0) in zip(offsets[1:], offsets) if y != y0)
-after = [y for t, y in offsets if t > stopped]
-print(json.dumps({"moving": moving, "after": after}), flush=True)
-node.destroy_node()
-rclpy.try_shutdown()
-"""
+STOP_PROBE = str(PROBES / "command_stop.py")
 
 
 def test_a_stopped_command_node_commands_nothing_after_its_rest_command() -> None:
@@ -451,7 +225,7 @@ def test_a_stopped_command_node_commands_nothing_after_its_rest_command() -> Non
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
     try:
-        probe = subprocess.run([sys.executable, "-c", STOP_PROBE, str(node.pid)], env=env,
+        probe = subprocess.run([sys.executable, STOP_PROBE, str(node.pid)], env=env,
                                capture_output=True, text=True, timeout=60, cwd=REPO)
         log, _ = node.communicate(timeout=30)
     finally:
@@ -466,48 +240,7 @@ def test_a_stopped_command_node_commands_nothing_after_its_rest_command() -> Non
     assert node.returncode == 0 and not procs_on(domain), log[-2000:]
 
 
-DEADLINE_PROBE = WAIT_FOR_NODE + """
-import json, time
-import rclpy
-from geometry_msgs.msg import PointStamped
-from rclpy.duration import Duration
-from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.qos import QoSProfile
-from std_srvs.srv import SetBool
-
-rclpy.init()
-node = rclpy.create_node("robot_interface_probe")
-missed, got = [], []
-qos = QoSProfile(depth=10)
-qos.deadline = Duration(seconds=0.1)  # the robot side wants a setpoint every 100 ms
-node.create_subscription(
-    PointStamped, "/welding_head/cmd_offset", lambda m: got.append(time.monotonic()), qos,
-    event_callbacks=SubscriptionEventCallbacks(
-        deadline=lambda e: missed.append(time.monotonic())))
-pub = node.create_publisher(PointStamped, "/gap/path_position", 5000)
-enable = node.create_client(SetBool, "/offset_command/enable")
-wait_for(node, pub, enable)
-for k in range(300):
-    msg = PointStamped()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = 1, k * 1_000_000
-    msg.point.y = 0.1e-3
-    pub.publish(msg)
-    rclpy.spin_once(node, timeout_sec=0.001)
-end = time.monotonic() + 0.5
-while time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.01)
-first = got[0] if got else time.monotonic()
-before = len([t for t in missed if t > first + 0.05])  # the watchdog holds, every 5 ms
-future = enable.call_async(SetBool.Request(data=False))  # now the command node falls silent
-rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
-silent = time.monotonic()
-while time.monotonic() < silent + 0.6:
-    rclpy.spin_once(node, timeout_sec=0.01)
-print(json.dumps({"commands": len(got), "missed_before": before,
-                  "missed_after": len([t for t in missed if t > silent])}), flush=True)
-node.destroy_node()
-rclpy.try_shutdown()
-"""
+DEADLINE_PROBE = str(PROBES / "command_deadline.py")
 
 
 def test_a_robot_side_with_a_requested_deadline_learns_that_the_command_node_fell_silent(
@@ -631,69 +364,7 @@ def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
         assert len(got) == 2000, (t, len(got))
 
 
-MANAGER_PROBE = AWAIT_READY + """
-import json, sys, time
-import rclpy
-from geometry_msgs.msg import PoseWithCovarianceStamped
-from lifecycle_msgs.msg import Transition
-from lifecycle_msgs.srv import ChangeState, GetState
-from rclpy.qos import qos_profile_sensor_data
-from sensor_msgs.msg import Image
-from gap_tracking.camera.renderer import IrCameraRenderer
-from gap_tracking.config import load_config
-
-ns = sys.argv[1]
-rclpy.init()
-node = rclpy.create_node("lifecycle_manager_probe")  # as a cell's lifecycle manager
-stamps = []
-node.create_subscription(PoseWithCovarianceStamped, f"/{ns}/gap/estimate",
-                         lambda m: stamps.append(m.header.stamp.sec * 10**9
-                                                 + m.header.stamp.nanosec), 1000)
-pub = node.create_publisher(Image, f"/{ns}/camera/ir/image_raw", qos_profile_sensor_data)
-
-def call(client, request):
-    future = client.call_async(request)
-    rclpy.spin_until_future_complete(node, future, timeout_sec=10.0)
-    return future.result()
-
-names = ["gap_measurement", "gap_estimator", "offset_command"]
-get = {n: node.create_client(GetState, f"/{ns}/{n}/get_state") for n in names}
-end = time.monotonic() + 60
-while not all(c.service_is_ready() for c in get.values()) and time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.1)
-await_ready(node, ["gap_measurement"], pub, topic=f"/{ns}/gap_tracking/ready")
-states = {n: call(c, GetState.Request()).current_state.label for n, c in get.items()}
-cfg = load_config()
-renderer = IrCameraRenderer(cfg.camera, cfg.renderer, 9)
-
-def feed(n):
-    sent = []
-    for _ in range(n):
-        frame = renderer.render(0.05)
-        img = Image(height=frame.shape[0], width=frame.shape[1], encoding="mono8",
-                    step=frame.shape[1], data=frame.tobytes())
-        ns_now = time.time_ns()
-        img.header.stamp.sec, img.header.stamp.nanosec = divmod(ns_now, 10**9)
-        pub.publish(img)
-        sent.append(ns_now)
-        rclpy.spin_once(node, timeout_sec=0.002)
-    end = time.monotonic() + 1.0
-    while time.monotonic() < end:
-        rclpy.spin_once(node, timeout_sec=0.05)
-    return sent
-
-before = set(feed(300))
-change = node.create_client(ChangeState, f"/{ns}/gap_estimator/change_state")
-ok = call(change, ChangeState.Request(transition=Transition(id=Transition.TRANSITION_DEACTIVATE)))
-after_state = call(get["gap_estimator"], GetState.Request()).current_state.label
-after = set(feed(300))
-estimated = set(stamps)
-print(json.dumps({"states": states, "deactivated": bool(ok.success), "after": after_state,
-                  "before": len(before & estimated), "while_inactive": len(after & estimated)}),
-      flush=True)
-node.destroy_node()
-rclpy.try_shutdown()
-"""
+MANAGER_PROBE = str(PROBES / "lifecycle_manager.py")
 
 
 def test_a_lifecycle_manager_sees_the_tracker_active_and_can_stop_the_estimates() -> None:
@@ -712,7 +383,7 @@ def test_a_lifecycle_manager_sees_the_tracker_active_and_can_stop_the_estimates(
         assert said[-1].rstrip().endswith(
             "gap_measurement, gap_estimator, offset_command active"), "".join(said)[-3000:]
         probe = subprocess.run(
-            [sys.executable, "-c", MANAGER_PROBE, "cell4"], capture_output=True, text=True,
+            [sys.executable, MANAGER_PROBE, "cell4"], capture_output=True, text=True,
             timeout=180, env={**os.environ, "ROS_DOMAIN_ID": str(domain),
                               "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
         out = _interrupt(launch)

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import PROBES
+
 REPO = Path(__file__).resolve().parent.parent
 COLCON = Path(sys.executable).parent / "colcon"
 
@@ -48,21 +50,7 @@ def test_colcon_build_installs_console_scripts(workspace: Path) -> None:
     assert marker.is_file()
 
 
-NAMES_PROBE = """
-import sys, time, rclpy
-rclpy.init()
-node = rclpy.create_node("cell_tool")
-want = {("gap_measurement", "/cell9"), ("gap_estimator", "/cell9"),
-        ("offset_command", "/cell9")}
-def state():
-    return (int(want <= set(node.get_node_names_and_namespaces())),
-            node.count_subscribers("/cell9/camera/ir/image_raw"),
-            node.count_publishers("/cell9/welding_head/cmd_offset"))
-end = time.monotonic() + 60
-while min(state()) < 1 and time.monotonic() < end:  # nodes, then their endpoints
-    rclpy.spin_once(node, timeout_sec=0.1)
-print(*state(), flush=True)
-"""
+NAMES_PROBE = str(PROBES / "colcon_names.py")
 
 
 @pytest.mark.slow
@@ -89,7 +77,7 @@ def test_ros2_run_tracker_after_colcon_build_starts_the_cells_three_nodes(
          "-r", "__ns:=/cell9"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         text=True)
     try:
-        probe = subprocess.run([sys.executable, "-c", NAMES_PROBE], env=env,
+        probe = subprocess.run([sys.executable, NAMES_PROBE], env=env,
                                capture_output=True, text=True, timeout=120)
         assert tracker.poll() is None, tracker.communicate()[0][-3000:]
         tracker.send_signal(signal.SIGINT)

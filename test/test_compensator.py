@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from gap_tracking.errors import WeightsError
-from gap_tracking.estimation.compensator import (BpCompensator, FeatureTracker, FilterView,
-                                                 train_compensator)
+from gap_tracking.estimation.bp_training import TrainSettings, train_compensator
+from gap_tracking.estimation.compensator import BpCompensator, FeatureTracker, FilterView
 
 
 def _data(n: int = 600, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -22,8 +22,8 @@ def _data(n: int = 600, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 @pytest.mark.slow
 def test_training_reduces_the_error_and_records_it() -> None:
     x, y = _data()
-    comp = train_compensator(x, y, ["pf_estimate", "innovation"], seed=1, max_iter=1500,
-                             record={"training_bags": ["a"]})
+    comp = train_compensator(x, y, ["pf_estimate", "innovation"],
+                             TrainSettings(seed=1, max_iter=1500), {"training_bags": ["a"]})
     assert comp.hidden == 5  # 2p + 1
     r = comp.record
     assert r["pf_bp_rmse_train_mm"] < 0.3 * r["pf_rmse_train_mm"]
@@ -33,14 +33,15 @@ def test_training_reduces_the_error_and_records_it() -> None:
 
 def test_training_is_reproducible_from_its_seed() -> None:
     x, y = _data()
-    a = train_compensator(x, y, ["innovation", "pf_rate"], seed=3, max_iter=200)
-    b = train_compensator(x, y, ["innovation", "pf_rate"], seed=3, max_iter=200)
+    a = train_compensator(x, y, ["innovation", "pf_rate"], TrainSettings(seed=3, max_iter=200))
+    b = train_compensator(x, y, ["innovation", "pf_rate"], TrainSettings(seed=3, max_iter=200))
     assert np.array_equal(a.w1, b.w1) and a.b2 == b.b2
 
 
 def test_numpy_inference_equals_torch() -> None:
     x, y = _data()
-    comp = train_compensator(x, y, ["innovation", "pf_rate"], seed=2, max_iter=300, odd=False)
+    comp = train_compensator(x, y, ["innovation", "pf_rate"],
+                             TrainSettings(seed=2, max_iter=300, odd=False))
     net = torch.nn.Sequential(torch.nn.Linear(2, 5), torch.nn.Sigmoid(), torch.nn.Linear(5, 1))
     with torch.no_grad():
         net[0].weight.copy_(torch.tensor(comp.w1))
@@ -54,7 +55,8 @@ def test_numpy_inference_equals_torch() -> None:
 
 def test_odd_network_is_mirror_symmetric() -> None:
     x, y = _data()
-    comp = train_compensator(x, y, ["pf_estimate", "innovation"], seed=4, max_iter=300)
+    comp = train_compensator(x, y, ["pf_estimate", "innovation"],
+                             TrainSettings(seed=4, max_iter=300))
     assert np.allclose(comp.correction_batch(x), -comp.correction_batch(-x))
     # The compiled per-frame path gives the same numbers as the batch path.
     batch = np.clip(comp.correction_batch(x[:50]), -comp.bound_mm, comp.bound_mm)
@@ -63,14 +65,15 @@ def test_odd_network_is_mirror_symmetric() -> None:
 
 def test_correction_is_clipped_to_its_bound() -> None:
     x, y = _data()
-    comp = train_compensator(x, 100 * y, ["pf_estimate", "innovation"], max_iter=300,
-                             bound_mm=0.01)
+    comp = train_compensator(x, 100 * y, ["pf_estimate", "innovation"],
+                             TrainSettings(max_iter=300, bound_mm=0.01))
     assert max(abs(comp.correction(row)) for row in x * 10) <= 0.01
 
 
 def test_weights_round_trip(tmp_path: Path) -> None:
     x, y = _data()
-    comp = train_compensator(x, y, ["pf_estimate", "innovation_mean8"], max_iter=100)
+    comp = train_compensator(x, y, ["pf_estimate", "innovation_mean8"],
+                             TrainSettings(max_iter=100))
     path = tmp_path / "w.json"
     comp.save(path)
     back = BpCompensator.load(path)
@@ -97,7 +100,7 @@ def test_bad_weights_files(tmp_path: Path, content: str | None, word: str) -> No
 def test_wrong_shapes_are_refused(tmp_path: Path) -> None:
     x, y = _data()
     path = tmp_path / "w.json"
-    train_compensator(x, y, ["innovation", "pf_rate"], max_iter=50).save(path)
+    train_compensator(x, y, ["innovation", "pf_rate"], TrainSettings(max_iter=50)).save(path)
     doc = json.loads(path.read_text())
     doc["weights"]["w1"] = doc["weights"]["w1"][:2]
     path.write_text(json.dumps(doc))
@@ -133,8 +136,9 @@ def test_an_odd_network_learnt_on_one_side_of_the_beam_holds_on_the_other() -> N
     for k in range(1, 500):
         slow[k] = 0.95 * slow[k - 1] + rng.normal(0, 0.002)
     y = 0.004 + 0.08 * x[:, 0] + slow
-    comp = train_compensator(x, y, ["pf_estimate"], seed=0, max_iter=3000, mse_goal=1e-3,
-                             weight_decay=0.01)
+    comp = train_compensator(x, y, ["pf_estimate"],
+                             TrainSettings(seed=0, max_iter=3000, mse_goal=1e-3,
+                                           weight_decay=0.01))
     far_side = np.array([[0.05], [0.10], [0.20]])
     assert np.allclose(comp.correction_batch(far_side), 0.08 * far_side[:, 0], rtol=0.15)
 
@@ -177,7 +181,7 @@ def test_the_gate_reference_round_trips_and_weights_without_it_are_ungated(
     from gap_tracking.config import CompensatorParams, FilterParams
     from gap_tracking.estimation.estimator import GapEstimator
     x, y = _data()
-    comp = train_compensator(x, y, ["pf_estimate", "innovation"], max_iter=50)
+    comp = train_compensator(x, y, ["pf_estimate", "innovation"], TrainSettings(max_iter=50))
     comp.save(tmp_path / "plain.json")
     assert "gate" not in json.loads((tmp_path / "plain.json").read_text())
     plain = BpCompensator.load(tmp_path / "plain.json")

@@ -10,6 +10,7 @@ from dataclasses import replace
 from gap_tracking.config import FilterParams
 from gap_tracking.errors import ConfigError
 from gap_tracking.estimation import particle_kernels as kernels
+from gap_tracking.estimation.filter_base import PfSettings
 from gap_tracking.estimation.kalman import KalmanFilter
 from gap_tracking.estimation.model import RECORD_SIZE, GapStateModel
 from gap_tracking.estimation.particle_filter import ParticleFilter
@@ -77,7 +78,7 @@ def test_pf_converges_to_the_kf_on_a_linear_gaussian_case() -> None:
     m = _model(accel_std_mm_s2=50.0, meas_std_mm=0.02, meas_dof=0.0)
     truth, y = _linear_gaussian(1500, 3)
     kf = KalmanFilter(m, init_std_mm=0.5)
-    pf = ParticleFilter(m, 5000, np.random.default_rng(4), init_range_mm=0.5)
+    pf = ParticleFilter(m, 5000, np.random.default_rng(4), PfSettings(init_range_mm=0.5))
     k_est = np.array([kf.step(v, 0.001).mean_mm for v in y])
     p_est = np.array([pf.step(v, 0.001).mean_mm for v in y])
     late = slice(200, None)
@@ -91,18 +92,18 @@ def test_pf_tracks_with_every_scheme_and_threshold(scheme: str) -> None:
     m = _model(accel_std_mm_s2=50.0, meas_std_mm=0.02)
     truth, y = _linear_gaussian(800, 5)
     for ess in (1.0, 0.5):
-        pf = ParticleFilter(m, 1000, np.random.default_rng(6), resampling=scheme,
-                            ess_threshold=ess)
+        pf = ParticleFilter(m, 1000, np.random.default_rng(6),
+                            PfSettings(resampling=scheme, ess_threshold=ess))
         est = np.array([pf.step(v, 0.001).mean_mm for v in y])
         assert np.sqrt(np.mean((est[100:] - truth[100:]) ** 2)) < 0.5 * 0.02
 
 
 def test_pf_uniform_start_and_reproducible_from_seed() -> None:
     m = _model()
-    a = ParticleFilter(m, 1000, np.random.default_rng(9), init_range_mm=0.4)
+    a = ParticleFilter(m, 1000, np.random.default_rng(9), PfSettings(init_range_mm=0.4))
     assert a.x[0].min() >= -0.4 and a.x[0].max() <= 0.4 and np.std(a.x[0]) > 0.2
     assert np.allclose(np.exp(a.logw), 1e-3)
-    b = ParticleFilter(m, 1000, np.random.default_rng(9), init_range_mm=0.4)
+    b = ParticleFilter(m, 1000, np.random.default_rng(9), PfSettings(init_range_mm=0.4))
     ys = [0.1, 0.12, math.nan, 0.11]
     assert [a.step(v, 0.001) for v in ys] == [b.step(v, 0.001) for v in ys]
 
@@ -139,7 +140,7 @@ def test_pf_head_motion_is_a_known_input() -> None:
 
 def test_pf_recovers_when_the_weights_collapse() -> None:
     m = _model(accel_std_mm_s2=1.0, meas_std_mm=0.01, meas_dof=0.0)
-    pf = ParticleFilter(m, 1000, np.random.default_rng(2), recover_frames=3)
+    pf = ParticleFilter(m, 1000, np.random.default_rng(2), PfSettings(recover_frames=3))
     for _ in range(200):
         pf.step(0.0, 0.001)
     for _ in range(10):

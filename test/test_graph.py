@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from conftest import (AWAIT_READY, CLI, PROBE_FEED, REAL_TIME_CHAIN_FPS, REPO, BagFactory,
+from conftest import (CLI, PROBES, REAL_TIME_CHAIN_FPS, REPO, BagFactory,
                       expect_writers, real_camera_config, real_recording, real_time_capable,
                       run_cli)
 from conftest import fresh_domain as _domain
@@ -28,6 +28,7 @@ from gap_tracking.bagio import BagReader, BagWriter
 from gap_tracking.config import CommandParams, Config
 from gap_tracking.evaluation import load_run, run_values
 from gap_tracking.nodes.offset_command import WATCHDOG_CHECK_HZ
+from gap_tracking.realtime import RT_PRIORITY
 
 WATCHDOG_S = CommandParams().watchdog_s
 
@@ -334,31 +335,7 @@ def test_closed_loop_on_the_wall_clock_keeps_the_beam_on_the_gap(
     assert p99 < (20.0 if single else 25.0), said  # no queue
 
 
-ROBOT_CELL = """
-import sys, time, rclpy
-from rclpy.qos import QoSProfile
-from geometry_msgs.msg import TwistStamped
-rclpy.init()
-node = rclpy.create_node("robot_cell")
-stamps = set()
-node.create_subscription(
-    TwistStamped, "/welding_head/cmd_twist",
-    lambda m: stamps.add(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec),
-    QoSProfile(depth=2000))
-print("listening", flush=True)
-end = time.monotonic() + float(sys.argv[1])
-last = None
-while time.monotonic() < end:  # until the commands have stopped for 3 s
-    n = len(stamps)
-    rclpy.spin_once(node, timeout_sec=0.05)
-    if len(stamps) > n:
-        last = time.monotonic()
-    if last is not None and time.monotonic() - last > 3.0:
-        break
-print(len(stamps), flush=True)
-node.destroy_node()
-rclpy.try_shutdown()
-"""
+ROBOT_CELL = str(PROBES / "robot_cell.py")
 
 
 def test_a_plain_rclpy_subscriber_receives_the_commands(scenario_bag: BagFactory) -> None:
@@ -369,7 +346,7 @@ def test_a_plain_rclpy_subscriber_receives_the_commands(scenario_bag: BagFactory
     """
     domain = _domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    cell = subprocess.Popen([sys.executable, "-c", ROBOT_CELL, "150"], env=env,
+    cell = subprocess.Popen([sys.executable, ROBOT_CELL, "150"], env=env,
                             stdout=subprocess.PIPE, text=True)
     try:
         assert cell.stdout is not None and cell.stdout.readline().strip() == "listening"
@@ -392,57 +369,7 @@ def test_wait_for_refuses_a_malformed_topic() -> None:
     assert "--wait-for 'cmd_twist:x'" in proc.stderr and "Traceback" not in proc.stderr
 
 
-ROBOT_SIDE = """
-import os, sys, time, rclpy
-from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
-from rclpy.qos import QoSProfile
-# A robot interface runs real-time beside a real-time tracker, as a cell's does; at normal
-# scheduling on 2 cores this side was starved by the graph's SCHED_FIFO processes and
-# heard 183 of the 1 400 or so estimates written before the kill (CI, 2026-12-21).
-try:
-    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(30))
-except OSError:
-    pass  # not allowed here: normal scheduling
-rclpy.init()
-node = rclpy.create_node("robot_side")
-offsets, estimates = [], []
-# When each message was written (its DDS source timestamp, system clock, s): what the
-# tracker did when, whatever the delivery delays on a loaded machine and the order in
-# which this loop takes its two queues. A command carries its frame's stamp (the
-# exposure, on the same clock): the newest frame the command node had acted on.
-node.create_subscription(PointStamped, "/welding_head/cmd_offset",
-                         lambda m, info: offsets.append((
-                             info["source_timestamp"] * 1e-9,
-                             m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.point.y)),
-                         QoSProfile(depth=5000))
-node.create_subscription(PoseWithCovarianceStamped, "/gap/estimate",
-                         lambda m, info: estimates.append(info["source_timestamp"] * 1e-9),
-                         QoSProfile(depth=5000))
-print("listening", flush=True)
-end = time.monotonic() + float(sys.argv[1])
-last = None
-while time.monotonic() < end:  # until the commands have stopped for 2 s
-    n = len(offsets)
-    rclpy.spin_once(node, timeout_sec=0.01)
-    if len(offsets) > n:
-        last = time.monotonic()
-    if last is not None and time.monotonic() - last > 2.0:
-        break
-# The newest frame acted on. Not the last estimate this side heard: a process killed
-# with -9 takes with it what it had written but not yet delivered to every reader (this
-# side missed the estimator's last 75-150 ms in 2 runs of 4 on a loaded machine).
-t_frame = max(s for _, s, _ in offsets)
-# The robot moves while its setpoint changes: the last command that moved it.
-moves = [t for (t, _, y), (_, _, y0) in zip(offsets[1:], offsets) if y != y0]
-moved_for = max(max(moves, default=0.0) - t_frame, 0.0)
-held = offsets[-1][2] == offsets[-2][2]
-print(len(estimates), len(offsets), int(held), moved_for, len(moves), flush=True)
-# The first 40 commands written after that frame's exposure: ms after it, offset (um).
-print(" ".join(f"{(t - t_frame) * 1e3:.1f}:{y * 1e6:.1f}"
-               for t, y in [(t, y) for t, _, y in offsets if t > t_frame][:40]), flush=True)
-node.destroy_node()
-rclpy.try_shutdown()
-"""
+ROBOT_SIDE = str(PROBES / "robot_side.py")
 
 
 # The victim in a process of its own, every other node (the command node among them) in
@@ -467,15 +394,16 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
     from mcap_ros2.decoder import DecoderFactory
     domain = _domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    robot = subprocess.Popen([sys.executable, "-c", ROBOT_SIDE, "120"], env=env,
+    robot = subprocess.Popen([sys.executable, ROBOT_SIDE, "120",
+                              str(min(RT_PRIORITY + 10, 99))], env=env,
                              stdout=subprocess.PIPE, text=True)
     proc = None
     try:
         assert robot.stdout is not None and robot.stdout.readline().strip() == "listening"
         proc = subprocess.Popen([*CLI, "launch", "--scenario", "sine", "--domain-id",
                                  str(domain), "--record", str(tmp_path / "run"), "--wait-for",
-                                 "/welding_head/cmd_offset:1", "--wait-for", "/gap/estimate:1",
-                                 "--deployment", _alone(victim), "--realtime",
+                                 "/welding_head/cmd_offset:1", "--deployment",
+                                 _alone(victim), "--realtime",
                                  "--report", str(tmp_path / "report.json")],
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 cwd=REPO)
@@ -495,10 +423,10 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
     assert proc.returncode == 1 and failed and victim in failed.split("+"), err[-2000:]
     assert f"launch: {'node' if '+' not in failed else 'process of nodes'} {failed} died" in err
     counts, late = (out.splitlines() + [""])[:2]
-    n_est, n_cmd, held, moved_for_s, moving = counts.split()
-    # About 2 s of tracking (> 500 estimates on a machine that takes every frame; 411
-    # once on one that skips what it cannot take within 10 ms: docs/benchmarks.md).
-    assert int(n_est) > 200 and int(n_cmd) > 200
+    n_cmd, held, moved_for_s, moving = counts.split()
+    # About 2 s of tracking, at least a fifth of it commanded (the recording's count of
+    # estimates below says how many frames the tracker took).
+    assert int(n_cmd) > 200, err[-3000:]
     assert int(moving) > 50, err[-3000:]             # the head was tracking
     assert held == "1"                               # the robot was left at rest
     # No motion commanded later than the watchdog time after the newest frame the command
@@ -517,7 +445,7 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
         "\n".join([f"commands after the newest frame acted on (ms: um): {late}", *told[-20:]])
     print(f"commands after the newest frame acted on (ms: um): {late}")
     print("\n".join(told[-12:]))
-    print(f"{n_est} estimates, {moving} moves; motion commanded until "
+    print(f"{n_cmd} commands, {moving} moves; motion commanded until "
           f"{float(moved_for_s) * 1e3:.1f} ms after the newest frame acted on")
     deadline = time.monotonic() + 10.0
     while _procs_on(domain) and time.monotonic() < deadline:
@@ -525,9 +453,9 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, victim: 
     assert not _procs_on(domain)
     with BagReader(tmp_path / "run") as bag:         # rosbags
         n = bag.count(topics.ESTIMATE)
-        # The estimates of the 2 s before the kill, as the robot side's count above: a
-        # machine that skips frames it cannot take within 10 ms records fewer than 500
-        # (251 once in a fresh clone on a slow machine).
+        # The estimates of the 2 s before the kill: a machine that skips frames it cannot
+        # take within 10 ms records fewer than 500 (251 once in a fresh clone on a slow
+        # machine).
         assert n > 200 and sum(1 for _ in bag.messages([topics.ESTIMATE])) == n
     mcap_file = next((tmp_path / "run").glob("*.mcap"))
     with open(mcap_file, "rb") as f:                 # the independent mcap ROS 2 reader
@@ -624,41 +552,7 @@ def test_launch_bad_input_is_one_line(tmp_path: Path) -> None:
     assert proc.returncode == 2 and "unknown scenario" in proc.stderr
 
 
-WATCHDOG_PROBE = AWAIT_READY + """
-import math, sys, time, rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
-rclpy.init()
-node = rclpy.create_node("probe")
-twists, diags = [], []
-node.create_subscription(TwistStamped, "/welding_head/cmd_twist",
-                         lambda m: twists.append((time.monotonic(), m.twist.linear.y)), 100)
-node.create_subscription(DiagnosticArray, "/diagnostics",
-                         lambda m: diags.extend((s.level, s.message) for s in m.status
-                                                if s.name.startswith("offset_command")), 10)
-pub = node.create_publisher(PoseWithCovarianceStamped, "/gap/estimate", 100)
-await_ready(node, ["offset_command"], pub)
-k = 0
-t_stop = time.monotonic() + 1.0
-while time.monotonic() < t_stop:  # 1 s of estimates: gap 0.2 mm to the side
-    msg = PoseWithCovarianceStamped()
-    ns = 1_700_000_000_000_000_000 + k * 1_000_000
-    msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10**9, ns % 10**9
-    msg.pose.pose.position.y = 0.2e-3
-    pub.publish(msg)
-    k += 1
-    rclpy.spin_once(node, timeout_sec=0.001)
-stopped = time.monotonic()
-while time.monotonic() < stopped + 2.5:
-    rclpy.spin_once(node, timeout_sec=0.05)
-moving = [v for t, v in twists if t < stopped]
-after = [v for t, v in twists if t > stopped + 0.2]
-print(max(abs(v) for v in moving) if moving else 0.0, len(after),
-      max((abs(v) for v in after), default=-1.0),
-      any("watchdog" in d and level == DiagnosticStatus.ERROR for level, d in diags))
-node.destroy_node()
-rclpy.try_shutdown()
-"""
+WATCHDOG_PROBE = str(PROBES / "watchdog.py")
 
 
 def test_watchdog_stops_motion_when_estimates_stop(tmp_path: Path) -> None:
@@ -673,36 +567,7 @@ def test_watchdog_stops_motion_when_estimates_stop(tmp_path: Path) -> None:
     assert said == "True"                # and /diagnostics says why, at level ERROR
 
 
-OLD_FRAMES_PROBE = AWAIT_READY + """
-import sys, time, rclpy
-from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
-rclpy.init()
-node = rclpy.create_node("probe")
-twists = []
-node.create_subscription(TwistStamped, "/welding_head/cmd_twist",
-                         lambda m: twists.append((time.monotonic(), m.twist.linear.y)), 100)
-pub = node.create_publisher(PoseWithCovarianceStamped, "/gap/estimate", 100)
-await_ready(node, ["offset_command"], pub)
-age_ns = int(float(sys.argv[1]) * 1e9)
-t_stop = time.monotonic() + 0.5
-while time.monotonic() < t_stop:  # 0.5 s of estimates (the setpoint stays off the travel
-    # limit), each frame exposed age_ns ago, the gap 0.01 mm to the side
-    msg = PoseWithCovarianceStamped()
-    ns = time.time_ns() - age_ns
-    msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10**9, ns % 10**9
-    msg.pose.pose.position.y = 0.01e-3
-    pub.publish(msg)
-    rclpy.spin_once(node, timeout_sec=0.001)
-stopped = time.monotonic()
-while time.monotonic() < stopped + 1.5:
-    rclpy.spin_once(node, timeout_sec=0.01)
-moving = [v for t, v in twists if stopped - 0.05 < t < stopped]
-at_rest = next((t for t, v in twists if t > stopped and v == 0.0), None)
-print(max(abs(v) for v in moving) if moving else 0.0,
-      -1.0 if at_rest is None else at_rest - stopped)
-node.destroy_node()
-rclpy.try_shutdown()
-"""
+OLD_FRAMES_PROBE = str(PROBES / "old_frames.py")
 
 
 def test_the_watchdog_counts_from_the_frames_exposure() -> None:
@@ -719,31 +584,7 @@ def test_the_watchdog_counts_from_the_frames_exposure() -> None:
     assert 0.0 < at_rest_after_s < 0.3   # 0.1 s + delivery; counting from receipt gives 0.5
 
 
-SENSOR_DATA_CAMERA = AWAIT_READY + """
-import sys, time, rclpy
-from geometry_msgs.msg import PointStamped
-from rclpy.qos import qos_profile_sensor_data
-from sensor_msgs.msg import Image
-rclpy.init()
-node = rclpy.create_node("sensor_data_camera")
-got = []
-node.create_subscription(PointStamped, "/gap/measurement", lambda m: got.append(m), 100)
-pub = node.create_publisher(Image, "/camera/ir/image_raw", qos_profile_sensor_data)
-await_ready(node, ["gap_measurement"], pub)
-img = Image(height=int(sys.argv[1]), width=int(sys.argv[2]), encoding="mono8",
-            step=int(sys.argv[2]))
-img.data = bytes(img.height * img.width)
-for k in range(200):
-    img.header.stamp.sec, img.header.stamp.nanosec = 1, k * 1_000_000
-    pub.publish(img)
-    rclpy.spin_once(node, timeout_sec=0.005)
-end = time.monotonic() + 3.0
-while time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.05)
-print(len(got), flush=True)
-node.destroy_node()
-rclpy.try_shutdown()
-"""
+SENSOR_DATA_CAMERA = str(PROBES / "sensor_data_camera.py")
 
 
 @pytest.mark.parametrize("params", [
@@ -788,33 +629,7 @@ def test_a_real_recording_without_a_visible_gap_moves_nothing(tmp_path: Path) ->
     assert doc["command_offset_mm"] == [0.0, 0.0]
 
 
-SERVO_PROBE = AWAIT_READY + """
-import time, rclpy
-from geometry_msgs.msg import PointStamped
-rclpy.init()
-node = rclpy.create_node("robot_side_probe")
-seen = []
-node.create_subscription(PointStamped, "/welding_head/position",
-                         lambda m: seen.append((time.monotonic(), m.point.y)), 100)
-pub = node.create_publisher(PointStamped, "/welding_head/cmd_offset", 100)
-await_ready(node, ["servo_sim"], pub)
-t0 = time.monotonic()
-while time.monotonic() < t0 + 0.5:  # a setpoint running away at 10 mm/s, then silence
-    msg = PointStamped()
-    ns = time.time_ns()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 10**9, ns % 10**9
-    msg.point.y = 10e-3 * (time.monotonic() - t0)
-    pub.publish(msg)
-    rclpy.spin_once(node, timeout_sec=0.001)
-stopped = time.monotonic()
-while time.monotonic() < stopped + 1.0:
-    rclpy.spin_once(node, timeout_sec=0.01)
-before = [y for t, y in seen if t0 < t < stopped]
-after = [y for t, y in seen if t > stopped + 0.2]
-print(max(before) - min(before), len(after), max(after) - min(after))
-node.destroy_node()
-rclpy.try_shutdown()
-"""
+SERVO_PROBE = str(PROBES / "servo.py")
 
 
 def test_the_servo_stops_on_its_own_when_commands_stop() -> None:
@@ -829,24 +644,7 @@ def test_the_servo_stops_on_its_own_when_commands_stop() -> None:
     assert float(drift_after) < 1e-6       # ... and does not move any more
 
 
-DIAG_PROBE = """
-import sys, time, rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-rclpy.init()
-node = rclpy.create_node("diagnostics_probe")
-got = []
-node.create_subscription(DiagnosticArray, "/diagnostics",
-                         lambda m: got.extend((s.name, s.level, s.hardware_id, s.message)
-                                              for s in m.status), 100)
-print("listening", flush=True)
-end = time.monotonic() + float(sys.argv[1])
-while time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.05)
-for name, level, hw, message in got:
-    print(repr((name, level, hw, message)))
-node.destroy_node()
-rclpy.try_shutdown()
-"""
+DIAG_PROBE = str(PROBES / "diagnostics.py")
 
 
 def test_diagnostics_are_decoded_by_another_process_with_valid_levels(
@@ -857,7 +655,7 @@ def test_diagnostics_are_decoded_by_another_process_with_valid_levels(
     import ast
     domain = _domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    probe = subprocess.Popen([sys.executable, "-c", DIAG_PROBE, "25"], env=env,
+    probe = subprocess.Popen([sys.executable, DIAG_PROBE, "25"], env=env,
                              stdout=subprocess.PIPE, text=True)
     try:
         assert probe.stdout is not None and probe.stdout.readline().strip() == "listening"
@@ -884,65 +682,7 @@ def test_diagnostics_are_decoded_by_another_process_with_valid_levels(
     assert command and all(level != b"\x02" for level, _ in command), command  # no ERROR
 
 
-GARBAGE = AWAIT_READY + """
-import math, sys, time, rclpy
-import numpy as np
-from geometry_msgs.msg import PointStamped
-from sensor_msgs.msg import Image
-from diagnostic_msgs.msg import DiagnosticArray
-from gap_tracking.camera.renderer import IrCameraRenderer
-from gap_tracking.config import load_config
-rclpy.init()
-node = rclpy.create_node("garbage")
-got = {}
-node.create_subscription(PointStamped, "/gap/measurement",
-                         lambda m: got.setdefault(m.header.stamp.nanosec, m.point.y), 100)
-""" + PROBE_FEED + """head = node.create_publisher(PointStamped, "/welding_head/position", 100)
-# Every link matched at both ends (the estimator's measurements come from this probe and
-# the measurement node): a message sent before is lost, and nothing would be counted.
-await_ready(node, ["gap_measurement", "gap_estimator"], images, meas, head)
-cfg = load_config()
-good = IrCameraRenderer(cfg.camera, cfg.renderer, 5).render(0.1)
-H, W = good.shape
-
-def image(k, enc="mono8", h=H, w=W, step=None, data=None):
-    m = Image(height=h, width=w, encoding=enc, is_bigendian=0,
-              step=w if step is None else step)
-    m.header.stamp.sec, m.header.stamp.nanosec = 1, k * 1_000_000
-    m.data = (good.tobytes() if data is None else data)
-    return m
-
-def point(pub, k, y):
-    m = PointStamped()
-    m.header.stamp.sec, m.header.stamp.nanosec = 1, k * 1_000_000
-    m.point.y = y
-    pub.publish(m)
-
-images.publish(image(1))
-bad = [image(2, enc="rgb16"), image(3, h=10, w=10, data=bytes(100)),
-       image(4, step=100), image(5, data=b""),
-       image(6, h=2160, w=3840, data=bytes(2160 * 3840))]
-for m in bad:
-    images.publish(m)
-for y in (math.nan, math.inf, -math.inf, 1e300):
-    point(meas, 7, y)
-point(meas, 3, 0.0)  # backwards
-point(head, 8, math.nan)
-point(head, 8, math.inf)
-images.publish(image(9))
-end = time.monotonic() + 5
-while 9_000_000 not in got and time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.05)
-end = time.monotonic() + 3  # the next diagnostics after the garbage
-while time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.05)
-print(got.get(1_000_000), got.get(9_000_000),
-      counts.get(("gap_measurement", "bad_frames"), "0"),
-      counts.get(("gap_estimator", "rejected"), "0"),
-      counts.get(("gap_measurement", "edge_step_dn"), "missing"), flush=True)
-node.destroy_node()
-rclpy.try_shutdown()
-"""
+GARBAGE = str(PROBES / "garbage.py")
 
 
 def test_malformed_messages_are_counted_and_the_next_good_frame_is_measured() -> None:
@@ -1017,14 +757,7 @@ def test_the_estimator_node_says_which_vibration_it_found(scenario_bag: BagFacto
     assert np.array_equal(graph.methods["pf_bp"], off.methods["pf_bp"], equal_nan=True)
 
 
-DROP_SYS_NICE = """
-import ctypes, os, sys
-# Drop CAP_SYS_NICE from the bounding set: what follows, root or not, may not use
-# SCHED_FIFO (the rtprio limit is 0 here), as on a machine that does not allow it.
-if ctypes.CDLL(None, use_errno=True).prctl(24, 23, 0, 0, 0) != 0:  # PR_CAPBSET_DROP
-    sys.exit("cannot drop CAP_SYS_NICE")
-os.execv(sys.executable, [sys.executable, *sys.argv[1:]])
-"""
+DROP_SYS_NICE = str(PROBES / "drop_sys_nice.py")
 
 
 def _scheduled(domain: int, node: str) -> tuple[int, int, list[tuple[int, int]]]:
@@ -1044,11 +777,10 @@ def test_launch_realtime_runs_the_tracker_fifo_where_it_may(
     process runs it, and the vibration looks' worker at the lowest real-time priority;
     the first line says so. Where it may not (CAP_SYS_NICE dropped): normal scheduling,
     said in the first line, and the run goes on."""
-    from gap_tracking.run_plan import RT_PRIORITY
     if allowed and not _realtime_allowed():
         pytest.skip("SCHED_FIFO is not allowed to this test's process")
     domain = _domain()
-    cli = CLI if allowed else [sys.executable, "-c", DROP_SYS_NICE, *CLI[1:]]
+    cli = CLI if allowed else [sys.executable, DROP_SYS_NICE, *CLI[1:]]
     proc = subprocess.Popen([*cli, "launch", "--bag", str(scenario_bag("vibration")),
                              "--domain-id", str(domain), "--realtime"], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, cwd=REPO,
@@ -1122,26 +854,7 @@ def test_with_use_sim_time_the_graph_runs_on_the_bags_clock(scenario_bag: BagFac
     assert min(stamps) <= min(logged) and max(logged) <= max(stamps) + 10**9
 
 
-CAMERA_INFO_DRIVER = """
-import sys, time, rclpy
-from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.qos import qos_profile_sensor_data
-from sensor_msgs.msg import CameraInfo
-rclpy.init()
-node = rclpy.create_node("camera_driver")
-values = {}
-node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: values.update(
-    {(kv.key): kv.value for s in m.status if s.name.startswith("gap_measurement")
-     for kv in s.values}), 100)
-pub = node.create_publisher(CameraInfo, "/camera/ir/camera_info", qos_profile_sensor_data)
-info = CameraInfo(width=int(sys.argv[1]), height=int(sys.argv[2]))
-info.header.frame_id = "ir_camera_optical_frame"
-end = time.monotonic() + 20
-while "camera_info" not in values and time.monotonic() < end:  # a driver sends it on and on
-    pub.publish(info)
-    rclpy.spin_once(node, timeout_sec=0.05)
-print(values.get("camera_info"), values.get("camera_info_mismatch", "0"), flush=True)
-"""
+CAMERA_INFO_DRIVER = str(PROBES / "camera_info_driver.py")
 
 
 @pytest.mark.parametrize("size, mismatch", [((320, 256), False), ((640, 480), True)])

@@ -4,6 +4,7 @@ readiness comes from the same table."""
 
 from __future__ import annotations
 
+import importlib
 import itertools
 import json
 import os
@@ -16,26 +17,6 @@ import pytest
 
 from conftest import REPO, BagFactory
 from gap_tracking import graph, launch, run_plan, topics
-
-# Starts one node per case in this process (rclpy.init / shutdown around each) and prints
-# the data topics it publishes and subscribes, as JSON, one line per case.
-PROBE = """
-import importlib, json, sys
-import rclpy
-from gap_tracking import graph
-module, cls, cases = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
-data = {e.topic for e in graph.GRAPH}
-Node = getattr(importlib.import_module(module), cls)
-for params in cases:
-    args = ["--ros-args"] + [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
-    rclpy.init(args=args)
-    node = Node()
-    pubs = sorted({p.topic_name for p in node.publishers} & data)
-    subs = sorted({s.topic_name for s in node.subscriptions} & data)
-    print(json.dumps({"publishes": pubs, "subscribes": subs}), flush=True)
-    node.destroy_node()
-    rclpy.shutdown()
-"""
 
 
 def _yaml(v: Any) -> str:
@@ -61,13 +42,32 @@ NODE_CASES = {
 
 
 def _probe(node: str, cls: str, cases: list[dict[str, Any]]) -> list[dict[str, list[str]]]:
-    args = [{k: _yaml(v) for k, v in c.items()} for c in cases]
-    proc = subprocess.run([sys.executable, "-c", PROBE, f"gap_tracking.nodes.{node}", cls,
-                           json.dumps(args)], capture_output=True, text=True, cwd=REPO,
-                          env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"),
-                          timeout=600)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
+    """Build the node class ``cls`` of gap_tracking.nodes.``node`` once per case, in this
+    process on a private rclpy Context (each case's parameters as ``-p`` ros args, as
+    ``ros2 run`` gives them), and list the data topics it publishes and subscribes."""
+    import rclpy
+    from rclpy.context import Context
+    factory = getattr(importlib.import_module(f"gap_tracking.nodes.{node}"), cls)
+    data = {e.topic for e in graph.GRAPH}
+    out = []
+    for params in cases:
+        context = Context()
+        rclpy.init(args=["--ros-args", *[a for k, v in params.items()
+                                         for a in ("-p", f"{k}:={_yaml(v)}")]],
+                   context=context)
+        try:
+            built = factory(context=context)
+            try:
+                out.append({"publishes": sorted({p.topic_name for p in built.publishers} & data),
+                            "subscribes": sorted({s.topic_name for s in built.subscriptions}
+                                                 & data)})
+            finally:  # as a process ends it: the looks' worker, a helper node
+                built.on_stop()
+                built.on_drained()
+                built.destroy_node()
+        finally:
+            rclpy.shutdown(context=context)
+    return out
 
 
 def _expected(node: str, params: dict[str, Any]) -> dict[str, list[str]]:

@@ -8,7 +8,8 @@ import pytest
 
 from gap_tracking import topics, wire
 from gap_tracking.bagio import decode
-from gap_tracking.camera.renderer import IrCameraRenderer, Occlusion
+from gap_tracking.camera.disturbances import Occlusion
+from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.config import CameraGeometry, Config
 from gap_tracking.errors import FrameError
 from gap_tracking.measurement.frames import image_to_array

@@ -19,7 +19,8 @@ from gap_tracking.camera.mounting import Mounting, mounted, weld_geometry
 from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.camera.scenarios import get_scenario
 from gap_tracking.camera.synth import as_bgr8, write_scenario_bag
-from gap_tracking.config import ADVANCES, CameraGeometry, Config, load_config
+from gap_tracking.camera.geometry import ADVANCES
+from gap_tracking.config import CameraGeometry, Config, load_config
 from gap_tracking.estimation.estimator import load_compensator
 from gap_tracking.evaluation import evaluate_run, load_run, run_overview
 from gap_tracking.measurement.frames import image_to_array

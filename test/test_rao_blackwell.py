@@ -10,6 +10,7 @@ import pytest
 from gap_tracking.config import FilterParams
 from gap_tracking.errors import ConfigError
 from gap_tracking.estimation.estimator import FILTERS, GapEstimator
+from gap_tracking.estimation.filter_base import PfSettings
 from gap_tracking.estimation.kalman import KalmanFilter
 from gap_tracking.estimation.model import GapStateModel
 from gap_tracking.estimation.particle_filter import ParticleFilter
@@ -34,8 +35,8 @@ def test_without_jumps_and_with_gaussian_noise_it_is_the_kalman_filter() -> None
     """Nothing left to sample: every particle is the same Kalman filter, so the estimate is
     the KF's (same prior), to rounding, head moves and missing measurements included."""
     m = _model(meas_dof=0.0, jump_prob=0.0)
-    rb = RaoBlackwellParticleFilter(m, 20, np.random.default_rng(0), init_range_mm=0.5,
-                                    init_rate_mm_s=1.0)
+    rb = RaoBlackwellParticleFilter(m, 20, np.random.default_rng(0),
+                                    PfSettings(init_range_mm=0.5, init_rate_mm_s=1.0))
     kf = KalmanFilter(m, init_std_mm=0.5 / math.sqrt(3), init_rate_std_mm_s=1.0 / math.sqrt(3))
     _, y = _curved_seam(600, 1)
     y[100:130] = np.nan

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from gap_tracking.camera.renderer import IrCameraRenderer, Occlusion
+from gap_tracking.camera.disturbances import Occlusion
+from gap_tracking.camera.renderer import IrCameraRenderer
 from gap_tracking.camera.scenarios import SCENARIOS, get_scenario
 from gap_tracking.camera.synth import synthesize, true_deviation_mm
 from gap_tracking.config import Config

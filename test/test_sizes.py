@@ -3,9 +3,9 @@ no import circle among the package's modules (static counts, by ``ast``).
 
 Limits: a module at most 400 lines, a class 250, a function 60 lines and 8 parameters
 (``self`` aside). Exempt: argparse builders (``build_parser``: one option a line) and the
-compiled kernels (``@njit``: flat on purpose, one argument an array). What is over a limit
-today is listed in ``OVER`` with its size: it may shrink, never grow, and a place that
-comes under the limit must leave the list, so the list only gets shorter.
+compiled kernels (``@njit``: flat on purpose, one argument an array). Nothing is over a
+limit; a place that must be for a while is listed in ``OVER`` with its size: it may
+shrink, never grow, and once under the limit it must leave the list.
 """
 
 from __future__ import annotations
@@ -19,17 +19,7 @@ REPO = Path(__file__).resolve().parent.parent
 PACKAGE = REPO / "gap_tracking"
 LIMITS = {"module": 400, "class": 250, "function": 60, "parameters": 8}
 EXEMPT_FUNCTIONS = {"build_parser"}
-OVER = {
-    ("module", "gap_tracking/config.py"): 610,
-    ("module", "gap_tracking/camera/renderer.py"): 475,
-    ("module", "gap_tracking/estimation/vibration.py"): 458,
-    ("module", "gap_tracking/estimation/compensator.py"): 424,
-    ("module", "gap_tracking/bench.py"): 414,
-    ("class", "gap_tracking/camera/renderer.py:IrCameraRenderer"): 368,
-    ("function", "gap_tracking/estimation/compensator.py:train_compensator"): 88,
-    ("parameters", "gap_tracking/estimation/compensator.py:train_compensator"): 13,
-    ("parameters", "gap_tracking/estimation/filter_base.py:ParticleFilterBase.__init__"): 9,
-}
+OVER: dict[tuple[str, str], int] = {}  # nothing over a limit now
 
 
 def _compiled(fn: ast.AST) -> bool:
@@ -150,7 +140,7 @@ def test_no_test_waits_on_a_fixed_sleep_over_200_ms() -> None:
     the experiment itself, said on its line ("not a wait")."""
     import re
     long = []
-    for path in sorted((REPO / "test").glob("*.py")):
+    for path in sorted((REPO / "test").rglob("*.py")):
         for n, line in enumerate(path.read_text().splitlines(), 1):
             for value in re.findall(r"sleep\(([0-9.]+)\)", line):
                 if float(value) > 0.2 and "not a wait" not in line:

@@ -12,8 +12,8 @@ from conftest import BagFactory
 from gap_tracking.camera.replay import iter_bag_frames
 from gap_tracking.config import Config
 from gap_tracking.errors import ConfigError
-from gap_tracking.estimation.vibration import (QuickLook, VibrationFinder, VibrationMode,
-                                               fit_sinusoids)
+from gap_tracking.estimation.quick_look import QuickLook
+from gap_tracking.estimation.vibration import VibrationFinder, VibrationMode, fit_sinusoids
 from gap_tracking.pipeline import FrameTracker
 
 PERIOD = 1e-3

@@ -14,6 +14,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from conftest import PROBES
+
 from gap_tracking.config import FilterParams
 from gap_tracking.estimation.estimator import GapEstimator
 from gap_tracking.estimation.vibration import VibrationMode
@@ -108,14 +110,7 @@ def test_no_tracker_where_there_is_nothing_to_find() -> None:
     assert tracker_for(FilterParams(), PERIOD) is not None
 
 
-WORKER_PROBE = """
-import signal, sys
-from gap_tracking.config import FilterParams
-from gap_tracking.estimation.vibration_tracker import DeferredLooks
-looks = DeferredLooks(FilterParams(), 1e-3, 8, apart=True)
-print(looks.worker.process.pid, flush=True)
-signal.pause()  # until killed
-"""
+WORKER_PROBE = str(PROBES / "look_worker.py")
 
 
 def _gone(pid: int, within_s: float) -> bool:
@@ -136,7 +131,7 @@ def _gone(pid: int, within_s: float) -> bool:
 def test_the_worker_process_ends_with_the_process_that_started_it() -> None:
     """A tracker killed outright leaves no look worker behind: it sees its connection
     close."""
-    parent = subprocess.Popen([sys.executable, "-c", WORKER_PROBE], stdout=subprocess.PIPE,
+    parent = subprocess.Popen([sys.executable, WORKER_PROBE], stdout=subprocess.PIPE,
                               text=True)
     try:
         worker = int(parent.stdout.readline())

@@ -17,7 +17,8 @@ from typing import Callable
 import numpy as np
 
 from gap_tracking.camera.noise import coloured_noise
-from gap_tracking.camera.renderer import Occlusion, Weld
+from gap_tracking.camera.disturbances import Occlusion
+from gap_tracking.camera.joint import Weld
 from gap_tracking.errors import ScenarioError
 
 # (frame index k, n_frames, frame rate Hz) -> seam mm. A seam in space is one in time

@@ -12,9 +12,9 @@ deviation that nobody knows during a weld. Here every input is known at
 frame k (see ``FEATURES`` and docs/estimation.md); training uses the ground
 truth only for the target, truth - PF estimate.
 
-Training runs in torch (seeded generator); inference at 1000 frames/s runs
-the same weights in numpy (a few microseconds instead of a torch call's
-tens). A weights file is JSON: architecture, features, normalisation, the
+Training (``bp_training``) runs in torch (seeded generator); inference at
+1000 frames/s runs the same weights in numpy (a few microseconds instead of
+a torch call's tens). A weights file is JSON: architecture, features, normalisation, the
 weights, the training bags and the training/validation errors.
 """
 
@@ -332,93 +332,3 @@ class InnovationGate:
         self._started = True
         return min(max((self.off_ratio - self.ratio) / (self.off_ratio - self.on_ratio), 0.0),
                    1.0)
-
-
-def train_compensator(x: np.ndarray, y_mm: np.ndarray, features: Sequence[str], *,
-                      hidden: int | None = None, seed: int = 0, max_iter: int = 3000,
-                      mse_goal: float = 1e-4, lr: float = 0.02, val_fraction: float = 0.2,
-                      weight_decay: float = 0.0, odd: bool = True,
-                      bound_mm: float = 0.05, record: dict[str, Any] | None = None
-                      ) -> BpCompensator:
-    """Train the network by back-propagation on MSE (torch, full batch, Adam).
-
-    Args:
-        x: features (M, p); y_mm: targets (M,) = truth - PF estimate.
-        hidden: hidden neurons (default 2p + 1, Hecht-Nielsen).
-        max_iter, mse_goal: stop at whichever comes first (mse on the normalised target).
-        val_fraction: the last share of the rows is held out for validation.
-        odd: train and run the network mirror-symmetric (see ``correction_batch``).
-        weight_decay: L2 penalty (Adam); keeps the sigmoids near their linear range,
-            so the network extrapolates gently beyond the training range.
-    """
-    import torch
-
-    x = np.asarray(x, dtype=float)
-    y_mm = np.asarray(y_mm, dtype=float)
-    ok = np.isfinite(x).all(axis=1) & np.isfinite(y_mm)
-    x, y_mm = x[ok], y_mm[ok]
-    if len(x) < 20:
-        raise WeightsError(f"only {len(x)} usable training rows; need at least 20")
-    p = x.shape[1]
-    hidden = 2 * p + 1 if hidden is None else hidden
-    n_val = int(round(val_fraction * len(x)))
-    xt, yt = x[: len(x) - n_val], y_mm[: len(x) - n_val]
-    if odd:
-        # Centred on 0, the mirror of the training inputs lies where the sigmoids are
-        # still near linear: the odd network then extrapolates to the other side of
-        # the beam as it fits this one, not from saturated units.
-        x_mean, x_std = np.zeros(p), np.sqrt(np.mean(xt ** 2, axis=0))
-    else:
-        x_mean, x_std = xt.mean(axis=0), xt.std(axis=0)
-    x_std[x_std <= 0] = 1.0
-    y_std = float(yt.std()) or 1.0
-
-    gen = torch.Generator().manual_seed(seed)
-    net = torch.nn.Sequential(torch.nn.Linear(p, hidden), torch.nn.Sigmoid(),
-                              torch.nn.Linear(hidden, 1))
-    with torch.no_grad():
-        for param in net.parameters():
-            param.copy_(torch.empty_like(param).uniform_(-0.5, 0.5, generator=gen))
-    xs = torch.tensor((xt - x_mean) / x_std, dtype=torch.float64)
-    xs_mirror = torch.tensor((-xt - x_mean) / x_std, dtype=torch.float64)
-    ys = torch.tensor(yt / y_std, dtype=torch.float64)
-    net = net.double()
-    opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
-
-    def _forward() -> Any:
-        out = net(xs).squeeze(1)
-        return 0.5 * (out - net(xs_mirror).squeeze(1)) if odd else out
-
-    iters, mse = 0, float("inf")
-    for iters in range(1, max_iter + 1):
-        opt.zero_grad()
-        loss = torch.mean((_forward() - ys) ** 2)
-        loss.backward()
-        opt.step()
-        mse = float(loss.detach())
-        if mse < mse_goal:
-            break
-    lin1, lin2 = net[0], net[2]
-    comp = BpCompensator(
-        features=list(features),
-        w1=lin1.weight.detach().numpy().copy(), b1=lin1.bias.detach().numpy().copy(),
-        w2=lin2.weight.detach().numpy()[0].copy(), b2=float(lin2.bias.detach()[0]),
-        x_mean=x_mean, x_std=x_std, y_std_mm=y_std, bound_mm=bound_mm, odd=odd)
-
-    def _rmse(xx: np.ndarray, yy: np.ndarray) -> float:
-        if len(xx) == 0:
-            return float("nan")
-        corr = np.clip(comp.correction_batch(xx), -bound_mm, bound_mm)
-        return float(np.sqrt(np.mean((yy - corr) ** 2)))
-
-    comp.record = {
-        **(record or {}),
-        "rows_train": int(len(xt)), "rows_validation": int(n_val),
-        "iterations": iters, "final_mse_normalised": mse, "mse_goal": mse_goal,
-        "learning_rate": lr, "weight_decay": weight_decay, "seed": seed,
-        "pf_rmse_train_mm": float(np.sqrt(np.mean(yt ** 2))),
-        "pf_bp_rmse_train_mm": _rmse(xt, yt),
-        "pf_rmse_validation_mm": float(np.sqrt(np.mean(y_mm[len(xt):] ** 2))) if n_val else None,
-        "pf_bp_rmse_validation_mm": _rmse(x[len(xt):], y_mm[len(xt):]) if n_val else None,
-    }
-    return comp

@@ -23,7 +23,7 @@ from gap_tracking.estimation.compensator import (BpCompensator, FeatureTracker, 
                                                  InnovationGate)
 from gap_tracking.estimation.kalman import KalmanFilter
 from gap_tracking.estimation.model import GapStateModel
-from gap_tracking.estimation.filter_base import PfEstimate
+from gap_tracking.estimation.filter_base import PfEstimate, PfSettings
 from gap_tracking.estimation.particle_filter import ParticleFilter
 from gap_tracking.estimation.rao_blackwell import RaoBlackwellParticleFilter
 from gap_tracking.estimation.seam_curve import SeamCurve
@@ -141,11 +141,8 @@ class GapEstimator:
         self.vibrations_lost = 0  # modes found, then no longer seen and dropped
         if self.looks is not None:
             self.looks.reset()
-        self.pf = FILTERS[p.algorithm](
-            self.model, p.n_particles, np.random.default_rng(p.seed), resampling=p.resampling,
-            ess_threshold=p.ess_threshold, init_range_mm=p.init_range_mm,
-            init_rate_mm_s=p.init_rate_mm_s, recover_sigma=p.recover_sigma,
-            recover_frames=p.recover_frames)
+        self.pf = FILTERS[p.algorithm](self.model, p.n_particles, np.random.default_rng(p.seed),
+                                       PfSettings.of(p))
         self.kf = KalmanFilter(self.model, init_std_mm=p.init_range_mm) if p.run_kf else None
         self.features.reset()
         if self.gate is not None:

@@ -16,6 +16,7 @@ block's random numbers), ``_kernel_step`` (one compiled step), ``adopt``,
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, fields
 from typing import NamedTuple
 
 import numpy as np
@@ -39,41 +40,50 @@ class PfEstimate(NamedTuple):
     updated: bool         # False for a predict-only step
 
 
-class ParticleFilterBase:
-    """A particle filter on the gap state model.
+@dataclass(frozen=True)
+class PfSettings:
+    """How a particle filter starts, resamples and recovers.
 
-    Args:
-        model: the state-space model (Eq. 13-15).
-        n_particles: N.
-        rng: the generator every draw comes from.
-        resampling: a name in ``SCHEMES`` (residual is the paper's).
-        ess_threshold: resample when ESS < ess_threshold * N (1.0 = every step).
-        init_range_mm: x1 uniform in +-init_range_mm at k = 0 (paper: uniform).
-        init_rate_mm_s: x2 uniform in +-init_rate_mm_s at k = 0.
-        recover_sigma: a measurement this many spreads away from the particles is lost.
-        recover_frames: start the particles over after this many lost frames in a row.
+    resampling: a name in ``SCHEMES`` (residual is the paper's). ess_threshold: resample
+    when ESS < ess_threshold * N (1.0 = every step). init_range_mm: x1 uniform in
+    +-init_range_mm at k = 0 (paper: uniform). init_rate_mm_s: x2 uniform in
+    +-init_rate_mm_s at k = 0. recover_sigma: a measurement this many spreads away from
+    the particles is lost. recover_frames: start the particles over after this many lost
+    frames in a row.
     """
 
+    resampling: str = "residual"
+    ess_threshold: float = 1.0
+    init_range_mm: float = 0.5
+    init_rate_mm_s: float = 1.0
+    recover_sigma: float = 10.0
+    recover_frames: int = 5
+
+    @classmethod
+    def of(cls, params: object) -> "PfSettings":
+        """The settings of the same names on ``params`` (a config's ``FilterParams``)."""
+        return cls(**{f.name: getattr(params, f.name) for f in fields(cls)})
+
+
+class ParticleFilterBase:
+    """A particle filter on the gap state model (``model``, Eq. 13-15) with
+    ``n_particles`` particles, every draw from ``rng``, started, resampled and recovered
+    as ``settings`` say."""
+
     def __init__(self, model: GapStateModel, n_particles: int, rng: np.random.Generator,
-                 resampling: str = "residual", ess_threshold: float = 1.0,
-                 init_range_mm: float = 0.5, init_rate_mm_s: float = 1.0,
-                 recover_sigma: float = 10.0, recover_frames: int = 5) -> None:
+                 settings: PfSettings = PfSettings()) -> None:
         if n_particles < 2:
             raise ConfigError(f"n_particles must be >= 2, got {n_particles}")
-        if resampling not in SCHEMES:
-            raise ConfigError(f"resampling {resampling!r} unknown (choose from "
+        if settings.resampling not in SCHEMES:
+            raise ConfigError(f"resampling {settings.resampling!r} unknown (choose from "
                               f"{', '.join(SCHEMES)})")
-        if not 0.0 < ess_threshold <= 1.0:
-            raise ConfigError(f"ess_threshold must be in (0, 1], got {ess_threshold!r}")
+        if not 0.0 < settings.ess_threshold <= 1.0:
+            raise ConfigError(f"ess_threshold must be in (0, 1], got "
+                              f"{settings.ess_threshold!r}")
         self.model = model
         self.n = n_particles
         self.rng = rng
-        self.ess_threshold = ess_threshold
-        self.resampling = resampling
-        self.init_range_mm = init_range_mm
-        self.init_rate_mm_s = init_rate_mm_s
-        self.recover_sigma = recover_sigma
-        self.recover_frames = recover_frames
+        self.settings = settings
         self.recoveries = 0
         self._lost = 0
         self._read_model()
@@ -83,9 +93,9 @@ class ParticleFilterBase:
         """The parameter record of the compiled step: the filter's settings now, the
         model's terms at the next step (rewritten whenever the time step changes)."""
         self._record = np.zeros(RECORD_SIZE)
-        self._record[R_ESS] = self.ess_threshold
-        self._record[R_SCHEME] = SCHEMES[self.resampling]
-        self._record[R_RECOVER] = self.recover_sigma
+        self._record[R_ESS] = self.settings.ess_threshold
+        self._record[R_SCHEME] = SCHEMES[self.settings.resampling]
+        self._record[R_RECOVER] = self.settings.recover_sigma
         self._record_dt = math.nan
 
     def _new_time_step(self, dt: float) -> None:
@@ -123,7 +133,7 @@ class ParticleFilterBase:
         updated = math.isfinite(y_mm)
         if updated:
             self._lost = self._lost + 1 if lost else 0
-            if self._lost >= self.recover_frames:
+            if self._lost >= self.settings.recover_frames:
                 self._recover(y_mm, rate)
         return PfEstimate(mean, var, rate, prior, ess, updated)
 

@@ -33,10 +33,10 @@ class ParticleFilter(ParticleFilterBase):
 
     def reset(self) -> None:
         """Uniform particles, weights 1/N (paper step 1)."""
-        n, m = self.n, self.model
+        n, m, s = self.n, self.model, self.settings
         self.x = np.zeros((m.dim, n))
-        self.x[0] = self.rng.uniform(-self.init_range_mm, self.init_range_mm, n)
-        self.x[1] = self.rng.uniform(-self.init_rate_mm_s, self.init_rate_mm_s, n)
+        self.x[0] = self.rng.uniform(-s.init_range_mm, s.init_range_mm, n)
+        self.x[1] = self.rng.uniform(-s.init_rate_mm_s, s.init_rate_mm_s, n)
         self.x[2] = self.x[0]
         if m.has_vibration:
             self.x[3:] = m.vibration_std_mm * self.rng.standard_normal((2, n))
@@ -98,7 +98,8 @@ class ParticleFilter(ParticleFilterBase):
         """Weights have collapsed onto the tail: re-draw the cloud around the measurement."""
         spread = 3.0 * self.model.meas_std_mm
         self.x[0] = y_mm + self.rng.uniform(-spread, spread, self.n)
-        self.x[1] = rate + self.rng.uniform(-self.init_rate_mm_s, self.init_rate_mm_s, self.n)
+        rate_spread = self.settings.init_rate_mm_s
+        self.x[1] = rate + self.rng.uniform(-rate_spread, rate_spread, self.n)
         self.x[2] = self.x[0]
         if self.model.has_vibration:
             self.x[0] -= self.x[3]

@@ -63,8 +63,8 @@ class RaoBlackwellParticleFilter(ParticleFilterBase):
         """Every particle the uniform prior's moments, weights 1/N."""
         m = self.model
         var = np.zeros(m.dim)
-        var[0] = self.init_range_mm ** 2 / 3.0
-        var[1] = self.init_rate_mm_s ** 2 / 3.0
+        var[0] = self.settings.init_range_mm ** 2 / 3.0
+        var[1] = self.settings.init_rate_mm_s ** 2 / 3.0
         if m.has_vibration:
             var[3:] = m.vibration_std_mm ** 2
         self._prior(np.zeros(m.dim), var)
@@ -132,7 +132,7 @@ class RaoBlackwellParticleFilter(ParticleFilterBase):
         var = np.zeros(m.dim)
         mean[0], mean[1] = y_mm, rate
         var[0] = 3.0 * m.meas_std_mm ** 2  # uniform in +-3 scales
-        var[1] = self.init_rate_mm_s ** 2 / 3.0
+        var[1] = self.settings.init_rate_mm_s ** 2 / 3.0
         if m.has_vibration:
             osc, osc_p = self.x[3:].copy(), self.p[3:, 3:].copy()
         self._prior(mean, var)

@@ -30,26 +30,8 @@ above the band's median (``sees``), whether or not the peak passes the other
 tests: a curved seam leaves power at the lowest bins, where it can fail the
 flank test.
 
-``QuickLook`` finds a mode sooner, from a window too short for a spectrum
-(80 frames: two cycles of 25 Hz). Every ``every`` frames it fits the trend
-and a sinusoid at each candidate frequency (a fifth of a cycle per window
-apart: 2.5 Hz at 80 frames of 1 ms) by least squares and
-keeps the best. The sinusoid counts when it takes out ``f_min`` times the
-residual's variance per degree of freedom (the F statistic of the fit; on
-white noise, F with 2 and 75 degrees of freedom, a value of 30 at a given
-frequency has a chance of 3e-10). It must
-make 1.5 cycles in the window, or the trend takes its place, so the quick
-looks search from 1.5 cycles per window (19 Hz at 80 frames of 1 ms) up.
-The best fit must lie inside the band, not at its edge (a disturbance below
-the band fits best at the lowest frequency searched), and fit better than
-the other thing a short window may hold: the trend and a step (a seam step
-or a re-acquisition passing through). Two looks in a row must see the same
-sinusoid: its frequency within 15 %, its amplitude within 0.6x and its
-phase, carried forward from the first look to the second, within 0.6 rad.
-Frames without a measurement are left out of the fits; half the window must
-have one.
-The frequency of so short a window is good to a few percent; the estimator
-refines it with the longer looks.
+``quick_look.QuickLook`` finds a mode sooner, from a window too short for a
+spectrum.
 """
 
 from __future__ import annotations
@@ -73,18 +55,6 @@ HALF_AMPLITUDE_RATIO = 0.6
 HALF_PHASE_RAD = 0.6
 
 
-# Quick looks: a sinusoid makes this many cycles in the window to be told from the trend;
-# the candidate frequencies lie this many cycles per window apart; two looks in a row see
-# the same sinusoid when its frequency agrees within this share (and amplitude and phase
-# as in the halves).
-QUICK_MIN_CYCLES = 1.5
-QUICK_GRID_CYCLES = 0.2
-QUICK_HZ_SHARE = 0.15
-# A quick look needs half its frames measured: a least-squares fit, unlike a spectrum, takes
-# unevenly spaced samples (a tracker behind a wall-clock camera skips frames).
-QUICK_MIN_VALID_SHARE = 0.5
-
-
 @dataclass(frozen=True)
 class VibrationMode:
     """A vibration found in the last window: frequency (Hz), amplitude (mm), and at the
@@ -103,8 +73,9 @@ class VibrationMode:
     noise_mm: float = math.nan  # the fit's residual std (the measurement's noise)
 
 
-class _Looks:
-    """A look at the last ``window`` measured deviations every ``every`` frames."""
+class Looks:
+    """A look at the last ``window`` measured deviations every ``every`` frames (a
+    subclass's ``_look``)."""
 
     def __init__(self, window: int, every: int) -> None:
         self.window, self.every = window, every
@@ -131,7 +102,7 @@ class _Looks:
         raise NotImplementedError
 
 
-class VibrationFinder(_Looks):
+class VibrationFinder(Looks):
     """Looks for a vibration mode in a stream of measured deviations.
 
     Args:
@@ -221,11 +192,11 @@ class VibrationFinder(_Looks):
         self._last_bin = peak
         if self._streak < self.confirm:
             return None
-        hz = _best_frequency(peak * self.bin_hz, self.bin_hz, t, trend, y, ok)
+        hz = best_frequency(peak * self.bin_hz, self.bin_hz, t, trend, y, ok)
         if not self.min_hz <= hz <= self.max_hz or not self._holds(hz, y, ok):
             self._streak = 0
             return None
-        return _mode(hz, t, trend, y, ok, snr)
+        return mode_at(hz, t, trend, y, ok, snr)
 
     def sees(self, hz: float) -> bool:
         """The last look's spectrum shows a peak at ``hz`` (its bin or one beside it
@@ -251,8 +222,8 @@ class VibrationFinder(_Looks):
             return None
         t = self._t[-n:]
         trend = self._trend[-n:]
-        hz = _best_frequency(mode.hz, 1.0 / (n * self.period_s), t, trend, y, ok)
-        return _mode(hz, t, trend, y, ok, mode.snr)
+        hz = best_frequency(mode.hz, 1.0 / (n * self.period_s), t, trend, y, ok)
+        return mode_at(hz, t, trend, y, ok, mode.snr)
 
     def _holds(self, hz: float, y: np.ndarray, ok: np.ndarray) -> bool:
         """The sinusoid at ``hz`` has the same amplitude and phase in either half of the
@@ -261,24 +232,16 @@ class VibrationFinder(_Looks):
         parts = []
         for sl in (slice(0, half), slice(half, self.window)):
             t = self._t[sl]
-            fit, _ = self._fit(hz, t, np.vander(t, 3), y[sl], ok[sl])
+            fit, _ = fit_at(hz, t, np.vander(t, 3), y[sl], ok[sl])
             parts.append(complex(fit[3], fit[4]))
         a, b = abs(parts[0]), abs(parts[1])
         if min(a, b) < HALF_AMPLITUDE_RATIO * max(a, b):
             return False
         return abs(np.angle(parts[1] / parts[0])) <= HALF_PHASE_RAD
 
-    @staticmethod
-    def _fit(hz: float, t: np.ndarray, trend: np.ndarray, y: np.ndarray, ok: np.ndarray
-             ) -> tuple[np.ndarray, float]:
-        """Least squares of the trend and a sinusoid at ``hz``: coefficients (t^2, t, 1,
-        cos, sin) and the residual sum of squares."""
-        fit, rss = fit_sinusoids(np.array([hz]), t, trend, y, ok)
-        return fit[0], float(rss[0])
 
-
-def _best_frequency(hz: float, half_width_hz: float, t: np.ndarray, trend: np.ndarray,
-                    y: np.ndarray, ok: np.ndarray) -> float:
+def best_frequency(hz: float, half_width_hz: float, t: np.ndarray, trend: np.ndarray,
+                   y: np.ndarray, ok: np.ndarray) -> float:
     """The frequency within ``half_width_hz`` of ``hz`` whose sinusoid (with the trend) fits
     best: 21 fits, then a parabola through the best three."""
     grid = hz + np.linspace(-1.0, 1.0, 21) * half_width_hz
@@ -286,19 +249,19 @@ def _best_frequency(hz: float, half_width_hz: float, t: np.ndarray, trend: np.nd
     best = int(np.argmin(residuals))
     hz = float(grid[best])
     if 0 < best < grid.size - 1:
-        hz += _minimum_offset(*residuals[best - 1:best + 2]) * (grid[1] - grid[0])
+        hz += minimum_offset(*residuals[best - 1:best + 2]) * (grid[1] - grid[0])
     return hz
 
 
-def _minimum_offset(a: float, b: float, c: float) -> float:
+def minimum_offset(a: float, b: float, c: float) -> float:
     """Where the parabola through (-1, a), (0, b), (1, c) is lowest (0 unless it opens
     upwards)."""
     curvature = a - 2.0 * b + c
     return 0.5 * (a - c) / curvature if curvature > 0 else 0.0
 
 
-def _mode(hz: float, t: np.ndarray, trend: np.ndarray, y: np.ndarray, ok: np.ndarray,
-          snr: float) -> VibrationMode:
+def mode_at(hz: float, t: np.ndarray, trend: np.ndarray, y: np.ndarray, ok: np.ndarray,
+            snr: float) -> VibrationMode:
     """The mode of the sinusoid at ``hz`` fitted with the trend, at the newest frame."""
     fit, rss = fit_sinusoids(np.array([hz]), t, trend, y, ok)
     alpha, beta = float(fit[0, 3]), float(fit[0, 4])
@@ -327,11 +290,11 @@ def fit_sinusoids(hz: np.ndarray, t: np.ndarray, trend: np.ndarray, y: np.ndarra
     rhs = np.empty((hz.size, 5))
     rhs[:, :3] = trend.T @ y
     rhs[:, 3], rhs[:, 4] = cos @ y, sin @ y
-    return _normal_equations(gram, rhs, float(y @ y))
+    return normal_equations(gram, rhs, float(y @ y))
 
 
-def _normal_equations(gram: np.ndarray, rhs: np.ndarray, yy: float
-                      ) -> tuple[np.ndarray, np.ndarray]:
+def normal_equations(gram: np.ndarray, rhs: np.ndarray, yy: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """Coefficients (m, k) and residual sums of squares (m,) of m least-squares fits given
     their normal equations (``gram`` (m, k, k), ``rhs`` (m, k)) and the data's y'y. A
     singular set (at 0 Hz cos is the constant again; a step with no frame after it) gets
@@ -343,116 +306,9 @@ def _normal_equations(gram: np.ndarray, rhs: np.ndarray, yy: float
     return fit, yy - np.einsum("mk,mk->m", rhs, fit)
 
 
-class QuickLook(_Looks):
-    """Looks for a vibration mode in a short window: least-squares sinusoids (module doc).
-
-    Args:
-        period_s: the nominal frame period.
-        window: frames per look.
-        every: frames between two looks once the window is full.
-        min_hz, max_hz: the band searched (from 1.5 cycles per window up).
-        f_min: the fit's F statistic a sinusoid must reach.
-        confirm: looks in a row that must see the same sinusoid.
-    """
-
-    def __init__(self, period_s: float, window: int = 80, every: int = 8,
-                 min_hz: float = 8.0, max_hz: float = 200.0, f_min: float = 30.0,
-                 confirm: int = 2) -> None:
-        lo = max(min_hz, QUICK_MIN_CYCLES / (window * period_s))
-        if window < 16 or every < 1 or confirm < 1 or f_min <= 0.0:
-            raise ConfigError("quick vibration looks: window >= 16, every >= 1, confirm >= 1 "
-                              "and f_min > 0 are needed")
-        if not lo + 2.0 * QUICK_GRID_CYCLES / (window * period_s) <= max_hz <= 0.5 / period_s:
-            raise ConfigError(f"quick vibration looks of {window} frames: no band left between "
-                              f"{lo:g} Hz (1.5 cycles a window) and {max_hz:g} Hz")
-        super().__init__(window, every)
-        self.period_s, self.f_min, self.confirm = period_s, f_min, confirm
-        self.grid_hz = QUICK_GRID_CYCLES / (window * period_s)
-        self.grid = np.arange(lo, max_hz + 1e-9, self.grid_hz)
-        self._t = (np.arange(window) - (window - 1)) * period_s  # the newest frame at t = 0
-        self._trend = np.vander(self._t, 3)
-        self._trend_q = np.linalg.qr(self._trend)[0]
-        w = 2.0 * math.pi * self.grid[:, None] * self._t[None, :]
-        basis = np.concatenate((np.broadcast_to(self._trend, w.shape + (3,)),
-                                np.cos(w)[..., None], np.sin(w)[..., None]), axis=2)
-        # (frequencies x 5, window): the orthonormal basis of each fit, one row a vector
-        self._q = np.ascontiguousarray(np.linalg.qr(basis)[0].transpose(0, 2, 1)
-                                       .reshape(-1, window))
-        # The other explanation of a short window: the trend and a step after frame j.
-        j = self._step_at = np.arange(4, window - 3)
-        steps = (np.arange(window)[None, :] >= j[:, None]).astype(float)
-        basis = np.concatenate((np.broadcast_to(self._trend, steps.shape + (3,)),
-                                steps[..., None]), axis=2)
-        self._step_q = np.ascontiguousarray(np.linalg.qr(basis)[0].transpose(0, 2, 1)
-                                            .reshape(-1, window))
-        self._streak = 0
-        self._last: tuple[float, complex] | None = None  # the last look's (Hz, phasor)
-
-    def _look(self) -> VibrationMode | None:
-        y = np.fromiter(self._values, float, self.window)
-        ok = np.isfinite(y)
-        n_ok = int(ok.sum())
-        if n_ok < QUICK_MIN_VALID_SHARE * self.window:
-            self._streak, self._last = 0, None
-            return None
-        self.looks += 1
-        if n_ok == self.window:
-            rss, trend_rss = self._residuals(y, self._q, 5)
-        else:  # frames without a measurement (skipped on the wall clock) left out
-            rss = fit_sinusoids(self.grid, self._t, self._trend, y, ok)[1]
-            c, *_ = np.linalg.lstsq(self._trend[ok], y[ok], rcond=None)
-            r = y[ok] - self._trend[ok] @ c
-            trend_rss = float(r @ r)
-        i = int(np.argmin(rss))
-        f_stat = 0.5 * (trend_rss - rss[i]) / max(rss[i] / (n_ok - 5), 1e-300)
-        if f_stat < self.f_min or not 0 < i < self.grid.size - 1 \
-                or np.min(self._step_residuals(y, ok)) <= rss[i]:
-            self._streak, self._last = 0, None
-            return None
-        hz = float(self.grid[i])
-        fit, _ = VibrationFinder._fit(hz, self._t, self._trend, y, ok)
-        phasor = complex(fit[3], -fit[4])  # a cos + b sin = Re((a - ib) e^{iwt})
-        last, self._last = self._last, (hz, phasor)
-        same = last is not None and _same(last, self._last, self.every * self.period_s)
-        self._streak = self._streak + 1 if same else 1
-        if self._streak < self.confirm:
-            return None
-        hz += _minimum_offset(*rss[i - 1:i + 2]) * self.grid_hz  # through the best three
-        return _mode(hz, self._t, self._trend, y, ok, f_stat)
-
-    def _step_residuals(self, y: np.ndarray, ok: np.ndarray) -> np.ndarray:
-        """Residual sums of squares of the trend and a step after each frame j (the
-        frames without a measurement left out; their normal equations from suffix sums)."""
-        if ok.all():
-            return self._residuals(y, self._step_q, 4)[0]
-        trend, y = self._trend * ok[:, None], np.where(ok, y, 0.0)
-        after = lambda v: np.cumsum(v[::-1], axis=0)[::-1][self._step_at]  # noqa: E731
-        gram = np.empty((self._step_at.size, 4, 4))
-        gram[:, :3, :3] = trend.T @ trend
-        gram[:, 3, :3] = gram[:, :3, 3] = after(trend)
-        gram[:, 3, 3] = after(ok.astype(float))
-        rhs = np.empty((self._step_at.size, 4))
-        rhs[:, :3] = trend.T @ y
-        rhs[:, 3] = after(y)
-        return _normal_equations(gram, rhs, float(y @ y))[1]
-
-    def _residuals(self, y: np.ndarray, q: np.ndarray, k: int) -> tuple[np.ndarray, float]:
-        """Residual sums of squares of the least-squares fits to a full window ``y`` whose
-        orthonormal bases (``k`` vectors each) are the rows of ``q``, and of the trend
-        alone."""
-        yy = float(y @ y)
-        c = self._trend_q.T @ y
-        p = q @ y
-        return yy - (p * p).reshape(-1, k).sum(axis=1), yy - float(c @ c)
-
-
-def _same(first: tuple[float, complex], second: tuple[float, complex], dt_s: float) -> bool:
-    """Two looks ``dt_s`` apart saw the same sinusoid ((Hz, phasor at its newest frame)):
-    frequency within ``QUICK_HZ_SHARE``, amplitude and phase (the first carried forward)
-    as a mode holds over a window's halves."""
-    (hz0, z0), (hz1, z1) = first, second
-    carried = z0 * np.exp(1j * math.pi * (hz0 + hz1) * dt_s)
-    a, b = abs(carried), abs(z1)
-    return abs(hz1 - hz0) <= QUICK_HZ_SHARE * hz1 \
-        and min(a, b) >= HALF_AMPLITUDE_RATIO * max(a, b) \
-        and abs(np.angle(z1 / carried)) <= HALF_PHASE_RAD
+def fit_at(hz: float, t: np.ndarray, trend: np.ndarray, y: np.ndarray, ok: np.ndarray
+           ) -> tuple[np.ndarray, float]:
+    """Least squares of the trend and a sinusoid at ``hz``: coefficients (t^2, t, 1,
+    cos, sin) and the residual sum of squares."""
+    fit, rss = fit_sinusoids(np.array([hz]), t, trend, y, ok)
+    return fit[0], float(rss[0])

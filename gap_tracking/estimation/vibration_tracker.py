@@ -34,7 +34,8 @@ import numpy as np
 from gap_tracking.config import FilterParams
 from gap_tracking.errors import ConfigError
 from gap_tracking.estimation.look_worker import LookWorker
-from gap_tracking.estimation.vibration import QuickLook, VibrationFinder, VibrationMode
+from gap_tracking.estimation.quick_look import QuickLook
+from gap_tracking.estimation.vibration import VibrationFinder, VibrationMode
 
 # Looks in a row (one every 32 frames) that must no longer see a mode found before it is
 # dropped from the model: 0.26 s at 1000 frames/s.

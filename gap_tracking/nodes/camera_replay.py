@@ -42,6 +42,7 @@ import time
 from typing import Any, Iterator
 
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
+from rclpy.context import Context
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image, TimeReference
@@ -139,8 +140,8 @@ class CameraReplayNode(GapTrackingNode, Node):
     _finished_s = 0.0  # when the stream ended (monotonic s)
     _started_unix_s = _finished_unix_s = 0.0  # ... and when it started and ended (Unix s)
 
-    def __init__(self, bus: LocalBus | None = None) -> None:
-        super().__init__("camera_replay")
+    def __init__(self, bus: LocalBus | None = None, context: Context | None = None) -> None:
+        super().__init__("camera_replay", context=context)
         self.camera = declare_section(self, "camera", CameraGeometry)
         seam_frame = declare_section(self, "frames", FrameIds).seam  # the truth's
         renderer_params = declare_section(self, "renderer", RendererParams)

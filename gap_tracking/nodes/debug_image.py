@@ -24,6 +24,7 @@ import math
 import time
 
 import numpy as np
+from rclpy.context import Context
 from rclpy.node import Node
 from sensor_msgs.msg import Image
 from visualization_msgs.msg import Marker, MarkerArray
@@ -51,11 +52,11 @@ MARKERS = ((topics.MEASUREMENT, "measured", view.MEASURED),
 class DebugImageNode(GapTrackingNode, Node):
     """Publishes the annotated newest frame and the gap's markers."""
 
-    def __init__(self, bus: LocalBus | None = None) -> None:
+    def __init__(self, bus: LocalBus | None = None, context: Context | None = None) -> None:
         """``bus``: the process's in-process delivery; this node reads over DDS only (its
         frames come off the critical path), so it takes none."""
         del bus
-        super().__init__("debug_image")
+        super().__init__("debug_image", context=context)
         self.camera = declare_section(self, "camera", CameraGeometry)
         self.seam_frame = declare_section(self, "frames", FrameIds).seam
         self.measurer = GapMeasurer(self.camera, declare_section(self, "measurement",

@@ -41,7 +41,8 @@ class FrameTap:
 
     def __init__(self, owner: Node, name: str) -> None:
         import rclpy
-        self.node = rclpy.create_node(name, namespace=owner.get_namespace())
+        self.node = rclpy.create_node(name, namespace=owner.get_namespace(),
+                                      context=owner.context)
         sub = self.node.create_subscription
         self.frame_sub = sub(Image, topics.relative(topics.IMAGE), lambda _: None,
                              VIEW_IMAGE_QOS, raw=True)

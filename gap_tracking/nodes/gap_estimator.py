@@ -31,6 +31,7 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped
+from rclpy.context import Context
 from rclpy.lifecycle import LifecycleNode
 from std_srvs.srv import Trigger
 
@@ -69,8 +70,8 @@ def _pose(stamp: int, frame_id: str, y_mm: float, var_mm2: float) -> bytes:
 class GapEstimatorNode(GapTrackingNode, ManagedWork, LifecycleNode):
     """Filters the measurements (a managed node: while active)."""
 
-    def __init__(self, bus: LocalBus | None = None) -> None:
-        super().__init__("gap_estimator")
+    def __init__(self, bus: LocalBus | None = None, context: Context | None = None) -> None:
+        super().__init__("gap_estimator", context=context)
         camera = declare_section(self, "camera", CameraGeometry)
         params = declare_section(self, "filter", FilterParams)
         comp_params = declare_section(self, "compensator", CompensatorParams)

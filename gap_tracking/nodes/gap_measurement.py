@@ -32,6 +32,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped
+from rclpy.context import Context
 from rclpy.lifecycle import LifecycleNode
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
@@ -61,8 +62,8 @@ INFO_CHECK_S = 1.0
 class GapMeasurementNode(GapTrackingNode, ManagedWork, LifecycleNode):
     """Measures the gap in every frame (a managed node: while active)."""
 
-    def __init__(self, bus: LocalBus | None = None) -> None:
-        super().__init__("gap_measurement")
+    def __init__(self, bus: LocalBus | None = None, context: Context | None = None) -> None:
+        super().__init__("gap_measurement", context=context)
         self.camera = declare_section(self, "camera", CameraGeometry)
         self.seam_frame = declare_section(self, "frames", FrameIds).seam
         params = declare_section(self, "measurement", MeasurementParams)
@@ -79,7 +80,8 @@ class GapMeasurementNode(GapTrackingNode, ManagedWork, LifecycleNode):
         # path: a helper node no executor spins keeps the newest (a driver sends one a frame).
         import rclpy
         self.info_node = rclpy.create_node("gap_measurement_camera_info",
-                                           namespace=self.get_namespace())
+                                           namespace=self.get_namespace(),
+                                           context=self.context)
         self.info_sub: Subscription | None = self.info_node.create_subscription(
             CameraInfo, topics.relative(topics.CAMERA_INFO), lambda _: None, INFO_QOS)
         self.info_seen: tuple[int, int, str] | None = None

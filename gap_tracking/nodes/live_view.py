@@ -23,6 +23,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from rclpy.context import Context
 from rclpy.node import Node
 
 from gap_tracking import topics, wire
@@ -43,8 +44,8 @@ from gap_tracking.view import ViewFrame
 class LiveViewNode(GapTrackingNode, Node):
     """Serves the newest frame, its overlays and the deviations to Foxglove."""
 
-    def __init__(self, bus: LocalBus | None = None) -> None:
-        super().__init__("live_view")
+    def __init__(self, bus: LocalBus | None = None, context: Context | None = None) -> None:
+        super().__init__("live_view", context=context)
         import foxglove
         self.camera = declare_section(self, "camera", CameraGeometry)
         self.measurer = GapMeasurer(self.camera, declare_section(self, "measurement",

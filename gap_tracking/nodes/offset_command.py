@@ -49,6 +49,7 @@ from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseWithCovarianceStamped, TwistStamped
+from rclpy.context import Context
 from rclpy.lifecycle import LifecycleNode, State, TransitionCallbackReturn
 from rclpy.timer import Timer
 from sensor_msgs.msg import TimeReference
@@ -84,8 +85,8 @@ class OffsetCommandNode(GapTrackingNode, LifecycleNode):
     """Turns estimates into robot correction commands, while active: an adapter over the
     law (``OffsetController``) and the safety states (``command.supervisor``)."""
 
-    def __init__(self, bus: LocalBus | None = None) -> None:
-        super().__init__("offset_command")
+    def __init__(self, bus: LocalBus | None = None, context: Context | None = None) -> None:
+        super().__init__("offset_command", context=context)
         self.params = p = declare_section(self, "command", CommandParams)
         self.controller = OffsetController(self.params)
         self.diag = Diagnostics(self, "offset command", self.params.hardware_id)

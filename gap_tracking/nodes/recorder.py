@@ -15,6 +15,7 @@ import importlib
 import socket
 from typing import Any
 
+from rclpy.context import Context
 from rclpy.node import Node
 
 from gap_tracking import topics
@@ -45,8 +46,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
 class RecorderNode(GapTrackingNode, Node):
     """Records topics to MCAP."""
 
-    def __init__(self, bus: LocalBus | None = None) -> None:
-        super().__init__("recorder")
+    def __init__(self, bus: LocalBus | None = None, context: Context | None = None) -> None:
+        super().__init__("recorder", context=context)
         p = {name: declare_read_only(self, name, default, doc).value
              for name, (default, doc) in PARAMETERS.items()}
         output, wanted = p["output"], list(p["topics"])

@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 
 from geometry_msgs.msg import PointStamped, TwistStamped
+from rclpy.context import Context
 from rclpy.node import Node
 
 from gap_tracking import topics, wire
@@ -41,8 +42,8 @@ SERVO_HARDWARE_ID = "welding_head_sim"  # the simulated axis, in /diagnostics
 class ServoSimNode(GapTrackingNode, Node):
     """Simulates the head's lateral axis."""
 
-    def __init__(self, bus: LocalBus | None = None) -> None:
-        super().__init__("servo_sim")
+    def __init__(self, bus: LocalBus | None = None, context: Context | None = None) -> None:
+        super().__init__("servo_sim", context=context)
         p = declare_section(self, "servo", ServoParams)
         self.base_frame = declare_section(self, "frames", FrameIds).base  # the head position's
         self.params = p

@@ -1,0 +1,22 @@
+"""Every /diagnostics status heard for a while (argv: how long, s)."""
+
+import sys
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+
+rclpy.init()
+node = rclpy.create_node("diagnostics_probe")
+got = []
+node.create_subscription(DiagnosticArray, "/diagnostics",
+                         lambda m: got.extend((s.name, s.level, s.hardware_id, s.message)
+                                              for s in m.status), 100)
+print("listening", flush=True)
+end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+for name, level, hw, message in got:
+    print(repr((name, level, hw, message)))
+node.destroy_node()
+rclpy.try_shutdown()
