@@ -6,7 +6,10 @@ import os
 import signal
 import subprocess
 import sys
+import time
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -51,6 +54,98 @@ def procs_on(domain: int) -> list[int]:
     return pids
 
 
+def wait_gone(domain: int, timeout_s: float = 30.0) -> None:
+    """Wait until no node process is left on ``domain`` (orphans drain and close their bags
+    first); AssertionError naming them if some still are after ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    while procs_on(domain) and time.monotonic() < end:
+        time.sleep(0.05)
+    left = procs_on(domain)
+    assert not left, f"processes left behind on domain {domain}: {left}"
+
+
+def domain_env(domain: int) -> dict[str, str]:
+    """This process's environment with ``domain`` as ROS_DOMAIN_ID, discovery on this host."""
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+
+
+class Processes:
+    """The processes one test starts. Each runs in a session of its own; ``reap`` (also
+    at the test's end, whatever it did) sends SIGINT to the group of each one still
+    running, SIGKILL after ``grace_s``, and waits until no node process is left on the
+    domains the test took: a failed test leaves nothing behind and the next one never
+    hears it."""
+
+    def __init__(self, grace_s: float = 15.0) -> None:
+        self.grace_s = grace_s
+        self.started: list[subprocess.Popen] = []
+        self.domains: list[int] = []
+        self.outputs: dict[int, tuple[str, str]] = {}  # by pid, what reap read
+
+    def domain(self) -> int:
+        """A fresh ROS_DOMAIN_ID, waited on at the end."""
+        self.domains.append(fresh_domain())
+        return self.domains[-1]
+
+    def start(self, argv: list[str], *, domain: int | None = None, stderr: int | None = None,
+              **popen: Any) -> subprocess.Popen:
+        """``argv`` started with its output piped (text; stderr piped too unless given,
+        e.g. ``subprocess.STDOUT``), in the repository, on ``domain`` if given."""
+        if domain is not None:
+            popen["env"] = {**popen.get("env", os.environ), **domain_env(domain)}
+        proc = subprocess.Popen([str(a) for a in argv], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE if stderr is None else stderr,
+                                text=True, cwd=popen.pop("cwd", REPO),
+                                start_new_session=True, **popen)
+        self.started.append(proc)
+        return proc
+
+    def line(self, proc: subprocess.Popen) -> str:
+        """The next line ``proc`` prints ("" once it ended)."""
+        assert proc.stdout is not None
+        return proc.stdout.readline()
+
+    def interrupt(self, proc: subprocess.Popen, timeout_s: float = 60) -> tuple[str, str]:
+        """SIGINT to ``proc`` alone (as a cell's supervisor stops it); its output once
+        ended."""
+        proc.send_signal(signal.SIGINT)
+        return proc.communicate(timeout=timeout_s)
+
+    def reap(self) -> None:
+        """End whatever still runs and wait until the test's domains are empty; each
+        process's output not read yet is kept in ``outputs``."""
+        unread = [p for p in self.started if p.stdout is not None and not p.stdout.closed]
+        for p in self.started:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGINT)
+        end = time.monotonic() + self.grace_s
+        for p in unread:
+            try:
+                self.outputs[p.pid] = p.communicate(timeout=max(0.1, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                self.outputs[p.pid] = p.communicate()
+        for p in self.started:
+            if p.poll() is None:  # its output was read by the test: it may still run
+                try:
+                    p.wait(max(0.1, end - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    os.killpg(p.pid, signal.SIGKILL)
+                    p.wait()
+        for domain in self.domains:
+            wait_gone(domain)
+
+
+@pytest.fixture
+def processes() -> Iterator[Processes]:
+    """The processes a test starts (``processes.start``), ended and waited for at its end."""
+    procs = Processes()
+    try:
+        yield procs
+    finally:
+        procs.reap()
+
+
 def probe_beside_node(module: str, ros_args: list[str], probe: str,
                       *probe_args: str) -> subprocess.CompletedProcess:
     """``probe_beside_nodes`` with one node (``module``: gap_tracking.nodes.NAME); the
@@ -75,27 +170,18 @@ def probe_beside_nodes(nodes: list[str], ros_args: list[str], probe: str, *probe
     beside them, end them by SIGINT (SIGKILL after 15 s); the probe's result, whether
     each node was still alive when the probe ended, and each node's output (logs), once
     no process is left on the domain."""
-    domain = fresh_domain()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    procs = [subprocess.Popen([sys.executable, "-m", f"gap_tracking.nodes.{n}", "--ros-args",
-                               *ros_args], env=env, stdout=subprocess.PIPE,
-                              stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    processes = Processes()
+    domain = processes.domain()
+    procs = [processes.start([sys.executable, "-m", f"gap_tracking.nodes.{n}", "--ros-args",
+                              *ros_args], domain=domain, stderr=subprocess.STDOUT)
              for n in nodes]
     try:
-        result = subprocess.run([sys.executable, probe, *probe_args], env=env,
+        result = subprocess.run([sys.executable, probe, *probe_args], env=domain_env(domain),
                                 capture_output=True, text=True, timeout=timeout, cwd=REPO)
         alive = [p.poll() is None for p in procs]
     finally:
-        logs = []
-        for p in procs:
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGINT)
-            try:
-                logs.append(p.communicate(timeout=15)[0])
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                logs.append(p.communicate()[0])
-    assert not procs_on(domain), "processes left behind"
+        processes.reap()
+    logs = [processes.outputs[p.pid][0] for p in procs]
     return result, alive, logs
 
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -17,27 +16,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import (CLI, PROBES, REPO, BagFactory, expect_writers, fresh_domain,
-                      probe_beside_node, procs_on, real_time_capable, run_cli)
+from conftest import (CLI, PROBES, REPO, BagFactory, Processes, domain_env, expect_writers,
+                      probe_beside_node, real_time_capable, run_cli, wait_gone)
 from gap_tracking import topics, wire
 from gap_tracking.bagio import BagReader
 from gap_tracking.evaluation import load_run
 
 pytestmark = pytest.mark.graph
-
-
-def _interrupt(launch: subprocess.Popen) -> str:
-    """SIGINT to a launcher (as a cell's supervisor stops it); its output once ended."""
-    launch.send_signal(signal.SIGINT)
-    return launch.communicate(timeout=60)[0]
-
-
-def _reap(*procs: subprocess.Popen | None) -> None:
-    """Kill whatever is still running (a failed test leaves nothing behind)."""
-    for p in procs:
-        if p is not None and p.poll() is None:
-            p.kill()
-            p.wait()
 
 
 def _realtime_allowed() -> bool:
@@ -58,30 +43,18 @@ def _until_active(launch: subprocess.Popen) -> list[str]:
     return seen
 
 
-def _wait_gone(domain: int, timeout_s: float = 30.0) -> None:
-    end = time.monotonic() + timeout_s
-    while procs_on(domain) and time.monotonic() < end:
-        time.sleep(0.2)
-    assert not procs_on(domain), "processes left behind"
-
-
 def test_two_graphs_on_one_domain_under_two_namespaces_do_not_cross(
-        scenario_bag: BagFactory, tmp_path: Path) -> None:
+        scenario_bag: BagFactory, tmp_path: Path, processes: Processes) -> None:
     """Two lock-step replays of different bags at once, one DDS domain, two namespaces:
     each run equals its own offline result, frame by frame."""
-    domain = fresh_domain()
+    domain = processes.domain()
     bags = {"cell_a": scenario_bag("paper_ramp"), "cell_b": scenario_bag("step", 3005)}
-    runs = {}
-    for ns, bag in bags.items():
-        runs[ns] = subprocess.Popen(
-            [*CLI, "launch", "--bag", str(bag), "--lockstep", "--rate", "0", "--namespace", ns,
-             "--domain-id", str(domain), "--record", str(tmp_path / ns)],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO)
-    try:
-        outputs = {ns: p.communicate(timeout=300)[0] for ns, p in runs.items()}
-    finally:
-        _reap(*runs.values())
-    _wait_gone(domain)
+    runs = {ns: processes.start([*CLI, "launch", "--bag", bag, "--lockstep", "--rate", "0",
+                                 "--namespace", ns, "--domain-id", domain, "--record",
+                                 tmp_path / ns], stderr=subprocess.STDOUT)
+            for ns, bag in bags.items()}
+    outputs = {ns: p.communicate(timeout=300)[0] for ns, p in runs.items()}
+    wait_gone(domain)
     for ns, bag in bags.items():
         assert runs[ns].returncode == 0, outputs[ns][-3000:]
         assert f"in namespace /{ns}" in outputs[ns] and " 0 dropped" in outputs[ns]
@@ -98,31 +71,26 @@ CELL_PROBE = str(PROBES / "cell.py")
 
 @pytest.mark.parametrize("driver", ["best_effort", "reliable"])
 def test_the_cells_part_of_the_graph_runs_beside_a_camera_and_a_robot_until_stopped(
-        tmp_path: Path, driver: str) -> None:
+        tmp_path: Path, processes: Processes, driver: str) -> None:
     """``launch --nodes measurement,estimator,command --namespace``, no parameter file: a
     plain rclpy process (the camera driver, publishing BEST_EFFORT with the sensor-data
     profile or RELIABLE, stamping on the system clock, and the robot interface) has >= 90 %
     of its 1500 frames (500 a second) measured and gets setpoints on the namespaced topics,
     nothing on the root ones; diagnostics carry the namespace; SIGINT ends every process
     with exit 0."""
-    domain = fresh_domain()
-    launch = subprocess.Popen(
+    domain = processes.domain()
+    launch = processes.start(
         [*CLI, "launch", "--nodes", "gap_measurement,gap_estimator,offset_command",
-         "--namespace", "cell3", "--domain-id", str(domain), "--discovery", "localhost",
-         "--report", str(tmp_path / "report.json")],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO)
-    try:
-        said = _until_active(launch)
-        assert "active" in said[-1], "".join(said)[-3000:]
-        env_probe = subprocess.run(
-            [sys.executable, CELL_PROBE, "cell3", "0.1", driver], capture_output=True,
-            text=True, timeout=120, env={**os.environ, "ROS_DOMAIN_ID": str(domain),
-                                         "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
-        assert launch.poll() is None, "the launcher stopped before it was told to"
-        out = "".join(said) + _interrupt(launch)
-    finally:
-        _reap(launch)
-    _wait_gone(domain)
+         "--namespace", "cell3", "--domain-id", domain, "--discovery", "localhost",
+         "--report", tmp_path / "report.json"], stderr=subprocess.STDOUT)
+    said = _until_active(launch)
+    assert "active" in said[-1], "".join(said)[-3000:]
+    env_probe = subprocess.run([sys.executable, CELL_PROBE, "cell3", "0.1", driver],
+                               capture_output=True, text=True, timeout=120,
+                               env=domain_env(domain))
+    assert launch.poll() is None, "the launcher stopped before it was told to"
+    out = "".join(said) + processes.interrupt(launch)[0]
+    wait_gone(domain)
     assert env_probe.returncode == 0, env_probe.stderr[-3000:]
     got = json.loads(env_probe.stdout.strip().splitlines()[-1])
     assert launch.returncode == 0, out[-3000:]
@@ -214,30 +182,25 @@ def test_offset_command_is_a_managed_node_that_commands_motion_only_while_active
 STOP_PROBE = str(PROBES / "command_stop.py")
 
 
-def test_a_stopped_command_node_commands_nothing_after_its_rest_command() -> None:
+def test_a_stopped_command_node_commands_nothing_after_its_rest_command(
+        processes: Processes) -> None:
     """SIGINT while the head is moving: every setpoint written after the stop is the one
     the rest command holds; nothing the node does while it drains (an estimate still in
     its queue, the watchdog's braking) moves it on."""
-    domain = fresh_domain()
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    node = subprocess.Popen([sys.executable, "-m", "gap_tracking.nodes.offset_command",
-                             "--ros-args", "-p", "autostart:=true", *PATH_WRITER], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
-    try:
-        probe = subprocess.run([sys.executable, STOP_PROBE, str(node.pid)], env=env,
-                               capture_output=True, text=True, timeout=60, cwd=REPO)
-        log, _ = node.communicate(timeout=30)
-    finally:
-        if node.poll() is None:
-            os.killpg(node.pid, signal.SIGKILL)
-            node.wait()
+    domain = processes.domain()
+    node = processes.start([sys.executable, "-m", "gap_tracking.nodes.offset_command",
+                            "--ros-args", "-p", "autostart:=true", *PATH_WRITER],
+                           domain=domain, stderr=subprocess.STDOUT)
+    probe = subprocess.run([sys.executable, STOP_PROBE, str(node.pid)], env=domain_env(domain),
+                           capture_output=True, text=True, timeout=60, cwd=REPO)
+    log, _ = node.communicate(timeout=30)
     assert probe.returncode == 0, probe.stderr[-3000:]
     got = json.loads(probe.stdout.strip().splitlines()[-1])
     assert got["moving"] > 100, (got, log[-2000:])  # it was tracking when stopped
     # The rest command and nothing else (a second one only from on_shutdown, the same).
     assert got["after"] and len(set(got["after"])) == 1, (got["after"], log[-2000:])
-    assert node.returncode == 0 and not procs_on(domain), log[-2000:]
+    assert node.returncode == 0, log[-2000:]
+    wait_gone(domain, 0.0)
 
 
 DEADLINE_PROBE = str(PROBES / "command_deadline.py")
@@ -305,7 +268,8 @@ class _Netns:
 
 
 def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
-        scenario_bag: BagFactory, tmp_path: Path, chain_frames_per_s: float) -> None:
+        scenario_bag: BagFactory, tmp_path: Path, processes: Processes,
+        chain_frames_per_s: float) -> None:
     """A "camera PC" (replay + measurement) and a "robot PC" (estimator + command + servo +
     recorder) in two network namespaces joined by a veth pair, DDS over UDP between them
     (subnet discovery, each the other's static peer): the real-time replay of 2000 frames
@@ -314,17 +278,17 @@ def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
     the replay runs at half rate: the two hosts' wiring is what is tested."""
     rate = "1" if real_time_capable(chain_frames_per_s) else "0.5"
     bag = scenario_bag("step", 3006)
-    domain = fresh_domain()
+    domain = processes.domain()
     with _Netns(f"gt{os.getpid() % 10000}") as net:
         if not net.ok:
             pytest.skip(net.why)
         env = {**os.environ, "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}  # no shared memory:
         common = ["--domain-id", str(domain), "--discovery", "subnet"]  # as between hosts
-        robot = subprocess.Popen(
+        robot = processes.start(
             net.cmd(1, *CLI, "launch", "--nodes", "gap_estimator,offset_command,servo_sim",
                     "--mode", "replay", "--static-peers", net.addresses[0],
                     "--record", str(tmp_path / "robot_pc"), *common),
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=REPO)
+            stderr=subprocess.STDOUT, env=env)
         camera = None
         try:
             # The replay starts once the robot PC's estimator and recorder have matched
@@ -346,10 +310,9 @@ def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
                 before, crossed = crossed, net.rx_bytes(1)
                 if crossed - before < 2000:
                     break
-            robot_out = _interrupt(robot)
+            robot_out = processes.interrupt(robot)[0]
         finally:
-            _reap(robot)
-        _wait_gone(domain)
+            processes.reap()  # inside the namespaces, before they are removed
     assert camera is not None and camera.returncode == 0, camera.stdout[-3000:] + \
         camera.stderr[-2000:]
     assert robot.returncode == 0, robot_out[-3000:]
@@ -367,29 +330,24 @@ def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
 MANAGER_PROBE = str(PROBES / "lifecycle_manager.py")
 
 
-def test_a_lifecycle_manager_sees_the_tracker_active_and_can_stop_the_estimates() -> None:
+def test_a_lifecycle_manager_sees_the_tracker_active_and_can_stop_the_estimates(
+        processes: Processes) -> None:
     """The cell's part (``launch --nodes``), asked from another process as a lifecycle
     manager would (lifecycle_msgs services): measurement, estimator and command answer
     ``active``; after ``deactivate`` of the estimator it answers ``inactive`` and publishes
     no /gap/estimate for the frames that follow, while before it estimated them."""
-    domain = fresh_domain()
-    launch = subprocess.Popen(
+    domain = processes.domain()
+    launch = processes.start(
         [*CLI, "launch", "--nodes", "gap_measurement,gap_estimator,offset_command",
-         "--namespace", "cell4", "--domain-id", str(domain), "--discovery", "localhost",
-         "--no-debug-image"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        cwd=REPO)
-    try:
-        said = _until_active(launch)  # brought up by the launcher's lifecycle manager
-        assert said[-1].rstrip().endswith(
-            "gap_measurement, gap_estimator, offset_command active"), "".join(said)[-3000:]
-        probe = subprocess.run(
-            [sys.executable, MANAGER_PROBE, "cell4"], capture_output=True, text=True,
-            timeout=180, env={**os.environ, "ROS_DOMAIN_ID": str(domain),
-                              "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
-        out = _interrupt(launch)
-    finally:
-        _reap(launch)
-    _wait_gone(domain)
+         "--namespace", "cell4", "--domain-id", domain, "--discovery", "localhost",
+         "--no-debug-image"], stderr=subprocess.STDOUT)
+    said = _until_active(launch)  # brought up by the launcher's lifecycle manager
+    assert said[-1].rstrip().endswith(
+        "gap_measurement, gap_estimator, offset_command active"), "".join(said)[-3000:]
+    probe = subprocess.run([sys.executable, MANAGER_PROBE, "cell4"], capture_output=True,
+                           text=True, timeout=180, env=domain_env(domain))
+    out = processes.interrupt(launch)[0]
+    wait_gone(domain)
     assert probe.returncode == 0, probe.stderr[-3000:]
     got = json.loads(probe.stdout.strip().splitlines()[-1])
     assert got["states"] == {n: "active" for n in ("gap_measurement", "gap_estimator",

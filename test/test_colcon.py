@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import PROBES
+from conftest import PROBES, Processes, domain_env
 
 REPO = Path(__file__).resolve().parent.parent
 COLCON = Path(sys.executable).parent / "colcon"
@@ -55,37 +55,29 @@ NAMES_PROBE = str(PROBES / "colcon_names.py")
 
 @pytest.mark.slow
 def test_ros2_run_tracker_after_colcon_build_starts_the_cells_three_nodes(
-        workspace: Path) -> None:
+        workspace: Path, processes: Processes) -> None:
     """What ``ros2 run gap_tracking tracker`` runs, the installed script, with the installed
     parameter files and a namespace: another process sees measurement, estimator and
     command in /cell9, the camera topic read and the command topic written; SIGINT ends
     it with exit 0."""
     import os
     import signal
-    from conftest import fresh_domain
     prefix = workspace / "install" / "gap_tracking"
     share = prefix / "share" / "gap_tracking" / "config"
     site = next(prefix.glob("lib/python3*/site-packages"))
-    env = dict(os.environ, ROS_DOMAIN_ID=str(fresh_domain()),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONPATH=f"{site}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
+    env = dict(os.environ, PYTHONPATH=f"{site}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
                # what sourcing install/setup.bash sets, as before ros2 run
                AMENT_PREFIX_PATH=f"{prefix}{os.pathsep}{os.environ.get('AMENT_PREFIX_PATH', '')}")
-    tracker = subprocess.Popen(
-        [str(prefix / "lib" / "gap_tracking" / "tracker"), "--ros-args", "--params-file",
-         str(share / "gap_tracking.yaml"), "--params-file", str(share / "tracker.yaml"),
-         "-r", "__ns:=/cell9"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        text=True)
-    try:
-        probe = subprocess.run([sys.executable, NAMES_PROBE], env=env,
-                               capture_output=True, text=True, timeout=120)
-        assert tracker.poll() is None, tracker.communicate()[0][-3000:]
-        tracker.send_signal(signal.SIGINT)
-        out = tracker.communicate(timeout=60)[0]
-    finally:
-        if tracker.poll() is None:
-            tracker.kill()
-            tracker.wait()
+    domain = processes.domain()
+    tracker = processes.start(
+        [prefix / "lib" / "gap_tracking" / "tracker", "--ros-args", "--params-file",
+         share / "gap_tracking.yaml", "--params-file", share / "tracker.yaml",
+         "-r", "__ns:=/cell9"], domain=domain, env=env, stderr=subprocess.STDOUT)
+    probe = subprocess.run([sys.executable, NAMES_PROBE], env={**env, **domain_env(domain)},
+                           capture_output=True, text=True, timeout=120)
+    assert tracker.poll() is None, tracker.communicate()[0][-3000:]
+    tracker.send_signal(signal.SIGINT)
+    out = tracker.communicate(timeout=60)[0]
     assert probe.returncode == 0, probe.stderr[-2000:]
     seen, subs, pubs = map(int, probe.stdout.split())
     assert seen == 1 and subs >= 1 and pubs >= 1, out[-3000:]

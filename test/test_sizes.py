@@ -146,3 +146,13 @@ def test_no_test_waits_on_a_fixed_sleep_over_200_ms() -> None:
                 if float(value) > 0.2 and "not a wait" not in line:
                     long.append(f"{path.name}:{n}: {line.strip()}")
     assert not long, long
+
+
+def test_tests_start_processes_through_the_one_fixture() -> None:
+    """A test starts a long-lived process through ``conftest.Processes`` (the
+    ``processes`` fixture), which ends it and waits until its domain is empty whatever the
+    test did; a ``subprocess.Popen`` of its own would need its own clean-up."""
+    popen = "subprocess." + "Popen("  # not this line's own
+    own = [f"{path.name}:{n}" for path in sorted((REPO / "test").glob("test_*.py"))
+           for n, line in enumerate(path.read_text().splitlines(), 1) if popen in line]
+    assert not own, own

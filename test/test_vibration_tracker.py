@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import subprocess
 import sys
 import time
 from dataclasses import replace
@@ -14,7 +13,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from conftest import PROBES
+from conftest import PROBES, Processes
 
 from gap_tracking.config import FilterParams
 from gap_tracking.estimation.estimator import GapEstimator
@@ -128,22 +127,17 @@ def _gone(pid: int, within_s: float) -> bool:
     return False
 
 
-def test_the_worker_process_ends_with_the_process_that_started_it() -> None:
+def test_the_worker_process_ends_with_the_process_that_started_it(
+        processes: Processes) -> None:
     """A tracker killed outright leaves no look worker behind: it sees its connection
     close."""
-    parent = subprocess.Popen([sys.executable, WORKER_PROBE], stdout=subprocess.PIPE,
-                              text=True)
-    try:
-        worker = int(parent.stdout.readline())
-        os.kill(parent.pid, signal.SIGKILL)
-        parent.wait(timeout=10)
-        if not _gone(worker, 10.0):
-            os.kill(worker, signal.SIGKILL)
-            pytest.fail("the look worker outlived its parent")
-    finally:
-        if parent.poll() is None:
-            parent.kill()
-            parent.wait()
+    parent = processes.start([sys.executable, WORKER_PROBE])
+    worker = int(processes.line(parent))
+    os.kill(parent.pid, signal.SIGKILL)
+    parent.wait(timeout=10)
+    if not _gone(worker, 10.0):
+        os.kill(worker, signal.SIGKILL)
+        pytest.fail("the look worker outlived its parent")
 
 
 def test_frames_that_need_not_wait_go_on_past_a_stopped_worker() -> None:

@@ -7,7 +7,6 @@ import math
 import os
 import shutil
 import subprocess
-import time
 from pathlib import Path
 from typing import Any, Callable
 
@@ -15,8 +14,8 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import (CLI, REPO, BagFactory, fresh_domain, procs_on, real_camera_config,
-                      real_recording, run_cli)
+from conftest import (CLI, BagFactory, Processes, real_camera_config, real_recording, run_cli,
+                      wait_gone)
 from gap_tracking.config import Config, load_config
 from gap_tracking.view import (FRONT, MEASURED, P1_ROW, RIDGE, annotate, sheet_choice,
                                view_frames)
@@ -248,7 +247,7 @@ async def _foxglove_client(url: str, topics: list[str], timeout_s: float = 30.0,
 
 @pytest.mark.graph
 def test_the_live_view_serves_frames_overlays_and_deviations_to_a_foxglove_client(
-        config: Config, tmp_path: Path) -> None:
+        config: Config, tmp_path: Path, processes: Processes) -> None:
     """``launch --view --view-mcap``: a WebSocket client speaking the Foxglove protocol
     decodes a frame, its annotations and a deviation sample (measured, estimate, truth) of
     the running closed loop; the run ends normally and the MCAP holds what was served."""
@@ -258,32 +257,25 @@ def test_the_live_view_serves_frames_overlays_and_deviations_to_a_foxglove_clien
     with socket.socket() as s:  # a free port
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    domain = fresh_domain()
+    domain = processes.domain()
     mcap = tmp_path / "live.mcap"
-    launch = subprocess.Popen([*CLI, "launch", "--scenario", "sine", "--view", str(port),
-                               "--view-mcap", str(mcap), "--domain-id", str(domain),
-                               # the view's frames, not the tracker's priority: real-time
-                               # (the default) leaves the view what the loop does not use
-                               "--no-realtime"],
-                              stdout=subprocess.PIPE,
-                              stderr=subprocess.STDOUT, text=True, cwd=REPO)
-    try:
-        assert launch.stdout is not None
-        for line in launch.stdout:  # the server is up before the replay starts
-            if "live view on ws://" in line or "replay started" in line:
-                break
-        # The first frames may be served before the measurement and estimate subscriptions
-        # have matched (DDS discovery): a deviation sample that has them.
-        complete = {"measured_mm", "estimate_mm", "truth_mm", "error_mm"}
-        got = asyncio.run(_foxglove_client(f"ws://127.0.0.1:{port}", [
-            "/gap_tracking/view/image", "/gap_tracking/view/annotations",
-            "/gap_tracking/view/deviation"],
-            wanted=lambda topic, msg: not topic.endswith("deviation") or complete <= set(msg)))
-        out = launch.communicate(timeout=120)[0]
-    finally:
-        if launch.poll() is None:
-            launch.kill()
-            launch.wait()
+    launch = processes.start([*CLI, "launch", "--scenario", "sine", "--view", port,
+                              "--view-mcap", mcap, "--domain-id", domain,
+                              # the view's frames, not the tracker's priority: real-time
+                              # (the default) leaves the view what the loop does not use
+                              "--no-realtime"], stderr=subprocess.STDOUT)
+    assert launch.stdout is not None
+    for line in launch.stdout:  # the server is up before the replay starts
+        if "live view on ws://" in line or "replay started" in line:
+            break
+    # The first frames may be served before the measurement and estimate subscriptions
+    # have matched (DDS discovery): a deviation sample that has them.
+    complete = {"measured_mm", "estimate_mm", "truth_mm", "error_mm"}
+    got = asyncio.run(_foxglove_client(f"ws://127.0.0.1:{port}", [
+        "/gap_tracking/view/image", "/gap_tracking/view/annotations",
+        "/gap_tracking/view/deviation"],
+        wanted=lambda topic, msg: not topic.endswith("deviation") or complete <= set(msg)))
+    out = launch.communicate(timeout=120)[0]
     assert launch.returncode == 0, out[-3000:]
     image = got["/gap_tracking/view/image"]
     assert (image.width, image.height, image.encoding) == (  # type: ignore[attr-defined]
@@ -295,10 +287,7 @@ def test_the_live_view_serves_frames_overlays_and_deviations_to_a_foxglove_clien
     sample = got["/gap_tracking/view/deviation"]
     assert complete <= set(sample), sample
     assert abs(sample["error_mm"]) < 0.05  # type: ignore[index]
-    deadline = time.monotonic() + 20.0
-    while procs_on(domain) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert not procs_on(domain)
+    wait_gone(domain, 20.0)
     with mcap.open("rb") as f:
         stats = make_reader(f).get_summary().statistics  # type: ignore[union-attr]
         counts = set(stats.channel_message_counts.values())

@@ -90,4 +90,7 @@ def serve(sock: socket.socket, shared: Shared) -> None:
 
 
 if __name__ == "__main__":
-    serve(socket.socket(fileno=int(sys.argv[1])), Shared(int(sys.argv[2])))
+    try:
+        serve(socket.socket(fileno=int(sys.argv[1])), Shared(int(sys.argv[2])))
+    except KeyboardInterrupt:  # SIGINT to its node process's group: a stop, not a fault
+        pass

@@ -55,6 +55,7 @@ class ServoSimNode(GapTrackingNode, Node):
         self.cycle_ns = int(round(NS / p.publish_rate_hz))
         self.last_publish_wall = 0.0
         self._timed_out = False
+        self._last_value = float("nan")  # the last command's value (m or m/s)
         self.pub = self.ready.publisher(PointStamped, topics.HEAD_POSITION, STATE_QOS)
         # One command topic, read one way (the graph's table picks it by servo.input): an
         # absolute setpoint (m) or a lateral velocity (m/s).
@@ -73,11 +74,19 @@ class ServoSimNode(GapTrackingNode, Node):
             self.create_timer(KEEPALIVE_S, self.on_keepalive)
 
     def on_command(self, raw: bytes) -> None:
-        """One command (m or m/s): queue it on the axis; in frame time, advance to its stamp."""
-        msg = self.diag.read(self._decode, raw)
+        """One command (m or m/s): queue it on the axis; in frame time, advance to its stamp.
+
+        A command that repeats the last one (a held setpoint, a zero velocity: what a
+        command node sends while it holds the head at the end of a stream) is state
+        that keeps coming, not work to finish before stopping: a stopped process drains
+        once the commands change nothing, not only once they cease."""
+        msg = self.diag.read(self._decode, raw, work=False)
         if msg is None:
             return
         t, _, value = msg
+        if value != self._last_value:
+            self.diag.received()
+            self._last_value = value
         if self.system_clock:
             self._command((self.now_ns() - self.origin_ns) / NS, value / MM)
             self.diag.count("commands")
