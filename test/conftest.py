@@ -7,7 +7,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -64,9 +64,11 @@ def wait_gone(domain: int, timeout_s: float = 30.0) -> None:
     assert not left, f"processes left behind on domain {domain}: {left}"
 
 
-def domain_env(domain: int) -> dict[str, str]:
-    """This process's environment with ``domain`` as ROS_DOMAIN_ID, discovery on this host."""
-    return dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+def domain_env(domain: int, base: Mapping[str, str] | None = None) -> dict[str, str]:
+    """``base`` (this process's environment by default) with ``domain`` as ROS_DOMAIN_ID,
+    discovery on this host."""
+    return dict(os.environ if base is None else base, ROS_DOMAIN_ID=str(domain),
+                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
 
 
 class Processes:
@@ -92,7 +94,7 @@ class Processes:
         """``argv`` started with its output piped (text; stderr piped too unless given,
         e.g. ``subprocess.STDOUT``), in the repository, on ``domain`` if given."""
         if domain is not None:
-            popen["env"] = {**popen.get("env", os.environ), **domain_env(domain)}
+            popen["env"] = domain_env(domain, popen.get("env"))
         proc = subprocess.Popen([str(a) for a in argv], stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE if stderr is None else stderr,
                                 text=True, cwd=popen.pop("cwd", REPO),

@@ -73,7 +73,7 @@ def test_ros2_run_tracker_after_colcon_build_starts_the_cells_three_nodes(
         [prefix / "lib" / "gap_tracking" / "tracker", "--ros-args", "--params-file",
          share / "gap_tracking.yaml", "--params-file", share / "tracker.yaml",
          "-r", "__ns:=/cell9"], domain=domain, env=env, stderr=subprocess.STDOUT)
-    probe = subprocess.run([sys.executable, NAMES_PROBE], env={**env, **domain_env(domain)},
+    probe = subprocess.run([sys.executable, NAMES_PROBE], env=domain_env(domain, env),
                            capture_output=True, text=True, timeout=120)
     assert tracker.poll() is None, tracker.communicate()[0][-3000:]
     tracker.send_signal(signal.SIGINT)
