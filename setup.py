@@ -43,6 +43,7 @@ setup(
         "console_scripts": [
             "gap-tracking = gap_tracking.cli:main",
             "camera_replay = gap_tracking.nodes.camera_replay:main",
+            "weld_sim = gap_tracking.nodes.weld_sim:main",
             "gap_measurement = gap_tracking.nodes.gap_measurement:main",
             "gap_estimator = gap_tracking.nodes.gap_estimator:main",
             "offset_command = gap_tracking.nodes.offset_command:main",

@@ -24,7 +24,7 @@
       seam: gap_seam             # deviation, width, estimate, truth: x along the weld, y across the seam
       base: base_link            # head and path position: y along the robot's lateral correction axis
 
-/**/camera_replay:
+/**/weld_sim:
   ros__parameters:
     renderer:                    # the synthetic NIR camera (docs/renderer.md)
       pool_peak: 0.70

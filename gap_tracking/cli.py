@@ -155,7 +155,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("launch", help="start the ROS 2 node graph and run to the end")
     p.add_argument("--bag", type=Path, default=None, help="bag to replay (open loop)")
     p.add_argument("--scenario", default=None, help="scenario to render (closed loop)")
-    p.add_argument("--mode", choices=["replay", "closed-loop"], default=None)
+    p.add_argument("--mode", choices=["replay", "closed-loop"], default=None,
+                   help="with --nodes without a frame source: the whole graph's (replay: "
+                        "a bag replayed elsewhere; closed-loop, the default: a camera on the "
+                        "head); with one it is implied (--bag: replay, --scenario: "
+                        "closed-loop)")
     p.add_argument("--rate", type=float, default=1.0, help="replay rate (0 = as fast as possible)")
     p.add_argument("--lockstep", action="store_true", help="frame k+1 after estimate k")
     p.add_argument("--loop", type=int, default=1, help="replay the bag this many times")
@@ -172,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="processes of the run. cell (default): measurement, estimator and "
                         "command in one, the simulated camera and servo in another; single: "
                         "all in one; per-node: one per node; or a layout of your own, e.g. "
-                        "servo_sim+camera_replay,gap_measurement,gap_estimator+offset_command")
+                        "servo_sim+weld_sim,gap_measurement,gap_estimator+offset_command")
     p.add_argument("--single-process", dest="deployment", action="store_const",
                    const="single", help="same as --deployment single")
     p.add_argument("--nodes", default=None, metavar="NODE,NODE",
@@ -190,7 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ROS_STATIC_PEERS: hosts to discover beyond the range")
     p.add_argument("--timeout", type=float, default=None,
                    help="give up after this many s (default 600; none for --nodes without "
-                        "camera_replay)")
+                        "a frame source)")
     p.add_argument("--wait-for", action="append", default=[], metavar="TOPIC:N",
                    help="also wait for N subscribers of TOPIC (e.g. a robot cell's) before "
                         "the first frame; repeatable")
@@ -203,11 +207,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action=argparse.BooleanOptionalAction, default=None,
                    help="SCHED_FIFO + mlockall for the tracker's processes (needs root, "
                         "CAP_SYS_NICE or an rtprio limit; the first line says whether this "
-                        "machine allows it); default: on with --nodes without camera_replay "
+                        "machine allows it); default: on with --nodes without a frame source "
                         "(beside a cell's camera) where allowed, else normal scheduling")
     p.add_argument("--debug-image", action=argparse.BooleanOptionalAction, default=None,
                    help="also publish /gap/debug_image and /gap/markers (at most 30 Hz, "
-                        "for RViz); default: on with --nodes without camera_replay")
+                        "for RViz); default: on with --nodes without a frame source")
     p.add_argument("--use-sim-time", action="store_true",
                    help="run the graph on bag time: the replay publishes /clock at each "
                         "frame's stamp and every other node takes it (use_sim_time:=true)")

@@ -247,7 +247,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     """The performance suite (``--graph``: the node graph on the wall clock)."""
-    from gap_tracking.run_plan import deployment_groups
+    from gap_tracking.run_spec import deployment_groups
     if args.soak:
         from gap_tracking.graph_bench import format_soak, run_soak
         deployment = args.deployment or "cell"

@@ -18,6 +18,7 @@ from dataclasses import MISSING, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping, TypeVar
 
+from gap_tracking import graph
 from gap_tracking.errors import ConfigError
 from gap_tracking.camera.geometry import CameraGeometry
 from gap_tracking.param_files import (ConfigPaths, default_config_path, merged_layers,
@@ -333,7 +334,7 @@ class Config:
 SECTIONS: dict[str, tuple[str, str]] = {
     "camera": ("/**", "camera"),
     "frames": ("/**", "frames"),
-    "renderer": ("/camera_replay", "renderer"),
+    "renderer": ("/weld_sim", "renderer"),
     "reference": ("/gap_measurement", "reference"),
     "measurement": ("/gap_measurement", "measurement"),
     "filter": ("/gap_estimator", "filter"),
@@ -367,7 +368,8 @@ def load_config(path: ConfigPaths = None) -> Config:
     """Load the default config, then overlay ``path`` (any subset of it; several files:
     each in turn, the later winning). Its ``source`` is the last file. A section's
     parameter under a node that does not read it is a ConfigError (``check_placement``)."""
-    merged = merged_layers(path, owners={prefix: node for node, prefix in SECTIONS.values()})
+    merged = merged_layers(path, owners={prefix: node for node, prefix in SECTIONS.values()},
+                           nodes=[f"/{n}" for n in graph.NODES])
     sections: dict[str, Any] = {}
     for attr, (node, prefix) in SECTIONS.items():
         params = merged.get(node, {})

@@ -33,20 +33,21 @@ def _param(name: str) -> Any:
 
 @dataclass(frozen=True)
 class ReplayModes:
-    """camera_replay's modes."""
+    """camera_replay's modes: a bag, open loop."""
 
-    mode: str  # replay or closed_loop
+    lockstep: bool
+
+
+@dataclass(frozen=True)
+class WeldSimModes:
+    """weld_sim's modes: a weld rendered where the head is, closed loop."""
+
     lockstep: bool
 
     @property
-    def closed_loop(self) -> bool:
-        """Frames rendered where the head is."""
-        return self.mode == "closed_loop"
-
-    @property
     def wall_clock(self) -> bool:
-        """Closed loop on the system clock: a frame's stamp is its exposure time."""
-        return self.closed_loop and not self.lockstep
+        """On the system clock: a frame's stamp is its exposure time."""
+        return not self.lockstep
 
 
 @dataclass(frozen=True)
@@ -81,7 +82,7 @@ class ServoModes:
 
 
 MODES: dict[str, type] = {
-    "camera_replay": ReplayModes, "gap_measurement": MeasurementModes,
+    "camera_replay": ReplayModes, "weld_sim": WeldSimModes, "gap_measurement": MeasurementModes,
     "gap_estimator": EstimatorModes, "offset_command": CommandModes, "servo_sim": ServoModes}
 Modes = Any  # one of the classes of MODES
 Condition = Callable[[Modes], bool]
@@ -123,14 +124,19 @@ def _sub(node: str, topic: str, when: Condition = _always) -> Endpoint:
 
 
 GRAPH: tuple[Endpoint, ...] = (
-    # camera_replay: frames and their truth; in lock-step it waits for each estimate,
-    # in closed loop it renders where the head is. On the wall clock a frame's stamp is
-    # its exposure time: no send-time probe is needed.
+    # The frame source, one a run: camera_replay a bag's frames and their truth, open
+    # loop; in lock-step it waits for each estimate.
     _pub("camera_replay", topics.IMAGE),
     _pub("camera_replay", topics.GROUND_TRUTH),
-    _pub("camera_replay", topics.FRAME_SENT, sends=lambda m: not m.wall_clock),
+    _pub("camera_replay", topics.FRAME_SENT),
     _sub("camera_replay", topics.ESTIMATE, lambda m: m.lockstep),
-    _sub("camera_replay", topics.HEAD_POSITION, lambda m: m.closed_loop),
+    # ... or weld_sim: renders where the head is. On the wall clock a frame's stamp is its
+    # exposure time: no send-time probe is needed.
+    _pub("weld_sim", topics.IMAGE),
+    _pub("weld_sim", topics.GROUND_TRUTH),
+    _pub("weld_sim", topics.FRAME_SENT, sends=lambda m: not m.wall_clock),
+    _sub("weld_sim", topics.ESTIMATE, lambda m: m.lockstep),
+    _sub("weld_sim", topics.HEAD_POSITION),
     # gap_measurement: a frame in, a measurement out.
     _sub("gap_measurement", topics.IMAGE),
     _pub("gap_measurement", topics.MEASUREMENT),

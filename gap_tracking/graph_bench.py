@@ -73,9 +73,9 @@ class GraphRun:
     processes: dict[str, ProcessUse] = field(default_factory=dict)
     report: dict[str, Any] = field(default_factory=dict)
 
-    def node(self, name: str) -> dict[str, Any]:
-        """One node's report ({} when it wrote none)."""
-        return self.report.get("nodes", {}).get(name, {})
+    def node(self, *names: str) -> dict[str, Any]:
+        """The report of the first of these nodes that wrote one ({} when none did)."""
+        return next((r for n in names if (r := self.report.get("nodes", {}).get(n))), {})
 
 
 def _process_name(cmdline: list[str]) -> str:
@@ -142,7 +142,7 @@ def run_launch(args: list[str], timeout_s: float = 600.0, settle_s: float = 0.0)
             text = out.read()
         report = json.loads(report_path.read_text()) if report_path.exists() else {}
     run = GraphRun(proc.returncode, text, time.monotonic() - start, processes, report)
-    replay = run.node("camera_replay").get("replay", {})
+    replay = run.node("camera_replay", "weld_sim").get("replay", {})
     t0, t1 = replay.get("started_unix_s", 0.0), replay.get("finished_unix_s", 0.0)
     if 0 < t0 < t1:
         for name, samples in history.items():
@@ -190,7 +190,7 @@ def bench_closed_loop(mode: str) -> dict[str, Any]:
     run = run_launch(["--scenario", "sine", "--deployment", *_scheduled(mode)])
     out: dict[str, Any] = {"returncode": run.returncode, "wall_s": run.wall_s,
                            "processes": {k: vars(v) for k, v in run.processes.items()}}
-    replay = run.node("camera_replay").get("replay", {})
+    replay = run.node("camera_replay", "weld_sim").get("replay", {})
     lat = run.node("offset_command").get("latency")
     if run.returncode != 0 or "beam_on_gap" not in replay or not lat:
         out["error"] = run.stdout[-800:]

@@ -7,8 +7,8 @@ the simulated camera and servo in another; ``single``; ``per-node``; or a
 layout of your own), with its own ``ROS_DOMAIN_ID`` on localhost-only
 discovery, optionally a recorder, then:
 
-* prints the replay's progress lines;
-* when the replay ends, lets the pipeline drain and stops the nodes
+* prints the frame source's progress lines;
+* when its stream ends, lets the pipeline drain and stops the nodes
   downstream-last (SIGINT), the recorder last, so the bag is complete;
 * on SIGINT/SIGTERM to the launcher, the same orderly shutdown;
 * if any node dies, stops the rest and exits non-zero naming it and showing
@@ -47,8 +47,9 @@ from gap_tracking import topics
 from gap_tracking.config import ConfigPaths, load_config, merged_layers
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.realtime import SCHED_ENV, realtime_by_default, realtime_line
-from gap_tracking.run_plan import (NODES, REPORT_ENV, ProcessPlan, RunPlan, RunSpec,
-                                   check_namespace, deployment_groups, plan, select_nodes)
+from gap_tracking.run_plan import REPORT_ENV, ProcessPlan, RunPlan, plan
+from gap_tracking.run_spec import (NODES, RunSpec, check_namespace, deployment_groups,
+                                   nodes_and_source, parse_view, parse_wait_for)
 
 DEFAULT_TIMEOUT_S = 600.0  # a whole graph's run; a part of a cell's graph runs until stopped
 STOP_GRACE_S = 15.0  # > the nodes' own drain limit (common.process.DRAIN_MAX_S)
@@ -231,7 +232,7 @@ class Launcher:
                     for line in list(child.tail)[-15:]:
                         print(f"  {line}", file=sys.stderr)
             return 1
-        replay = nodes.get("camera_replay", {}).get("replay", {})
+        replay = nodes.get(spec.source or "", {}).get("replay", {})
         if replay.get("kept_real_time") is False and spec.deployment == "per-node":
             print("launch: one process per node did not keep real time here; --deployment "
                   "cell runs measurement, estimator and command in one process", flush=True)
@@ -294,36 +295,12 @@ class Launcher:
                 return 1
 
 
-def parse_view(item: str) -> tuple[str, int]:
-    """'[HOST:]PORT' of --view; GapTrackingError if malformed."""
-    host, _, port = item.rpartition(":")
-    if not port.isdigit() or not 0 <= int(port) <= 65535:
-        raise GapTrackingError(f"--view {item!r}: [HOST:]PORT, e.g. 8765 or 0.0.0.0:8765")
-    return host or "127.0.0.1", int(port)
-
-
-def parse_wait_for(item: str) -> tuple[str, int]:
-    """'TOPIC:N' (or 'TOPIC', N = 1) of --wait-for; GapTrackingError if malformed."""
-    topic, sep, count = item.rpartition(":")
-    if not sep:
-        topic, count = item, "1"
-    if not topic.startswith("/") or not count.isdigit() or int(count) < 1:
-        raise GapTrackingError(f"--wait-for {item!r}: expected /topic:N with N >= 1")
-    return topic, int(count)
-
-
 def spec_from_args(args: Any) -> RunSpec:
     """The run ``gap-tracking launch``'s options ask for; GapTrackingError naming the
     option that is off."""
     wait_for = tuple(parse_wait_for(item) for item in args.wait_for)
-    nodes = select_nodes(args.nodes)
+    nodes, given = nodes_and_source(args)
     namespace = check_namespace(args.namespace)
-    if "camera_replay" not in nodes:
-        if args.bag is not None or args.scenario is not None or args.lockstep:
-            raise GapTrackingError("--bag, --scenario and --lockstep need camera_replay "
-                                   "in --nodes")
-    elif (args.bag is None) == (args.scenario is None):
-        raise GapTrackingError("give exactly one of --bag BAG or --scenario NAME")
     if args.record is not None and Path(args.record).exists():
         raise GapTrackingError(f"{args.record}: output bag already exists")
     report = getattr(args, "report", None)
@@ -349,10 +326,11 @@ def spec_from_args(args: Any) -> RunSpec:
             (args.mode or "closed-loop") == "closed-loop":
         raise GapTrackingError(f"--rate {args.rate:g}: the closed loop on the wall clock runs "
                                "at rate 1; add --lockstep for another rate")
-    deployment_groups(args.deployment)
+    mode = None if args.mode is None else args.mode.replace("-", "_")
+    deployment_groups(args.deployment, RunSpec(nodes=nodes, mode=mode).graph_source)
     return RunSpec(
         nodes=nodes, deployment=args.deployment, bag=args.bag, scenario=args.scenario,
-        mode=None if args.mode is None else args.mode.replace("-", "_"), rate=args.rate,
+        mode=mode, rate=args.rate,
         loop=args.loop, lockstep=bool(args.lockstep), config=args.config,
         record=args.record, view=None if view is None else parse_view(view),
         view_mcap=args.view_mcap, weights=args.weights, no_bp=bool(args.no_bp),
@@ -361,7 +339,7 @@ def spec_from_args(args: Any) -> RunSpec:
                          if n.strip()),
         debug_image=getattr(args, "debug_image", None),
         use_sim_time=bool(getattr(args, "use_sim_time", False)),
-        realtime=realtime_by_default(args.realtime, "camera_replay" not in nodes),
+        realtime=realtime_by_default(args.realtime, given is None),
         verbose=bool(args.verbose), timeout_s=args.timeout,
         report=getattr(args, "report", None),
         domain_id=args.domain_id, discovery=args.discovery, static_peers=args.static_peers)

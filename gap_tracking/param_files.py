@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Any, Mapping, Sequence, Union
+from typing import Any, Collection, Mapping, Sequence, Union
 
 import yaml
 
@@ -55,12 +55,13 @@ def _flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def check_placement(layer: Mapping[str, Mapping[str, Any]], where: str,
-                    owners: Mapping[str, str]) -> None:
+                    owners: Mapping[str, str], nodes: Collection[str] = ()) -> None:
     """ConfigError for a section's parameter under a node key that never reads it (a
     ``filter.*`` under ``/**``, a ``camera.*`` under one node): the nodes would take it
-    one way, the cores another, or nobody at all. Other nodes' keys are not judged."""
+    one way, the cores another, or nobody at all. Other nodes' keys than those of
+    ``owners`` and ``nodes`` are not judged."""
     owner = owners  # section prefix -> the node key that reads it ("/**": every node)
-    graph = set(owner.values()) - {"/**"}
+    graph = set(owner.values()) - {"/**"} | set(nodes)
     for node, params in layer.items():
         if node != "/**" and node not in graph:
             continue
@@ -106,18 +107,19 @@ def overlay_paths(path: ConfigPaths) -> list[Path]:
 
 def merged_layers(path: ConfigPaths = None,
                   extra: Mapping[str, Mapping[str, Any]] | None = None,
-                  owners: Mapping[str, str] | None = None) -> dict[str, dict[str, Any]]:
+                  owners: Mapping[str, str] | None = None,
+                  nodes: Collection[str] = ()) -> dict[str, dict[str, Any]]:
     """The default config, overlaid by the file(s) ``path`` (each any subset of it, in
     order), then by ``extra``: {node: {flat dotted parameter name: value}}, the later
     layer winning. With ``owners`` ({section prefix: node key}) each file is first
-    checked by ``check_placement``."""
+    checked by ``check_placement`` (``nodes``: the further node keys it judges)."""
     default = default_config_path()
     files = [default] + [o for o in overlay_paths(path) if o.resolve() != default.resolve()]
     layers: list[Mapping[str, Mapping[str, Any]]] = []
     for file in files:
         layers.append(read_yaml(file))
         if owners is not None:
-            check_placement(layers[-1], str(file), owners)
+            check_placement(layers[-1], str(file), owners, nodes)
     layers.append(extra or {})
     merged: dict[str, dict[str, Any]] = {}
     for layer in layers:

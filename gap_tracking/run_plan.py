@@ -1,42 +1,27 @@
-"""What a run of the node graph is (``RunSpec``) and what it starts (``plan``): ROS-free.
+"""What a run of the node graph starts (``plan``): ROS-free.
 
-``gap-tracking launch`` turns its options into a ``RunSpec`` (checked: a bad option is
-a ``GapTrackingError`` naming it), then ``plan(spec, cfg)`` decides, without starting
-anything, every process of the run (its nodes, module and scheduling class) and every
-node's parameters on top of the config: the camera's mode, the tracker's clock rules,
-the lifecycle, who must have matched whom before the first frame (from the graph's
-table, ``gap_tracking.graph``) and what the recorder and the views take. The launcher
-(``gap_tracking.launch``) only carries the plan out.
+``plan(spec, cfg)`` decides, for a checked ``run_spec.RunSpec`` and without
+starting anything, every process of the run (its nodes, module and scheduling
+class) and every node's parameters on top of the config: the frame source's
+settings, the tracker's clock rules, the lifecycle, who must have matched whom
+before the first frame (from the graph's table, ``gap_tracking.graph``) and what
+the recorder and the views take. The launcher (``gap_tracking.launch``) only
+carries the plan out.
 """
 
 from __future__ import annotations
 
 import collections
-import re
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from gap_tracking import graph, topics
-from gap_tracking.config import SECTIONS, Config, ConfigPaths, resolve_beside
-from gap_tracking.errors import GapTrackingError
+from gap_tracking.config import SECTIONS, Config, resolve_beside
 from gap_tracking.realtime import RT_PRIORITY
+from gap_tracking.run_spec import NODES, SOURCES, RunSpec, deployment_groups, whole_graph
 from gap_tracking.servo.feedback import HEAD_WAIT_S
 
-# The graph's nodes in start order: downstream first, so every reader is up before the
-# frames come (the launcher stops them in the reverse order). The graph's table lists
-# them upstream first.
-NODES: tuple[str, ...] = tuple(reversed(graph.NODES))
 MANAGED = ("gap_measurement", "gap_estimator", "offset_command")  # lifecycle nodes
-# Deployment modes: the processes of a run, each a group of nodes.
-DEPLOYMENTS = {
-    "per-node": [[n] for n in NODES],
-    # The tracker in one process, the simulated world (camera, axis) in another: in a
-    # cell, the camera driver and the robot interface are processes of their own.
-    "cell": [["servo_sim", "camera_replay"],
-             ["gap_measurement", "gap_estimator", "offset_command"]],
-    "single": [list(NODES)],
-}
 VIEWS = ("recorder", "live_view", "debug_image")  # beside the graph, never critical
 # On the wall clock (and with a live camera) the measurement skips a frame older than
 # this when it takes it, so a tracker that is behind never works off a queue of old frames.
@@ -48,77 +33,6 @@ LOCKSTEP_WATCHDOG_S = 2.0  # the command watchdog in lock-step: > the camera's l
 # A folder the launcher names: at the end of the run each node writes its ``report()``
 # there as ``<node>.json`` (what the launcher, the benches and the tests read, not logs).
 REPORT_ENV = "GAP_TRACKING_RUN_REPORT"
-NAMESPACE_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    """One run of the graph, as ``gap-tracking launch`` takes it (checked)."""
-
-    nodes: tuple[str, ...] = NODES  # the nodes started here, in NODES order
-    deployment: str = "cell"
-    bag: Path | None = None  # replay it (open loop) ...
-    scenario: str | None = None  # ... or render it (closed loop)
-    mode: str | None = None  # "replay" or "closed_loop"; None: from bag / scenario
-    rate: float = 1.0
-    loop: int = 1
-    lockstep: bool = False
-    config: ConfigPaths = None
-    record: Path | None = None
-    view: tuple[str, int] | None = None  # the live view's (host, port)
-    view_mcap: Path | None = None
-    weights: Path | None = None
-    no_bp: bool = False
-    filter_topics: bool = False
-    wait_for: tuple[tuple[str, int], ...] = ()  # further subscribers to wait for
-    wait_ready: tuple[str, ...] = ()  # nodes of another launch whose readiness to wait for
-    namespace: str = ""
-    debug_image: bool | None = None  # None: on beside a cell's graph (no camera_replay)
-    use_sim_time: bool = False
-    realtime: bool = False
-    verbose: bool = False
-    timeout_s: float | None = None
-    domain_id: int | None = None
-    discovery: str | None = None
-    static_peers: str | None = None
-    report: Path | None = None  # the run report (JSON) to write at the end
-
-    @property
-    def whole(self) -> bool:
-        """The whole graph is started (self-contained: a domain of its own)."""
-        return self.nodes == NODES
-
-    @property
-    def camera(self) -> bool:
-        """The run has the project's own camera (``camera_replay``)."""
-        return "camera_replay" in self.nodes
-
-    @property
-    def lifecycle_managed(self) -> bool:
-        """Beside a cell's graph the launcher's lifecycle manager brings the managed nodes
-        up, as the cell's own would; the whole graph's activate themselves."""
-        return not self.camera
-
-    @property
-    def debug(self) -> bool:
-        """The annotated frame and markers on ROS topics: by default beside the cell's
-        part of the graph (RViz, foxglove_bridge), not beside a whole simulated graph (one
-        more reader of every frame: the benches' figures are without it)."""
-        return (not self.camera) if self.debug_image is None else self.debug_image
-
-    @property
-    def closed_loop(self) -> bool:
-        """The camera rides on the head: a rendered scenario or a real camera."""
-        return self.camera_mode == "closed_loop"
-
-    @property
-    def camera_mode(self) -> str:
-        """The camera's ``mode`` parameter."""
-        if self.mode is not None:
-            return self.mode
-        if self.scenario is not None or not self.camera:
-            return "closed_loop"  # rendered on the head, or a real camera on it
-        return "replay"
 
 
 @dataclass(frozen=True)
@@ -130,7 +44,7 @@ class ProcessPlan:
     argv: tuple[str, ...] = ()
     scheduling: str = ""  # gap_tracking.realtime's scheduling class
     transient: bool = False  # it ends on its own when done (the lifecycle manager)
-    camera: bool = False  # it runs the camera replay: its end is the run's end
+    camera: bool = False  # it runs the frame source: its end is the run's end
 
 
 @dataclass(frozen=True)
@@ -142,45 +56,6 @@ class RunPlan:
     params: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
-def deployment_groups(deployment: str) -> list[list[str]]:
-    """The processes of a run: a named mode (``DEPLOYMENTS``) or a layout of your own,
-    processes separated by commas and the nodes of one process by ``+``, e.g.
-    ``servo_sim+camera_replay,gap_measurement+gap_estimator,offset_command``; every node
-    exactly once."""
-    if deployment in DEPLOYMENTS:
-        return DEPLOYMENTS[deployment]
-    groups = [[n.strip() for n in g.split("+")] for g in deployment.split(",")]
-    named = [n for g in groups for n in g]
-    if sorted(named) != sorted(NODES):
-        raise GapTrackingError(
-            f"--deployment {deployment!r}: one of {', '.join(DEPLOYMENTS)}, or a layout "
-            f"naming each of {', '.join(NODES)} exactly once (processes split by ',', "
-            "nodes of one process joined by '+')")
-    return groups
-
-
-def select_nodes(nodes: str | None) -> tuple[str, ...]:
-    """The nodes ``--nodes`` names (comma-separated; all for None), in NODES order."""
-    if nodes is None:
-        return NODES
-    picked = [n.strip() for n in nodes.split(",") if n.strip()]
-    unknown = sorted(set(picked) - set(NODES))
-    if unknown or not picked or len(set(picked)) != len(picked):
-        raise GapTrackingError(f"--nodes {nodes!r}: a comma-separated list of distinct "
-                               f"nodes from {', '.join(NODES)}")
-    return tuple(n for n in NODES if n in picked)
-
-
-def check_namespace(namespace: str | None) -> str:
-    """The namespace without slashes at its ends ('' for none); GapTrackingError if it is
-    not a valid ROS 2 name."""
-    ns = (namespace or "").strip("/")
-    if ns and not NAMESPACE_RE.fullmatch(ns):
-        raise GapTrackingError(f"--namespace {namespace!r}: letters, digits and '_' in "
-                               "tokens separated by '/', none starting with a digit")
-    return ns
-
-
 def scheduling(process: str, realtime: bool) -> str:
     """The scheduling class of one of the run's processes (``realtime.apply_scheduling``).
 
@@ -188,7 +63,7 @@ def scheduling(process: str, realtime: bool) -> str:
     queues and catches up, the views show the newest frame only, while the loop has no
     time to give. With ``realtime`` the processes of the critical path (measurement,
     estimator, command; all five nodes in the one-process mode) run SCHED_FIFO with
-    their memory locked; the camera replay and the servo simulation, the world around
+    their memory locked; the frame source and the servo simulation, the world around
     the tracker, run SCHED_FIFO one step below, so the recorder and everything else on
     the machine come after them.
     """
@@ -196,7 +71,7 @@ def scheduling(process: str, realtime: bool) -> str:
         return "nice:19"
     if not realtime:
         return ""
-    world = set(process.split("+")) <= {"camera_replay", "servo_sim"}  # the simulated world
+    world = set(process.split("+")) <= {*SOURCES, "servo_sim"}  # the simulated world
     return f"fifo:{RT_PRIORITY - 1 if world else RT_PRIORITY}"
 
 
@@ -213,7 +88,7 @@ def node_params(cfg: Config, node: str, run: dict[str, Any]) -> dict[str, Any]:
 def plan(spec: RunSpec, cfg: Config) -> RunPlan:
     """The processes and parameters of the run ``spec`` on the config ``cfg``."""
     out = _graph_params(spec, cfg)
-    modes = {n: node_params(cfg, n, out.get(f"/{n}", {})) for n in NODES}
+    modes = {n: node_params(cfg, n, out.get(f"/{n}", {})) for n in whole_graph(spec.graph_source)}
     # Who reads and who writes what in this run: the graph's table, evaluated on the
     # parameter values each node gets. What nobody sends is silent, in the whole graph (a
     # part of a cell's graph still records what the other part sends); readiness is among
@@ -226,8 +101,8 @@ def plan(spec: RunSpec, cfg: Config) -> RunPlan:
     if spec.use_sim_time:
         # Bag time for the whole graph: the replay is the clock (/clock at each frame's
         # stamp, before the frame); every other node reads it (use_sim_time).
-        out["/camera_replay"]["publish_clock"] = True
-        for node in [n for n in NODES if n != "camera_replay"] + _views(spec):
+        out[f"/{spec.graph_source}"]["publish_clock"] = True
+        for node in [n for n in NODES if n not in SOURCES] + _views(spec):
             out.setdefault(f"/{node}", {})["use_sim_time"] = True
     return RunPlan(_processes(spec), out)
 
@@ -243,14 +118,14 @@ def _processes(spec: RunSpec) -> tuple[ProcessPlan, ...]:
     downstream first, then the lifecycle manager."""
     procs = [ProcessPlan(v, f"gap_tracking.nodes.{v}", scheduling=scheduling(v, spec.realtime))
              for v in _views(spec)]
-    for group in deployment_groups(spec.deployment):
+    for group in deployment_groups(spec.deployment, spec.graph_source):
         group = [n for n in group if n in spec.nodes]
         if group:
             name = "+".join(group)
             module, argv = (f"gap_tracking.nodes.{name}", ()) if len(group) == 1 else \
                 ("gap_tracking.nodes.group", tuple(group))
             procs.append(ProcessPlan(name, module, argv, scheduling(name, spec.realtime),
-                                     camera="camera_replay" in group))
+                                     camera=spec.source in group))
     managed = tuple(n for n in MANAGED if n in spec.nodes)
     if spec.lifecycle_managed and managed:  # as a cell's lifecycle manager would
         procs.append(ProcessPlan("lifecycle_manager", "gap_tracking.nodes.lifecycle_manager",
@@ -262,10 +137,9 @@ def _processes(spec: RunSpec) -> tuple[ProcessPlan, ...]:
 def _graph_params(spec: RunSpec, cfg: Config) -> dict[str, dict[str, Any]]:
     """The five nodes' own settings for this run."""
     closed, live = spec.closed_loop, spec.closed_loop and not spec.lockstep
-    cam: dict[str, Any] = {"rate": float(spec.rate), "lockstep": spec.lockstep,
-                           "loop_count": int(spec.loop), "mode": spec.camera_mode}
+    cam: dict[str, Any] = {"rate": float(spec.rate), "lockstep": spec.lockstep}
     if spec.bag is not None:
-        cam["bag"] = str(spec.bag.resolve())
+        cam.update(bag=str(spec.bag.resolve()), loop_count=int(spec.loop))
     if spec.scenario is not None:
         cam["scenario"] = spec.scenario
     # The managed nodes activate themselves (autostart), except beside a cell's graph.
@@ -299,7 +173,7 @@ def _graph_params(spec: RunSpec, cfg: Config) -> dict[str, dict[str, Any]]:
         estimator["compensator.fallback_to_pf"] = False
     else:  # the node has no config file to look beside: the path the config means
         estimator["compensator.weights"] = str(resolve_beside(cfg, cfg.compensator.weights))
-    return {"/camera_replay": cam,
+    return {f"/{spec.graph_source}": cam,
             "/gap_measurement": {"max_frame_age_s": max_age_s, **autostart,
                                  **_image_qos(spec, reader="tracker")},
             "/gap_estimator": estimator,
@@ -383,9 +257,9 @@ def _wire(spec: RunSpec, out: dict[str, dict[str, Any]], readers: dict[str, list
                 continue
             out.setdefault(f"/{reader}", {}).setdefault("expect_writers", []).append(
                 f"{topic}:1")
-    cam = out["/camera_replay"]
+    cam = out[f"/{spec.graph_source}"]
     cam["wait_ready"] = sorted({name.strip("/") for name, p in out.items()
-                                if name != "/camera_replay" and
+                                if name != f"/{spec.graph_source}" and
                                 ("expect_readers" in p or "expect_writers" in p)}
                                | ({"live_view"} if spec.view is not None else set())
                                | set(spec.wait_ready))

@@ -53,7 +53,7 @@ MEASUREMENT_REFERENCE = "/gap/measurement_reference"
 TYPES[MEASUREMENT_REFERENCE] = POINT_TYPE
 
 # Latency probes (sensor_msgs/TimeReference: header.stamp = the frame's stamp,
-# time_ref = the system clock when the message left): camera_replay publishes
+# time_ref = the system clock when the message left): the frame source publishes
 # one right after each frame, offset_command one right after each command.
 # cmd_sent - frame_sent is the frame-to-command latency, whatever the delay of
 # whoever records them (the recorder's own receive times are not used).

@@ -119,8 +119,7 @@ def test_a_new_camera_set_up_as_the_readme_says_tracks(tmp_path: Path, name: str
     camera, renderer, mirror, scenario, seed, flags = NEW_CAMERAS[name]
     scene = tmp_path / "scene.yaml"
     scene.write_text(yaml.safe_dump({"/**": {"ros__parameters": camera},
-                                     "/camera_replay": {"ros__parameters":
-                                                        {"renderer": renderer}}}))
+                                     "/weld_sim": {"ros__parameters": {"renderer": renderer}}}))
 
     def cli(*args: object) -> str:
         return subprocess.run(CLI + [str(a) for a in args], capture_output=True, text=True,

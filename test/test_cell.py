@@ -117,7 +117,7 @@ def test_the_cells_part_of_the_graph_runs_beside_a_camera_and_a_robot_until_stop
 
 @pytest.mark.parametrize("args, expected", [
     (["--nodes", "gap_measurement,teleport"], "--nodes 'gap_measurement,teleport'"),
-    (["--nodes", "gap_estimator", "--bag", "x"], "need camera_replay in --nodes"),
+    (["--nodes", "gap_estimator", "--bag", "x"], "need a frame source in --nodes"),
     (["--namespace", "2cell", "--scenario", "sine"], "--namespace '2cell'"),
     (["--discovery", "internet"], "invalid choice: 'internet'"),
 ])

@@ -37,8 +37,8 @@ def test_colcon_build_installs_console_scripts(workspace: Path) -> None:
     """Every executable, the config and launch files, the ament index marker."""
     tmp_path = workspace
     lib = tmp_path / "install" / "gap_tracking" / "lib" / "gap_tracking"
-    for script in ("gap-tracking", "camera_replay", "gap_measurement", "gap_estimator",
-                   "offset_command", "servo_sim", "recorder", "tracker"):
+    for script in ("gap-tracking", "camera_replay", "weld_sim", "gap_measurement",
+                   "gap_estimator", "offset_command", "servo_sim", "recorder", "tracker"):
         assert (lib / script).is_file(), script
     share = tmp_path / "install" / "gap_tracking" / "share" / "gap_tracking"
     assert (share / "package.xml").is_file()

@@ -151,6 +151,9 @@ def test_bad_overlay_is_refused(tmp_path: Path, text: str, word: str) -> None:
      r"camera.beam_row_px under /\*\*/gap_measurement is not read there"),
     ("/offset_command:\n  ros__parameters:\n    servo:\n      travel_mm: 2.0\n",
      r"servo.\* belongs under /\*\*/servo_sim"),
+    # The renderer is the weld simulation's: a bag's replay renders nothing.
+    ("/camera_replay:\n  ros__parameters:\n    renderer:\n      pool_peak: 0.6\n",
+     r"renderer.\* belongs under /\*\*/weld_sim"),
 ])
 def test_a_section_under_a_node_that_does_not_read_it_is_refused(
         tmp_path: Path, text: str, word: str) -> None:

@@ -261,7 +261,7 @@ def test_closed_loop_on_the_wall_clock_runs_on_one_clock(tmp_path: Path) -> None
     proc, report = _launch_reported(tmp_path, "--scenario", "step",
                                     "--record", str(tmp_path / "wall"))
     assert "; kept real time" in proc.stdout or "; did NOT keep real time" in proc.stdout
-    replay = report["nodes"]["camera_replay"]["replay"]
+    replay = report["nodes"]["weld_sim"]["replay"]
     assert replay["wall_clock"] and isinstance(replay["kept_real_time"], bool)
     skipped = {n: report["nodes"][n]["counts"].get(k, 0) for n, k in
                (("gap_measurement", "stale_frames"), ("gap_estimator", "stale_measurements"))}
@@ -308,7 +308,7 @@ def test_closed_loop_on_the_wall_clock_keeps_the_beam_on_the_gap(
     the gap, not the vibration: 100 % in three cell runs, 58-75 % when it chased it."""
     proc, report = _launch_reported(tmp_path, "--scenario", scenario,
                                     "--deployment", deployment)
-    replay = report["nodes"]["camera_replay"]["replay"]
+    replay = report["nodes"]["weld_sim"]["replay"]
     latency = report["nodes"]["offset_command"]["latency"]
     sent, beam = replay["sent"], 100 * replay["beam_on_gap"]
     assert sent + replay["dropped"] == (2000 if scenario == "vibration" else 3000)
@@ -364,13 +364,13 @@ ROBOT_SIDE = str(PROBES / "robot_side.py")
 
 # The victim in a process of its own, every other node (the command node among them) in
 # one more: the loop keeps real time on 2 cores (one per node does not: docs/benchmarks.md).
-KILLED = ["gap_measurement", "gap_estimator", "camera_replay", "servo_sim"]
+KILLED = ["gap_measurement", "gap_estimator", "weld_sim", "servo_sim"]
 
 
 def _alone(victim: str) -> str:
-    """The --deployment layout with ``victim`` alone."""
-    from gap_tracking.run_plan import NODES
-    return f"{victim}," + "+".join(n for n in NODES if n != victim)
+    """The --deployment layout of a closed loop with ``victim`` alone."""
+    from gap_tracking.run_spec import whole_graph
+    return f"{victim}," + "+".join(n for n in whole_graph("weld_sim") if n != victim)
 
 
 @pytest.mark.slow

@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 
 from conftest import REPO, BagFactory
-from gap_tracking import graph, launch, run_plan, topics
+from gap_tracking import graph, launch, run_plan, run_spec, topics
 
 
 def _yaml(v: Any) -> str:
@@ -87,19 +87,20 @@ def test_each_node_creates_the_endpoints_the_graph_lists(node: str) -> None:
 
 
 @pytest.mark.slow
-def test_the_replay_creates_the_endpoints_the_graph_lists(scenario_bag: BagFactory) -> None:
-    cases = [{"mode": "replay", "bag": str(scenario_bag("paper_ramp")), "lockstep": lock}
-             for lock in (False, True)]
-    cases += [{"mode": "closed_loop", "scenario": "step", "lockstep": lock}
-              for lock in (False, True)]
-    got = _probe("camera_replay", "CameraReplayNode", cases)
-    assert len(got) == len(cases)
-    for params, endpoints in zip(cases, got):
-        assert endpoints == _expected("camera_replay", params), params
+def test_the_frame_sources_create_the_endpoints_the_graph_lists(
+        scenario_bag: BagFactory) -> None:
+    sources = {"camera_replay": ("CameraReplayNode", {"bag": str(scenario_bag("paper_ramp"))}),
+               "weld_sim": ("WeldSimNode", {"scenario": "step"})}
+    for node, (cls, what) in sources.items():
+        cases = [{**what, "lockstep": lock} for lock in (False, True)]
+        got = _probe(node, cls, cases)
+        assert len(got) == len(cases)
+        for params, endpoints in zip(cases, got):
+            assert endpoints == _expected(node, params), params
 
 
 def test_the_graph_and_the_launcher_know_the_same_nodes_and_topics() -> None:
-    assert set(graph.NODES) == set(run_plan.NODES)
+    assert set(graph.NODES) == set(run_spec.NODES)
     assert {e.topic for e in graph.GRAPH} <= set(topics.TYPES)
     with pytest.raises(KeyError, match="not in gap_tracking.graph.GRAPH"):
         graph.creates("gap_measurement", topics.ESTIMATE, True, {})
@@ -113,11 +114,12 @@ def _run_params(*argv: str) -> dict[str, dict[str, Any]]:
 
 
 def test_readiness_follows_the_table_in_each_mode() -> None:
-    """Closed loop on the wall clock: the replay waits for the head and sends no probe;
+    """Closed loop on the wall clock: the weld simulation waits for the head and sends no
+    probe;
     lock-step open loop: it waits for estimates, the estimator for no head."""
     wall = _run_params("--scenario", "sine")
-    assert wall["/camera_replay"]["expect_writers"] == [f"{topics.HEAD_POSITION}:1"]
-    assert not any(topics.FRAME_SENT in r for r in wall["/camera_replay"]["expect_readers"])
+    assert wall["/weld_sim"]["expect_writers"] == [f"{topics.HEAD_POSITION}:1"]
+    assert not any(topics.FRAME_SENT in r for r in wall["/weld_sim"]["expect_readers"])
     assert f"{topics.HEAD_POSITION}:1" in wall["/gap_estimator"]["expect_writers"]
     assert wall["/servo_sim"]["expect_readers"] == [f"{topics.HEAD_POSITION}:2"]
     bag = str(Path(REPO) / "bags")  # any path: nothing is opened

@@ -12,8 +12,8 @@ from gap_tracking.config import load_config
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.launch import spec_from_args
 from gap_tracking.servo.feedback import HEAD_WAIT_S
-from gap_tracking.run_plan import (LIVE_MAX_FRAME_AGE_S, LOCKSTEP_WATCHDOG_S, MANAGED, NODES,
-                                   RunPlan, RunSpec, plan)
+from gap_tracking.run_plan import LIVE_MAX_FRAME_AGE_S, LOCKSTEP_WATCHDOG_S, MANAGED, RunPlan, plan
+from gap_tracking.run_spec import NODES, SOURCES, RunSpec, whole_graph
 
 TRACKER = "gap_measurement,gap_estimator,offset_command"
 CFG = load_config(None)
@@ -26,8 +26,7 @@ def _plan(*argv: str) -> RunPlan:
 def test_the_cell_deployment_runs_the_world_and_the_tracker_in_two_processes() -> None:
     p = _plan("--scenario", "sine")
     assert [(q.name, q.module, q.argv, q.camera) for q in p.processes] == [
-        ("servo_sim+camera_replay", "gap_tracking.nodes.group",
-         ("servo_sim", "camera_replay"), True),
+        ("servo_sim+weld_sim", "gap_tracking.nodes.group", ("servo_sim", "weld_sim"), True),
         ("gap_measurement+gap_estimator+offset_command", "gap_tracking.nodes.group",
          ("gap_measurement", "gap_estimator", "offset_command"), False)]
     assert all(q.scheduling == "" for q in p.processes)  # normal scheduling unless asked
@@ -42,10 +41,9 @@ def test_the_cell_deployment_runs_the_world_and_the_tracker_in_two_processes() -
     assert p.params["/gap_estimator"]["max_frame_age_s"] == 2 * LIVE_MAX_FRAME_AGE_S
     assert p.params["/servo_sim"]["servo.clock"] == "system"
     assert p.params["/offset_command"]["frame_clock"] == "node"
-    assert p.params["/camera_replay"]["mode"] == "closed_loop"
-    # The replay waits for every node that has endpoints to match, itself aside.
-    assert p.params["/camera_replay"]["wait_ready"] == sorted(
-        n for n in NODES if n != "camera_replay")
+    assert p.params["/weld_sim"]["scenario"] == "sine" and "/camera_replay" not in p.params
+    # The frame source waits for every node that has endpoints to match, itself aside.
+    assert p.params["/weld_sim"]["wait_ready"] == sorted(n for n in NODES if n not in SOURCES)
 
 
 def test_beside_a_cell_the_tracker_is_brought_up_by_a_lifecycle_manager() -> None:
@@ -59,7 +57,8 @@ def test_beside_a_cell_the_tracker_is_brought_up_by_a_lifecycle_manager() -> Non
     assert not any(q.camera for q in p.processes)
     assert all(p.params[f"/{n}"]["autostart"] is False for n in MANAGED)
     assert p.params["/gap_measurement"]["camera_qos"] == "sensor_data"  # any driver's QoS
-    assert p.params["/camera_replay"]["mode"] == "closed_loop"  # a real camera on the head
+    assert "/weld_sim" in p.params and "/camera_replay" not in p.params  # a camera on the head
+    assert p.params["/gap_estimator"]["use_head_position"] is True
     assert p.params["/offset_command"]["frame_clock"] == "auto"  # its stamps judged per frame
 
 
@@ -69,8 +68,8 @@ def test_realtime_puts_the_tracker_above_the_world_and_the_views_below_all() -> 
     sched = {q.name: q.scheduling for q in p.processes}
     assert sched == {"recorder": "nice:19", "servo_sim": "fifo:39", "offset_command": "fifo:40",
                      "gap_estimator": "fifo:40", "gap_measurement": "fifo:40",
-                     "camera_replay": "fifo:39"}
-    assert [q.name for q in p.processes][1:] == list(NODES)  # downstream first
+                     "weld_sim": "fifo:39"}
+    assert [q.name for q in p.processes][1:] == list(whole_graph("weld_sim"))  # downstream first
 
 
 def test_lock_step_runs_on_frame_time_with_the_filters_published() -> None:
@@ -82,7 +81,7 @@ def test_lock_step_runs_on_frame_time_with_the_filters_published() -> None:
     assert p.params["/gap_measurement"]["max_frame_age_s"] == 0.0
     assert p.params["/servo_sim"]["servo.clock"] == "stamps"
     assert p.params["/offset_command"]["frame_clock"] == "frame"
-    assert p.params["/camera_replay"]["mode"] == "replay"
+    assert p.params["/camera_replay"]["bag"] == bag and "/weld_sim" not in p.params
     recorded = p.params["/recorder"]["topics"]
     assert topics.ESTIMATE_KF in recorded and topics.HEAD_POSITION not in recorded
     assert "recorder" in p.params["/camera_replay"]["wait_ready"]
@@ -90,14 +89,14 @@ def test_lock_step_runs_on_frame_time_with_the_filters_published() -> None:
 
 def test_sim_time_makes_the_replay_the_clock_of_every_other_node() -> None:
     p = _plan("--scenario", "sine", "--lockstep", "--use-sim-time", "--debug-image")
-    assert p.params["/camera_replay"]["publish_clock"] is True
+    assert p.params["/weld_sim"]["publish_clock"] is True
     assert p.params["/offset_command"]["frame_clock"] == "node"  # its clock is the frames'
     # Lock-step: the axis moves on the commands only, so no estimate waits for it; every
     # frame reaches the tracker and the recorder.
     assert p.params["/gap_estimator"]["head_wait_s"] == 0.0
     assert p.params["/gap_measurement"]["camera_qos"] == "reliable"
     on_sim = {k.strip("/") for k, v in p.params.items() if v.get("use_sim_time")}
-    assert on_sim == set(NODES) - {"camera_replay"} | {"debug_image"}
+    assert on_sim == set(NODES) - set(SOURCES) | {"debug_image"}
 
 
 def test_a_cells_own_subscribers_are_waited_for() -> None:
@@ -116,7 +115,10 @@ def test_the_spec_defaults_are_the_whole_graph_in_the_cell_deployment() -> None:
 @pytest.mark.parametrize("argv, named", [
     (["--nodes", "gap_measurement,bogus"], "--nodes"),
     (["--scenario", "sine", "--bag", "x"], "exactly one of --bag"),
-    (["--nodes", TRACKER, "--scenario", "sine"], "need camera_replay"),
+    (["--nodes", TRACKER, "--scenario", "sine"], "need a frame source"),
+    (["--nodes", "camera_replay," + TRACKER, "--scenario", "sine"], "rendered by weld_sim"),
+    (["--nodes", "weld_sim,camera_replay"], "one frame source at most"),
+    (["--bag", "x", "--mode", "closed-loop"], "--mode closed-loop"),
     (["--scenario", "sine", "--rate", "2"], "--rate 2"),
     (["--scenario", "sine", "--loop", "0"], "--loop"),
     (["--scenario", "sine", "--deployment", "single,servo_sim"], "--deployment"),
@@ -160,12 +162,13 @@ def test_the_graphs_conditions_read_each_nodes_typed_modes() -> None:
     assert topics.HEAD_POSITION in {e.topic for e in graph.endpoints("offset_command", modes)}
     with pytest.raises(KeyError, match="command.source"):
         graph.modes_of("offset_command", {"source": "path"})
-    replay = graph.modes_of("camera_replay", params["/camera_replay"])
-    assert replay.wall_clock and replay.closed_loop
+    assert graph.modes_of("weld_sim", params["/weld_sim"]).wall_clock
+    with pytest.raises(KeyError, match="lockstep"):
+        graph.modes_of("weld_sim", {"scenario": "sine"})
 
 
 def test_beside_a_cells_camera_the_tracker_runs_real_time_where_allowed() -> None:
-    """By default the cell's part (no camera_replay) runs SCHED_FIFO where the machine
+    """By default the cell's part (no frame source) runs SCHED_FIFO where the machine
     allows it; --no-realtime turns it off; a whole simulated graph runs normal unless
     asked."""
     from gap_tracking.realtime import realtime_refused
@@ -182,3 +185,21 @@ def test_beside_a_cells_camera_the_tracker_runs_real_time_where_allowed() -> Non
     if allowed:
         sched = {q.name: q.scheduling for q in plan(spec("--nodes", TRACKER), CFG).processes}
         assert sched[TRACKER.replace(",", "+")] == f"fifo:{RT_PRIORITY}"
+
+
+def test_a_bag_is_replayed_by_camera_replay_and_a_scenario_rendered_by_weld_sim() -> None:
+    """One frame source a run, chosen by what it sends; a layout of one's own names it by
+    either name, and a part of the graph says which the whole graph has (``--mode``)."""
+    bag = str(Path(__file__).parent)
+    layout = "servo_sim+camera_replay,gap_measurement,gap_estimator+offset_command"
+    for argv, source in ((["--bag", bag], "camera_replay"), (["--scenario", "sine"], "weld_sim")):
+        p = _plan(*argv, "--deployment", layout)
+        assert [q.name for q in p.processes if q.camera] == [f"servo_sim+{source}"]
+        assert {f"/{n}" for n in SOURCES} & set(p.params) == {f"/{source}"}
+        spec = spec_from_args(build_parser().parse_args(["launch", *argv]))
+        assert spec.source == source and spec.whole and spec.closed_loop == (source == "weld_sim")
+    robot = "gap_estimator,offset_command,servo_sim"
+    open_loop, on_head = _plan("--nodes", robot, "--mode", "replay"), _plan("--nodes", robot)
+    assert open_loop.params["/gap_estimator"]["use_head_position"] is False
+    assert on_head.params["/gap_estimator"]["use_head_position"] is True
+    assert "loop_count" not in _plan("--scenario", "sine", "--lockstep").params["/weld_sim"]

@@ -1,8 +1,8 @@
 """When the replay sends each frame: the replay's clock, without ROS.
 
-The ``camera_replay`` node owns publishers, timers and callbacks; this class
-owns every decision about time, so it can be tested frame by frame with the
-clock in the test's hands. Four ways of sending:
+The frame source nodes (``camera_replay``, ``weld_sim``) own publishers,
+timers and callbacks; this class owns every decision about time, so it can be
+tested frame by frame with the clock in the test's hands. Four ways of sending:
 
 * **paced** (a bag, ``rate`` > 0): frame k leaves ``k / (frame rate x rate)``
   after the first (the pace restarts from where it is after a pause); a

@@ -1,15 +1,15 @@
-"""Where the camera node's frames come from: a bag, or a weld simulated in closed loop.
+"""Where the frame source's frames come from: a bag, or a weld simulated in closed loop.
 
-The ``camera_replay`` node holds publishers, timers and readiness; the
-schedule (``camera.schedule``) decides when a frame goes out; a source
-decides what goes out. Two sources, ROS-free:
+The frame source nodes (``camera_replay``, ``weld_sim``) hold publishers,
+timers and readiness; the schedule (``camera.schedule``) decides when a frame
+goes out; a source decides what goes out. Two sources, ROS-free:
 
-* ``BagFrames`` (mode ``replay``): a rosbag2 bag's image and ground-truth
-  messages as stored (serialized CDR, never decoded), ``loop_count`` times
+* ``BagFrames`` (``camera_replay``, mode ``replay``): a rosbag2 bag's image
+  and ground-truth messages as stored (serialized CDR, never decoded), ``loop_count`` times
   with each further lap's stamps shifted on, from ``start_offset_s``, read
   into memory first when the bag is at most ``preload_mb``.
-* ``WeldFrames`` (mode ``closed_loop``): each frame rendered from the
-  scenario's seam minus the head position at its exposure
+* ``WeldFrames`` (``weld_sim``, mode ``closed_loop``): each frame rendered
+  from the scenario's seam minus the head position at its exposure
   (``camera.world.WeldWorld``), and the true deviation beside it, counted
   over every exposure (frames the camera's buffer dropped too) for beam on
   gap.

@@ -8,8 +8,8 @@ beam, mm) at frame k's exposure is
 
 and the frame is rendered for it. ``WeldWorld`` holds that formula and the
 renderer for both closed loops: the one stepped in one process
-(``gap_tracking.closed_loop``) and the one the camera node runs against the
-graph. The graph's renders each frame's background ahead of time
+(``gap_tracking.closed_loop``) and the one the ``weld_sim`` node runs against
+the graph. The graph's renders each frame's background ahead of time
 (``render_ahead``: everything the deviation cannot change), so once the head's
 position at an exposure is known only the rows the ridge and the keyhole
 reach are left; the pixels are the same either way, from the same seed.

@@ -3,10 +3,10 @@
 ``python -m gap_tracking.nodes.group NODE [NODE ...] --ros-args ...`` runs the
 named nodes together: what the launcher's deployment modes start (``cell``:
 measurement, estimator and command in one process, as beside a real camera
-driver and robot interface, and camera replay and servo sim in another;
+driver and robot interface, and the frame source and servo sim in another;
 ``single``: all five). Nodes of one process hand their messages to each
 other in the process (``common.local_bus``) and send them on DDS to the other
-processes. The exit code is the camera replay's when it is among them.
+processes. The exit code is the frame source's when it is among them.
 """
 
 from __future__ import annotations
@@ -19,11 +19,12 @@ from gap_tracking.nodes.gap_estimator import GapEstimatorNode
 from gap_tracking.nodes.gap_measurement import GapMeasurementNode
 from gap_tracking.nodes.offset_command import OffsetCommandNode
 from gap_tracking.nodes.servo_sim import ServoSimNode
+from gap_tracking.nodes.weld_sim import WeldSimNode
 
 NODE_CLASSES: dict[str, NodeFactory] = {
     "servo_sim": ServoSimNode, "offset_command": OffsetCommandNode,
     "gap_estimator": GapEstimatorNode, "gap_measurement": GapMeasurementNode,
-    "camera_replay": CameraReplayNode}
+    "weld_sim": WeldSimNode, "camera_replay": CameraReplayNode}
 
 
 def run_group(names: list[str], args: list[str] | None = None) -> int:

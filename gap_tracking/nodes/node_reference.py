@@ -3,8 +3,8 @@
 
 ``python -m gap_tracking.nodes.node_reference > docs/nodes.md`` writes it again; a test checks
 that the file is what this prints. Each node is built once, between its own rclpy init and
-shutdown, with the parameters of a closed-loop run where it needs a source (the replay renders a
-scenario's first frames; nothing is published).
+shutdown, with what it needs to start (the replay an empty bag, the weld simulation a
+scenario, whose first frames it renders; nothing is published).
 """
 
 from __future__ import annotations
@@ -26,11 +26,14 @@ from rclpy.node import Node
 from gap_tracking import graph, topics
 
 OUT_BAG = "OUT_BAG"  # the recorder's output: a fresh folder, removed after
+IN_BAG = "IN_BAG"  # the replay's input: an empty bag of frames, removed after
 # The nodes documented, in the order of a frame's trip, with their class and the
 # parameters they need to be built here.
 NODES: dict[str, tuple[str, str, dict[str, str]]] = {
     "camera_replay": ("gap_tracking.nodes.camera_replay", "CameraReplayNode",
-                      {"mode": "closed_loop", "scenario": "step", "lockstep": "true"}),
+                      {"bag": IN_BAG, "lockstep": "true"}),
+    "weld_sim": ("gap_tracking.nodes.weld_sim", "WeldSimNode",
+                 {"scenario": "step", "lockstep": "true"}),
     "gap_measurement": ("gap_tracking.nodes.gap_measurement", "GapMeasurementNode", {}),
     "gap_estimator": ("gap_tracking.nodes.gap_estimator", "GapEstimatorNode", {}),
     "offset_command": ("gap_tracking.nodes.offset_command", "OffsetCommandNode", {}),
@@ -39,8 +42,11 @@ NODES: dict[str, tuple[str, str, dict[str, str]]] = {
     "debug_image": ("gap_tracking.nodes.debug_image", "DebugImageNode", {}),
 }
 ROLES = {
-    "camera_replay": "Frames in: replays an IR bag, or renders a scenario where the "
-                     "simulated head is (closed loop).",
+    "camera_replay": "Frames in, open loop: replays an IR bag's frames at their stamps' "
+                     "pace (or in lock-step). A run has one frame source: this one or "
+                     "`weld_sim`.",
+    "weld_sim": "Frames in, closed loop: renders a scenario's weld where the simulated "
+                "head is, on the system clock as a cell runs (or in lock-step).",
     "gap_measurement": "One measurement per frame: the gap's deviation from the image "
                        "centre and its width.",
     "gap_estimator": "The particle filter with the BP compensation: the estimate, and the "
@@ -63,15 +69,22 @@ def describe(module: str, cls: str, params: dict[str, str]) -> list[dict[str, An
     description."""
     import importlib
     import tempfile
+    from gap_tracking.bagio import BagWriter
     scratch = tempfile.mkdtemp(prefix="gap_tracking_reference_")
-    params = {k: (f"{scratch}/bag" if v == OUT_BAG else v) for k, v in params.items()}
+    if IN_BAG in params.values():
+        with BagWriter(f"{scratch}/in", {topics.IMAGE: topics.IMAGE_TYPE}):
+            pass
+    params = {k: {OUT_BAG: f"{scratch}/bag", IN_BAG: f"{scratch}/in"}.get(v, v)
+              for k, v in params.items()}
     args = ["--ros-args"] + [a for k, v in params.items() for a in ("-p", f"{k}:={v}")]
     rclpy.init(args=args)
     try:
-        node: Node = getattr(importlib.import_module(module), cls)()
+        klass = getattr(importlib.import_module(module), cls)
+        node: Node = klass()
         names = sorted(node._parameters)  # noqa: SLF001 (rclpy has no public list of all)
         # What was set here to build the node is shown with its declared default.
-        declared = getattr(sys.modules[module], "PARAMETERS", {})
+        declared = klass.parameters() if hasattr(klass, "parameters") else \
+            getattr(sys.modules[module], "PARAMETERS", {})
         out = []
         for name, d in zip(names, node.describe_parameters(names)):
             value = declared[name][0] if name in params else node.get_parameter(name).value

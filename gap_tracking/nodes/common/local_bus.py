@@ -31,7 +31,7 @@ class LocalBus:
     has returned. A reader served in the process hears only the writers of its
     process on that topic. A callback is never re-entered: a message for a callback that is still
     running waits until the outermost delivery returns. Subscriptions created with
-    ``local=False`` always stay on DDS (the camera replay's: it paces itself on its
+    ``local=False`` always stay on DDS (the frame source's: it paces itself on its
     executor's timers).
 
     A process has one bus, made by ``run_nodes`` and handed to each node it builds;
