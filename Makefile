@@ -34,8 +34,12 @@ demo: setup $(BAGS)/paper_ramp
 	$(VENV)/bin/gap-tracking evaluate $(OUT)/paper_ramp_graph --from 501 --to 1000 \
 		--plot $(OUT)/paper_ramp_fig12_13.png
 
+# Everything, in two passes: what judges no wall-clock figure on two workers (pytest-xdist:
+# the cores, and the graph in lock-step), then the graph on the wall clock one test at a
+# time, on a machine nothing else of the suite loads.
 test: setup
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 -m "not graph or lockstep"
+	$(PY) -m pytest -q -m "graph and not lockstep"
 
 # The cores, the CLI and the launcher's plan: no graph launched, no test over a second or two.
 test-fast: setup

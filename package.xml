@@ -38,6 +38,7 @@
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-benchmark</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-pytest-xdist</test_depend>
   <test_depend>mcap-ros2-support</test_depend>
 
   <export>

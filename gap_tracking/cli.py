@@ -27,6 +27,17 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _positive_float(text: str) -> float:
+    """A number > 0 (argparse type): exit 2 naming the value otherwise."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = 0.0
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return value
+
+
 def _add_config(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, default=None, action="append",
                    help="parameter YAML overlaid on the default config/gap_tracking.yaml; "
@@ -258,6 +269,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeat", type=_positive_int, default=1, metavar="N",
                    help="--graph: run each deployment N times back to back and print each "
                         "run and the worst")
+    p.add_argument("--floor-s", type=_positive_float, default=5.0, metavar="S",
+                   help="--graph: how long the bare 1 kHz wake-up loop beside each run "
+                        "measures the machine's own floor (default 5 s: 5000 wake-ups)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
     _add_config(p)
     p.set_defaults(func=commands.cmd_bench)

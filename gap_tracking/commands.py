@@ -262,7 +262,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
             deployment_groups(args.deployment)
             modes = (args.deployment + (" --realtime" if args.realtime else ""),)
         graph = run_graph_bench(loops=args.loops, modes=modes, repeat=args.repeat,
-                                progress=not args.json)
+                                progress=not args.json, floor_s=args.floor_s)
         print(json.dumps(graph) if args.json else format_graph_bench(graph))
         return 0
     from gap_tracking.bench import format_bench, run_bench

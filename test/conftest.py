@@ -13,9 +13,22 @@ from typing import Any
 
 import pytest
 
-# Every test run talks on its own DDS domain, on this host only, so parallel
-# runs never hear each other. Set before anything imports rclpy.
-os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 100)
+# Every test run talks on DDS domains of its own, on this host only, so parallel runs
+# never hear each other: each xdist worker (``make test`` runs the cores on two) takes
+# its own share of the domains 10-99, each run a place in it by its pid. Set before
+# anything imports rclpy.
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw") or 0)
+_SPAN = 90 // max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+_DOMAIN = [os.getpid() % _SPAN]
+
+
+def fresh_domain() -> int:
+    """A fresh ROS_DOMAIN_ID for each graph in this test run (this worker's share)."""
+    _DOMAIN[0] = (_DOMAIN[0] + 1) % _SPAN
+    return 10 + _WORKER * _SPAN + _DOMAIN[0]
+
+
+os.environ["ROS_DOMAIN_ID"] = str(fresh_domain())
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 from gap_tracking.camera.scenarios import get_scenario  # noqa: E402
@@ -27,15 +40,6 @@ CLI = [sys.executable, "-m", "gap_tracking.cli"]
 # The probes: plain rclpy scripts run beside the nodes under test (probes/probe_lib.py: what
 # they share).
 PROBES = REPO / "test" / "probes"
-
-
-_DOMAIN = [10 + os.getpid() % 80]
-
-
-def fresh_domain() -> int:
-    """A fresh ROS_DOMAIN_ID for each graph in this test run."""
-    _DOMAIN[0] = 10 + (_DOMAIN[0] - 9) % 90
-    return _DOMAIN[0]
 
 
 def procs_on(domain: int) -> list[int]:

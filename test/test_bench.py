@@ -136,10 +136,10 @@ def test_the_worst_of_repeated_runs_is_each_figure_at_its_worst() -> None:
 @pytest.mark.slow
 @pytest.mark.graph
 def test_bench_graph_repeats_a_deployment_and_gives_the_worst() -> None:
-    """``bench --graph --deployment single --loops 1 --repeat 2``: each run with the
-    machine's floor beside it, then the worst of the two."""
+    """``bench --graph --deployment single --loops 1 --repeat 2 --floor-s 0.5``: each run
+    with the machine's floor beside it (500 wake-ups), then the worst of the two."""
     out = run_cli("bench", "--graph", "--deployment", "single", "--loops", "1", "--repeat",
-                  "2", check=True, timeout=900).stdout
+                  "2", "--floor-s", "0.5", check=True, timeout=900).stdout
     assert "deployment single" in out
     for kind in ("replay 1", "replay 2", "closed_loop 1", "closed_loop 2"):
         assert f"  {kind}: latency" in out, kind

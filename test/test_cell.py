@@ -43,6 +43,7 @@ def _until_active(launch: subprocess.Popen) -> list[str]:
     return seen
 
 
+@pytest.mark.lockstep
 def test_two_graphs_on_one_domain_under_two_namespaces_do_not_cross(
         scenario_bag: BagFactory, tmp_path: Path, processes: Processes) -> None:
     """Two lock-step replays of different bags at once, one DDS domain, two namespaces:
@@ -115,6 +116,7 @@ def test_the_cells_part_of_the_graph_runs_beside_a_camera_and_a_robot_until_stop
     assert any(n.startswith("cell3/gap_measurement: ") for n in got["names"])
 
 
+@pytest.mark.lockstep
 @pytest.mark.parametrize("args, expected", [
     (["--nodes", "gap_measurement,teleport"], "--nodes 'gap_measurement,teleport'"),
     (["--nodes", "gap_estimator", "--bag", "x"], "need a frame source in --nodes"),

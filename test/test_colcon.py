@@ -9,6 +9,8 @@ import pytest
 
 from conftest import PROBES, Processes, domain_env
 
+pytestmark = pytest.mark.graph  # a build, then nodes started from it
+
 REPO = Path(__file__).resolve().parent.parent
 COLCON = Path(sys.executable).parent / "colcon"
 

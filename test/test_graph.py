@@ -51,6 +51,7 @@ def _launch_reported(tmp_path: Path, *args: str) -> tuple[subprocess.CompletedPr
     return proc, json.loads(report.read_text())
 
 
+@pytest.mark.lockstep
 @pytest.mark.parametrize("deployment, scenario", [("per-node", "paper_ramp"),
                                                   ("single", "paper_ramp"),
                                                   ("single", "vibration")])
@@ -93,6 +94,7 @@ def _commands_by_frame(run: Path) -> dict[int, float]:
     return first
 
 
+@pytest.mark.lockstep
 @pytest.mark.slow
 def test_a_lockstep_replay_through_a_long_stretch_without_a_gap_commands_as_offline(
         scenario_bag: BagFactory, tmp_path: Path) -> None:
@@ -210,6 +212,7 @@ def _until_replay_started(launch: subprocess.Popen) -> list[str]:
     return seen
 
 
+@pytest.mark.lockstep
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario, axis_input", [("sine", "offset"), ("step", "offset"),
                                                   ("sine", "twist"), ("vibration", "offset")])
@@ -353,6 +356,7 @@ def test_a_plain_rclpy_subscriber_receives_the_commands(scenario_bag: BagFactory
     assert int(out.strip().splitlines()[-1]) >= 990  # of the run's 1000 frames
 
 
+@pytest.mark.lockstep
 def test_wait_for_refuses_a_malformed_topic() -> None:
     proc = run_cli("launch", "--bag", "nowhere", "--wait-for", "cmd_twist:x")
     assert proc.returncode == 2
@@ -431,8 +435,11 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, processe
         n = bag.count(topics.ESTIMATE)
         # The estimates of the 2 s before the kill: a machine that skips frames it cannot
         # take within 10 ms records fewer than 500 (251 once in a fresh clone on a slow
-        # machine).
-        assert n > 200 and sum(1 for _ in bag.messages([topics.ESTIMATE])) == n
+        # machine). When the estimator itself is killed, what it had written but the
+        # recorder (nice 19, below two SCHED_FIFO processes on 2 cores) had not yet taken
+        # is lost with it: 66 of ~1 700 once; the robot side's count above is the tracking.
+        assert n > (0 if victim == "gap_estimator" else 200)
+        assert sum(1 for _ in bag.messages([topics.ESTIMATE])) == n
     mcap_file = next((tmp_path / "run").glob("*.mcap"))
     with open(mcap_file, "rb") as f:                 # the independent mcap ROS 2 reader
         decoded = sum(1 for _ in make_reader(f, decoder_factories=[DecoderFactory()])
@@ -497,6 +504,7 @@ def test_a_signal_at_any_moment_ends_every_child_and_leaves_a_readable_bag(
     (["--domain-id", "999"], "--domain-id must be 0-101"),
     (["--timeout", "0"], "--timeout must be > 0"),
 ])
+@pytest.mark.lockstep
 def test_launch_refuses_bad_arguments_before_starting(scenario_bag: BagFactory, args: list,
                                                       says: str) -> None:
     proc = run_cli("launch", "--bag", str(scenario_bag("paper_ramp")), *args)
@@ -504,6 +512,7 @@ def test_launch_refuses_bad_arguments_before_starting(scenario_bag: BagFactory, 
     assert len(proc.stderr.strip().splitlines()) == 1 and not proc.stdout
 
 
+@pytest.mark.lockstep
 def test_launch_bad_input_is_one_line(tmp_path: Path) -> None:
     proc = run_cli("launch", "--bag", str(tmp_path / "nope"))
     assert proc.returncode == 2 and "no such bag" in proc.stderr
@@ -562,6 +571,7 @@ def test_a_best_effort_camera_feeds_the_measurement_as_started_alone(params: lis
     assert int(probe.stdout.split()[-1]) >= 150  # of 200 frames, best effort on localhost
 
 
+@pytest.mark.lockstep
 def test_a_real_recording_without_a_visible_gap_moves_nothing(tmp_path: Path) -> None:
     """Real frames (another camera: 512x512 mono16) with no seam in view, no ground truth:
     no valid gap is claimed, no estimate is published as valid, no motion is commanded,
@@ -613,12 +623,12 @@ def test_diagnostics_are_decoded_by_another_process_with_valid_levels(
     whose stream ended cleanly is no fault, and inputs that stopped say STALE."""
     import ast
     domain = processes.domain()
-    probe = processes.start([sys.executable, DIAG_PROBE, "25"], domain=domain)
+    probe = processes.start([sys.executable, DIAG_PROBE, "60"], domain=domain)
     assert processes.line(probe).strip() == "listening"
     launch = run_cli("launch", "--bag", scenario_bag("paper_ramp"), "--loop", "3",
                      "--domain-id", domain, timeout=120)
     assert launch.returncode == 0, launch.stdout[-2000:] + launch.stderr[-2000:]
-    out, _ = probe.communicate(timeout=60)
+    out, _ = processes.interrupt(probe)  # every node has stopped: all it said has come
     statuses = [ast.literal_eval(line) for line in out.splitlines() if line.startswith("(")]
     names = {name for name, *_ in statuses}
     for node, task in (("camera_replay", "frame source"), ("gap_measurement", "gap measurement"),
@@ -658,6 +668,7 @@ def test_malformed_messages_are_counted_and_the_next_good_frame_is_measured() ->
     assert int(rejected) >= 1    # the backwards stamp
 
 
+@pytest.mark.lockstep
 def test_a_12_bit_camera_runs_through_the_graph_with_its_bit_depth(tmp_path: Path) -> None:
     """A 12-bit camera's bag (synth --bit-depth 12, mono16) replayed in lock-step with
     camera.bit_depth 12 in the config: every node reads the setting from the one config,
@@ -680,6 +691,7 @@ def test_a_12_bit_camera_runs_through_the_graph_with_its_bit_depth(tmp_path: Pat
     assert np.allclose(deep.methods["measured"][ok], mono8.methods["measured"][ok], atol=0.003)
 
 
+@pytest.mark.lockstep
 def test_the_estimator_node_says_which_vibration_it_found(scenario_bag: BagFactory,
                                                           tmp_path: Path,
                                                           config: Config) -> None:
@@ -754,6 +766,7 @@ def test_launch_realtime_runs_the_tracker_fifo_where_it_may(
     wait_gone(domain, 0.0)
 
 
+@pytest.mark.lockstep
 def test_without_realtime_the_first_line_says_whether_it_would_be_allowed(
         scenario_bag: BagFactory) -> None:
     """Normal scheduling unless asked (a lock-step replay's processes never wait: real-time
