@@ -37,9 +37,12 @@ demo: setup $(BAGS)/paper_ramp
 # Everything, in two passes: what judges no wall-clock figure on two workers (pytest-xdist:
 # the cores, and the graph in lock-step), then the graph on the wall clock one test at a
 # time, on a machine nothing else of the suite loads.
+# Both passes run whatever the first gave; make fails if either did.
 test: setup
-	$(PY) -m pytest -q -n 2 -m "not graph or lockstep"
-	$(PY) -m pytest -q -m "graph and not lockstep"
+	@rc=0; \
+	$(PY) -m pytest -q -n 2 -m "not graph or lockstep" || rc=$$?; \
+	$(PY) -m pytest -q -m "graph and not lockstep" || rc=$$?; \
+	exit $$rc
 
 # The cores, the CLI and the launcher's plan: no graph launched, no test over a second or two.
 test-fast: setup

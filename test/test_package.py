@@ -7,6 +7,8 @@ import importlib.metadata
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parent.parent
 
 
@@ -61,7 +63,8 @@ def test_no_ros_package_is_declared_that_nothing_imports() -> None:
 # `rosdep install` for every user.
 ROSDEP_KEYS_FOR_NOBLE = {"python3-numpy", "python3-opencv", "python3-yaml", "python3-tqdm",
                          "python3-matplotlib", "python3-pytest", "python3-pytest-benchmark",
-                         "python3-pytest-timeout", "mcap-ros2-support"}
+                         "python3-pytest-timeout", "mcap-ros2-support",
+                         "python3-pytest-xdist"}  # ubuntu: every release (at 8468e88ccd)
 
 
 def test_every_python_rosdep_key_has_a_rule_for_jazzys_platform() -> None:
@@ -77,3 +80,25 @@ def test_every_library_without_a_rosdep_key_is_an_install_requirement() -> None:
     setup = (REPO / "setup.py").read_text()
     for dist in ("numba", "torch", "rosbags", "mcap"):
         assert f'"{dist}>=' in setup, dist
+
+
+@pytest.mark.slow
+def test_make_tests_two_passes_run_every_test_exactly_once() -> None:
+    """``make test`` runs the suite in two passes chosen by marker (the lock-step ones on
+    two workers, the wall-clock ones alone): together they collect every test, and none
+    twice."""
+    import re
+    import subprocess
+    import sys
+    recipe = (REPO / "Makefile").read_text().split("\ntest: setup\n", 1)[1].split("\n\n")[0]
+    passes = re.findall(r'pytest -q (?:-n \d+ )?-m "([^"]+)"', recipe)
+    assert len(passes) == 2, recipe
+
+    def collected(*marks: str) -> set[str]:
+        out = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q",
+                              "-p", "no:cacheprovider", *marks], cwd=REPO, text=True,
+                             capture_output=True, check=True).stdout
+        return {line for line in out.splitlines() if "::" in line}
+    first, second = (collected("-m", m) for m in passes)
+    assert first and second and not first & second
+    assert first | second == collected()
