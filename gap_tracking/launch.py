@@ -327,8 +327,7 @@ def spec_from_args(args: Any) -> RunSpec:
         raise GapTrackingError(f"--rate {args.rate:g}: the closed loop on the wall clock runs "
                                "at rate 1; add --lockstep for another rate")
     mode = None if args.mode is None else args.mode.replace("-", "_")
-    deployment_groups(args.deployment, RunSpec(nodes=nodes, mode=mode).graph_source)
-    return RunSpec(
+    spec = RunSpec(
         nodes=nodes, deployment=args.deployment, bag=args.bag, scenario=args.scenario,
         mode=mode, rate=args.rate,
         loop=args.loop, lockstep=bool(args.lockstep), config=args.config,
@@ -343,6 +342,8 @@ def spec_from_args(args: Any) -> RunSpec:
         verbose=bool(args.verbose), timeout_s=args.timeout,
         report=getattr(args, "report", None),
         domain_id=args.domain_id, discovery=args.discovery, static_peers=args.static_peers)
+    deployment_groups(spec.deployment, spec.graph_source)  # a bad layout, by name
+    return spec
 
 
 def check_inputs(spec: RunSpec) -> None:

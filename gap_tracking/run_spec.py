@@ -38,6 +38,12 @@ DEPLOYMENTS = {
 NAMESPACE_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
 
 
+def source_for(scenario: str | None) -> str:
+    """The frame source that sends a run's frames: weld_sim renders a scenario,
+    camera_replay replays a bag."""
+    return "weld_sim" if scenario is not None else "camera_replay"
+
+
 def whole_graph(source: str) -> tuple[str, ...]:
     """Every node of a run with the frame source ``source``, in NODES order."""
     return tuple(n for n in NODES if n not in SOURCES or n == source)
@@ -81,8 +87,7 @@ class RunSpec:
 
     def __post_init__(self) -> None:
         if self.nodes is None:
-            object.__setattr__(self, "nodes", whole_graph(
-                "weld_sim" if self.scenario is not None else "camera_replay"))
+            object.__setattr__(self, "nodes", whole_graph(source_for(self.scenario)))
 
     @property
     def source(self) -> str | None:
@@ -191,7 +196,7 @@ def parse_wait_for(item: str) -> tuple[str, int]:
 def nodes_and_source(args: Any) -> tuple[tuple[str, ...], str | None]:
     """The nodes ``--nodes`` asks for and the frame source among them (None: a cell's
     camera): ``camera_replay`` for ``--bag``, ``weld_sim`` for ``--scenario``."""
-    source = "weld_sim" if args.scenario is not None else "camera_replay"
+    source = source_for(args.scenario)
     nodes = select_nodes(args.nodes, source)
     given = next((n for n in nodes if n in SOURCES), None)
     if given is None:

@@ -35,10 +35,15 @@ def run_group(names: list[str], args: list[str] | None = None) -> int:
     return run_nodes([NODE_CLASSES[n] for n in names], args)
 
 
+def named(args: list[str] | None) -> list[str]:
+    """The arguments before ``--ros-args`` (``sys.argv``'s for None)."""
+    argv = sys.argv[1:] if args is None else args
+    return argv[:argv.index("--ros-args")] if "--ros-args" in argv else list(argv)
+
+
 def main(args: list[str] | None = None) -> int:
     """Run the nodes named before ``--ros-args``."""
-    argv = sys.argv[1:] if args is None else args
-    names = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
+    names = named(args)
     try:
         return run_group(list(names), args)
     except ConfigError as exc:
