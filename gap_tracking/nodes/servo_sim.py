@@ -79,14 +79,14 @@ class ServoSimNode(GapTrackingNode, Node):
         A command that repeats the last one (a held setpoint, a zero velocity: what a
         command node sends while it holds the head at the end of a stream) is state
         that keeps coming, not work to finish before stopping: a stopped process drains
-        once the commands change nothing, not only once they cease."""
+        once the commands change nothing, not only once they cease. It is input all the
+        same: an axis held by its commands is not one whose commands stopped."""
         msg = self.diag.read(self._decode, raw, work=False)
         if msg is None:
             return
         t, _, value = msg
-        if value != self._last_value:
-            self.diag.received()
-            self._last_value = value
+        self.diag.received(work=value != self._last_value)
+        self._last_value = value
         if self.system_clock:
             self._command((self.now_ns() - self.origin_ns) / NS, value / MM)
             self.diag.count("commands")

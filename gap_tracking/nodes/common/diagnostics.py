@@ -51,7 +51,7 @@ class Diagnostics:
         self._stage: list[float] = []  # the node's own compute time per message (s)
         self._run_stage = array("d")  # ... every sample of the run, for stage_summary()
         self._said_s: dict[str, float] = {}  # say(): when each key was last logged
-        self.last_input_s = time.monotonic()
+        self.last_input_s = self.last_work_s = time.monotonic()
         self._had_input = False
         node.create_timer(period_s, self.publish)
 
@@ -59,14 +59,17 @@ class Diagnostics:
         """Add n to a counter."""
         self.counts[key] = self.counts.get(key, 0) + n
 
-    def received(self) -> None:
-        """Note that an input message came (for ``quiet`` and the no-input warning)."""
+    def received(self, work: bool = True) -> None:
+        """Note that an input message came (for the no-input warning); ``work``: one to
+        finish before stopping (for ``quiet``), not a repeat of the same state."""
         self.last_input_s = time.monotonic()
         self._had_input = True
+        if work:
+            self.last_work_s = self.last_input_s
 
     def quiet(self, seconds: float) -> bool:
-        """No input message for ``seconds``."""
-        return time.monotonic() - self.last_input_s > seconds
+        """No input message that was work for ``seconds``."""
+        return time.monotonic() - self.last_work_s > seconds
 
     def read(self, reader: Callable[[bytes], T], raw: bytes, work: bool = True) -> T | None:
         """``reader(raw)``, or None after counting a malformed message (the node goes on).
@@ -138,7 +141,7 @@ class Diagnostics:
         now = time.monotonic()
         dt = max(now - self._last_s, 1e-9)
         level, message = self.level, self.message
-        quiet = self._had_input and self.quiet(self.stale_s)
+        quiet = self._had_input and now - self.last_input_s > self.stale_s
         if quiet:
             level = max(level, DiagnosticStatus.WARN)
             message = f"no input for {now - self.last_input_s:.1f} s; {message}"
