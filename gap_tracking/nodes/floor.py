@@ -15,7 +15,7 @@ import rclpy
 from geometry_msgs.msg import PointStamped
 
 from gap_tracking import wire
-from gap_tracking.nodes.common.process import make_executor
+from gap_tracking.nodes.common.middleware import make_executor
 from gap_tracking.nodes.common.qos import STREAM_QOS
 
 

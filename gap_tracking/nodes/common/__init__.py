@@ -8,6 +8,7 @@
 - ``local_bus``: delivery between the nodes of one process;
 - ``readiness``: DDS matches counted before the replay starts;
 - ``lifecycle``: the managed tracker nodes' transitions;
+- ``middleware``: the executor, and the Fast DDS profile a node process starts with;
 - ``process``: a node process, from start to drain and exit code;
 - ``report``: each node's end-of-run figures, written for the launcher.
 """

@@ -16,35 +16,11 @@ from rclpy.executors import ExternalShutdownException
 from gap_tracking.errors import GapTrackingError
 from gap_tracking.nodes.common.diagnostics import Diagnostics
 from gap_tracking.nodes.common.local_bus import LocalBus
+from gap_tracking.nodes.common.middleware import (ack_wait_s, make_executor, spin,
+                                                  use_package_profile)
 from gap_tracking.realtime import SCHED_ENV, TailAccount, apply_scheduling
 from gap_tracking.nodes.common.report import write_reports
 from gap_tracking.run_plan import REPORT_ENV
-
-
-def make_executor() -> Any:
-    """The executor of a node process: rclpy's EventsExecutor by default.
-
-    Measured here on the whole graph at 1000 frames/s (docs/benchmarks.md):
-    the SingleThreadedExecutor's per-callback cost made the graph fall
-    behind and drop frames; the EventsExecutor keeps up.
-    ``GAP_TRACKING_EXECUTOR=single`` picks the SingleThreadedExecutor.
-    """
-    if os.environ.get("GAP_TRACKING_EXECUTOR", "events") == "single":
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
-    from rclpy.experimental import EventsExecutor
-    return EventsExecutor()
-
-
-def spin(executor: Any, stop: Callable[[], bool] = lambda: False) -> None:
-    """Spin until the context shuts down (or ``stop()`` says so).
-
-    A loop of ``spin_once`` rather than ``spin()``: the EventsExecutor of the
-    Jazzy wheels never dispatches anything from ``spin()`` (a bare timer
-    never fires), while ``spin_once`` works; the loop is the same for both executors.
-    """
-    while rclpy.ok() and not stop():
-        executor.spin_once(timeout_sec=0.1)
 
 
 INTRA_PROCESS_ENV = "GAP_TRACKING_INTRA_PROCESS"  # "0": every message through DDS
@@ -121,16 +97,15 @@ def run_nodes(factories: Sequence[NodeFactory], args: list[str] | None = None) -
     The process owns one ``LocalBus`` and hands it to each node it builds; with more
     than one node (and ``GAP_TRACKING_INTRA_PROCESS`` not "0") their topics are served
     in the process. A parameter rclpy refuses, or one of the package's own errors while
-    constructing (a parameter out of range, a bad bag), logs one line and exits
-    with code 2. SIGINT, SIGTERM or a node's ``request_stop()`` end the spin
-    gracefully: each node's ``on_stop()`` (if any) runs, then the executor
-    goes on until every node is ``drained`` (at most ``DRAIN_MAX_S``), so
-    what upstream had already sent is still measured, filtered, commanded
-    and recorded. The launcher stops upstream first, so nothing new comes.
-    """
+    constructing (a parameter out of range, a bad bag), logs one line and exits with
+    code 2. SIGINT, SIGTERM or a node's ``request_stop()`` end the spin gracefully: each
+    node's ``on_stop()`` (if any) runs, then the executor goes on until every node is
+    ``drained`` (at most ``DRAIN_MAX_S``): what upstream had sent is still measured,
+    filtered, commanded and recorded. Fast DDS starts with ``middleware.PROFILE`` if unset."""
     import signal
     from rclpy.signals import SignalHandlerOptions
     apply_scheduling(os.environ.get(SCHED_ENV, ""))  # before rclpy starts its threads
+    use_package_profile()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = [False]  # a signal or a node's request_stop(); read between callbacks
     for s in (signal.SIGINT, signal.SIGTERM):
@@ -191,9 +166,9 @@ def _spin_drain_and_report(executor: Any, nodes: list[Any], stop: Callable[[], b
     if nodes:
         nodes[0].get_logger().info(f"{'+'.join(n.get_name() for n in nodes)}: "
                                    f"{tail.line()}")
-    # A reliable writer that goes away takes what its readers have not yet
-    # acknowledged with it (a lagging recorder lost the last 100 ms of frames):
-    # wait until every message sent has reached every matched reader.
-    for n in nodes:
-        for pub in n.publishers:
-            pub.wait_for_all_acked(Duration(seconds=max(deadline - time.monotonic(), 1.0)))
+    # A reliable writer that goes away takes what its readers have not yet acknowledged
+    # with it (a lagging recorder lost the last 100 ms of frames): wait until every
+    # message sent has reached every matched reader, for a bounded time (ack_wait_s).
+    deadline = time.monotonic() + ack_wait_s()
+    for pub in [pub for n in nodes for pub in n.publishers]:
+        pub.wait_for_all_acked(Duration(seconds=max(deadline - time.monotonic(), 0.05)))

@@ -1,0 +1,19 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!-- gap_tracking's Fast DDS defaults, used by its node processes when no Fast DDS
+     profile of your own is set (FASTRTPS_DEFAULT_PROFILES_FILE,
+     FASTDDS_DEFAULT_PROFILES_FILE or DEFAULT_FASTRTPS_PROFILES.xml in the working
+     directory). ROS QoS (reliability, history, depth, durability) still comes from
+     the nodes; this file sets only what ROS has no QoS for. -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <data_writer profile_name="gap_tracking_writer" is_default_profile="true">
+    <times>
+      <!-- A reliable reader acknowledges on a heartbeat. Fast DDS sends one every
+           3 s by default, so a node that waits at its stop until its last messages
+           are acknowledged waited up to 3 s; every 50 ms it waits at most that. -->
+      <heartbeatPeriod>
+        <sec>0</sec>
+        <nanosec>50000000</nanosec>
+      </heartbeatPeriod>
+    </times>
+  </data_writer>
+</profiles>
