@@ -36,7 +36,8 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.mark.slow
 def test_colcon_build_installs_console_scripts(workspace: Path) -> None:
-    """Every executable, the config and launch files, the ament index marker."""
+    """Every executable, the config and launch files, the ament index marker, the nodes'
+    Fast DDS profile."""
     tmp_path = workspace
     lib = tmp_path / "install" / "gap_tracking" / "lib" / "gap_tracking"
     for script in ("gap-tracking", "camera_replay", "weld_sim", "gap_measurement",
@@ -50,6 +51,9 @@ def test_colcon_build_installs_console_scripts(workspace: Path) -> None:
     marker = tmp_path / "install" / "gap_tracking" / "share" / "ament_index" / \
         "resource_index" / "packages" / "gap_tracking"
     assert marker.is_file()
+    profiles = list((tmp_path / "install" / "gap_tracking" / "lib").glob(
+        "python3*/site-packages/gap_tracking/nodes/common/fastdds.xml"))
+    assert profiles, "the nodes' Fast DDS profile is not installed"
 
 
 NAMES_PROBE = str(PROBES / "colcon_names.py")

@@ -20,7 +20,8 @@ def use_package_profile(env: MutableMapping[str, str] = os.environ,
     messages are acknowledged is short) unless another middleware is chosen or a Fast DDS
     profile of the user's own is set; whether it did. Before ``rclpy.init``."""
     rmw = env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
-    if not rmw.startswith("rmw_fastrtps") or any(env.get(name) for name in PROFILE_ENVS):
+    if not rmw.startswith("rmw_fastrtps") or any(env.get(name) for name in PROFILE_ENVS) \
+            or not PROFILE.is_file():
         return False
     if ((cwd or Path.cwd()) / CWD_PROFILE).is_file():
         return False
