@@ -53,8 +53,6 @@ from gap_tracking.run_spec import (NODES, RunSpec, check_namespace, deployment_g
 
 DEFAULT_TIMEOUT_S = 600.0  # a whole graph's run; a part of a cell's graph runs until stopped
 STOP_GRACE_S = 15.0  # > the nodes' own drain limit (common.process.DRAIN_MAX_S)
-DRAIN_S = 0.5
-RECORDER_DRAIN_S = 0.5
 RECORDER_GRACE_S = 20.0
 MAX_DOMAIN_ID = 101  # the ROS 2 domain ids whose DDS ports are valid on Linux
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -176,17 +174,15 @@ class Launcher:
                 child.proc.wait()
 
     def stop_all(self) -> None:
-        """Upstream first (the camera), the recorder last."""
+        """Upstream first (the camera), each once the one before has exited: a process
+        that stops works off what it had been sent, and its writers wait until what they
+        sent is acknowledged, so the next one has it. The recorder last: it records what
+        is queued, then closes the bag."""
         def upstream_first(c: Child) -> tuple[bool, int]:
             nodes = [n for n in c.name.split("+") if n in NODES]
             return c.name == "recorder", -max(map(NODES.index, nodes), default=len(NODES))
-        order = sorted(self.children, key=upstream_first)
-        for child in order:
-            if child.name == "recorder":
-                time.sleep(RECORDER_DRAIN_S)  # messages still in flight reach the bag
-                self.stop(child, RECORDER_GRACE_S)  # it records what is queued, then closes
-            else:
-                self.stop(child)
+        for child in sorted(self.children, key=upstream_first):
+            self.stop(child, RECORDER_GRACE_S if child.name == "recorder" else STOP_GRACE_S)
 
     # ------------------------------------------------------------------ run
     def run(self, first_line: str = "") -> int:
@@ -287,8 +283,7 @@ class Launcher:
                 if rc != 0:
                     self.failed = camera.name
                     return 1
-                time.sleep(DRAIN_S)  # let the last frames pass through
-                return 0
+                return 0  # its last frames were acknowledged: the others have them
             if time.monotonic() > deadline:
                 print(f"launch: timeout after {timeout:.0f} s", file=sys.stderr)
                 self.failed = camera.name

@@ -15,7 +15,7 @@ pause and step, and the end are the frame source's (``frame_source``).
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, Iterator
 
 from gap_tracking.camera.sources import BagFrames
 from gap_tracking.graph import ReplayModes
@@ -44,10 +44,9 @@ class CameraReplayNode(FrameSourceNode):
         """Lock-step or paced."""
         return ReplayModes(self.lockstep)
 
-    def open_source(self) -> None:
-        """Open the bag (and read it into memory) before the clock starts."""
-        assert self._frames is not None
-        next(self._frames)
+    def open_source(self, frames: Iterator[int]) -> None:
+        """Open the bag (and read it into memory) while the graph matches."""
+        next(frames)
 
     def start_ticker(self) -> None:
         """Paced (or, at rate 0, unpaced): a timer at the frames' pace."""

@@ -155,6 +155,7 @@ class FrameSourceNode(GapTrackingNode, Node):
         # arrival releases the next frame (lock-step).
         self._deadline = time.monotonic() + float(p["wait_timeout_s"])
         self._startup = self.create_timer(0.05, self.on_startup)
+        self._opened: Iterator[int] | None = None  # the frames, before the first is sent
         self._ticker: Any = None
         self._progress: Any = None
 
@@ -176,12 +177,16 @@ class FrameSourceNode(GapTrackingNode, Node):
         """Start sending without lock-step: set ``self._ticker``."""
         raise NotImplementedError
 
-    def open_source(self) -> None:
-        """Called before the first frame, inside the start's error handling."""
+    def open_source(self, frames: Iterator[int]) -> None:
+        """Called with the frames to send before the graph is matched, inside the start's
+        error handling (a GapTrackingError ends the node with code 2)."""
 
     # ----------------------------------------------------------- callbacks
     def on_startup(self) -> None:
-        """Wait until the graph is matched (wait_topics, wait_ready, own writers), then start."""
+        """Open the source (a bag read into memory while the graph matches), wait until
+        the graph is matched (wait_topics, wait_ready, own writers), then start."""
+        if self._opened is None and not self._open():
+            return
         missing = self.gate.missing()
         if missing and time.monotonic() < self._deadline:
             return
@@ -192,16 +197,22 @@ class FrameSourceNode(GapTrackingNode, Node):
             return
         self._startup = self.create_timer(SETTLE_S, self._begin)
 
-    def _begin(self) -> None:
-        self._startup.cancel()
+    def _open(self) -> bool:
+        """The frames made ready to send; False (and the end, code 2) if they cannot be."""
         try:
             self._total = self.source.count()
-            self._frames = self.source.frames(self.schedule, self.out)
-            self.open_source()
+            self._opened = self.source.frames(self.schedule, self.out)
+            self.open_source(self._opened)
         except GapTrackingError as exc:
+            self._startup.cancel()
             self.get_logger().error(f"replay stopped: {exc}")
             self._finish(2)
-            return
+            return False
+        return True
+
+    def _begin(self) -> None:
+        self._startup.cancel()
+        self._frames = self._opened
         self.get_logger().info(f"replay started: {self._total} frames, {self.NAME}, "
                                f"rate {self.schedule.rate:g}, lockstep {self.lockstep}")
         self._t0, self._started_unix_s = time.monotonic(), time.time()

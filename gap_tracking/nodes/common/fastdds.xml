@@ -5,6 +5,22 @@
      directory). ROS QoS (reliability, history, depth, durability) still comes from
      the nodes; this file sets only what ROS has no QoS for. -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <participant profile_name="gap_tracking_participant" is_default_profile="true">
+    <rtps>
+      <builtin>
+        <discovery_config>
+          <!-- A participant that starts announces itself at once, but learns of those
+               already running only when they announce themselves again: every 3 s by
+               default, so a node started beside a running graph waited up to 3 s for its
+               matches; every 250 ms it waits at most that (a few hundred bytes each). -->
+          <leaseAnnouncement>
+            <sec>0</sec>
+            <nanosec>250000000</nanosec>
+          </leaseAnnouncement>
+        </discovery_config>
+      </builtin>
+    </rtps>
+  </participant>
   <data_writer profile_name="gap_tracking_writer" is_default_profile="true">
     <times>
       <!-- A reliable reader acknowledges on a heartbeat. Fast DDS sends one every
