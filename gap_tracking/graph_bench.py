@@ -235,7 +235,7 @@ def worst_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 def bench_messaging_floor(seconds: float = 5.0) -> dict[str, float]:
     """What one message a millisecond costs here, apart from any work: a publisher and a
-    subscriber process, 1000 messages/s between them; each one's CPU share of a core."""
+    subscriber process, 1000 messages/s; each one's CPU share of a core (its last line)."""
     env = {**os.environ, "ROS_DOMAIN_ID": str(random.randint(1, 101)),
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
 
@@ -247,7 +247,7 @@ def bench_messaging_floor(seconds: float = 5.0) -> dict[str, float]:
     pub = start("pub", seconds)
     out = {}
     for proc in (pub, sub):
-        role, share, taken = proc.communicate(timeout=seconds + 30)[0].split()
+        role, share, taken = proc.communicate(timeout=seconds + 30)[0].splitlines()[-1].split()
         out[f"{role}_cpu_share"] = float(share)
         if role == "sub":
             out["taken"] = int(taken)

@@ -49,7 +49,7 @@ def _create_a_publisher(profile: Path) -> str:
 def test_fast_dds_takes_the_package_profile_without_an_error(tmp_path: Path) -> None:
     assert "XMLPARSER" not in _create_a_publisher(PROFILE)
     bad = tmp_path / "bad.xml"  # the check can fail: a value Fast DDS refuses
-    bad.write_text(WRITER.replace("<nanosec>50000000</nanosec>", "<nanosec>soon</nanosec>"))
+    bad.write_text(WRITER.replace("<nanosec>200000000</nanosec>", "<nanosec>soon</nanosec>"))
     assert "XMLPARSER" in _create_a_publisher(bad)
 
 
@@ -58,7 +58,7 @@ def test_a_reader_acknowledges_each_message_within_a_fraction_of_a_second(
         processes: Processes) -> None:
     """Five messages, each waited for until acknowledged: each wait is one heartbeat
     period, 3.00 s with Fast DDS's default (measured with a profile of one's own that sets
-    none), 0.05 s with the package's."""
+    none), 0.20 s with the package's."""
     domain = processes.domain()
     reader = processes.start([sys.executable, PROBES / "acks.py", "reader"], domain=domain)
     assert processes.line(reader).strip() == "listening"

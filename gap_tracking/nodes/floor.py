@@ -15,14 +15,16 @@ import rclpy
 from geometry_msgs.msg import PointStamped
 
 from gap_tracking import wire
-from gap_tracking.nodes.common.middleware import make_executor
+from gap_tracking.nodes.common.middleware import make_executor, use_package_profile
 from gap_tracking.nodes.common.qos import STREAM_QOS
 
 
 def run(role: str, seconds: float) -> None:
     """One side of the messaging floor: ``pub`` sends a PointStamped every ms from a
     timer, ``sub`` takes them (raw), each on the nodes' executor; prints its CPU share
-    (all of its threads, of one core) and the messages taken."""
+    (all of its threads, of one core) and the messages taken, as its last line; on the
+    nodes' executor and DDS profile."""
+    use_package_profile()
     rclpy.init()
     node = rclpy.create_node(f"floor_{role}")
     executor = make_executor()

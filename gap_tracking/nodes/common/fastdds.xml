@@ -25,10 +25,11 @@
     <times>
       <!-- A reliable reader acknowledges on a heartbeat. Fast DDS sends one every
            3 s by default, so a node that waits at its stop until its last messages
-           are acknowledged waited up to 3 s; every 50 ms it waits at most that. -->
+           are acknowledged waited up to 3 s; every 200 ms it waits at most that (50 ms
+           made the 1 kHz replay's latency p99 a little worse on 2 cores). -->
       <heartbeatPeriod>
         <sec>0</sec>
-        <nanosec>50000000</nanosec>
+        <nanosec>200000000</nanosec>
       </heartbeatPeriod>
     </times>
   </data_writer>

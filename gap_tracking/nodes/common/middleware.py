@@ -16,9 +16,11 @@ CWD_PROFILE = "DEFAULT_FASTRTPS_PROFILES.xml"  # what Fast DDS also reads by its
 def use_package_profile(env: MutableMapping[str, str] = os.environ,
                         cwd: Path | None = None) -> bool:
     """Point Fast DDS at this package's profile (``fastdds.xml``: a reliable writer's
-    heartbeat every 50 ms instead of every 3 s, so a stopping node's wait until its last
-    messages are acknowledged is short) unless another middleware is chosen or a Fast DDS
-    profile of the user's own is set; whether it did. Before ``rclpy.init``."""
+    heartbeat every 200 ms and a participant's announcement every 250 ms instead of every
+    3 s, so a stopping node's last messages are acknowledged, and a starting one matched
+    with those already running, in a fraction of a second) unless another middleware is
+    chosen or a Fast DDS profile of the user's own is set; whether it did. Before
+    ``rclpy.init``."""
     rmw = env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     if not rmw.startswith("rmw_fastrtps") or any(env.get(name) for name in PROFILE_ENVS) \
             or not PROFILE.is_file():
@@ -31,7 +33,7 @@ def use_package_profile(env: MutableMapping[str, str] = os.environ,
 
 def ack_wait_s(env: Mapping[str, str] = os.environ) -> float:
     """How long a stopping node waits at most for its readers to acknowledge its last
-    messages (s): a reader acknowledges on a heartbeat, every 50 ms with the package's
+    messages (s): a reader acknowledges on a heartbeat, every 200 ms with the package's
     profile (1 s), every 3 s by Fast DDS's default (3.5 s). A reader whose process died
     stays matched, never acknowledging, until its lease (20 s) runs out: hence a bound."""
     return 1.0 if env.get(PROFILE_ENVS[0]) == str(PROFILE) else 3.5
