@@ -53,6 +53,7 @@ from gap_tracking.run_spec import (NODES, RunSpec, check_namespace, deployment_g
 
 DEFAULT_TIMEOUT_S = 600.0  # a whole graph's run; a part of a cell's graph runs until stopped
 STOP_GRACE_S = 15.0  # > the nodes' own drain limit (common.process.DRAIN_MAX_S)
+END_S = 0.5  # from the frame source's exit to the stop of the rest
 RECORDER_GRACE_S = 20.0
 MAX_DOMAIN_ID = 101  # the ROS 2 domain ids whose DDS ports are valid on Linux
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
@@ -283,7 +284,11 @@ class Launcher:
                 if rc != 0:
                     self.failed = camera.name
                     return 1
-                return 0  # its last frames were acknowledged: the others have them
+                # Its last frames and its end of stream were acknowledged: the others
+                # have them. Let them act on them before they are told to stop (the
+                # command node holds the axis at the end of stream, not by its watchdog).
+                time.sleep(END_S)
+                return 0
             if time.monotonic() > deadline:
                 print(f"launch: timeout after {timeout:.0f} s", file=sys.stderr)
                 self.failed = camera.name

@@ -50,7 +50,10 @@ from gap_tracking.nodes.common.readiness import Readiness, StartGate, topic_coun
 from gap_tracking.units import NS
 
 
-SETTLE_S = 0.2  # after everything is matched, before the first frame
+# After everything is matched, before the first frame: the graph's processes are about
+# a second old when their DDS matches are made, and the stream does not begin in what is
+# left of their start (its first second).
+SETTLE_S = 1.0
 
 Parameters = dict[str, tuple[Any, str]]  # name: (default, description)
 
