@@ -7,6 +7,7 @@ levels, far below any noise they model.
 
 from __future__ import annotations
 
+import math
 from statistics import NormalDist
 
 import numpy as np
@@ -22,7 +23,7 @@ NORMAL_LUT32 = _NORMAL_LUT.astype(np.float32)
 def _indices(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
     # Raw 64-bit words straight from the bit generator, four uint16 each:
     # five times faster than Generator.bytes.
-    count = int(np.prod(shape))
+    count = math.prod(shape)
     words = rng.bit_generator.random_raw((count + 3) // 4)
     return words.view(np.uint16)[:count].reshape(shape)
 
