@@ -40,7 +40,7 @@ demo: setup $(BAGS)/paper_ramp
 # Both passes run whatever the first gave; make fails if either did.
 test: setup
 	@rc=0; \
-	$(PY) -m pytest -q -n 2 -m "not graph or lockstep" || rc=$$?; \
+	$(PY) -m pytest -q -n 2 --dist loadgroup -m "not graph or lockstep" || rc=$$?; \
 	$(PY) -m pytest -q -m "graph and not lockstep" || rc=$$?; \
 	exit $$rc
 

@@ -9,7 +9,10 @@ import pytest
 
 from conftest import PROBES, Processes, domain_env
 
-pytestmark = pytest.mark.graph  # a build, then nodes started from it
+# A build, then nodes started from it: no timing judged (a probe waits up to 120 s), so
+# no machine load can change it, and make test runs it beside the cores; both tests on one
+# worker (make test's --dist loadgroup), so the workspace is built once.
+pytestmark = [pytest.mark.graph, pytest.mark.lockstep, pytest.mark.xdist_group("colcon")]
 
 REPO = Path(__file__).resolve().parent.parent
 COLCON = Path(sys.executable).parent / "colcon"

@@ -45,6 +45,7 @@ def test_a_live_tracker_skips_frames_older_than_max_frame_age() -> None:
     assert "skipped 10 of 41 measurements" in logs[1]  # 20 from the probe, 21 measured
 
 
+@pytest.mark.lockstep  # a refusal before anything starts
 def test_max_frame_age_must_not_be_negative() -> None:
     env = dict(os.environ, ROS_DOMAIN_ID=str(fresh_domain()),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")

@@ -91,14 +91,17 @@ def test_make_tests_two_passes_run_every_test_exactly_once() -> None:
     import subprocess
     import sys
     recipe = (REPO / "Makefile").read_text().split("\ntest: setup\n", 1)[1].split("\n\n")[0]
-    passes = re.findall(r'pytest -q (?:-n \d+ )?-m "([^"]+)"', recipe)
+    passes = re.findall(r'pytest -q (?:-n \d+ )?(?:--dist \w+ )?-m "([^"]+)"', recipe)
     assert len(passes) == 2, recipe
 
-    def collected(*marks: str) -> set[str]:
+    def collected(mark: str) -> tuple[set[str], int]:
+        """The tests a pass selects, and how many the suite has in all."""
         out = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q",
-                              "-p", "no:cacheprovider", *marks], cwd=REPO, text=True,
+                              "-p", "no:cacheprovider", "-m", mark], cwd=REPO, text=True,
                              capture_output=True, check=True).stdout
-        return {line for line in out.splitlines() if "::" in line}
-    first, second = (collected("-m", m) for m in passes)
+        total = re.search(r"(\d+)/(\d+) tests collected", out)
+        assert total, out[-500:]
+        return {line for line in out.splitlines() if "::" in line}, int(total[2])
+    (first, every), (second, every_again) = (collected(m) for m in passes)
     assert first and second and not first & second
-    assert first | second == collected()
+    assert len(first) + len(second) == every == every_again
