@@ -178,8 +178,8 @@ def bench_replay(bag: Path, mode: str, loops: int, work: Path) -> dict[str, Any]
         return out
     lat, _, _ = run_latency_ms(run_bag)
     shutil.rmtree(run_bag)  # figures taken: the next run of this mode records anew
-    out.update(frames=counts["sent"], dropped=counts["dropped"],
-               latency=_percentiles(lat),
+    out.update(frames=counts.get("source_sent", counts["sent"]), recorded=counts["sent"],
+               dropped=counts["dropped"], latency=_percentiles(lat),
                p99_per_second_ms=[float(np.percentile(lat[i:i + 1000], 99))
                                   for i in range(0, lat.size, 1000)])
     return out
@@ -285,8 +285,8 @@ def run_soak(minutes: float, deployment: str = "cell", realtime: bool = False,
             out["error"] = run.stdout[-800:]
             return out
         lat, _, _ = run_latency_ms(work / "run")
-    out.update(frames=counts["sent"], dropped=counts["dropped"],
-               latency=_percentiles(lat),
+    out.update(frames=counts.get("source_sent", counts["sent"]), recorded=counts["sent"],
+               dropped=counts["dropped"], latency=_percentiles(lat),
                per_minute=[_percentiles(lat[i:i + 60_000]) for i in range(0, lat.size, 60_000)])
     return out
 
@@ -298,8 +298,8 @@ def format_soak(r: dict[str, Any]) -> str:
     lat = r["latency"]
     rt = " --realtime" if r.get("realtime") else ""
     lines = [f"soak: {r['seconds']} s, deployment {r['deployment']}{rt}, {r['frames']} frames, "
-             f"{r['dropped']} dropped; latency p50 {lat['p50_ms']:.2f} ms, "
-             f"p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.2f} ms",
+             f"{r.get('recorded')} recorded, {r['dropped']} dropped; latency p50 "
+             f"{lat['p50_ms']:.2f} ms, p99 {lat['p99_ms']:.2f} ms, max {lat['max_ms']:.2f} ms",
              "  per minute (p50 / p99 / max ms): " + "; ".join(
                  f"{m['p50_ms']:.1f} / {m['p99_ms']:.1f} / {m['max_ms']:.0f}"
                  for m in r["per_minute"])]
@@ -383,7 +383,7 @@ def _format_run(kind: str, r: dict[str, Any]) -> list[str]:
         head += (f" (the machine's floor, the same scheduling: wake-up p99 "
                  f"{floor['p99_ms']:.2f} ms, max {floor['max_ms']:.2f} ms)")
     if "frames" in r:
-        head += f"; {r['frames']} frames, {r['dropped']} dropped"
+        head += f"; {r['frames']} frames, {r.get('recorded')} recorded, {r['dropped']} dropped"
     else:
         head += (f"; beam on gap {r['beam_on_gap']:.2%}, "
                  f"{'kept' if r['kept_real_time'] else 'did NOT keep'} real time")

@@ -213,9 +213,12 @@ class Launcher:
             for s, h in previous.items():
                 signal.signal(s, h)
         figures = None
+        replay = nodes.get(spec.source or "", {}).get("replay", {})
         if spec.record is not None and code == 0 and not self.failed:
             from gap_tracking.recorded_run import run_figures
             figures = run_figures(spec.record)
+            if "sent" in replay:  # the frame source's own count, beside the recording's
+                figures["source_sent"] = int(replay["sent"])
         if spec.report is not None:
             spec.report.write_text(json.dumps({
                 "exit_code": 1 if self.failed else code, "failed": self.failed,
@@ -229,7 +232,6 @@ class Launcher:
                     for line in list(child.tail)[-15:]:
                         print(f"  {line}", file=sys.stderr)
             return 1
-        replay = nodes.get(spec.source or "", {}).get("replay", {})
         if replay.get("kept_real_time") is False and spec.deployment == "per-node":
             print("launch: one process per node did not keep real time here; --deployment "
                   "cell runs measurement, estimator and command in one process", flush=True)

@@ -89,13 +89,23 @@ def run_figures(run_bag: Path) -> dict[str, Any]:
     return {**dataclasses.asdict(c), "dropped": c.dropped, "latency": latency}
 
 
+def recorder_missed(figures: dict[str, Any]) -> int:
+    """Frames the frame source sent (``source_sent``, from its own count, where known)
+    that the recording does not hold: a recorder that fell behind, not a tracker's drop."""
+    return max(int(figures.get("source_sent", figures["sent"])) - int(figures["sent"]), 0)
+
+
 def run_summary(run_bag: Path, figures: dict[str, Any] | None = None) -> str:
     """Frames, drops, latency and the evaluation table of a recorded run (without ground
     truth, a real weld: what can be told without it); what ``launch`` prints at its end
     (``figures``: the run's ``run_figures``, if taken already)."""
     f = run_figures(run_bag) if figures is None else figures
     n, frames = f["with_truth"], f["sent"]
-    lines = [f"summary: {frames} frames sent, {n} with ground truth, "
+    missed = recorder_missed(f)
+    sent = f"{frames} frames sent" if not missed else (
+        f"{f['source_sent']} frames sent, {frames} in the recording ({missed} never reached "
+        f"the recorder; what follows counts the recorded ones)")
+    lines = [f"summary: {sent}, {n} with ground truth, "
              f"{f['measured']} with a measurement, {f['estimated']} with an estimate, "
              f"{f['dropped']} dropped; {f['commanded']}/{frames} frames commanded"]
     lat = f["latency"]

@@ -146,6 +146,13 @@ def test_paced_replay_drops_no_frame(scenario_bag: BagFactory, tmp_path: Path,
     assert "2000 frames sent, 2000 with ground truth, 2000 with a measurement, 2000 with an " \
         "estimate, 0 dropped; 2000/2000 frames commanded" in proc.stdout
     assert "frame-to-command latency: p50" in proc.stdout
+    # Had the camera sent more than the recording holds (a recorder that fell behind),
+    # the summary would say so, not count them as frames never sent.
+    from gap_tracking.recorded_run import run_figures, run_summary
+    figures = run_figures(tmp_path / "rt")
+    assert run_summary(tmp_path / "rt", {**figures, "source_sent": 2100}).startswith(
+        "summary: 2100 frames sent, 2000 in the recording (100 never reached the recorder; "
+        "what follows counts the recorded ones), 2000 with ground truth")
 
 
 @pytest.mark.slow
