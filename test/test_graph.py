@@ -133,8 +133,9 @@ def test_paced_replay_drops_no_frame(scenario_bag: BagFactory, tmp_path: Path,
     """
     args = ["--bag", str(scenario_bag("paper_ramp")), "--loop", "2", "--rate", "0.25",
             "--record", str(tmp_path / "rt"), "--deployment", deployment]
-    proc, _ = _launch(*args)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    proc, report = _launch_reported(tmp_path, *args)
+    # the frame source's own count beside the recording's
+    assert (report["run"]["source_sent"], report["run"]["sent"]) == (2000, 2000)
     stamps = {}
     with BagReader(tmp_path / "rt") as bag:
         for t in (topics.FRAME_SENT, topics.GROUND_TRUTH, topics.MEASUREMENT, topics.ESTIMATE,
