@@ -222,7 +222,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(beside a cell's camera) where allowed, else normal scheduling")
     p.add_argument("--debug-image", action=argparse.BooleanOptionalAction, default=None,
                    help="also publish /gap/debug_image and /gap/markers (at most 30 Hz, "
-                        "for RViz); default: on with --nodes without a frame source")
+                        "for RViz); default: on with --nodes that run gap_measurement "
+                        "without a frame source (the host the camera's frames come to)")
     p.add_argument("--use-sim-time", action="store_true",
                    help="run the graph on bag time: the replay publishes /clock at each "
                         "frame's stamp and every other node takes it (use_sim_time:=true)")

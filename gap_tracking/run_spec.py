@@ -122,9 +122,14 @@ class RunSpec:
     @property
     def debug(self) -> bool:
         """The annotated frame and markers on ROS topics: by default beside the cell's
-        part of the graph (RViz, foxglove_bridge), not beside a whole simulated graph (one
-        more reader of every frame: the benches' figures are without it)."""
-        return (not self.camera) if self.debug_image is None else self.debug_image
+        part of the graph that measures a camera of the cell's (RViz, foxglove_bridge), so
+        on the host the frames come to; not beside a part without ``gap_measurement`` (a
+        robot PC: it would pull every frame of the camera across the network to draw 30 a
+        second), nor beside a whole simulated graph (one more reader of every frame: the
+        benches' figures are without it)."""
+        if self.debug_image is not None:
+            return self.debug_image
+        return not self.camera and "gap_measurement" in self.nodes
 
     @property
     def closed_loop(self) -> bool:

@@ -275,9 +275,13 @@ def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
     """A "camera PC" (replay + measurement) and a "robot PC" (estimator + command + servo +
     recorder) in two network namespaces joined by a veth pair, DDS over UDP between them
     (subnet discovery, each the other's static peer): the real-time replay of 2000 frames
-    reaches the robot PC complete, every frame estimated and commanded. On a machine too
-    slow for 1000 frames/s (``real_time_capable``: there 5 of 2000 measurements were lost)
-    the replay runs at half rate: the two hosts' wiring is what is tested."""
+    reaches the robot PC complete, every frame estimated and commanded, and no camera
+    frame crosses the link (the robot PC starts no debug image of its own). The camera PC's
+    replay and measurement share a process: on a camera PC the frames never travel by
+    UDP (shared memory or in the process), and UDP is all the namespaces may use here,
+    lest they meet over the shared memory they share. On a machine too slow for 1000
+    frames/s (``real_time_capable``: there 5 of 2000 measurements were lost) the replay
+    runs at half rate: the two hosts' wiring is what is tested."""
     rate = "1" if real_time_capable(chain_frames_per_s) else "0.5"
     bag = scenario_bag("step", 3006)
     domain = processes.domain()
@@ -300,6 +304,7 @@ def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
             camera = subprocess.run(
                 net.cmd(0, *CLI, "launch", "--nodes", "camera_replay,gap_measurement",
                         "--bag", str(bag), "--rate", rate, "--static-peers", net.addresses[1],
+                        "--deployment", "single",
                         "--wait-for", "/gap/measurement:2", "--wait-ready",
                         "gap_estimator,recorder", "--report", str(tmp_path / "camera_pc.json"),
                         *common),  # estimator + recorder
@@ -321,7 +326,9 @@ def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
     report = json.loads((tmp_path / "camera_pc.json").read_text())
     assert report["nodes"]["camera_replay"]["replay"]["sent"] == 2000
     assert report["nodes"]["gap_measurement"]["counts"]["frames"] == 2000
-    assert crossed > 2000 * 100, crossed  # every measurement came over the veth link
+    # Every measurement came over the veth link (2 kB a frame with the rest of its
+    # values), no frame (82 kB each: 164 MB).
+    assert 2000 * 100 < crossed < 2000 * 20_000, crossed
     with BagReader(tmp_path / "robot_pc") as run:
         stamps = {t: {wire.stamp_of(m.raw) for m in run.messages([t])}
                   for t in (topics.MEASUREMENT, topics.ESTIMATE, topics.CMD_SENT)}

@@ -62,6 +62,15 @@ def test_beside_a_cell_the_tracker_is_brought_up_by_a_lifecycle_manager() -> Non
     assert p.params["/offset_command"]["frame_clock"] == "auto"  # its stamps judged per frame
 
 
+def test_a_robot_pcs_part_of_the_graph_starts_no_debug_image() -> None:
+    """Without gap_measurement the frames are another host's: a debug image here would
+    pull each of them across the network to draw 30 a second. Asked for, it is started."""
+    robot_pc = ("--nodes", "gap_estimator,offset_command", "--mode", "replay")
+    assert [q.name for q in _plan(*robot_pc).processes] == [
+        "gap_estimator+offset_command", "lifecycle_manager"]
+    assert "debug_image" in [q.name for q in _plan(*robot_pc, "--debug-image").processes]
+
+
 def test_realtime_puts_the_tracker_above_the_world_and_the_views_below_all() -> None:
     p = _plan("--scenario", "sine", "--deployment", "per-node", "--realtime",
               "--record", "/tmp/never_written_by_this_test")

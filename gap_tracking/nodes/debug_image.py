@@ -13,8 +13,9 @@ back), measures the frame again with the same core and config as
   measured, estimated and true gap as spheres at P1, y across the seam (m).
 
 Frames it does not draw cost it nothing. It runs in a process of its own at nice
-19: ``gap-tracking launch`` starts it beside the cell's part of the graph
-(``--nodes``) unless ``--no-debug-image``; ``ros2 run gap_tracking debug_image``
+19: ``gap-tracking launch`` starts it beside the cell's part of the graph that
+measures (``--nodes`` with ``gap_measurement``; on a robot PC without it, every frame
+would cross the network) unless ``--no-debug-image``; ``ros2 run gap_tracking debug_image``
 beside the ``tracker``. ``enabled: false`` turns it off.
 """
 

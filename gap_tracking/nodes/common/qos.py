@@ -63,15 +63,16 @@ def camera_qos(node: Any) -> QoSProfile:
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
-# - Commands: RELIABLE. The writer keeps the last 1000 (1 s at 1000 frames/s) to
-#   re-send to a reader that missed some: the recorder, at nice 19 and behind on a
-#   run's images, lost up to 280 of 2000 commands of a lock-step replay with only 10
-#   kept. How far behind a reader may fall is the reader's own depth: the robot side
-#   reads with ROBOT_QOS (below), the latest 10 (10 ms), so a robot interface that falls
-#   behind gets the newest setpoints, never a backlog of old ones. An optional
+# - Commands: RELIABLE. The writer keeps the last 5000 (5 s at 1000 frames/s, as the
+#   streams above) to re-send to a reader that missed some: the recorder, at nice 19
+#   and behind on a run's images, lost up to 280 of 2000 commands of a lock-step replay
+#   with only 10 kept, and 472 with 1000 kept on a machine that ran two other tests'
+#   graphs beside it. How far behind a reader may fall is the reader's own depth: the
+#   robot side reads with ROBOT_QOS (below), the latest 10 (10 ms), so a robot interface
+#   that falls behind gets the newest setpoints, never a backlog of old ones. An optional
 #   deadline (command.deadline_s) lets the robot side detect a silent command node (a
 #   requested-deadline-missed event).
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
 
