@@ -11,20 +11,25 @@ processes. The exit code is the frame source's when it is among them.
 
 from __future__ import annotations
 
+import importlib
 import sys
 from gap_tracking.errors import ConfigError
-from gap_tracking.nodes.camera_replay import CameraReplayNode
 from gap_tracking.nodes.common.process import NodeFactory, run_nodes
-from gap_tracking.nodes.gap_estimator import GapEstimatorNode
-from gap_tracking.nodes.gap_measurement import GapMeasurementNode
-from gap_tracking.nodes.offset_command import OffsetCommandNode
-from gap_tracking.nodes.servo_sim import ServoSimNode
-from gap_tracking.nodes.weld_sim import WeldSimNode
 
-NODE_CLASSES: dict[str, NodeFactory] = {
-    "servo_sim": ServoSimNode, "offset_command": OffsetCommandNode,
-    "gap_estimator": GapEstimatorNode, "gap_measurement": GapMeasurementNode,
-    "weld_sim": WeldSimNode, "camera_replay": CameraReplayNode}
+# Each node's class by its module, imported only by a process that runs it: a tracker
+# process never loads the bag reader and the renderer's world, a frame source's process
+# never the estimator (0.1-0.2 s of CPU less at each start).
+NODE_CLASSES: dict[str, str] = {
+    "servo_sim": "servo_sim:ServoSimNode", "offset_command": "offset_command:OffsetCommandNode",
+    "gap_estimator": "gap_estimator:GapEstimatorNode",
+    "gap_measurement": "gap_measurement:GapMeasurementNode",
+    "weld_sim": "weld_sim:WeldSimNode", "camera_replay": "camera_replay:CameraReplayNode"}
+
+
+def node_class(name: str) -> NodeFactory:
+    """The class of the node ``name`` (a key of ``NODE_CLASSES``), its module imported."""
+    module, cls = NODE_CLASSES[name].split(":")
+    return getattr(importlib.import_module(f"gap_tracking.nodes.{module}"), cls)
 
 
 def run_group(names: list[str], args: list[str] | None = None) -> int:
@@ -32,7 +37,7 @@ def run_group(names: list[str], args: list[str] | None = None) -> int:
     unknown = [n for n in names if n not in NODE_CLASSES]
     if unknown or not names:
         raise ConfigError(f"unknown node(s) {unknown}; known: {', '.join(NODE_CLASSES)}")
-    return run_nodes([NODE_CLASSES[n] for n in names], args)
+    return run_nodes([node_class(n) for n in names], args)
 
 
 def named(args: list[str] | None) -> list[str]:
