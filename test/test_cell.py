@@ -325,7 +325,8 @@ def test_the_graph_split_over_two_hosts_joined_by_a_link_drops_no_frame(
     assert robot.returncode == 0, robot_out[-3000:]
     report = json.loads((tmp_path / "camera_pc.json").read_text())
     assert report["nodes"]["camera_replay"]["replay"]["sent"] == 2000
-    assert report["nodes"]["gap_measurement"]["counts"]["frames"] == 2000
+    counts = report["nodes"]["gap_measurement"]["counts"]
+    assert counts["frames"] == 2000, (counts, camera.stdout[-2000:])
     # Every measurement came over the veth link (2 kB a frame with the rest of its
     # values), no frame (82 kB each: 164 MB).
     assert 2000 * 100 < crossed < 2000 * 20_000, crossed
