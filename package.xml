@@ -28,7 +28,10 @@
        numba, torch, rosbags and mcap have none there (rosdistro rosdep/python.yaml:
        python3-numba is bionic/focal only, python3-pytorch-pip is end-of-life, the
        others are absent): setup.py's install_requires brings them, e.g.
-       `pip install -r requirements-dev.txt` in the workspace. -->
+       `pip install -r requirements-dev.txt` in the workspace. So does scipy: numba's
+       np.linalg, in the measurement's kernels, calls SciPy's LAPACK, and without it
+       a process that measures aborts at its first ridge fit, the warm-up at its start
+       ("Specified LAPACK function could not be found"). -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

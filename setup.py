@@ -22,6 +22,7 @@ setup(
         "setuptools",
         "numpy>=1.24",
         "numba>=0.59",
+        "scipy>=1.10",  # numba's np.linalg (the ridge fit's 4x4 solve) calls SciPy's LAPACK
         "opencv-python-headless>=4.8",
         "torch>=2.0",
         "rosbags>=0.10",

@@ -82,6 +82,16 @@ def test_every_library_without_a_rosdep_key_is_an_install_requirement() -> None:
         assert f'"{dist}>=' in setup, dist
 
 
+def test_compiled_linear_algebra_has_scipy_among_the_install_requirements() -> None:
+    """numba's np.linalg in a compiled kernel calls SciPy's LAPACK: without scipy the
+    process aborts at the kernel's first call (no Python exception), and nothing else of
+    the package's requirements brings it."""
+    kernels = [p for p in (REPO / "gap_tracking").rglob("*.py")
+               if "@njit" in p.read_text() and "np.linalg." in p.read_text()]
+    assert kernels, "the scan sees no compiled kernel with np.linalg"
+    assert '"scipy>=' in (REPO / "setup.py").read_text(), [str(p) for p in kernels]
+
+
 @pytest.mark.slow
 def test_make_tests_two_passes_run_every_test_exactly_once() -> None:
     """``make test`` runs the suite in two passes chosen by marker (the lock-step ones on
