@@ -419,7 +419,7 @@ def test_a_node_killed_mid_run_leaves_the_robot_at_rest(tmp_path: Path, processe
     # estimates below says how many frames the tracker took).
     assert int(n_cmd) > 200, err[-3000:]
     assert int(moving) > 50, err[-3000:]             # the head was tracking
-    assert held == "1"                               # the robot was left at rest
+    assert held == "1", (out[-1500:], err[-2000:])  # the robot was left at rest
     # No motion commanded later than the watchdog time after the newest frame the command
     # node acted on (the watchdog counts from that frame's exposure), + the braking (at
     # most max_velocity / max_accel, in steps of the watchdog's check period) + 75 ms for
