@@ -16,20 +16,19 @@ import sys
 from gap_tracking.errors import ConfigError
 from gap_tracking.nodes.common.process import NodeFactory, run_nodes
 
-# Each node's class by its module, imported only by a process that runs it: a tracker
-# process never loads the bag reader and the renderer's world, a frame source's process
-# never the estimator (0.1-0.2 s of CPU less at each start).
+# Each node's class, in the module of the node's name (gap_tracking.nodes.NAME),
+# imported only by a process that runs it: a tracker process never loads the bag reader
+# and the renderer's world, a frame source's process never the estimator (0.1-0.2 s of
+# CPU less at each start).
 NODE_CLASSES: dict[str, str] = {
-    "servo_sim": "servo_sim:ServoSimNode", "offset_command": "offset_command:OffsetCommandNode",
-    "gap_estimator": "gap_estimator:GapEstimatorNode",
-    "gap_measurement": "gap_measurement:GapMeasurementNode",
-    "weld_sim": "weld_sim:WeldSimNode", "camera_replay": "camera_replay:CameraReplayNode"}
+    "servo_sim": "ServoSimNode", "offset_command": "OffsetCommandNode",
+    "gap_estimator": "GapEstimatorNode", "gap_measurement": "GapMeasurementNode",
+    "weld_sim": "WeldSimNode", "camera_replay": "CameraReplayNode"}
 
 
 def node_class(name: str) -> NodeFactory:
     """The class of the node ``name`` (a key of ``NODE_CLASSES``), its module imported."""
-    module, cls = NODE_CLASSES[name].split(":")
-    return getattr(importlib.import_module(f"gap_tracking.nodes.{module}"), cls)
+    return getattr(importlib.import_module(f"gap_tracking.nodes.{name}"), NODE_CLASSES[name])
 
 
 def run_group(names: list[str], args: list[str] | None = None) -> int:
