@@ -79,8 +79,8 @@ def test_the_cells_part_of_the_graph_runs_beside_a_camera_and_a_robot_until_stop
     of its 1500 frames (500 a second) measured and gets setpoints on the namespaced topics,
     nothing on the root ones; diagnostics carry the namespace; SIGINT ends every process
     with exit 0. A live camera does not wait: here 1499 of 1500 frames are measured, on a
-    noisy CI machine 1285 and 1327 were (the rest skipped as too old when taken, or lost
-    in a best-effort queue)."""
+    noisy CI machine 1285 and 1327 were (where the rest went, skipped as too old when
+    taken or lost in a best-effort queue, its log did not show)."""
     domain = processes.domain()
     launch = processes.start(
         [*CLI, "launch", "--nodes", "gap_measurement,gap_estimator,offset_command",
